@@ -1,0 +1,1 @@
+"""Offline and log-based analysis: ride metrics, timing, reports."""

@@ -1,0 +1,1 @@
+"""CLI subcommands of `fourwics`: one module each, exposing ``register(subparsers)``."""
