@@ -44,6 +44,12 @@ class TireParams:
     D: float = 1.0
     E: float = 0.97
 
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, float | int) and math.isfinite(v)):
+                raise ValueError(f"tire parameter {f.name} must be a finite number, got {v!r}")
+
 
 @dataclass(frozen=True)
 class VehicleParams:
@@ -89,6 +95,9 @@ class VehicleParams:
             value = getattr(self, name)
             if len(value) != 4 or min(value) <= 0.0:
                 raise ValueError(f"vehicle parameter {name} needs four values > 0, got {value}")
+        if self.bump_stop_k_N_m < 0.0:
+            raise ValueError(f"vehicle parameter bump_stop_k_N_m must be >= 0, "
+                             f"got {self.bump_stop_k_N_m}")
         for name in ("c_m_Ns_m", "c_u_Ns_m"):
             value = getattr(self, name)
             if len(value) != 4 or min(value) < 0.0:
@@ -155,16 +164,26 @@ def params_from_dict(data: dict[str, Any], base: VehicleParams = PAPER) -> Vehic
     changes: dict[str, Any] = {}
     for key, value in data.items():
         current = getattr(base, key)
-        if key == "tire":
-            changes[key] = dataclasses.replace(current, **{k: float(v) for k, v in value.items()})
-        elif isinstance(current, tuple):
-            if not isinstance(value, list | tuple) or len(value) != 4:
-                raise ValueError(f"vehicle parameter {key} needs a list of four numbers")
-            changes[key] = tuple(float(v) for v in value)
-        elif isinstance(current, str):
-            changes[key] = str(value)
-        else:
-            changes[key] = float(value)
+        try:
+            if key == "tire":
+                if not isinstance(value, dict):
+                    raise ValueError("needs an object of B, C, D, E")
+                tire_known = {f.name for f in dataclasses.fields(TireParams)}
+                bad = sorted(set(value) - tire_known)
+                if bad:
+                    raise ValueError(f"unknown tire parameter(s): {', '.join(bad)}")
+                changes[key] = dataclasses.replace(
+                    current, **{k: float(v) for k, v in value.items()})
+            elif isinstance(current, tuple):
+                if not isinstance(value, list | tuple) or len(value) != 4:
+                    raise ValueError("needs a list of four numbers")
+                changes[key] = tuple(float(v) for v in value)
+            elif isinstance(current, str):
+                changes[key] = str(value)
+            else:
+                changes[key] = float(value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"vehicle parameter {key}: {exc}") from exc
     return dataclasses.replace(base, **changes)
 
 
@@ -183,3 +202,12 @@ def load_params(path: str | Path | None) -> VehicleParams:
         raise ValueError(f"vehicle parameter file {p} must hold a JSON object")
     data.setdefault("name", p.stem)
     return params_from_dict(data)
+
+
+def fingerprint(params: VehicleParams) -> str:
+    """SHA-256 of the parameter values (name excluded): ties a calibration to its vehicle."""
+    import hashlib
+
+    data = params.to_dict()
+    data.pop("name", None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()

@@ -1,0 +1,133 @@
+"""Traditional centralized active control: one LQG on the full vertical vehicle model.
+
+Design model: the plant's vertical dynamics (:func:`plant_sim.vehicle.linear_vertical_model`,
+16 states) plus the four road heights as leaky integrals of white noise (ISO 8608
+filtered-noise form). Measurements are what a car carries: the four wheel ECUs'
+sprung and unsprung accelerations, suspension deflections and rates, and the body
+IMU's heave, pitch and roll accelerations and the seat acceleration (20 signals).
+Cost (integrated between samples): driver, heave, pitch and roll accelerations,
+suspension travel, tire deflection and actuator forces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from design.sampled import (
+    ControllerMatrices,
+    DiscreteLQGProblem,
+    FloatArray,
+    closed_loop_radius,
+    lqg_controller,
+    sampled_cost,
+    sampled_noise,
+    zoh,
+)
+from plant_sim.params import VehicleParams
+from plant_sim.vehicle import IDX_PHI, IDX_THETA, IDX_ZC, IDX_ZP, IDX_ZU, N_DOF, linear_vertical_model
+
+N_ROAD = 4
+N_MEAS = 20
+
+
+@dataclass(frozen=True)
+class CentralWeights:
+    """Cost weights and noise levels of the centralized design (SI units)."""
+
+    q_driver: float = 3.0  # per (m/s^2)^2
+    q_heave: float = 3.0
+    q_pitch: float = 3.0  # per (rad/s^2)^2
+    q_roll: float = 3.0
+    q_travel: float = 2.0e3  # per m^2, each corner
+    q_tire: float = 2.0e4  # per m^2, each tire
+    r_force: float = 1.0e-8  # per N^2, each actuator
+    road_intensity_m2_s: float = 8.4e-4
+    road_leak_1_s: float = 1.15
+    acc_noise_m_s2: float = 0.05
+    defl_noise_m: float = 5e-4
+    rate_noise_m_s: float = 0.01
+
+
+def continuous_model(p: VehicleParams, leak_1_s: float
+                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``x' = A x + B u + G w`` with ``x = [q, q', z_e]``; returns ``(A, B, G, Aq, Bq)``.
+
+    ``Aq, Bq`` give the accelerations ``q'' = Aq x + Bq u``.
+    """
+    m = linear_vertical_model(p)
+    n = 2 * N_DOF + N_ROAD
+    A = np.zeros((n, n))
+    A[: 2 * N_DOF, : 2 * N_DOF] = m.A
+    Minv = np.linalg.inv(m.M)
+    A[N_DOF: 2 * N_DOF, 2 * N_DOF:] = Minv @ m.S_wheel @ np.diag(p.k_u_N_m)
+    A[2 * N_DOF:, 2 * N_DOF:] = -leak_1_s * np.eye(N_ROAD)
+    B = np.zeros((n, 4))
+    B[N_DOF: 2 * N_DOF] = Minv @ m.S_susp
+    G = np.zeros((n, N_ROAD))
+    G[2 * N_DOF:] = np.eye(N_ROAD)
+    return A, B, G, A[N_DOF: 2 * N_DOF], B[N_DOF: 2 * N_DOF]
+
+
+def measurement_model(p: VehicleParams, leak_1_s: float) -> tuple[FloatArray, FloatArray]:
+    """``y = Cy x + Dy u``: per wheel [sprung acc, unsprung acc, defl, defl rate] x 4, then
+    body [heave acc, pitch acc, roll acc, driver acc]."""
+    m = linear_vertical_model(p)
+    _, _, _, Aq, Bq = continuous_model(p, leak_1_s)
+    n = Aq.shape[1]
+    Cy = np.zeros((N_MEAS, n))
+    Dy = np.zeros((N_MEAS, 4))
+    for i in range(4):
+        r = 4 * i
+        Cy[r], Dy[r] = m.corner_rows[i] @ Aq, m.corner_rows[i] @ Bq
+        Cy[r + 1], Dy[r + 1] = Aq[IDX_ZU[i]], Bq[IDX_ZU[i]]
+        Cy[r + 2, :N_DOF] = m.travel_rows[i]
+        Cy[r + 3, N_DOF: 2 * N_DOF] = m.travel_rows[i]
+    for j, idx in enumerate((IDX_ZC, IDX_THETA, IDX_PHI, IDX_ZP)):
+        Cy[16 + j], Dy[16 + j] = Aq[idx], Bq[idx]
+    return Cy, Dy
+
+
+def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQGProblem:
+    A, B, G, Aq, Bq = continuous_model(p, w.road_leak_1_s)
+    m = linear_vertical_model(p)
+    n = A.shape[0]
+    rows_x = []
+    rows_u = []
+    for q, idx in ((w.q_driver, IDX_ZP), (w.q_heave, IDX_ZC), (w.q_pitch, IDX_THETA),
+                   (w.q_roll, IDX_PHI)):
+        rows_x.append(math.sqrt(q) * Aq[idx])
+        rows_u.append(math.sqrt(q) * Bq[idx])
+    for i in range(4):
+        travel = np.zeros(n)
+        travel[:N_DOF] = m.travel_rows[i]
+        rows_x.append(math.sqrt(w.q_travel) * travel)
+        rows_u.append(np.zeros(4))
+        tire = np.zeros(n)
+        tire[IDX_ZU[i]] = 1.0
+        tire[2 * N_DOF + i] = -1.0
+        rows_x.append(math.sqrt(w.q_tire) * tire)
+        rows_u.append(np.zeros(4))
+    Cz = np.array(rows_x)
+    Dz = np.array(rows_u)
+    Ad, Bd = zoh(A, B, dt_s)
+    Q, R, N = sampled_cost(A, B, Cz, Dz, dt_s)
+    R = R + w.r_force * dt_s * np.eye(4)
+    Qn = sampled_noise(A, G, w.road_intensity_m2_s * np.eye(N_ROAD), dt_s) + 1e-14 * np.eye(n)
+    Cy, Dy = measurement_model(p, w.road_leak_1_s)
+    per_wheel = [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
+                 w.rate_noise_m_s**2]
+    Rn = np.diag(per_wheel * 4 + [w.acc_noise_m_s2**2] * 4)
+    return DiscreteLQGProblem(Ad, Bd, Q, R, N, Qn, Cy, Dy, Rn)
+
+
+def design_centralized(p: VehicleParams, w: CentralWeights, dt_s: float) -> ControllerMatrices:
+    """Discrete full-vehicle LQG from the 20 measurements to the four actuator forces."""
+    prob = lqg_problem(p, w, dt_s)
+    ctrl = lqg_controller(prob, dt_s)
+    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
+    if rho >= 1.0:
+        raise RuntimeError(f"centralized LQG closed loop unstable (spectral radius {rho:.4f})")
+    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)

@@ -1,0 +1,219 @@
+"""Versioned calibration files: the gains the design module computed, as the firmware loads them.
+
+A calibration is JSON with ``format = "fourwics-calibration"`` and an integer
+``schema_version``; ``calibration_version`` names the data set. It records the
+fingerprint of the vehicle parameter set it was designed for, so a runner can refuse a
+calibration that does not match its vehicle. Loading validates shapes and finiteness
+and raises ``ValueError`` with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from firmware_py.linalg import Matrix, as_matrix
+from firmware_py.lti import DiscreteLTI
+from firmware_py.signals import WHEELS
+
+FORMAT = "fourwics-calibration"
+SCHEMA_VERSION = 1
+CALIBRATION_DIR = Path(__file__).resolve().parent / "calibration"
+KINDS = ("4wics", "centralized")
+
+
+@dataclass(frozen=True)
+class ForceLimits:
+    """Actuator limits: force (N) and force rate (N/s)."""
+
+    force_max_N: float
+    force_rate_max_N_s: float
+
+    def __post_init__(self) -> None:
+        if not (self.force_max_N > 0.0 and self.force_rate_max_N_s > 0.0):
+            raise ValueError("force limits must be > 0")
+
+
+@dataclass(frozen=True)
+class CenterCalibration:
+    """Center layer: reference model, geometry, force split and reverse process."""
+
+    reference: DiscreteLTI  # v = [z_e(4) m, dy_e/dt(4) m/s] -> [z'', theta'', phi'', y'', psi'']
+    masses_kg: tuple[float, ...]  # decoupled quarter masses m_c1..m_c4 (Eqs. 22-25)
+    corner_x_m: tuple[float, ...]  # pitch arms, Eqs. 11-14
+    corner_y_m: tuple[float, ...]  # roll arms
+    corner_long_m: tuple[float, ...]  # yaw arms (front +)
+    l_f_m: float
+    l_r_m: float
+    l_1_m: float
+    l_2_m: float
+    force_split_z: Matrix  # (4, 3): [z'', theta'', phi''] -> corner forces F_iz (N)
+    force_split_y: Matrix  # (4, 2): [y'', psi''] -> corner forces F_iy (N)
+    reverse_z: Matrix  # (3, 4): corner accelerations -> [z'', theta'', phi''] (step E)
+    reverse_y: Matrix  # (2, 4): corner lateral accelerations -> [y'', psi'']
+    bound_floor: tuple[float, ...]  # lower limit of the 3-sigma bounds (5), SI
+    preview_history: int  # samples of front preview kept for the rear delay
+
+    @property
+    def wheelbase_m(self) -> float:
+        return self.l_f_m + self.l_r_m
+
+
+@dataclass(frozen=True)
+class LocalCalibration:
+    """One local layer: its strategy, controller block and error compensation."""
+
+    wheel: str
+    strategy: str  # "lqg" or "hinf"
+    controller: DiscreteLTI  # v = [sprung acc, unsprung acc, defl, defl rate, target] -> u
+    sprung_mass_kg: float
+    comp_gain: float  # step (c): fraction of m_s * error added per round
+    comp_leak: float  # per-round retention of the compensation (0..1)
+    comp_max_N: float
+
+
+@dataclass(frozen=True)
+class Calibration:
+    kind: str
+    calibration_version: str
+    vehicle_name: str
+    vehicle_fingerprint: str
+    control_period_s: float
+    design_speed_m_s: float
+    limits: ForceLimits
+    center: CenterCalibration | None = None
+    locals: tuple[LocalCalibration, ...] | None = None
+    centralized: DiscreteLTI | None = None
+
+    @property
+    def control_period_ns(self) -> int:
+        return round(self.control_period_s * 1e9)
+
+
+def default_calibration_path(kind: str) -> Path:
+    if kind not in KINDS:
+        raise ValueError(f"no calibration kind {kind!r}; known: {', '.join(KINDS)}")
+    return CALIBRATION_DIR / f"{kind}.json"
+
+
+def _floats(data: Any, n: int, name: str) -> tuple[float, ...]:
+    if not isinstance(data, list) or len(data) != n:
+        raise ValueError(f"calibration field {name} needs {n} numbers")
+    out = tuple(float(v) for v in data)
+    if any(v != v or abs(v) == float("inf") for v in out):
+        raise ValueError(f"calibration field {name} holds a non-finite value")
+    return out
+
+
+def _matrix(data: Any, rows: int, cols: int, name: str) -> Matrix:
+    m = as_matrix(data, name)
+    if len(m) != rows or any(len(r) != cols for r in m):
+        raise ValueError(f"calibration field {name} must be {rows}x{cols}")
+    return m
+
+
+def _lti(data: Any, n_in: int, n_out: int, dt_s: float, name: str) -> DiscreteLTI:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"calibration field {name} must be an object of matrices")
+    lti = DiscreteLTI.from_dict(data, name)
+    if lti.n_inputs != n_in or lti.n_outputs != n_out:
+        raise ValueError(f"calibration field {name} must map {n_in} inputs to {n_out} outputs")
+    if abs(lti.dt_s - dt_s) > 1e-12:
+        raise ValueError(f"calibration field {name} was sampled at {lti.dt_s} s, not {dt_s} s")
+    return lti
+
+
+def _center(d: Mapping[str, Any], dt_s: float) -> CenterCalibration:
+    return CenterCalibration(
+        reference=_lti(d["reference"], 8, 5, dt_s, "center.reference"),
+        masses_kg=_floats(d["masses_kg"], 4, "center.masses_kg"),
+        corner_x_m=_floats(d["corner_x_m"], 4, "center.corner_x_m"),
+        corner_y_m=_floats(d["corner_y_m"], 4, "center.corner_y_m"),
+        corner_long_m=_floats(d["corner_long_m"], 4, "center.corner_long_m"),
+        l_f_m=float(d["l_f_m"]),
+        l_r_m=float(d["l_r_m"]),
+        l_1_m=float(d["l_1_m"]),
+        l_2_m=float(d["l_2_m"]),
+        force_split_z=_matrix(d["force_split_z"], 4, 3, "center.force_split_z"),
+        force_split_y=_matrix(d["force_split_y"], 4, 2, "center.force_split_y"),
+        reverse_z=_matrix(d["reverse_z"], 3, 4, "center.reverse_z"),
+        reverse_y=_matrix(d["reverse_y"], 2, 4, "center.reverse_y"),
+        bound_floor=_floats(d["bound_floor"], 5, "center.bound_floor"),
+        preview_history=int(d["preview_history"]),
+    )
+
+
+def _local(wheel: str, d: Mapping[str, Any], dt_s: float) -> LocalCalibration:
+    strategy = str(d["strategy"])
+    if strategy not in ("lqg", "hinf"):
+        raise ValueError(f"local.{wheel}.strategy must be 'lqg' or 'hinf', got {strategy!r}")
+    leak = float(d["comp_leak"])
+    if not 0.0 <= leak < 1.0:
+        raise ValueError(f"local.{wheel}.comp_leak must be in [0, 1)")
+    return LocalCalibration(
+        wheel=wheel,
+        strategy=strategy,
+        controller=_lti(d["controller"], 5, 1, dt_s, f"local.{wheel}.controller"),
+        sprung_mass_kg=float(d["sprung_mass_kg"]),
+        comp_gain=float(d["comp_gain"]),
+        comp_leak=leak,
+        comp_max_N=float(d["comp_max_N"]),
+    )
+
+
+def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | None = None
+                          ) -> Calibration:
+    """Validate and freeze a calibration; ``expected_fingerprint`` checks the vehicle."""
+    if data.get("format") != FORMAT:
+        raise ValueError(f"not a {FORMAT} file (format = {data.get('format')!r})")
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(f"calibration schema_version {data.get('schema_version')!r} is not "
+                         f"supported (this firmware reads {SCHEMA_VERSION})")
+    kind = data.get("kind")
+    if kind not in KINDS:
+        raise ValueError(f"calibration kind {kind!r} unknown; known: {', '.join(KINDS)}")
+    fingerprint = str(data.get("vehicle_fingerprint", ""))
+    if expected_fingerprint is not None and fingerprint != expected_fingerprint:
+        raise ValueError(
+            f"calibration {data.get('calibration_version')!r} was designed for vehicle "
+            f"{data.get('vehicle_name')!r} ({fingerprint[:12]}), not this vehicle "
+            f"({expected_fingerprint[:12]}); run `fourwics design` for it")
+    try:
+        dt_s = float(data["control_period_s"])
+        lim = data["limits"]
+        common: dict[str, Any] = dict(
+            kind=kind,
+            calibration_version=str(data["calibration_version"]),
+            vehicle_name=str(data["vehicle_name"]),
+            vehicle_fingerprint=fingerprint,
+            control_period_s=dt_s,
+            design_speed_m_s=float(data["design_speed_m_s"]),
+            limits=ForceLimits(float(lim["force_max_N"]), float(lim["force_rate_max_N_s"])),
+        )
+        if kind == "4wics":
+            loc = data["local"]
+            return Calibration(**common, center=_center(data["center"], dt_s),
+                               locals=tuple(_local(w, loc[w], dt_s) for w in WHEELS))
+        return Calibration(**common, centralized=_lti(data["centralized"], 20, 4, dt_s,
+                                                      "centralized"))
+    except KeyError as exc:
+        raise ValueError(f"calibration lacks field {exc.args[0]!r}") from exc
+    except (TypeError, AttributeError) as exc:
+        raise ValueError(f"calibration is malformed: {exc}") from exc
+
+
+def load_calibration(path: str | Path, expected_fingerprint: str | None = None) -> Calibration:
+    """Read and validate a calibration file (see :func:`calibration_from_dict`)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError as exc:
+        raise ValueError(f"calibration file not found: {p}") from exc
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"calibration file {p} is not valid JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"calibration file {p} must hold a JSON object")
+    return calibration_from_dict(data, expected_fingerprint)

@@ -1,0 +1,555 @@
+"""The one CAN codec of fourwics: every frame is encoded and decoded here, from the DBC.
+
+The schema is ``dbc/fourwics.dbc`` (loaded and compiled once per path, cached at module
+level). Every message carries an 8-bit ``CRC`` and a 4-bit ``AliveCounter`` signal;
+their bit positions come from the DBC, the E2E arithmetic from :mod:`firmware_py.comm.e2e`.
+
+Sending::
+
+    enc = Encoder(node="LOCAL_FR")           # own counters, TX allowlist of LOCAL_FR
+    frame_id, data = enc.encode("LocalCmd_FR", {"ForceCmd": 120.0, "TargetCounter": 3,
+                                                "SensorCounter": 7, "Mode": 0})
+
+Receiving (never raises; look at ``Decoded.status``)::
+
+    dec = Decoder()                          # own per-message counter state
+    d = dec.decode(frame_id, data)
+    if d.ok: use(d.signals["ForceCmd"])
+
+:func:`decode_strict` raises a :class:`CodecError` subclass instead, for tools.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cantools
+from cantools.database.can import Database, Message
+
+from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc, next_counter
+
+DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "fourwics.dbc"
+CRC_SIGNAL = "CRC"
+COUNTER_SIGNAL = "AliveCounter"
+DATA_ID_ATTRIBUTE = "E2EDataID"
+CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
+
+SignalValue = float | int
+
+
+class Mode(enum.IntEnum):
+    """``Mode`` signal of LocalCmd_x / CentralCmd_x (DBC value table)."""
+
+    ACTIVE = 0
+    HOLD = 1
+    DECAY = 2
+    PASSIVE = 3
+
+
+class NodeState(enum.IntEnum):
+    """``State`` signal of Status_<NODE> (DBC value table)."""
+
+    INIT = 0
+    READY = 1
+    RUNNING = 2
+    SAFE = 3
+    FAULT = 4
+
+
+class WheelFault(enum.IntFlag):
+    """``Faults`` bits of WheelStatus_x (and Status_WHEEL_x)."""
+
+    COMMAND_TIMEOUT = 0x01
+    CRC_ERROR = 0x02
+    COUNTER_ERROR = 0x04
+    FORCE_SATURATED = 0x08
+    BUMP_STOP = 0x10
+    WHEEL_LIFT_OFF = 0x20
+
+
+class DecodeStatus(enum.Enum):
+    """Outcome of decoding one frame, most severe first."""
+
+    OK = "ok"
+    UNKNOWN_ID = "unknown_id"  # frame id not in the DBC
+    BAD_DLC = "bad_dlc"  # data length differs from the DBC length
+    BAD_CRC = "bad_crc"  # E2E CRC mismatch: signals not trustworthy, not returned
+    OUT_OF_RANGE = "out_of_range"  # CRC good but a physical value is outside [min, max]
+    REPEATED = "repeated"  # same alive counter as the previous frame: no new data
+    SKIPPED = "skipped"  # counter jumped: ``Decoded.lost`` frames were lost, data is new
+
+
+# Statuses whose signals are authentic, in range and new.
+_USABLE = frozenset({DecodeStatus.OK, DecodeStatus.SKIPPED})
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """One decoded frame. ``signals`` is empty unless the CRC and DLC were good.
+
+    ``signals`` holds physical values (float for scaled signals, int for counters, enums
+    and bit fields); treat it as read-only. ``lost`` is the number of frames missing
+    before this one (``status`` SKIPPED); ``out_of_range`` names the offending signals.
+    """
+
+    name: str
+    frame_id: int
+    status: DecodeStatus
+    signals: Mapping[str, SignalValue] = field(default_factory=dict)
+    counter: int | None = None
+    lost: int = 0
+    out_of_range: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """True when the data is authentic, in range and new (OK or SKIPPED)."""
+        return self.status in _USABLE
+
+
+class CodecError(ValueError):
+    """Base of the typed errors of the strict API and of encoding."""
+
+
+class UnknownMessageError(CodecError):
+    """A message name or frame id that the DBC does not define."""
+
+
+class BadDlcError(CodecError):
+    """Frame length differs from the DBC message length."""
+
+
+class BadCrcError(CodecError):
+    """E2E CRC mismatch."""
+
+
+class CounterError(CodecError):
+    """Alive counter repeated or skipped."""
+
+
+class SignalRangeError(CodecError):
+    """A physical value outside the DBC [min, max] range (or NaN)."""
+
+
+class SignalSetError(CodecError):
+    """Missing or unknown signal names given to encode."""
+
+
+class NotSenderError(CodecError):
+    """The encoding node is not a DBC sender of the message (TX allowlist)."""
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """Physical description of one signal, from the DBC."""
+
+    name: str
+    minimum: float
+    maximum: float
+    scale: float
+    unit: str
+    length_bits: int
+    is_signed: bool
+    comment: str
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """Everything the codec needs about one message, derived once from the DBC."""
+
+    name: str
+    frame_id: int
+    dlc: int
+    senders: tuple[str, ...]
+    receivers: tuple[str, ...]
+    cycle_time_ms: int
+    data_id: int
+    crc_byte_index: int
+    signals: tuple[SignalSpec, ...]
+    # Signals the application provides (all but CRC and AliveCounter).
+    app_signals: frozenset[str]
+    comment: str
+    message: Message = field(repr=False, compare=False)
+
+    @property
+    def cycle_time_ns(self) -> int:
+        """Nominal transmission period in ns."""
+        return self.cycle_time_ms * 1_000_000
+
+
+class CanDatabase:
+    """The compiled DBC: message specs by name and by frame id."""
+
+    def __init__(self, db: Database, path: Path) -> None:
+        self.db = db
+        self.path = path
+        specs = [_build_spec(m) for m in db.messages]
+        self.by_name: dict[str, MessageSpec] = {s.name: s for s in specs}
+        self.by_id: dict[int, MessageSpec] = {s.frame_id: s for s in specs}
+        self.nodes: tuple[str, ...] = tuple(n.name for n in db.nodes)
+        baud = db.dbc.attributes.get("Baudrate") if db.dbc is not None else None
+        self.bitrate_bps: int = int(baud.value) if baud is not None else 500_000
+        # Hot-path tables: (spec, min/max per app signal) keyed by name.
+        self._ranges: dict[str, tuple[tuple[str, float, float, float], ...]] = {
+            s.name: tuple(
+                (g.name, g.minimum, g.maximum, g.scale * 1e-6)
+                for g in s.signals
+                if g.name not in (CRC_SIGNAL, COUNTER_SIGNAL)
+            )
+            for s in specs
+        }
+
+    def spec(self, message: str | int) -> MessageSpec:
+        """The spec of a message given by name or frame id (UnknownMessageError if absent)."""
+        found = self.by_id.get(message) if isinstance(message, int) else self.by_name.get(message)
+        if found is None:
+            shown = f"0x{message:03X}" if isinstance(message, int) else repr(message)
+            raise UnknownMessageError(f"message {shown} is not in {self.path.name}")
+        return found
+
+    @property
+    def messages(self) -> tuple[MessageSpec, ...]:
+        """All messages sorted by frame id."""
+        return tuple(sorted(self.by_id.values(), key=lambda s: s.frame_id))
+
+    def tx_allowlist(self, node: str) -> frozenset[str]:
+        """Names of the messages ``node`` may send (it is a DBC sender of them)."""
+        self._check_node(node)
+        return frozenset(s.name for s in self.by_name.values() if node in s.senders)
+
+    def rx_messages(self, node: str) -> frozenset[str]:
+        """Names of the messages the DBC lists ``node`` as receiver of."""
+        self._check_node(node)
+        return frozenset(s.name for s in self.by_name.values() if node in s.receivers)
+
+    def can_filters(self, node: str) -> list[dict[str, int]]:
+        """python-can ``can_filters`` accepting exactly the frames ``node`` receives."""
+        return [
+            {"can_id": self.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False}
+            for n in sorted(self.rx_messages(node))
+        ]
+
+    def _check_node(self, node: str) -> None:
+        if node not in self.nodes:
+            raise ValueError(f"unknown node {node!r}; DBC nodes: {', '.join(self.nodes)}")
+
+    def ranges(self, name: str) -> tuple[tuple[str, float, float, float], ...]:
+        """(signal, min, max, tolerance) for the application signals of ``name``."""
+        return self._ranges[name]
+
+
+def _build_spec(m: Message) -> MessageSpec:
+    names = [s.name for s in m.signals]
+    if CRC_SIGNAL not in names or COUNTER_SIGNAL not in names:
+        raise ValueError(f"DBC message {m.name} lacks {CRC_SIGNAL} or {COUNTER_SIGNAL} signal")
+    crc = m.get_signal_by_name(CRC_SIGNAL)
+    if crc.length != 8 or crc.start % 8 != 0 or crc.is_signed:
+        raise ValueError(f"DBC message {m.name}: CRC must be an unsigned byte-aligned 8-bit signal")
+    # Little endian byte-aligned: start bit / 8 is the byte; big endian (Motorola) too.
+    crc_byte_index = crc.start // 8
+    counter = m.get_signal_by_name(COUNTER_SIGNAL)
+    if counter.length != 4:
+        raise ValueError(f"DBC message {m.name}: AliveCounter must be 4 bits")
+    attrs = m.dbc.attributes if m.dbc is not None else {}
+    if DATA_ID_ATTRIBUTE not in attrs:
+        raise ValueError(f"DBC message {m.name} lacks the {DATA_ID_ATTRIBUTE} attribute")
+    if m.cycle_time is None:
+        raise ValueError(f"DBC message {m.name} lacks {CYCLE_TIME_ATTRIBUTE}")
+    signals = []
+    for s in m.signals:
+        raw_min = -(1 << (s.length - 1)) if s.is_signed else 0
+        raw_max = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+        lo = float(s.minimum) if s.minimum is not None else raw_min * s.scale + s.offset
+        hi = float(s.maximum) if s.maximum is not None else raw_max * s.scale + s.offset
+        signals.append(
+            SignalSpec(
+                name=s.name,
+                minimum=lo,
+                maximum=hi,
+                scale=float(s.scale),
+                unit=s.unit or "",
+                length_bits=s.length,
+                is_signed=s.is_signed,
+                comment=str(s.comment or ""),
+            )
+        )
+    return MessageSpec(
+        name=m.name,
+        frame_id=m.frame_id,
+        dlc=m.length,
+        senders=tuple(m.senders),
+        receivers=tuple(sorted(m.receivers)),
+        cycle_time_ms=int(m.cycle_time),
+        data_id=int(attrs[DATA_ID_ATTRIBUTE].value),
+        crc_byte_index=crc_byte_index,
+        signals=tuple(signals),
+        app_signals=frozenset(n for n in names if n not in (CRC_SIGNAL, COUNTER_SIGNAL)),
+        comment=str(m.comment or ""),
+        message=m,
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: Path) -> CanDatabase:
+    db = cantools.database.load_file(str(path), strict=True)
+    if not isinstance(db, Database):
+        raise ValueError(f"{path} is not a CAN database")
+    return CanDatabase(db, path)
+
+
+def get_database(path: str | Path | None = None) -> CanDatabase:
+    """The compiled DBC (``dbc/fourwics.dbc`` by default), loaded once per path."""
+    return _load(Path(path).resolve() if path is not None else DBC_PATH)
+
+
+class TxCounters:
+    """Alive counter state of one sender: the next counter value per message name."""
+
+    def __init__(self) -> None:
+        self._next: dict[str, int] = {}
+
+    def reset(self) -> None:
+        """Restart every message at counter 0."""
+        self._next.clear()
+
+    def peek(self, name: str) -> int:
+        """The counter the next frame of ``name`` will carry."""
+        return self._next.get(name, 0)
+
+    def advance(self, name: str) -> None:
+        """Count one transmitted frame of ``name``."""
+        self._next[name] = next_counter(self._next.get(name, 0))
+
+
+class RxCounters:
+    """Alive counter state of one receiver: the last authentic counter per frame id."""
+
+    def __init__(self) -> None:
+        self._last: dict[int, int] = {}
+
+    def reset(self) -> None:
+        """Forget all counters (the next frame of every message is accepted as first)."""
+        self._last.clear()
+
+    def last(self, frame_id: int) -> int | None:
+        """Last counter seen for ``frame_id`` (None before the first good frame)."""
+        return self._last.get(frame_id)
+
+    def check(self, frame_id: int, counter: int) -> int | None:
+        """Record ``counter`` and return the increment mod 16 (None for the first frame)."""
+        last = self._last.get(frame_id)
+        self._last[frame_id] = counter
+        return None if last is None else (counter - last) % COUNTER_MODULO
+
+
+def encode(
+    message: str | int,
+    signals: Mapping[str, SignalValue],
+    counters: TxCounters | None = None,
+    *,
+    node: str | None = None,
+    strict: bool = True,
+    db: CanDatabase | None = None,
+) -> tuple[int, bytes]:
+    """Encode one frame: returns ``(frame_id, data)`` with AliveCounter and CRC filled in.
+
+    ``signals`` gives every application signal in physical units (not CRC). With
+    ``counters`` the AliveCounter comes from (and advances) that state and must not be
+    in ``signals``; without it ``signals`` must give ``AliveCounter`` explicitly.
+    ``node``: raise :class:`NotSenderError` unless it is a DBC sender of the message.
+    ``strict``: out-of-range values raise :class:`SignalRangeError`; otherwise they are
+    saturated to the DBC [min, max]. NaN always raises. Raises :class:`CodecError`
+    subclasses (ValueError) on misuse; never returns a partly filled frame.
+    """
+    database = db if db is not None else get_database()
+    spec = database.spec(message)
+    if node is not None and node not in spec.senders:
+        raise NotSenderError(
+            f"node {node} may not send {spec.name} (DBC sender: {', '.join(spec.senders)})"
+        )
+    given = signals.keys()
+    if counters is not None:
+        if COUNTER_SIGNAL in given:
+            raise SignalSetError(f"{spec.name}: AliveCounter is filled from TxCounters")
+        counter = counters.peek(spec.name)
+    else:
+        if COUNTER_SIGNAL not in given:
+            raise SignalSetError(f"{spec.name}: give AliveCounter or pass TxCounters")
+        counter = int(signals[COUNTER_SIGNAL])
+        if not 0 <= counter < COUNTER_MODULO:
+            raise SignalRangeError(f"{spec.name}: AliveCounter {counter} not in 0..15")
+    app = spec.app_signals
+    if given - {COUNTER_SIGNAL} != app:
+        missing = sorted(app - given)
+        unknown = sorted(given - app - {COUNTER_SIGNAL})
+        raise SignalSetError(f"{spec.name}: missing signals {missing}, unknown signals {unknown}")
+    values: dict[str, SignalValue] = {CRC_SIGNAL: 0, COUNTER_SIGNAL: counter}
+    for sig, lo, hi, tol in database.ranges(spec.name):
+        value = signals[sig]
+        if not lo - tol <= value <= hi + tol:
+            if strict or math.isnan(value):
+                raise SignalRangeError(f"{spec.name}.{sig} = {value} outside [{lo}, {hi}]")
+            value = lo if value < lo else hi
+        values[sig] = value
+    raw = spec.message.encode(values, scaling=True, padding=False, strict=False)
+    index = spec.crc_byte_index
+    crc = e2e_crc(spec.data_id, raw, index)
+    data = raw[:index] + bytes((crc,)) + raw[index + 1 :]
+    if counters is not None:
+        counters.advance(spec.name)
+    return spec.frame_id, data
+
+
+def _decode_signals(msg: Message, data: bytes) -> dict[str, SignalValue]:
+    # decode_simple skips container handling (cantools >= 39); same result, faster.
+    return msg.decode_simple(data, decode_choices=False)  # type: ignore[return-value]
+
+
+def decode(
+    frame_id: int,
+    data: bytes | bytearray,
+    rx: RxCounters | None = None,
+    *,
+    db: CanDatabase | None = None,
+) -> Decoded:
+    """Decode one received frame; never raises for bad input (see ``Decoded.status``).
+
+    Checks in order: known id, DLC, CRC, physical ranges, then (with ``rx``) the alive
+    counter sequence. ``rx`` is only updated by frames whose CRC is good.
+    """
+    database = db if db is not None else get_database()
+    spec = database.by_id.get(frame_id)
+    if spec is None:
+        return Decoded("", frame_id, DecodeStatus.UNKNOWN_ID)
+    if len(data) != spec.dlc:
+        return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
+    data = bytes(data)
+    if e2e_crc(spec.data_id, data, spec.crc_byte_index) != data[spec.crc_byte_index]:
+        return Decoded(spec.name, frame_id, DecodeStatus.BAD_CRC)
+    try:
+        signals = _decode_signals(spec.message, data)
+    except Exception:  # defensive: never raise into a control loop
+        return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
+    counter = int(signals[COUNTER_SIGNAL])
+    bad: list[str] = []
+    for sig, lo, hi, tol in database.ranges(spec.name):
+        if not lo - tol <= signals[sig] <= hi + tol:
+            bad.append(sig)
+    delta = rx.check(frame_id, counter) if rx is not None else None
+    lost = 0
+    status = DecodeStatus.OK
+    if delta is not None and delta != 1:
+        if delta == 0:
+            status = DecodeStatus.REPEATED
+        else:
+            status = DecodeStatus.SKIPPED
+            lost = delta - 1
+    if bad:
+        status = DecodeStatus.OUT_OF_RANGE
+    return Decoded(spec.name, frame_id, status, signals, counter, lost, tuple(bad))
+
+
+_STRICT_ERRORS: dict[DecodeStatus, type[CodecError]] = {
+    DecodeStatus.UNKNOWN_ID: UnknownMessageError,
+    DecodeStatus.BAD_DLC: BadDlcError,
+    DecodeStatus.BAD_CRC: BadCrcError,
+    DecodeStatus.OUT_OF_RANGE: SignalRangeError,
+    DecodeStatus.REPEATED: CounterError,
+    DecodeStatus.SKIPPED: CounterError,
+}
+
+
+def decode_strict(
+    frame_id: int,
+    data: bytes | bytearray,
+    rx: RxCounters | None = None,
+    *,
+    db: CanDatabase | None = None,
+) -> Decoded:
+    """Like :func:`decode` but raise the matching :class:`CodecError` unless status is OK."""
+    result = decode(frame_id, data, rx, db=db)
+    if result.status is not DecodeStatus.OK:
+        detail = f" ({', '.join(result.out_of_range)})" if result.out_of_range else ""
+        if result.status is DecodeStatus.SKIPPED:
+            detail = f" ({result.lost} lost)"
+        raise _STRICT_ERRORS[result.status](
+            f"frame 0x{frame_id:03X} {result.name or '?'}: {result.status.value}{detail}"
+        )
+    return result
+
+
+class Encoder:
+    """Sender-side codec state of one node: its alive counters and TX allowlist."""
+
+    def __init__(self, node: str | None = None, *, db: CanDatabase | None = None) -> None:
+        self.db = db if db is not None else get_database()
+        self.node = node
+        self.counters = TxCounters()
+        if node is not None:
+            self.db.tx_allowlist(node)  # validates the node name early
+
+    def reset(self) -> None:
+        """Restart all alive counters at 0."""
+        self.counters.reset()
+
+    def encode(
+        self, message: str | int, signals: Mapping[str, SignalValue], *, strict: bool = True
+    ) -> tuple[int, bytes]:
+        """See :func:`encode`; the AliveCounter comes from this encoder's counters."""
+        return encode(message, signals, self.counters, node=self.node, strict=strict, db=self.db)
+
+
+class Decoder:
+    """Receiver-side codec state of one node: the per-message alive counters."""
+
+    def __init__(self, *, db: CanDatabase | None = None) -> None:
+        self.db = db if db is not None else get_database()
+        self.counters = RxCounters()
+
+    def reset(self) -> None:
+        """Forget all counters."""
+        self.counters.reset()
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
+        """See :func:`decode` (never raises)."""
+        return decode(frame_id, data, self.counters, db=self.db)
+
+
+def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:
+    """All DBC message names sorted by frame id."""
+    return tuple(s.name for s in (db or get_database()).messages)
+
+
+def frame_id_of(name: str) -> int:
+    """Frame id of message ``name``."""
+    return get_database().spec(name).frame_id
+
+
+def name_of(frame_id: int) -> str:
+    """Message name of ``frame_id``."""
+    return get_database().spec(frame_id).name
+
+
+def example_signals(message: str | int, fraction: float = 0.5) -> dict[str, Any]:
+    """A valid application-signal dict for ``message``: each value at ``fraction`` of its range.
+
+    Integer-coded signals (scale 1) are rounded. Handy for tests and tools.
+    """
+    spec = get_database().spec(message)
+    out: dict[str, Any] = {}
+    for s in spec.signals:
+        if s.name in spec.app_signals:
+            value = s.minimum + fraction * (s.maximum - s.minimum)
+            out[s.name] = round(value) if s.scale == 1 else value
+    return out
+
+
+def iter_specs(names: Iterable[str] | None = None) -> Iterable[MessageSpec]:
+    """Specs of the given message names (all messages when None)."""
+    db = get_database()
+    return db.messages if names is None else tuple(db.spec(n) for n in names)

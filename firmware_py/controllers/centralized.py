@@ -1,0 +1,52 @@
+"""Traditional centralized active control: one full-vehicle LQG for all four forces, pure."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_py.calibration import ForceLimits
+from firmware_py.controllers.local_layer import limit_force
+from firmware_py.linalg import Vector, is_finite
+from firmware_py.lti import DiscreteLTI
+from firmware_py.signals import BodySensors, WheelSensors
+
+
+@dataclass(frozen=True, slots=True)
+class CentralInputs:
+    wheels: tuple[WheelSensors, WheelSensors, WheelSensors, WheelSensors]
+    body: BodySensors
+
+
+@dataclass
+class CentralState:
+    x: Vector = ()
+    last_force_N: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
+class CentralizedController:
+    """Measurement vector: per wheel [sprung acc, unsprung acc, defl, rate], then body
+    [heave acc, pitch acc, roll acc, driver acc] (the design module's order)."""
+
+    def __init__(self, controller: DiscreteLTI, limits: ForceLimits) -> None:
+        self.controller = controller
+        self.limits = limits
+        self.state = CentralState()
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = CentralState(x=self.controller.zero_state())
+
+    def update(self, inp: CentralInputs, now_ns: int) -> tuple[float, float, float, float]:
+        b = inp.body
+        v: tuple[float, ...] = ()
+        for w in inp.wheels:
+            v += w.as_vector()
+        v += (b.acc_z_m_s2, b.pitch_acc_rad_s2, b.roll_acc_rad_s2, b.driver_acc_z_m_s2)
+        if not is_finite(v):
+            raise ValueError("centralized controller input is not finite")
+        s = self.state
+        s.x, u = self.controller.step(s.x, v)
+        dt = self.controller.dt_s
+        out = tuple(limit_force(u[i], s.last_force_N[i], self.limits, dt)[0] for i in range(4))
+        s.last_force_N = (out[0], out[1], out[2], out[3])
+        return s.last_force_N

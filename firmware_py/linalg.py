@@ -1,0 +1,45 @@
+"""Small dense linear algebra on tuples of floats: what an ECU target can run.
+
+The controllers here are at most a few dozen states, where plain Python loops over
+tuples beat numpy's per-call overhead and stay portable to a small target.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+Vector = tuple[float, ...]
+Matrix = tuple[Vector, ...]
+
+
+def as_matrix(rows: Sequence[Sequence[float]], name: str = "matrix") -> Matrix:
+    """Validate a rectangular matrix of finite floats and freeze it as tuples."""
+    m = tuple(tuple(float(v) for v in row) for row in rows)
+    if m and any(len(row) != len(m[0]) for row in m):
+        raise ValueError(f"{name} is not rectangular")
+    for row in m:
+        for v in row:
+            if v != v or v in (float("inf"), float("-inf")):
+                raise ValueError(f"{name} holds a non-finite value")
+    return m
+
+
+def shape(m: Matrix) -> tuple[int, int]:
+    return (len(m), len(m[0]) if m else 0)
+
+
+def matvec(m: Matrix, v: Sequence[float]) -> Vector:
+    """``m @ v``."""
+    return tuple(sum(a * b for a, b in zip(row, v, strict=True)) for row in m)
+
+
+def affine2(ma: Matrix, a: Sequence[float], mb: Matrix, b: Sequence[float]) -> Vector:
+    """``ma @ a + mb @ b`` in one pass."""
+    return tuple(
+        sum(x * y for x, y in zip(ra, a, strict=True)) + sum(x * y for x, y in zip(rb, b, strict=True))
+        for ra, rb in zip(ma, mb, strict=True)
+    )
+
+
+def is_finite(v: Sequence[float]) -> bool:
+    return all(x == x and x not in (float("inf"), float("-inf")) for x in v)

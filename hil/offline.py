@@ -1,0 +1,215 @@
+"""In-process co-simulation: the plant at 1 kHz, a controller at 50 Hz with zero-order hold.
+
+At each control instant ``t_k = k T`` the controller sees the sensors as the wheel ECUs
+and the body ECU would sample them (the state at ``t_k``, accelerations under the force
+held during the previous period) and the road under the front wheels (the preview
+sensor); its forces act on the plant from ``t_k + transport_delay`` until the next
+command. Deterministic for a seed: nothing here reads a clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
+from firmware_py.controllers.centralized import CentralInputs, CentralizedController
+from firmware_py.controllers.hierarchical import HierarchicalController
+from firmware_py.controllers.passive import PassiveController
+from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from plant_sim.params import PAPER, VehicleParams, fingerprint
+from plant_sim.roads import Road, make_road
+from plant_sim.vehicle import StepOutputs, VehicleModel
+
+FloatArray = NDArray[np.float64]
+CONTROLLERS = ("passive", "centralized", "4wics")
+SCENARIOS = ("bump", "c-road")
+DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
+
+
+class Controller(Protocol):
+    def reset(self) -> None: ...
+
+    def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
+        ...
+
+
+class _CentralAdapter:
+    """Gives the centralized controller the common ``update(measurements)`` signature."""
+
+    def __init__(self, ctrl: CentralizedController) -> None:
+        self.ctrl = ctrl
+
+    def reset(self) -> None:
+        self.ctrl.reset()
+
+    def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
+        return self.ctrl.update(CentralInputs(meas.wheels, meas.body), now_ns)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """One offline run. ``speed_kmh``/``duration_s`` default per scenario."""
+
+    scenario: str = "c-road"
+    controller: str = "4wics"
+    speed_kmh: float | None = None
+    duration_s: float | None = None
+    seed: int = 0
+    plant_dt_s: float = 0.001
+    transport_delay_s: float = 0.0
+    params: VehicleParams = PAPER
+    calibration_path: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
+                             f"{', '.join(SCENARIOS)}, iso-A..iso-H or csv:PATH")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}; choose from "
+                             f"{', '.join(CONTROLLERS)}")
+        if self.speed_kmh is not None and not (self.speed_kmh > 0 and math.isfinite(self.speed_kmh)):
+            raise ValueError(f"speed must be > 0 km/h, got {self.speed_kmh}")
+        if self.duration_s is not None and not (self.duration_s > 0
+                                                and math.isfinite(self.duration_s)):
+            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        if self.transport_delay_s < 0:
+            raise ValueError(f"transport delay must be >= 0 s, got {self.transport_delay_s}")
+
+    @property
+    def resolved_duration_s(self) -> float:
+        if self.duration_s is not None:
+            return self.duration_s
+        return DEFAULT_DURATION_S.get(self.scenario, 60.0)
+
+
+def build_controller(name: str, params: VehicleParams, speed_m_s: float,
+                     calibration_path: Path | None = None) -> tuple[Controller, Calibration | None]:
+    """The named controller with its calibration, checked against ``params``."""
+    if name == "passive":
+        return PassiveController(), None
+    kind = "4wics" if name == "4wics" else "centralized"
+    cal = load_calibration(calibration_path or default_calibration_path(kind),
+                           expected_fingerprint=fingerprint(params))
+    if cal.kind != kind:
+        raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
+    if name == "4wics":
+        return HierarchicalController(cal, speed_m_s), cal
+    assert cal.centralized is not None
+    return _CentralAdapter(CentralizedController(cal.centralized, cal.limits)), cal
+
+
+def measurements_at(out: StepOutputs, k: int, preview: FloatArray) -> VehicleMeasurements:
+    """Sensor values after step ``k`` of a block, as the ECUs sample them."""
+    wheels = tuple(
+        WheelSensors(float(out.corner_sprung_acc[k, i]), float(out.unsprung_acc[k, i]),
+                     float(out.travel_m[k, i]), float(out.travel_rate_m_s[k, i]),
+                     float(out.lateral[k]))
+        for i in range(4)
+    )
+    body = BodySensors(float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
+                       float(out.pitch[k]), float(out.roll[k]), float(out.yaw[k]))
+    pv = RoadPreview(float(preview[0]), float(preview[1]), float(preview[2]), float(preview[3]))
+    return VehicleMeasurements((wheels[0], wheels[1], wheels[2], wheels[3]), body, pv)
+
+
+SERIES_FIELDS = ("heave", "pitch", "roll", "lateral", "yaw", "driver", "travel_m",
+                 "tire_deflection_m", "force_N", "tire_load_N", "corner_sprung_acc")
+
+
+@dataclass
+class SimResult:
+    """Plant-rate series (``fs_hz``), per-cycle controller timing and the event counts."""
+
+    config: SimConfig
+    fs_hz: float
+    t_s: FloatArray
+    series: dict[str, FloatArray]
+    road_z_m: FloatArray
+    bump_stop_steps: list[int]
+    lift_off_steps: list[int]
+    cycle_compute_ns: list[int] = field(default_factory=list)
+    calibration_version: str | None = None
+
+
+def run_offline(cfg: SimConfig, *, road: Road | None = None,
+                progress: Callable[[float], None] | None = None,
+                clock_ns: Callable[[], int] | None = None) -> SimResult:
+    """Run one scenario; ``clock_ns`` (e.g. ``time.perf_counter_ns``) times each control cycle."""
+    duration = cfg.resolved_duration_s
+    road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
+                             seed=cfg.seed, params=cfg.params)
+    speed = road.speed_m_s
+    plant = VehicleModel(cfg.params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
+    controller, cal = build_controller(cfg.controller, cfg.params, speed, cfg.calibration_path)
+    period_s = cal.control_period_s if cal else 0.02
+    steps_per_cycle = round(period_s / cfg.plant_dt_s)
+    if abs(steps_per_cycle * cfg.plant_dt_s - period_s) > 1e-9:
+        raise ValueError("the control period must be a whole number of plant steps")
+    delay_steps = round(cfg.transport_delay_s / cfg.plant_dt_s)
+    if delay_steps > steps_per_cycle:
+        raise ValueError("transport delay longer than one control period is not supported")
+    n_cycles = int(round(duration / period_s))
+    n = n_cycles * steps_per_cycle
+    t_end = (np.arange(n) + 1) * cfg.plant_dt_s
+    # one road sample per half step: odd samples are mid-step (held over the step), even
+    # samples at the control instants are what the preview sensor sees
+    half = road.sample(0.5 * cfg.plant_dt_s, 2 * n + 1)
+    z = half.z_m[1::2]
+    zd = half.zdot_m_s[1::2]
+    yd = half.ydot_m_s[1::2]
+    at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
+    preview = np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]])
+    controller.reset()
+    outs: list[StepOutputs] = []
+    compute_ns: list[int] = []
+    last = plant.advance(np.zeros(4), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4)))
+    plant.reset()
+    u_prev = np.zeros(4)
+    period_ns = round(period_s * 1e9)
+    for k in range(n_cycles):
+        meas = measurements_at(last, -1, preview[k])
+        if clock_ns is not None:
+            t0 = clock_ns()
+            u = np.array(controller.update(meas, k * period_ns))
+            compute_ns.append(clock_ns() - t0)
+        else:
+            u = np.array(controller.update(meas, k * period_ns))
+        s = k * steps_per_cycle
+        e = s + steps_per_cycle
+        if delay_steps:
+            outs.append(plant.advance(u_prev, z[s:s + delay_steps], zd[s:s + delay_steps],
+                                      yd[s:s + delay_steps]))
+            s += delay_steps
+        last = plant.advance(u, z[s:e], zd[s:e], yd[s:e])
+        outs.append(last)
+        u_prev = u
+        if progress is not None and k % 50 == 0:
+            progress((k + 1) * period_s)
+    series = {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
+    return SimResult(cfg, 1.0 / cfg.plant_dt_s, t_end, series, z,
+                     list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
+                     compute_ns, cal.calibration_version if cal else None)
+
+
+def result_metrics(res: SimResult) -> dict[str, Any]:
+    """Ride metrics of a run (the JSON form of :func:`hil.analysis.ride.ride_metrics`)."""
+    from hil.analysis.ride import ride_metrics
+
+    s = res.series
+    named = {k: s[k] for k in ("driver", "heave", "pitch", "roll", "lateral", "yaw")}
+    named.update(travel=s["travel_m"], tire_deflection=s["tire_deflection_m"], force=s["force_N"])
+    kw: dict[str, Any] = {}
+    if res.config.scenario == "bump":
+        kw = dict(t_s=res.t_s, settle_after_s=0.5, pulse_duration_s=0.4)
+    m = ride_metrics(named, res.fs_hz, **kw)
+    m["bump_stop_steps"] = res.bump_stop_steps
+    m["lift_off_steps"] = res.lift_off_steps
+    m["min_tire_load_N"] = float(s["tire_load_N"].min())
+    return m

@@ -1,0 +1,43 @@
+#!/bin/bash
+# Runs inside the virtme-ng guest (started by hil/vm/runner.py): create the vcan
+# interfaces, then run the project's vcan tests with the host venv's python.
+# Usage: guest.sh PYTHON VCAN_COUNT SPEC_DIR
+#   SPEC_DIR/env          NUL-separated NAME=VALUE pairs to export
+#   SPEC_DIR/pytest-args  NUL-separated arguments for pytest (after "-m vcan")
+# (Files, not the command line: virtme passes --exec on the kernel command line, which
+# is limited to 2048 bytes.)
+# Exit codes: pytest's own, or 96 when vcan cannot be set up in the guest.
+set -u
+
+# The host measures boot time up to this line; /proc/uptime is the guest kernel's view.
+echo "FOURWICS_VM_GUEST_UP uptime_s=$(cut -d' ' -f1 /proc/uptime)"
+
+python=$1
+count=$2
+spec_dir=$3
+
+fail() {
+    echo "FOURWICS_VM_ERROR: $*" >&2
+    exit 96
+}
+
+modprobe vcan || fail "modprobe vcan failed inside the guest (kernel $(uname -r))"
+for ((i = 0; i < count; i++)); do
+    if [ ! -e "/sys/class/net/vcan$i" ]; then
+        ip link add dev "vcan$i" type vcan || fail "ip link add vcan$i failed"
+    fi
+    ip link set up "vcan$i" || fail "ip link set up vcan$i failed"
+done
+echo "FOURWICS_VM_VCAN_READY interfaces=$count uptime_s=$(cut -d' ' -f1 /proc/uptime)"
+
+while IFS= read -r -d '' assignment; do
+    export "${assignment?}"
+done <"$spec_dir/env"
+mapfile -d '' pytest_args <"$spec_dir/pytest-args"
+
+# HOME and the repo are tmpfs overlays in the guest; keep tool caches in /tmp anyway.
+export FOURWICS_IN_VM=1
+export PYTHONUNBUFFERED=1
+export MPLCONFIGDIR=/tmp/fourwics-mpl
+export XDG_CACHE_HOME=/tmp/fourwics-cache
+exec "$python" -m pytest -m vcan "${pytest_args[@]}"

@@ -1,0 +1,510 @@
+"""Full-vehicle model of the paper's Fig. 1, integrated by exact discretisation.
+
+Degrees of freedom (deviations from static equilibrium, SI units):
+
+* vertical, ``q = [z_c, theta, phi, z_u1..z_u4, z_p]``: body heave (m, up), pitch (rad,
+  nose-down positive), roll (rad, right side up positive), the four unsprung masses (m)
+  and the driver seat mass (m); the state is ``x = [q, q']`` (``VehicleModel.x``). Body
+  corner ``i`` sits at ``z_ci = z_c + x_i theta + y_i phi`` (Eqs. 11-14) and the seat at
+  ``z_seat = z_c - l_4 theta - l_3 phi`` (Eqs. 3-4; Eq. 15 is this with the overall sign
+  flipped).
+* lateral, ``[v_y, r]``: body lateral velocity (m/s, left positive) and yaw rate (rad/s).
+
+Reduction of the lateral unsprung DOFs (documented choice): the wheels are laterally
+rigid with the body, so the Magic Formula tire forces act directly at the body corners,
+as the paper does ("the lateral forces F_iy are substituted with the lateral tire
+forces"), on the body mass ``m_c`` of Eq. 2. Lateral tire slip
+``a_i = (v_y + X_i r - dy_ei/dt) / v`` comes from body motion and the lateral road
+excitation ``y_ei`` (a lateral track irregularity); the force is ``Fy_i = -MF(a_i) * Fz_i``
+with the dynamic vertical tire load ``Fz_i``, which is how vertical motion couples into
+lateral/yaw (Eqs. 2, 5). Lateral forces do not feed back into the vertical equations
+(Eqs. 1, 3, 4 have no lateral terms).
+
+Integration (``dt`` <= 1 ms, default 1 ms):
+
+* Vertical: the model is piecewise linear. Each wheel is in one of three bump-stop
+  states (free, beyond ``+travel_limit_m``, beyond ``-travel_limit_m``: an extra spring
+  ``bump_stop_k_N_m`` on the excess travel) and one of two tire states (in contact, or
+  lifted off: the tire spring/damper and its road input are removed, so the tire load is
+  exactly zero, never negative). The state of every wheel is decided at the start of each
+  step, and the step is the exact zero-order-hold discretisation (matrix exponential) of
+  that piecewise-linear mode, road inputs held over the step (sample them at mid-step).
+  Mode matrices are computed once and cached. The force is continuous at the switching
+  surfaces, so only the switching instant is quantised to the step (tests check 1 ms
+  against 0.1 ms). Blocks of steps in the nominal mode are propagated in one matrix
+  product. Every step spent in a bump stop or lifted off is counted per wheel
+  (``VehicleModel.events``) and flagged in the outputs.
+* Lateral: linearly implicit trapezoidal rule (a second-order Rosenbrock step with the
+  exact Jacobian of the Magic Formula forces), the vertical tire load taken at mid-step
+  (mean of the loads at the start and the end of the step). A-stable, so the stiff
+  low-speed tire lag does not blow up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm, solve
+
+from plant_sim.params import GRAVITY_M_S2, VehicleParams
+
+FloatArray = NDArray[np.float64]
+
+N_DOF = 8  # vertical degrees of freedom
+N_STATE = 2 * N_DOF
+IDX_ZC, IDX_THETA, IDX_PHI = 0, 1, 2
+IDX_ZU = (3, 4, 5, 6)
+IDX_ZP = 7
+MAX_BLOCK = 50  # steps propagated in one product; longer requests are split
+
+
+@dataclass(frozen=True)
+class LinearVerticalModel:
+    """Continuous-time vertical model ``x' = A x + B f`` with ``x = [q, q']``.
+
+    ``f`` (8) are generalized forces; ``S_susp`` (8x4) maps a force acting between body
+    corner and wheel (up on the body, down on the wheel) and ``S_wheel`` (8x4) a force
+    acting up on the wheel (the road through the tire) into ``f``.
+    """
+
+    M: FloatArray
+    K: FloatArray
+    C: FloatArray
+    A: FloatArray
+    B: FloatArray
+    S_susp: FloatArray
+    S_wheel: FloatArray
+    travel_rows: FloatArray  # (4, 8): suspension extension d_i = z_ci - z_ui
+    corner_rows: FloatArray  # (4, 8): body corner heights z_ci
+    seat_row: FloatArray  # (8,): seat attachment height
+
+    @property
+    def natural_frequencies_hz(self) -> FloatArray:
+        """Undamped natural frequencies (Hz), ascending."""
+        w2 = np.linalg.eigvals(solve(self.M, self.K)).real
+        return np.sort(np.sqrt(np.abs(w2))) / (2.0 * math.pi)
+
+
+def linear_vertical_model(p: VehicleParams) -> LinearVerticalModel:
+    """Mass, stiffness and damping matrices of the vertical dynamics (independent of speed)."""
+    M = np.diag([p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2, *p.m_u_kg, p.m_p_kg])
+    K = np.zeros((N_DOF, N_DOF))
+    C = np.zeros((N_DOF, N_DOF))
+    S_susp = np.zeros((N_DOF, 4))
+    S_wheel = np.zeros((N_DOF, 4))
+    travel_rows = np.zeros((4, N_DOF))
+    corner_rows = np.zeros((4, N_DOF))
+    for i in range(4):
+        corner = np.zeros(N_DOF)
+        corner[[IDX_ZC, IDX_THETA, IDX_PHI]] = (1.0, p.corner_x_m[i], p.corner_y_m[i])
+        wheel = np.zeros(N_DOF)
+        wheel[IDX_ZU[i]] = 1.0
+        a = corner - wheel
+        K += p.k_m_N_m[i] * np.outer(a, a) + p.k_u_N_m[i] * np.outer(wheel, wheel)
+        C += p.c_m_Ns_m[i] * np.outer(a, a) + p.c_u_Ns_m[i] * np.outer(wheel, wheel)
+        S_susp[:, i] = a
+        S_wheel[:, i] = wheel
+        travel_rows[i] = a
+        corner_rows[i] = corner
+    seat = np.zeros(N_DOF)
+    seat[[IDX_ZC, IDX_THETA, IDX_PHI]] = (1.0, p.seat_x_m, p.seat_y_m)
+    s = seat.copy()
+    s[IDX_ZP] = -1.0
+    K += p.k_p_N_m * np.outer(s, s)
+    C += p.c_p_Ns_m * np.outer(s, s)
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((N_DOF, N_DOF)), np.eye(N_DOF)], [-Minv @ K, -Minv @ C]])
+    B = np.vstack([np.zeros((N_DOF, N_DOF)), Minv])
+    return LinearVerticalModel(M, K, C, A, B, S_susp, S_wheel, travel_rows, corner_rows, seat)
+
+
+def static_equilibrium(p: VehicleParams) -> tuple[FloatArray, FloatArray]:
+    """Static deflections ``q_s`` (m, rad) under gravity and static tire loads (N, compression +).
+
+    ``q_s`` is measured from the unloaded springs; the tire loads carry the whole weight.
+    """
+    model = linear_vertical_model(p)
+    weights = -GRAVITY_M_S2 * np.array([p.m_c_kg, 0.0, 0.0, *p.m_u_kg, p.m_p_kg])
+    q_s = solve(model.K, weights)
+    loads = np.array([-p.k_u_N_m[i] * q_s[IDX_ZU[i]] for i in range(4)])
+    return q_s, loads
+
+
+def discretize(A: FloatArray, B: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
+    """Exact zero-order-hold discretisation via the matrix exponential of ``[[A, B], [0, 0]]``."""
+    n, m = B.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = A
+    aug[:n, n:] = B
+    e = expm(aug * dt_s)
+    return e[:n, :n], e[:n, n:]
+
+
+@dataclass
+class EventCounters:
+    """Steps spent beyond the travel limit (bump stop) or with the tire lifted, per wheel."""
+
+    bump_stop_steps: list[int] = field(default_factory=lambda: [0, 0, 0, 0])
+    lift_off_steps: list[int] = field(default_factory=lambda: [0, 0, 0, 0])
+
+    def reset(self) -> None:
+        self.bump_stop_steps = [0, 0, 0, 0]
+        self.lift_off_steps = [0, 0, 0, 0]
+
+
+@dataclass(frozen=True)
+class StepOutputs:
+    """Signals of each of ``n`` steps (rows).
+
+    Vertical signals are at the end of the step, from the state there and the step's road
+    sample (accelerations include the bump-stop and lift-off forces at that state, so
+    ``M q'' = generalized forces`` holds row by row). ``lateral`` (``sum Fy / m_c``, m/s^2)
+    and ``yaw`` (rad/s^2) are mid-step values (time ``t_k + dt / 2``), because the lateral
+    excitation, sampled at mid-step, enters the tire force directly. Accelerations are
+    absolute, in m/s^2 and rad/s^2 (``driver`` is the seat mass ``z_p''``). ``travel_m``
+    is the suspension extension ``z_ci - z_ui`` and ``tire_deflection_m`` the tire
+    compression ``z_ei - z_ui``, both relative to static equilibrium; ``tire_load_N`` is the
+    total vertical tire load, 0 while lifted off. ``bump_stop`` / ``lift_off`` flag the
+    wheels whose step was integrated in that state (decided at the step start).
+    """
+
+    heave: FloatArray
+    pitch: FloatArray
+    roll: FloatArray
+    lateral: FloatArray
+    yaw: FloatArray
+    driver: FloatArray
+    corner_sprung_acc: FloatArray  # (n, 4)
+    unsprung_acc: FloatArray  # (n, 4)
+    travel_m: FloatArray  # (n, 4)
+    travel_rate_m_s: FloatArray  # (n, 4)
+    tire_deflection_m: FloatArray  # (n, 4)
+    tire_load_N: FloatArray  # noqa: N815 (n, 4), >= 0
+    force_N: FloatArray  # noqa: N815 (n, 4) actuator force applied during the step
+    bump_stop: NDArray[np.bool_]  # (n, 4)
+    lift_off: NDArray[np.bool_]  # (n, 4)
+
+
+MAX_DT_S = 0.001  # 1 ms or finer: the wheel hop near 11-12 Hz needs it (design notes)
+
+
+class VehicleModel:
+    """The simulated vehicle: ``advance(force, road block)`` integrates ``n`` steps of ``dt``.
+
+    ``speed_m_s`` is the constant forward speed (needed for tire slip) and ``dt_s`` the
+    plant step (s, at most 1 ms). State is held here (``x``: vertical state ``[q, q']``
+    as deviations from static equilibrium, ``lat``: ``[v_y, r]``); ``reset()`` returns to
+    static equilibrium at rest and clears the event counters.
+    """
+
+    def __init__(self, params: VehicleParams, *, speed_m_s: float, dt_s: float = 0.001) -> None:
+        if not (speed_m_s > 0.0 and math.isfinite(speed_m_s)):
+            raise ValueError(f"vehicle speed must be > 0 m/s, got {speed_m_s}")
+        if not (0.0 < dt_s <= MAX_DT_S):
+            raise ValueError(
+                f"plant step must be in (0, 1] ms for the 11-12 Hz wheel hop, got {dt_s} s")
+        self.params = params
+        self.speed_m_s = float(speed_m_s)
+        self.dt_s = float(dt_s)
+        self.model = linear_vertical_model(params)
+        self.static_q, self.static_load_N = static_equilibrium(params)
+        if np.any(self.static_load_N <= 0.0):
+            raise ValueError(f"static tire loads must be > 0 N, got {self.static_load_N}")
+        self.Ad, self.Bd = discretize(self.model.A, self.model.B, dt_s)
+        self._k_u = np.array(params.k_u_N_m)
+        self._c_u = np.array(params.c_u_Ns_m)
+        self._k_bs = params.bump_stop_k_N_m
+        self._travel_limit = params.travel_limit_m
+        self._Minv = np.linalg.inv(self.model.M)
+        self._P, self._Hu, self._Hw = self._block_operators(MAX_BLOCK)
+        self._zu = list(IDX_ZU)
+        m = self.model
+        # output maps: obs rows give travel, travel rate, z_u, z_u' from the state; the
+        # accelerations [q'' (8), corner accelerations (4)] are acc_x x + acc_u u + acc_w w
+        zero = np.zeros((4, N_DOF))
+        wheel_rows = m.S_wheel.T
+        self._obs = np.block([[m.travel_rows, zero], [zero, m.travel_rows],
+                              [wheel_rows, zero], [zero, wheel_rows]])
+        out = np.vstack([np.eye(N_DOF), m.corner_rows])  # (12, 8) over q''
+        self._acc_x = out @ m.A[N_DOF:]
+        self._acc_u = out @ self._Minv @ m.S_susp
+        self._acc_w = out @ self._Minv @ m.S_wheel
+        self._zud = [N_DOF + i for i in IDX_ZU]
+        self._modes: dict[tuple[int, ...], tuple[FloatArray, FloatArray, FloatArray,
+                                                 FloatArray]] = {}
+        # lateral: v_y' = -v r + sum(Fy)/m_c, r' = sum(X_i Fy_i)/I_z (Eqs. 2, 5)
+        self._X = tuple(float(x) for x in params.corner_long_m)
+        self.events = EventCounters()
+        self.x = np.zeros(N_STATE)
+        self.lat = [0.0, 0.0]
+
+    def reset(self) -> None:
+        """Back to static equilibrium at rest; event counters cleared."""
+        self.x = np.zeros(N_STATE)
+        self.lat = [0.0, 0.0]
+        self.events.reset()
+
+    def _block_operators(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Block operators for up to ``n`` steps: ``vec(X) = P x0 + Hu u + Hw vec(w)``.
+
+        ``X`` stacks the states after each step, ``u`` is the actuator force held over the
+        block and ``w`` (n, 4) the road force on each wheel per step. ``P`` stacks
+        ``A^(k+1)``, ``Hu`` the sums ``sum_j<=k A^j B_susp`` and ``Hw`` is block
+        lower-triangular Toeplitz with blocks ``A^(k-j) B_wheel``; block row ``k`` depends
+        on ``k`` only, so the leading rows/columns serve a shorter block.
+        """
+        Bs = self.Bd @ self.model.S_susp
+        Bw = self.Bd @ self.model.S_wheel
+        P = np.empty((n * N_STATE, N_STATE))
+        Hu = np.empty((n * N_STATE, 4))
+        Hw = np.zeros((n * N_STATE, n * 4))
+        impulse = []
+        p = np.eye(N_STATE)
+        acc = np.zeros((N_STATE, 4))
+        for k in range(n):
+            impulse.append(p @ Bw)  # A^k B_wheel
+            acc = acc + p @ Bs
+            p = self.Ad @ p
+            P[k * N_STATE:(k + 1) * N_STATE] = p  # A^(k+1)
+            Hu[k * N_STATE:(k + 1) * N_STATE] = acc
+        for k in range(n):
+            for j in range(k + 1):
+                Hw[k * N_STATE:(k + 1) * N_STATE, j * 4:(j + 1) * 4] = impulse[k - j]
+        return P, Hu, Hw
+
+    def _mode(self, key: tuple[int, ...]) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                   FloatArray]:
+        """Discrete operators of one piecewise-linear mode (cached).
+
+        ``key[:4]`` is the bump-stop state per wheel (+1 beyond +limit, -1 beyond -limit,
+        0 free), ``key[4:]`` 1 if the tire is lifted off. Returns ``(Ad, Bd_susp, Bd_wheel,
+        susp_const)``: ``x+ = Ad x + Bd_susp (u + susp_const) + Bd_wheel w`` with the
+        actuator force ``u`` and the wheel input ``w`` (road force, or ``-static load`` on
+        a lifted wheel whose weight the tire no longer carries).
+        """
+        cached = self._modes.get(key)
+        if cached is not None:
+            return cached
+        m = self.model
+        K = m.K.copy()
+        C = m.C.copy()
+        const = np.zeros(4)
+        for i in range(4):
+            if key[i]:
+                a = m.travel_rows[i]
+                K += self._k_bs * np.outer(a, a)
+                # bump force -k_bs (d - sign * limit) = -k_bs d + sign k_bs limit
+                const[i] = key[i] * self._k_bs * self._travel_limit
+            if key[4 + i]:
+                w = m.S_wheel[:, i]
+                K -= self._k_u[i] * np.outer(w, w)
+                C -= self._c_u[i] * np.outer(w, w)
+        A = np.block([[np.zeros((N_DOF, N_DOF)), np.eye(N_DOF)],
+                      [-self._Minv @ K, -self._Minv @ C]])
+        Ad, Bd = discretize(A, m.B, self.dt_s)
+        entry = (Ad, Bd @ m.S_susp, Bd @ m.S_wheel, const)
+        self._modes[key] = entry
+        return entry
+
+    def advance(
+        self,
+        force_N: FloatArray,
+        road_z_m: FloatArray,
+        road_zdot_m_s: FloatArray,
+        road_ydot_m_s: FloatArray,
+    ) -> StepOutputs:
+        """Integrate ``n = len(road_z_m)`` steps with actuator forces ``force_N`` (4,) held.
+
+        Road arrays are ``(n, 4)`` in wheel order, ``n >= 1``: height (m), its rate (m/s)
+        and the lateral excitation rate (m/s) under each wheel, best sampled at mid-step
+        (they are held over the step). Non-finite or mis-shaped inputs raise ValueError.
+        """
+        force = np.asarray(force_N, dtype=float)
+        if force.shape != (4,) or not np.all(np.isfinite(force)):
+            raise ValueError(f"actuator force must be 4 finite values (N), got {force_N!r}")
+        roads = [np.asarray(r, dtype=float) for r in (road_z_m, road_zdot_m_s, road_ydot_m_s)]
+        n = roads[0].shape[0] if roads[0].ndim == 2 else 0
+        for name, r in zip(("road_z_m", "road_zdot_m_s", "road_ydot_m_s"), roads, strict=True):
+            if r.ndim != 2 or r.shape != (n, 4) or n < 1:
+                raise ValueError(f"{name} must have shape (n >= 1, 4) like road_z_m, "
+                                 f"got {r.shape}")
+            if not np.all(np.isfinite(r)):
+                raise ValueError(f"{name} is not finite")
+        z, zdot, ydot = roads
+        parts = [
+            self._advance_block(force, z[s:s + MAX_BLOCK], zdot[s:s + MAX_BLOCK],
+                                ydot[s:s + MAX_BLOCK])
+            for s in range(0, n, MAX_BLOCK)
+        ]
+        if len(parts) == 1:
+            return parts[0]
+        return StepOutputs(*(np.concatenate([getattr(p, f) for p in parts])
+                             for f in StepOutputs.__dataclass_fields__))
+
+    def _advance_block(self, force: FloatArray, z: FloatArray, zdot: FloatArray,
+                       ydot: FloatArray) -> StepOutputs:
+        n = z.shape[0]
+        road_force = z * self._k_u + zdot * self._c_u  # (n, 4) up on the wheel
+        # nominal attempt: all n steps in one product, valid up to the first step that
+        # starts outside the nominal mode
+        x0 = self.x
+        rows = n * N_STATE
+        X = (self._P[:rows] @ x0 + self._Hu[:rows] @ force
+             + self._Hw[:rows, : n * 4] @ road_force.reshape(-1)).reshape(n, N_STATE)
+        Y = np.vstack([x0, X]) @ self._obs.T  # travel, rate, z_u, z_u' at n + 1 instants
+        static = self.static_load_N
+        travel0 = Y[:-1, 0:4]
+        load0 = static + self._k_u * (z - Y[:-1, 8:12]) + self._c_u * (zdot - Y[:-1, 12:16])
+        bump = np.abs(travel0) > self._travel_limit
+        lifted = load0 < 0.0
+        if bump.any() or lifted.any():
+            k0 = int(np.flatnonzero(bump.any(axis=1) | lifted.any(axis=1))[0])
+            start = x0 if k0 == 0 else X[k0 - 1]
+            X[k0:], bump[k0:], lifted[k0:] = self._stepwise(start, force, road_force[k0:],
+                                                           z[k0:], zdot[k0:])
+            Y = np.vstack([x0, X]) @ self._obs.T
+            load0 = (static + self._k_u * (z - Y[:-1, 8:12])
+                     + self._c_u * (zdot - Y[:-1, 12:16]))
+            for i in range(4):
+                self.events.bump_stop_steps[i] += int(bump[:, i].sum())
+                self.events.lift_off_steps[i] += int(lifted[:, i].sum())
+        self.x = X[-1].copy()
+        # accelerations at the end of each step from the nonlinear forces at that state
+        travel = Y[1:, 0:4]
+        zu = Y[1:, 8:12]
+        raw_end = static + self._k_u * (z - zu) + self._c_u * (zdot - Y[1:, 12:16])
+        end_load = np.maximum(raw_end, 0.0)
+        limit = self._travel_limit
+        acc = X @ self._acc_x.T + self._acc_u @ force + (
+            road_force + (end_load - raw_end)) @ self._acc_w.T
+        if np.any(np.abs(travel) > limit):
+            excess = np.maximum(travel - limit, 0.0) + np.minimum(travel + limit, 0.0)
+            acc -= self._k_bs * excess @ self._acc_u.T
+        lateral, yaw = self._advance_lateral(np.maximum(load0, 0.0), end_load, ydot)
+        return StepOutputs(
+            heave=acc[:, IDX_ZC],
+            pitch=acc[:, IDX_THETA],
+            roll=acc[:, IDX_PHI],
+            lateral=lateral,
+            yaw=yaw,
+            driver=acc[:, IDX_ZP],
+            corner_sprung_acc=acc[:, 8:12],
+            unsprung_acc=acc[:, 3:7],
+            travel_m=travel,
+            travel_rate_m_s=Y[1:, 4:8],
+            tire_deflection_m=z - zu,
+            tire_load_N=end_load,
+            force_N=np.broadcast_to(force, (n, 4)).copy(),
+            bump_stop=bump,
+            lift_off=lifted,
+        )
+
+    def _tire_load(self, X: FloatArray, z: FloatArray, zdot: FloatArray) -> FloatArray:
+        """Linear tire load (N, compression positive; < 0 means the tire would pull)."""
+        return (self.static_load_N + self._k_u * (z - X[:, self._zu])
+                + self._c_u * (zdot - X[:, self._zud]))
+
+    def _stepwise(self, x0: FloatArray, force: FloatArray, road_force: FloatArray,
+                  z: FloatArray, zdot: FloatArray
+                  ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
+        """Step-by-step integration, the piecewise-linear mode chosen at each step start."""
+        n = z.shape[0]
+        X = np.empty((n, N_STATE))
+        bump = np.zeros((n, 4), dtype=bool)
+        lifted = np.zeros((n, 4), dtype=bool)
+        x = x0.copy()
+        limit = self._travel_limit
+        rows = self.model.travel_rows
+        static = self.static_load_N
+        k_u, c_u, zu, zud = self._k_u, self._c_u, self._zu, self._zud
+        for k in range(n):
+            travel = rows @ x[:N_DOF]
+            side = (travel > limit).astype(int) - (travel < -limit).astype(int)
+            load = static + k_u * (z[k] - x[zu]) + c_u * (zdot[k] - x[zud])
+            up = load < 0.0
+            key = (*side.tolist(), *up.astype(int).tolist())
+            Ad, Bs, Bw, const = self._mode(key)
+            x = Ad @ x + Bs @ (force + const) + Bw @ np.where(up, -static, road_force[k])
+            X[k] = x
+            bump[k] = side != 0
+            lifted[k] = up
+        return X, bump, lifted
+
+    def _advance_lateral(self, start_load: FloatArray, end_load: FloatArray,
+                         ydot: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Lateral/yaw steps; returns the accelerations at mid-step of each step.
+
+        Lateral: ``a_y = sum(Fy) / m_c`` (body-frame lateral acceleration,
+        ``v_y' + v r``); yaw: ``r' = sum(X_i Fy_i) / I_z``. The Magic Formula is inlined
+        (see ``plant_sim.tire.magic_formula_with_slope``): this loop is the plant's cost.
+        """
+        tire = self.params.tire
+        B, Cc, D, E = tire.B, tire.C, tire.D, tire.E
+        v = self.speed_m_s
+        h = self.dt_s
+        X0, X1, X2, X3 = self._X
+        m = self.params.m_c_kg
+        iz = self.params.I_z_kgm2
+        vy, r = self.lat
+        n = start_load.shape[0]
+        if vy == 0.0 and r == 0.0 and not ydot.any():
+            return np.zeros(n), np.zeros(n)  # at rest and not excited: Fy = 0 exactly
+        lat_acc = [0.0] * n
+        yaw_acc = [0.0] * n
+        mid = (0.5 * (start_load + end_load)).tolist()
+        ydots = ydot.tolist()
+        atan, sin, cos = math.atan, math.sin, math.cos
+        one_e = 1.0 - E
+        inv_v = 1.0 / v
+        # dFy/dv_y = c_g cos(u) / (1 + phi^2) (1 - E + E / (1 + ba^2)) Fz
+        c_g = -D * Cc * B / v
+        for k in range(n):
+            lk = mid[k]
+            yk = ydots[k]
+            # forces Fy_i and slopes g_i = dFy_i/dv_y at the step start, mid-step load
+            # (unrolled over the four wheels for speed)
+            ba = B * (vy + X0 * r - yk[0]) * inv_v
+            phi = ba - E * (ba - atan(ba))
+            u = Cc * atan(phi)
+            fy0 = -D * sin(u) * lk[0]
+            g0 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[0]
+            ba = B * (vy + X1 * r - yk[1]) * inv_v
+            phi = ba - E * (ba - atan(ba))
+            u = Cc * atan(phi)
+            fy1 = -D * sin(u) * lk[1]
+            g1 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[1]
+            ba = B * (vy + X2 * r - yk[2]) * inv_v
+            phi = ba - E * (ba - atan(ba))
+            u = Cc * atan(phi)
+            fy2 = -D * sin(u) * lk[2]
+            g2 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[2]
+            ba = B * (vy + X3 * r - yk[3]) * inv_v
+            phi = ba - E * (ba - atan(ba))
+            u = Cc * atan(phi)
+            fy3 = -D * sin(u) * lk[3]
+            g3 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[3]
+            sf = fy0 + fy1 + fy2 + fy3
+            sxf = X0 * fy0 + X1 * fy1 + X2 * fy2 + X3 * fy3
+            sg = g0 + g1 + g2 + g3
+            sxg = X0 * g0 + X1 * g1 + X2 * g2 + X3 * g3
+            sxxg = X0 * X0 * g0 + X1 * X1 * g1 + X2 * X2 * g2 + X3 * X3 * g3
+            f0 = -v * r + sf / m
+            f1 = sxf / iz
+            # (I - h/2 J) delta = h f, J = d(f0, f1)/d(v_y, r)
+            a00 = 1.0 - 0.5 * h * sg / m
+            a01 = -0.5 * h * (-v + sxg / m)
+            a10 = -0.5 * h * sxg / iz
+            a11 = 1.0 - 0.5 * h * sxxg / iz
+            det = a00 * a11 - a01 * a10
+            d0 = h * (a11 * f0 - a01 * f1) / det
+            d1 = h * (a00 * f1 - a10 * f0) / det
+            vy += d0
+            r += d1
+            # mid-step forces, linearised: Fy_i + g_i (d0 + X_i d1) / 2 (error O(dt^2))
+            lat_acc[k] = (sf + 0.5 * (sg * d0 + sxg * d1)) / m
+            yaw_acc[k] = (sxf + 0.5 * (sxg * d0 + sxxg * d1)) / iz
+        self.lat = [vy, r]
+        return np.array(lat_acc), np.array(yaw_acc)
