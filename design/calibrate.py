@@ -13,7 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from design.full_vehicle import CentralWeights, design_centralized
+from design.full_vehicle import (
+    CentralWeights,
+    decentralized_closed_loop_radius,
+    design_centralized,
+)
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
 from design.reference import ReferenceWeights, discrete_reference
 from design.sampled import ControllerMatrices, FloatArray
@@ -117,6 +121,7 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     cal = _header(p, s, "4wics")
     cal["center"] = center_calibration(p, s)
     local: dict[str, Any] = {}
+    ctrls: list[ControllerMatrices] = []
     for i, wheel in enumerate(WHEELS):
         qc = QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
                         p.k_u_N_m[i])
@@ -129,11 +134,18 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
             ctrl = design_lqg(qc, s.local, s.control_period_s)
         else:
             raise ValueError(f"unknown local strategy {strategy!r}")
-        entry.update(controller=_lti(ctrl), closed_loop_spectral_radius=ctrl.closed_loop_spectral_radius,
+        entry.update(controller=_lti(ctrl),
+                     closed_loop_spectral_radius=ctrl.closed_loop_spectral_radius,
                      sprung_mass_kg=qc.m_s_kg, comp_gain=s.comp_gain, comp_leak=s.comp_leak,
                      comp_max_N=s.comp_max_N)
         local[wheel] = entry
+        ctrls.append(ctrl)
+    rho = decentralized_closed_loop_radius(p, ctrls, s.control_period_s, s.local.road_leak_1_s)
+    if rho >= 1.0:
+        raise RuntimeError(f"the four local layers destabilise the full vehicle "
+                           f"(spectral radius {rho:.4f}); change the local weights")
     cal["local"] = local
+    cal["full_vehicle_closed_loop_spectral_radius"] = rho
     return cal
 
 

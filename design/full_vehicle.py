@@ -27,7 +27,15 @@ from design.sampled import (
     zoh,
 )
 from plant_sim.params import VehicleParams
-from plant_sim.vehicle import IDX_PHI, IDX_THETA, IDX_ZC, IDX_ZP, IDX_ZU, N_DOF, linear_vertical_model
+from plant_sim.vehicle import (
+    IDX_PHI,
+    IDX_THETA,
+    IDX_ZC,
+    IDX_ZP,
+    IDX_ZU,
+    N_DOF,
+    linear_vertical_model,
+)
 
 N_ROAD = 4
 N_MEAS = 20
@@ -131,3 +139,42 @@ def design_centralized(p: VehicleParams, w: CentralWeights, dt_s: float) -> Cont
     if rho >= 1.0:
         raise RuntimeError(f"centralized LQG closed loop unstable (spectral radius {rho:.4f})")
     return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)
+
+
+def decentralized_closed_loop_radius(p: VehicleParams, local_ctrls: list[ControllerMatrices],
+                                     dt_s: float, leak_1_s: float = 1.15) -> float:
+    """Spectral radius of the full vehicle under four independent local controllers.
+
+    Each local controller was designed on its own quarter car; this checks the loop they
+    close together on the coupled full-vehicle model (targets, being feed-forward, are
+    zero here). Each controller reads its wheel's four sensors and commands its actuator.
+    """
+    A, B, _, _, _ = continuous_model(p, leak_1_s)
+    Ad, Bd = zoh(A, B, dt_s)
+    Cy, Dy = measurement_model(p, leak_1_s)
+    n = Ad.shape[0]
+    nc = [c.A.shape[0] for c in local_ctrls]
+    N = n + 4 + sum(nc)
+    # u_i = Cc_i xc_i + Dc_i (Cy_i x + Dy_i u_prev): rows of the command as a function of the state
+    U = np.zeros((4, N))
+    offs = n + 4
+    blocks = []
+    for i, c in enumerate(local_ctrls):
+        rows = slice(4 * i, 4 * i + 4)
+        Dm = c.D[:, :4]
+        U[i, :n] = (Dm @ Cy[rows])[0]
+        U[i, n:n + 4] = (Dm @ Dy[rows])[0]
+        U[i, offs:offs + nc[i]] = c.C[0]
+        blocks.append((rows, offs, c))
+        offs += nc[i]
+    Acl = np.zeros((N, N))
+    Acl[:n, :n] = Ad
+    Acl[:n] += Bd @ U
+    Acl[n:n + 4] = U
+    for rows, off, c in blocks:
+        Bm = c.B[:, :4]
+        k = c.A.shape[0]
+        Acl[off:off + k, :n] = Bm @ Cy[rows]
+        Acl[off:off + k, n:n + 4] = Bm @ Dy[rows]
+        Acl[off:off + k, off:off + k] += c.A
+    return float(max(abs(np.linalg.eigvals(Acl))))

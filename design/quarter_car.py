@@ -185,8 +185,8 @@ def design_hinf(qc: QuarterCar, w: LocalWeights, dt_s: float,
     sqrt(r_force) u]`` and disturbances ``[road noise, reference noise, sensor noises]``;
     an extra disturbance channel, a force of size ``coupling_force_N`` on the sprung
     mass, stands for the coupling through the body that the decoupling neglects, so the
-    design is robust to it. It is mapped to the w-plane by the inverse Tustin transform (which preserves
-    the H-infinity norm), solved with ``control.hinfsyn`` and mapped back.
+    design is robust to it. It is mapped to the w-plane by the inverse Tustin transform
+    (which preserves the H-infinity norm), solved with ``control.hinfsyn`` and mapped back.
     The controller is suboptimal by ``gamma_margin`` (better conditioned than the
     optimum). Returns the controller and its gamma.
     """

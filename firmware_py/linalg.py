@@ -36,7 +36,8 @@ def matvec(m: Matrix, v: Sequence[float]) -> Vector:
 def affine2(ma: Matrix, a: Sequence[float], mb: Matrix, b: Sequence[float]) -> Vector:
     """``ma @ a + mb @ b`` in one pass."""
     return tuple(
-        sum(x * y for x, y in zip(ra, a, strict=True)) + sum(x * y for x, y in zip(rb, b, strict=True))
+        sum(x * y for x, y in zip(ra, a, strict=True))
+        + sum(x * y for x, y in zip(rb, b, strict=True))
         for ra, rb in zip(ma, mb, strict=True)
     )
 

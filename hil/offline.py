@@ -10,6 +10,7 @@ command. Deterministic for a seed: nothing here reads a clock.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,7 +75,8 @@ class SimConfig:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}; choose from "
                              f"{', '.join(CONTROLLERS)}")
-        if self.speed_kmh is not None and not (self.speed_kmh > 0 and math.isfinite(self.speed_kmh)):
+        if self.speed_kmh is not None and not (
+                self.speed_kmh > 0 and math.isfinite(self.speed_kmh)):
             raise ValueError(f"speed must be > 0 km/h, got {self.speed_kmh}")
         if self.duration_s is not None and not (self.duration_s > 0
                                                 and math.isfinite(self.duration_s)):
@@ -138,15 +140,31 @@ class SimResult:
     calibration_version: str | None = None
 
 
+CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
+
+
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
                 progress: Callable[[float], None] | None = None,
-                clock_ns: Callable[[], int] | None = None) -> SimResult:
-    """Run one scenario; ``clock_ns`` (e.g. ``time.perf_counter_ns``) times each control cycle."""
+                clock_ns: Callable[[], int] | None = None,
+                on_cycle: CycleHook | None = None) -> SimResult:
+    """Run one scenario; ``clock_ns`` (e.g. ``time.perf_counter_ns``) times each control cycle.
+
+    ``on_cycle(k, measurements, forces)`` sees every control cycle's inputs and outputs
+    (used to record real measurement data for the compute-time benchmark). A vehicle
+    whose state becomes non-finite (parameters that make the model blow up) raises
+    ValueError with the simulated time, instead of letting NaN reach the metrics.
+    """
     duration = cfg.resolved_duration_s
     road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
                              seed=cfg.seed, params=cfg.params)
     speed = road.speed_m_s
-    plant = VehicleModel(cfg.params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        # absurd parameters make the matrix functions warn before the check below
+        warnings.simplefilter("ignore")
+        plant = VehicleModel(cfg.params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
+    if not (np.all(np.isfinite(plant.Ad)) and np.all(np.isfinite(plant.static_q))):
+        raise ValueError(f"vehicle parameters {cfg.params.name!r} give a non-finite plant "
+                         "model (masses, inertias or rates out of range)")
     controller, cal = build_controller(cfg.controller, cfg.params, speed, cfg.calibration_path)
     period_s = cal.control_period_s if cal else 0.02
     steps_per_cycle = round(period_s / cfg.plant_dt_s)
@@ -177,10 +195,13 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         meas = measurements_at(last, -1, preview[k])
         if clock_ns is not None:
             t0 = clock_ns()
-            u = np.array(controller.update(meas, k * period_ns))
+            forces = controller.update(meas, k * period_ns)
             compute_ns.append(clock_ns() - t0)
         else:
-            u = np.array(controller.update(meas, k * period_ns))
+            forces = controller.update(meas, k * period_ns)
+        if on_cycle is not None:
+            on_cycle(k, meas, forces)
+        u = np.array(forces)
         s = k * steps_per_cycle
         e = s + steps_per_cycle
         if delay_steps:
@@ -189,11 +210,14 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
             s += delay_steps
         last = plant.advance(u, z[s:e], zd[s:e], yd[s:e])
         outs.append(last)
+        if not (np.all(np.isfinite(plant.x)) and math.isfinite(plant.lat[0] + plant.lat[1])):
+            raise ValueError(f"simulation diverged at t = {e * cfg.plant_dt_s:.3f} s "
+                             f"(non-finite vehicle state); check the vehicle parameters")
         u_prev = u
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
     series = {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
-    return SimResult(cfg, 1.0 / cfg.plant_dt_s, t_end, series, z,
+    return SimResult(cfg, 1.0 / cfg.plant_dt_s, np.asarray(t_end, dtype=np.float64), series, z,
                      list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
                      compute_ns, cal.calibration_version if cal else None)
 

@@ -188,7 +188,7 @@ def params_from_dict(data: dict[str, Any], base: VehicleParams = PAPER) -> Vehic
 
 
 def load_params(path: str | Path | None) -> VehicleParams:
-    """Load a parameter set: ``None`` or ``"paper"`` gives Table 1, else a JSON file of overrides."""
+    """Load a parameter set: ``None`` or ``"paper"`` is Table 1, else a JSON file of overrides."""
     if path is None or str(path) == "paper":
         return PAPER
     p = Path(path)

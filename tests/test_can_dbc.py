@@ -30,6 +30,7 @@ for w in WHEELS:
         "UnsprungAcc": (-100, 100),
         "SuspDefl": (-0.15, 0.15),
         "SuspDeflRate": (-3, 3),
+        "SprungAccY": (-5, 5),
     }
     EXPECTED[f"LocalCmd_{w}"] = {
         "ForceCmd": (-5000, 5000),

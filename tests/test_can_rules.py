@@ -11,6 +11,7 @@ ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py")}
 # Reviewed exemptions: files that pack bytes that are not CAN frames (reason required).
 EXEMPT: dict[Path, str] = {
     Path("hil/mcap_log/records.py"): "MCAP container record framing (opcode/length/u64 times)",
+    Path("hil/mcap_log/reader.py"): "column store of logged payload bytes read back from MCAP",
 }
 
 # Ways to build or take apart frame bytes by hand.

@@ -78,7 +78,7 @@ class CenterLayer:
         self.state = CenterState(reference_x=self.cal.reference.zero_state())
 
     def _rear_excitation(self, now_ns: int) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Front preview at ``now - wheelbase/speed``, linearly interpolated (0 before the start)."""
+        """Front preview at ``now - wheelbase/speed``, interpolated (0 before the start)."""
         s = self.state
         t_want = now_ns - self.delay_ns
         ts = s.history_t_ns

@@ -109,16 +109,9 @@ class _CrcTable:
 
     def __init__(self, spec: MessageSpec) -> None:
         self.spec = spec
-        zero = bytes(spec.dlc)
-        self.const = e2e.e2e_crc(spec.data_id, zero, spec.crc_byte_index)
+        self.const, rows = e2e.e2e_crc_tables(spec.data_id, spec.dlc, spec.crc_byte_index)
         self.bytes = [j for j in range(spec.dlc) if j != spec.crc_byte_index]
-        tables = np.zeros((spec.dlc, 256), dtype=np.uint8)
-        for j in self.bytes:
-            for v in range(256):
-                payload = bytearray(zero)
-                payload[j] = v
-                crc = e2e.e2e_crc(spec.data_id, bytes(payload), spec.crc_byte_index)
-                tables[j, v] = crc ^ self.const
+        tables = np.array(rows, dtype=np.uint8)
         self.tables = tables
         rng = np.random.default_rng(spec.frame_id)
         probe = rng.integers(0, 256, size=(16, spec.dlc), dtype=np.uint8)

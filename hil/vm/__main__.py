@@ -68,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="let the guest collect all test files (default: host collects, guest skips others)",
     )
     parser.add_argument(
+        "--no-cached-python",
+        action="store_true",
+        help="do not remount the python install and venv with the 9p cache in the guest",
+    )
+    parser.add_argument(
         "--no-install", action="store_true", help="do not apt-get/pip install missing tools"
     )
     return parser
@@ -91,6 +96,7 @@ def parse_args(argv: Sequence[str]) -> tuple[runner.Mode, runner.VmConfig, list[
         writable_repo=args.rw_repo,
         install=not args.no_install,
         preselect=not args.no_preselect,
+        cached_python=not args.no_cached_python,
         extra_vng_args=tuple(args.vm_arg),
     )
     return args.mode, config, [*unknown, *pytest_tail]

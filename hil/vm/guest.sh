@@ -4,6 +4,8 @@
 # Usage: guest.sh PYTHON VCAN_COUNT SPEC_DIR
 #   SPEC_DIR/env          NUL-separated NAME=VALUE pairs to export
 #   SPEC_DIR/pytest-args  NUL-separated arguments for pytest (after "-m vcan")
+#   SPEC_DIR/fast-dirs    NUL-separated read-only 9p exports (vng --rodir) to remount
+#                         with cache=loose: python's many stat/open calls are 2-3x faster
 # (Files, not the command line: virtme passes --exec on the kernel command line, which
 # is limited to 2048 bytes.)
 # Exit codes: pytest's own, or 96 when vcan cannot be set up in the guest.
@@ -29,6 +31,15 @@ for ((i = 0; i < count; i++)); do
     ip link set up "vcan$i" || fail "ip link set up vcan$i failed"
 done
 echo "FOURWICS_VM_VCAN_READY interfaces=$count uptime_s=$(cut -d' ' -f1 /proc/uptime)"
+
+# virtme mounts its 9p exports uncached; python start-up does thousands of lookups.
+# If a remount fails the same files stay visible through the (uncached) host root.
+while IFS= read -r -d '' dir; do
+    tag=$(awk -v d="$dir" '$2 == d && $3 == "9p" { t = $1 } END { print t }' /proc/mounts)
+    [ -n "$tag" ] || continue
+    umount "$dir" && mount -t 9p -o ro,trans=virtio,version=9p2000.L,cache=loose,msize=512000 \
+        "$tag" "$dir" || echo "FOURWICS_VM_WARNING: cached remount of $dir failed" >&2
+done <"$spec_dir/fast-dirs"
 
 while IFS= read -r -d '' assignment; do
     export "${assignment?}"

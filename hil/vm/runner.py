@@ -64,6 +64,8 @@ class VmConfig:
     writable_repo: let the guest write to the host repo (default: writes land in a
     throw-away overlay). install: apt-get/pip install missing prerequisites.
     preselect: collect on the host first and let the guest skip files without vcan tests.
+    cached_python: export the python install and venv again and mount them with the 9p
+    page cache in the guest (faster imports).
     extra_vng_args: passed to ``vng`` as they are.
     """
 
@@ -76,6 +78,7 @@ class VmConfig:
     writable_repo: bool = False
     install: bool = True
     preselect: bool = True
+    cached_python: bool = True
     extra_vng_args: tuple[str, ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
@@ -154,8 +157,25 @@ def guest_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def write_guest_spec(spec_dir: Path, pytest_args: Sequence[str]) -> None:
-    """Write the guest's environment and pytest arguments (NUL-separated) for guest.sh."""
+def python_dirs() -> list[Path]:
+    """Directories of the running python (base install and venv) to export cached."""
+    dirs = []
+    for prefix in (sys.base_prefix, sys.prefix):
+        path = Path(prefix).resolve()
+        if path.is_dir() and path != Path("/") and path not in dirs:
+            dirs.append(path)
+    # A venv nested in the base install (or the reverse) needs one export only.
+    return [d for d in dirs if not any(o != d and d.is_relative_to(o) for o in dirs)]
+
+
+def write_guest_spec(
+    spec_dir: Path, pytest_args: Sequence[str], fast_dirs: Sequence[Path] = ()
+) -> None:
+    """Write the guest's environment, pytest arguments and cached dirs for guest.sh.
+
+    Every file is NUL-separated so any argument survives unchanged.
+    """
+    (spec_dir / "fast-dirs").write_bytes(b"".join(str(d).encode() + b"\0" for d in fast_dirs))
     env = guest_environment()
     (spec_dir / "env").write_bytes(b"".join(f"{k}={v}".encode() + b"\0" for k, v in env.items()))
     (spec_dir / "pytest-args").write_bytes(b"".join(a.encode() + b"\0" for a in pytest_args))
@@ -229,6 +249,9 @@ def vng_command(vng: Path, kernel: prereqs.Kernel, config: VmConfig, spec_dir: P
         "--overlay-rwdir",
         str(Path.home()),
     ]
+    if config.cached_python:
+        for path in python_dirs():
+            cmd += ["--rodir", str(path)]
     if config.accel == "tcg":
         cmd.append("--disable-kvm")
     cmd += list(config.extra_vng_args)
@@ -305,7 +328,7 @@ def run_in_vm(config: VmConfig, pytest_args: Sequence[str]) -> RunResult:
         guest_args += extra
     with tempfile.TemporaryDirectory(prefix="fourwics-vm-") as tmp:
         spec_dir = Path(tmp)
-        write_guest_spec(spec_dir, guest_args)
+        write_guest_spec(spec_dir, guest_args, python_dirs() if config.cached_python else ())
         return boot_and_run(vng, kernel, config, spec_dir, start)
 
 

@@ -1,0 +1,229 @@
+"""``fourwics sim``: one offline co-simulation run, metrics as JSON and a short summary.
+
+The plant runs at 1 kHz and the chosen controller at 50 Hz in one process
+(:func:`hil.offline.run_offline`); nothing is sent over a bus. The JSON holds the
+ride metrics (:func:`hil.offline.result_metrics`), the run configuration, the
+calibration version and the event counts (bump-stop and tire lift-off steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from hil.cli import UserError
+from hil.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
+from plant_sim.params import fingerprint, load_params
+from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
+
+SCENARIO_HELP = "bump, c-road, iso-A..iso-H or csv:PATH (a measured profile)"
+PROGRESS_MIN_S = 10.0  # simulated seconds above which a run shows progress on stderr
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sim`` subcommand."""
+    p = subparsers.add_parser(
+        "sim",
+        help="one offline run (plant + controller in one process), metrics as JSON",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_run_arguments(p)
+    p.add_argument("--controller", default="4wics", metavar="NAME",
+                   help=f"{', '.join(CONTROLLERS)} (default %(default)s)")
+    p.add_argument("--calibration", type=Path, metavar="FILE",
+                   help="calibration JSON (default: the shipped one for the controller)")
+    p.add_argument("--transport-delay-ms", type=float, default=0.0, metavar="MS",
+                   help="delay from the control instant until the force acts (default 0)")
+    p.add_argument("--json", type=Path, metavar="OUT.json", help="write the metrics here")
+    p.set_defaults(func=run)
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``sim`` and ``compare``."""
+    p.add_argument("--scenario", default="c-road", metavar="NAME",
+                   help=f"{SCENARIO_HELP} (default %(default)s)")
+    p.add_argument("--speed", type=float, metavar="KMH",
+                   help="vehicle speed in km/h (default: 30 for bump, 60 for roads)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time in s (default: 3 for bump, 60 for roads)")
+    p.add_argument("--seed", type=int, default=0, help="road random seed (default 0)")
+    p.add_argument("--params", metavar="FILE",
+                   help="vehicle parameter JSON of overrides (default: the paper's Table 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _finite_option(value: float | None, name: str, unit: str, allow_zero: bool = False
+                   ) -> float | None:
+    if value is None:
+        return None
+    ok = math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise UserError(f"--{name} must be a finite number {bound} {unit}, got {value}")
+    return value
+
+
+def config_from_args(args: argparse.Namespace, controller: str,
+                     calibration: Path | None = None, transport_delay_ms: float = 0.0
+                     ) -> SimConfig:
+    """Validated :class:`SimConfig` from the command line (UserError on bad input)."""
+    speed = _finite_option(args.speed, "speed", "km/h")
+    duration = _finite_option(args.duration, "duration", "s")
+    delay = _finite_option(transport_delay_ms, "transport-delay-ms", "ms", allow_zero=True)
+    if calibration is not None and not calibration.is_file():
+        raise UserError(f"calibration file not found: {calibration}")
+    if calibration is not None and controller == "passive":
+        raise UserError("the passive controller takes no --calibration")
+    params = load_params(args.params)
+    return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
+                     duration_s=duration, seed=args.seed, params=params,
+                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3)
+
+
+class Progress:
+    """Simulated time on stderr (ten updates on a TTY, else four lines)."""
+
+    def __init__(self, label: str, total_s: float) -> None:
+        self.label = label
+        self.total_s = total_s
+        self.tty = sys.stderr.isatty()
+        self.next_s = 0.0
+
+    def _show(self, t_s: float, end: str) -> None:
+        text = f"{self.label}: {t_s:6.1f} / {self.total_s:.1f} s simulated"
+        print(("\r" + text) if self.tty else text, end=end if self.tty else "\n",
+              file=sys.stderr, flush=True)
+
+    def __call__(self, t_s: float) -> None:
+        if t_s + 1e-9 >= self.next_s:
+            self.next_s = t_s + self.total_s / (10.0 if self.tty else 4.0)
+            self._show(t_s, "")
+
+    def finish(self) -> None:
+        self._show(self.total_s, "\n")
+
+
+def progress_printer(label: str, total_s: float, quiet: bool) -> Progress | None:
+    """A progress callback for runs of at least ``PROGRESS_MIN_S`` simulated seconds."""
+    if quiet or total_s < PROGRESS_MIN_S:
+        return None
+    return Progress(label, total_s)
+
+
+def simulate(cfg: SimConfig, quiet: bool = False, label: str | None = None,
+             **kwargs: Any) -> tuple[SimResult, float]:
+    """Run with progress on stderr; returns the result and the wall time (s)."""
+    show = progress_printer(label or f"{cfg.scenario} {cfg.controller}",
+                            cfg.resolved_duration_s, quiet)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = run_offline(cfg, progress=show, **kwargs)
+    wall = time.perf_counter() - t0
+    if show is not None:
+        show.finish()
+    return res, wall
+
+
+def config_dict(cfg: SimConfig) -> dict[str, Any]:
+    """The run configuration as JSON data (resolved defaults, vehicle fingerprint)."""
+    return {
+        "scenario": cfg.scenario,
+        "controller": cfg.controller,
+        "speed_kmh": speed_kmh(cfg),
+        "duration_s": cfg.resolved_duration_s,
+        "seed": cfg.seed,
+        "plant_dt_s": cfg.plant_dt_s,
+        "transport_delay_s": cfg.transport_delay_s,
+        "vehicle_name": cfg.params.name,
+        "vehicle_fingerprint": fingerprint(cfg.params),
+        "calibration_path": None if cfg.calibration_path is None else str(cfg.calibration_path),
+    }
+
+
+def events_dict(res: SimResult) -> dict[str, Any]:
+    """Bump-stop and lift-off step counts per wheel (plant steps of ``plant_dt_s``)."""
+    dt = res.config.plant_dt_s
+    return {
+        "wheels": ["FR", "FL", "RR", "RL"],
+        "bump_stop_steps": list(res.bump_stop_steps),
+        "lift_off_steps": list(res.lift_off_steps),
+        "bump_stop_s": [n * dt for n in res.bump_stop_steps],
+        "lift_off_s": [n * dt for n in res.lift_off_steps],
+        "bump_stop_total_steps": int(sum(res.bump_stop_steps)),
+        "lift_off_total_steps": int(sum(res.lift_off_steps)),
+        "min_tire_load_N": float(res.series["tire_load_N"].min()),
+    }
+
+
+def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
+    """The ``fourwics sim`` JSON document."""
+    cfg = config_dict(res.config)
+    return {
+        "format": "fourwics-sim",
+        "config": cfg,
+        "calibration_version": res.calibration_version,
+        "metrics": result_metrics(res),
+        "events": events_dict(res),
+        "wall_time_s": wall_s,
+    }
+
+
+def summary_lines(report: dict[str, Any]) -> list[str]:
+    c, m, e = report["config"], report["metrics"], report["events"]
+    rms = m["rms"]
+    lines = [
+        f"{c['scenario']} / {c['controller']} at {c['speed_kmh']:.1f} km/h, "
+        f"{c['duration_s']:g} s simulated in {report['wall_time_s']:.2f} s "
+        f"(calibration {report['calibration_version'] or '-'})",
+        "RMS driver {:.4f} m/s^2 (Wk-weighted {:.4f}), heave {:.4f} m/s^2, pitch {:.4f} rad/s^2, "
+        "roll {:.4f} rad/s^2".format(rms["driver"], m["weighted_rms_driver"], rms["heave"],
+                                     rms["pitch"], rms["roll"]),
+        f"max travel {m['max_travel_m']:.4f} m, max tire deflection "
+        f"{m['max_tire_deflection_m']:.4f} m, lift-off steps {e['lift_off_steps']}, "
+        f"bump-stop steps {e['bump_stop_steps']}",
+    ]
+    if "recovery_rate" in m:
+        rr = m["recovery_rate"]
+        lines.append("recovery rate (settling / pulse) " + ", ".join(
+            f"{k} {'not settled' if v is None else f'{v:.2f}'}" for k, v in rr.items()))
+    return lines
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    except OSError as exc:
+        raise UserError(f"cannot write {path}: {exc.strerror or exc}") from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one simulation; exit code 0."""
+    if args.controller not in CONTROLLERS:
+        raise UserError(f"unknown controller {args.controller!r}; choose from "
+                        f"{', '.join(CONTROLLERS)}")
+    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms)
+    res, wall = simulate(cfg, args.quiet)
+    report = sim_report(res, wall)
+    if args.json:
+        write_json(args.json, report)
+    for line in summary_lines(report):
+        print(line)
+    if args.json:
+        print(f"wrote {args.json}")
+    return 0
+
+
+def speed_kmh(cfg: SimConfig) -> float:
+    """The speed a run uses (the scenario default when ``--speed`` was not given)."""
+    if cfg.speed_kmh is not None:
+        return float(cfg.speed_kmh)
+    return BUMP_SPEED_KMH if cfg.scenario == "bump" else C_ROAD_SPEED_KMH

@@ -1,0 +1,1 @@
+"""HIL runtime: run configuration, clocks, rate keeping, the node base and runners."""

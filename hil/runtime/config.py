@@ -1,0 +1,102 @@
+"""The configuration of one HIL run, shared by the orchestrator and every node process.
+
+The orchestrator writes it as ``DIR/run_config.json``; each node reads it with
+``fourwics node NAME --config DIR/run_config.json``. Built once, frozen; times in the
+names' units.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+CLOCKS = ("realtime", "lockstep")
+CONTROLLERS = ("4wics", "centralized", "passive")
+SCENARIOS = ("bump", "c-road")
+WHEEL_NODES = ("local_fr", "local_fl", "local_rr", "local_rl")
+NODE_NAMES = ("plant", "center", *WHEEL_NODES, "centralized", "logger")
+# DBC node name of each process (the plant hosts the four wheel ECUs and the body ECU)
+DBC_NODES: dict[str, tuple[str, ...]] = {
+    "plant": ("WHEEL_FR", "WHEEL_FL", "WHEEL_RR", "WHEEL_RL", "BODY"),
+    "center": ("CENTER",),
+    "local_fr": ("LOCAL_FR",),
+    "local_fl": ("LOCAL_FL",),
+    "local_rr": ("LOCAL_RR",),
+    "local_rl": ("LOCAL_RL",),
+    "centralized": ("CENTRAL",),
+    "logger": ("LOGGER",),
+}
+
+
+def controller_nodes(controller: str) -> tuple[str, ...]:
+    """The controller processes a configuration runs (besides plant and logger)."""
+    if controller == "4wics":
+        return ("center", *WHEEL_NODES)
+    if controller == "centralized":
+        return ("centralized",)
+    if controller == "passive":
+        return ()
+    raise ValueError(f"unknown controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    scenario: str = "c-road"
+    controller: str = "4wics"
+    speed_kmh: float | None = None  # None: the scenario's default
+    duration_s: float = 60.0
+    seed: int = 0
+    clock: str = "realtime"
+    bus: str = "auto"  # hil.bus.open_bus spec, the same for every node
+    out_dir: str = "out"
+    params_path: str | None = None  # None: the paper set
+    calibration_4wics: str | None = None  # None: the shipped file
+    calibration_centralized: str | None = None
+    external: tuple[str, ...] = ()  # nodes run by an outside process or a real ECU
+    lockstep_timeout_ms: float = 200.0  # wall time the plant waits for a cycle's commands
+    startup_timeout_s: float = 30.0  # for every expected node's status frame
+    realtime_priority: int = 0  # SCHED_FIFO priority where permitted (0: do not try)
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
+                             f"{', '.join(SCENARIOS)}")
+        controller_nodes(self.controller)
+        if self.clock not in CLOCKS:
+            raise ValueError(f"unknown clock {self.clock!r}; choose from {', '.join(CLOCKS)}")
+        if not self.duration_s > 0:
+            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        if self.speed_kmh is not None and not self.speed_kmh > 0:
+            raise ValueError(f"speed must be > 0 km/h, got {self.speed_kmh}")
+        unknown = [n for n in self.external if n not in NODE_NAMES]
+        if unknown:
+            raise ValueError(f"unknown external node(s) {', '.join(unknown)}; nodes: "
+                             f"{', '.join(NODE_NAMES)}")
+
+    @property
+    def controller_nodes(self) -> tuple[str, ...]:
+        return controller_nodes(self.controller)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown run configuration key(s): {', '.join(unknown)}")
+        if "external" in data:
+            data = {**data, "external": tuple(data["external"])}
+        return cls(**data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> RunConfig:
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except FileNotFoundError as exc:
+            raise ValueError(f"run configuration not found: {path}") from exc
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"run configuration {path} is not valid JSON: {exc}") from exc
