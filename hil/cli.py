@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 # Modules under hil.commands, in the order they appear in --help.
-COMMAND_MODULES: tuple[str, ...] = ("dbc", "analyze")
+COMMAND_MODULES: tuple[str, ...] = ("dbc", "analyze", "sim", "compare", "bench", "design", "hil", "node")
 
 
 class UserError(Exception):

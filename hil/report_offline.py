@@ -124,23 +124,24 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
     ours = controllers["4wics"]
     if not _is_bump(runs):
         red = reductions["4wics"]
+        rd = red["driver"]
         t["driver_rms_reduction"] = _target(
-            "4WICS driver RMS acceleration reduction vs passive", red["driver"],
+            "4WICS driver RMS acceleration reduction vs passive", rd,
             f">= {TARGET_DRIVER_REDUCTION_PCT:g} %",
-            red["driver"] is not None and red["driver"] >= TARGET_DRIVER_REDUCTION_PCT,
-            unit="%")
+            rd is not None and rd >= TARGET_DRIVER_REDUCTION_PCT, unit="%")
         for sig in ("heave", "pitch", "roll"):
+            r = red[sig]
             t[f"{sig}_rms_reduction"] = _target(
-                f"4WICS {sig} RMS acceleration reduction vs passive", red[sig],
+                f"4WICS {sig} RMS acceleration reduction vs passive", r,
                 f">= {TARGET_BODY_REDUCTION_PCT:g} %",
-                red[sig] is not None and red[sig] >= TARGET_BODY_REDUCTION_PCT, unit="%")
+                r is not None and r >= TARGET_BODY_REDUCTION_PCT, unit="%")
     travel = {n: m["max_travel_m"] for n, m in controllers.items()}
     t["travel_within_limit"] = _target(
-        "4WICS max |suspension travel|", travel["4wics"], f"<= {p.travel_limit_m:g} m",
+        "4WICS max abs suspension travel", travel["4wics"], f"<= {p.travel_limit_m:g} m",
         travel["4wics"] <= p.travel_limit_m, unit="m", all_controllers=travel)
     tire = {n: m["max_tire_deflection_m"] for n, m in controllers.items()}
     t["tire_deflection_within_limit"] = _target(
-        "4WICS max |tire deflection|", tire["4wics"], f"<= {p.tire_deflection_limit_m:g} m",
+        "4WICS max abs tire deflection", tire["4wics"], f"<= {p.tire_deflection_limit_m:g} m",
         tire["4wics"] <= p.tire_deflection_limit_m, unit="m", all_controllers=tire)
     lift = {n: int(sum(m["lift_off_steps"])) for n, m in controllers.items()}
     lift_wheels = {n: list(m["lift_off_steps"]) for n, m in controllers.items()}
@@ -150,10 +151,15 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
             f"{dt_ms:g} ms.")
     if lift["passive"] > 0:
         note += (" The paper's light rear corners (Table 1: m_c = 730 kg, rear quarter mass "
-                 f"{p.decoupled_masses_kg[2]:.0f} kg) lift off even with the passive car, so "
-                 "no controller can meet 'no lift-off' on this vehicle and road; "
-                 f"4WICS has {lift['4wics'] / lift['passive']:.2f}x the passive car's "
-                 "lift-off steps.")
+                 f"{p.decoupled_masses_kg[2]:.0f} kg) lift off even with the passive car "
+                 f"({lift['passive']} steps)")
+        if lift["4wics"] > 0:
+            note += (", so on this vehicle and road 'no lift-off' is not met by the passive "
+                     f"car either; 4WICS has {lift['4wics'] / lift['passive']:.2f}x and the "
+                     f"centralized LQG {lift['centralized'] / lift['passive']:.2f}x the passive "
+                     "car's lift-off steps (active control makes it worse).")
+        else:
+            note += "; 4WICS prevents it."
     t["no_lift_off"] = _target("4WICS tire lift-off steps (all wheels)", lift["4wics"], "== 0",
                                lift["4wics"] == 0, note=note, unit="steps",
                                all_controllers=lift)
@@ -230,14 +236,22 @@ def centralized_vs_4wics_sentence(report: Mapping[str, Any]) -> str:
             parts.append(f"{sig} {(a - b) / b * 100.0:+.1f} %")
     wa, wb = c["4wics"]["weighted_rms_driver"], c["centralized"]["weighted_rms_driver"]
     wpct = (wa - wb) / wb * 100.0 if wb else float("nan")
-    better = sum(1 for p in parts if p.split()[1].startswith("-"))
-    verdict = ("4WICS is better than the centralized LQG on" if better >= 3 else
-               "4WICS is not clearly better than the centralized LQG:" if better >= 1 else
-               "4WICS is worse than the centralized LQG on every body signal:")
-    return (f"{report['scenario']}: {verdict} {better} of 4 body RMS signals (4WICS vs "
-            f"centralized: {', '.join(parts)}; Wk-weighted driver {wpct:+.1f} %); both are "
-            "far below the passive car, and the difference between the two active controllers "
-            "is small compared with their gain over passive.")
+    diffs = [float(p.split()[1]) for p in parts]
+    better = sum(1 for d in diffs if d < 0.0)
+    if diffs and max(abs(d) for d in diffs) < 5.0:
+        verdict = (f"4WICS and the centralized LQG perform about the same (within 5 %; 4WICS "
+                   f"lower on {better} of {len(diffs)} body RMS signals)")
+    elif better == len(diffs):
+        verdict = f"4WICS is better than the centralized LQG on all {len(diffs)} body RMS signals"
+    elif better == 0:
+        verdict = "4WICS is worse than the centralized LQG on every body RMS signal"
+    else:
+        verdict = (f"4WICS is mixed against the centralized LQG (lower on {better} of "
+                   f"{len(diffs)} body RMS signals)")
+    return (f"{report['scenario']}: {verdict}: 4WICS vs centralized {', '.join(parts)}, "
+            f"Wk-weighted driver {wpct:+.1f} %. Both active controllers are far below the "
+            "passive car; the paper's claim that 4WICS is clearly better than traditional "
+            "control is reproduced only where the numbers above say so.")
 
 
 # --------------------------------------------------------------------------------------------

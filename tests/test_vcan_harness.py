@@ -9,12 +9,14 @@ from __future__ import annotations
 import os
 import shlex
 import stat
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from hil.vm import prereqs, probe, runner
+from hil.vm import collect_plugin, prereqs, probe, runner
 from hil.vm.__main__ import parse_args
 from hil.vm.pytest_support import require_vcan
 
@@ -163,3 +165,38 @@ def test_missing_kernel_is_a_prerequisite_error(tmp_path: Path) -> None:
     config = runner.VmConfig(kernel=tmp_path / "vmlinuz-missing", install=False, preselect=False)
     result = runner.run_in_vm(config, [])
     assert result.exit_code == runner.EXIT_PREREQUISITES
+
+
+def test_collect_plugin_records_and_restricts_modules(tmp_path: Path) -> None:
+    (tmp_path / "pytest.ini").write_text("[pytest]\nmarkers =\n    vcan: x\n")
+    (tmp_path / "test_a.py").write_text(
+        "import pytest\n\n@pytest.mark.vcan\ndef test_a():\n    pass\n"
+    )
+    # Importing this module fails: in restrict mode it must not even be imported.
+    (tmp_path / "test_b.py").write_text("raise ImportError('must not be imported')\n")
+    (tmp_path / "test_c.py").write_text("def test_c():\n    pass\n")
+    out = tmp_path / "selected.txt"
+    base = [sys.executable, "-m", "pytest", "-p", "hil.vm.collect_plugin", "-p", "no:cacheprovider"]
+    env = dict(os.environ, PYTHONPATH=str(runner.REPO_DIR))
+    (tmp_path / "test_b.py").rename(tmp_path / "b_hidden.py")
+    record = subprocess.run(
+        [*base, "-m", "vcan", "--collect-only", "-q"],
+        cwd=tmp_path,
+        env={**env, collect_plugin.OUTPUT_ENV: str(out)},
+        capture_output=True,
+        check=False,
+    )
+    assert record.returncode == 0, record.stdout
+    assert collect_plugin.read_paths(out) == {(tmp_path / "test_a.py").resolve()}
+    (tmp_path / "b_hidden.py").rename(tmp_path / "test_b.py")
+    restricted = subprocess.run(
+        [*base, "-m", "vcan", "-q"],
+        cwd=tmp_path,
+        env={**env, collect_plugin.ALLOW_ENV: str(out)},
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert restricted.returncode == 0, restricted.stdout
+    assert "1 passed" in restricted.stdout
+    assert "deselected" not in restricted.stdout  # test_c.py was not even collected

@@ -71,6 +71,14 @@ class CenterLayer:
         self.speed_m_s = speed_m_s
         self.period_s = period_s
         self.delay_ns = round(cal.wheelbase_m / speed_m_s * 1e9)
+        # the rear excitation is the front preview delayed: the history must span the delay,
+        # or the rear wheels would silently see a flat road
+        history_s = (cal.preview_history - 1) * period_s
+        if self.delay_ns * 1e-9 > history_s:
+            raise ValueError(
+                f"vehicle speed {speed_m_s:.3g} m/s is too low for the calibration: the rear "
+                f"delay {self.delay_ns * 1e-9:.3f} s exceeds the preview history "
+                f"{history_s:.3f} s")
         self.state = CenterState()
         self.reset()
 
@@ -96,7 +104,8 @@ class CenterLayer:
         return s.history_z[0], s.history_y[0]
 
     def _bounds(self, ze: Vector, ye: Vector) -> Vector:
-        """``|sigma_k| / 3`` of Eqs. 64-73, at least the calibrated floor."""
+        """``|sigma_k| / 3`` of Eqs. 64-73, at least the calibrated floor, in the order of
+        the reference outputs ``[z'', theta'', phi'', y'', psi'']``."""
         c = self.cal
         ts2 = self.period_s**2
         lf, lr, l1, l2 = c.l_f_m, c.l_r_m, c.l_1_m, c.l_2_m
@@ -107,7 +116,9 @@ class CenterLayer:
         s4 = 0.6 * math.atan((lf * (ze[3] - ze[2]) + lr * (ze[1] - ze[0]))
                              / ((lf + lr) * (l1 + l2))) / ts2
         s5 = 0.6 * math.atan(((ye[1] - ye[0]) - (ye[3] - ye[2])) / (lf + lr)) / ts2
-        return tuple(max(abs(s) / 3.0, f) for s, f in zip((s1, s2, s3, s4, s5), c.bound_floor,
+        # sigma_1..5 belong to z'', y'', theta'', phi'', psi'' (Eqs. 64-68); the reference
+        # and the floors are ordered z'', theta'', phi'', y'', psi''
+        return tuple(max(abs(s) / 3.0, f) for s, f in zip((s1, s3, s4, s2, s5), c.bound_floor,
                                                            strict=True))
 
     def update(self, inp: CenterInputs, now_ns: int) -> CenterOutputs:

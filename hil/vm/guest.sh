@@ -34,12 +34,18 @@ echo "FOURWICS_VM_VCAN_READY interfaces=$count uptime_s=$(cut -d' ' -f1 /proc/up
 
 # virtme mounts its 9p exports uncached; python start-up does thousands of lookups.
 # If a remount fails the same files stay visible through the (uncached) host root.
+cached=()
 while IFS= read -r -d '' dir; do
     tag=$(awk -v d="$dir" '$2 == d && $3 == "9p" { t = $1 } END { print t }' /proc/mounts)
     [ -n "$tag" ] || continue
-    umount "$dir" && mount -t 9p -o ro,trans=virtio,version=9p2000.L,cache=loose,msize=512000 \
-        "$tag" "$dir" || echo "FOURWICS_VM_WARNING: cached remount of $dir failed" >&2
+    if umount "$dir" && mount -t 9p -o ro,trans=virtio,version=9p2000.L,cache=loose,msize=512000 \
+        "$tag" "$dir"; then
+        cached+=("$dir")
+    else
+        echo "FOURWICS_VM_WARNING: cached remount of $dir failed" >&2
+    fi
 done <"$spec_dir/fast-dirs"
+echo "FOURWICS_VM_CACHED ${cached[*]:-none}"
 
 while IFS= read -r -d '' assignment; do
     export "${assignment?}"

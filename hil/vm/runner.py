@@ -169,14 +169,17 @@ def python_dirs() -> list[Path]:
 
 
 def write_guest_spec(
-    spec_dir: Path, pytest_args: Sequence[str], fast_dirs: Sequence[Path] = ()
+    spec_dir: Path,
+    pytest_args: Sequence[str],
+    fast_dirs: Sequence[Path] = (),
+    extra_env: dict[str, str] | None = None,
 ) -> None:
     """Write the guest's environment, pytest arguments and cached dirs for guest.sh.
 
     Every file is NUL-separated so any argument survives unchanged.
     """
     (spec_dir / "fast-dirs").write_bytes(b"".join(str(d).encode() + b"\0" for d in fast_dirs))
-    env = guest_environment()
+    env = {**guest_environment(), **(extra_env or {})}
     (spec_dir / "env").write_bytes(b"".join(f"{k}={v}".encode() + b"\0" for k, v in env.items()))
     (spec_dir / "pytest-args").write_bytes(b"".join(a.encode() + b"\0" for a in pytest_args))
 
@@ -186,11 +189,11 @@ def guest_command(config: VmConfig, spec_dir: Path, python: str = sys.executable
     return shlex.join(["bash", str(GUEST_SCRIPT), python, str(config.vcan_count), str(spec_dir)])
 
 
-def preselect_args(pytest_args: Sequence[str], python: str = sys.executable) -> list[str] | None:
-    """Collect ``-m vcan`` on the host; ``--ignore`` args for test files with no selected test.
+def preselect(pytest_args: Sequence[str], python: str = sys.executable) -> set[Path] | None:
+    """Collect ``-m vcan`` on the host: the test modules that hold a selected test.
 
-    Returns None when nothing is selected (pytest would exit 5: no need to boot), and
-    no extra args when host collection fails (the guest then collects everything).
+    Returns an empty set when nothing is selected (pytest would exit 5: no need to boot),
+    and None when host collection fails (the guest then collects everything itself).
     """
     with tempfile.TemporaryDirectory(prefix="fourwics-collect-") as tmp:
         out = Path(tmp) / "selected.txt"
@@ -213,19 +216,11 @@ def preselect_args(pytest_args: Sequence[str], python: str = sys.executable) -> 
             cmd, cwd=REPO_DIR, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True
         )
         if result.returncode == 5:
-            return None
+            return set()
         if result.returncode != 0 or not out.is_file():
             log(f"host pre-collection failed (exit {result.returncode}); guest collects all")
-            return []
-        selected = {Path(line) for line in out.read_text().splitlines() if line}
-    tests_dir = REPO_DIR / "tests"
-    candidates = {*tests_dir.rglob("test_*.py"), *tests_dir.rglob("*_test.py")}
-    ignored = sorted(p for p in candidates if p.resolve() not in selected)
-    log(
-        f"host pre-collection: {len(selected)} file(s) with vcan tests, "
-        f"{len(ignored)} ignored in the guest"
-    )
-    return [f"--ignore={p.relative_to(REPO_DIR)}" for p in ignored]
+            return None
+        return collect_plugin.read_paths(out)
 
 
 def vng_command(vng: Path, kernel: prereqs.Kernel, config: VmConfig, spec_dir: Path) -> list[str]:
@@ -246,9 +241,10 @@ def vng_command(vng: Path, kernel: prereqs.Kernel, config: VmConfig, spec_dir: P
         # pytest's cache, .pyc files and tools writing to ~ work without touching the host.
         "--rwdir" if config.writable_repo else "--overlay-rwdir",
         str(REPO_DIR),
-        "--overlay-rwdir",
-        str(Path.home()),
     ]
+    home = Path(os.environ.get("HOME") or "/root")
+    if home.is_dir() and home != Path("/") and home != REPO_DIR:
+        cmd += ["--overlay-rwdir", str(home)]
     if config.cached_python:
         for path in python_dirs():
             cmd += ["--rodir", str(path)]
@@ -318,17 +314,25 @@ def run_in_vm(config: VmConfig, pytest_args: Sequence[str]) -> RunResult:
     log(f"prerequisites ready after {time.monotonic() - start:.1f} s")
 
     guest_args = list(pytest_args)
-    if config.preselect:
-        collect_start = time.monotonic()
-        extra = preselect_args(pytest_args)
-        log(f"host pre-collection took {time.monotonic() - collect_start:.1f} s")
-        if extra is None:
-            log("ERROR: no test matches -m vcan with these arguments (pytest exit 5)")
-            return RunResult("vm", 5, time.monotonic() - start)
-        guest_args += extra
+    extra_env: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="fourwics-vm-") as tmp:
         spec_dir = Path(tmp)
-        write_guest_spec(spec_dir, guest_args, python_dirs() if config.cached_python else ())
+        if config.preselect:
+            collect_start = time.monotonic()
+            selected = preselect(pytest_args)
+            log(f"host pre-collection took {time.monotonic() - collect_start:.1f} s")
+            if selected is not None and not selected:
+                log("ERROR: no test matches -m vcan with these arguments (pytest exit 5)")
+                return RunResult("vm", 5, time.monotonic() - start)
+            if selected:
+                log(f"host pre-collection: vcan tests in {len(selected)} file(s)")
+                allow = spec_dir / "selected.txt"
+                allow.write_text("".join(f"{p}\n" for p in sorted(map(str, selected))))
+                guest_args = ["-p", "hil.vm.collect_plugin", *guest_args]
+                extra_env[collect_plugin.ALLOW_ENV] = str(allow)
+        write_guest_spec(
+            spec_dir, guest_args, python_dirs() if config.cached_python else (), extra_env
+        )
         return boot_and_run(vng, kernel, config, spec_dir, start)
 
 

@@ -1,0 +1,89 @@
+"""``fourwics bench``: per-cycle compute time of the controllers and the runner speed.
+
+Records the measurements of an offline C-road run with 4WICS, replays them through the
+center layer, the local layers (one, four in sequence, four in parallel worker
+processes) and the centralized LQG, timing each step with ``time.perf_counter_ns``
+(see :mod:`hil.bench` for what each number means), and times 60 s of simulated C-road.
+Timings are noisy: medians and p99 over the cycles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from hil.bench import run_bench
+from hil.cli import UserError
+from hil.commands.sim import write_json
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``bench`` subcommand."""
+    p = subparsers.add_parser(
+        "bench",
+        help="per-cycle compute time: center, locals (sequential/parallel), centralized",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--cycles", type=int, default=2000, metavar="N",
+                   help="control cycles to time (default %(default)s = 40 s of C-road)")
+    p.add_argument("--runner-repeats", type=int, default=3, metavar="N",
+                   help="60 s C-road runs for the runner speed (default %(default)s, 0 = skip)")
+    p.add_argument("--no-parallel", action="store_true",
+                   help="skip the four-process parallel measurement")
+    p.add_argument("--seed", type=int, default=0, help="road seed (default 0)")
+    p.add_argument("--json", type=Path, metavar="OUT.json", help="write the results here")
+    p.set_defaults(func=run)
+
+
+def _us(x: float | None) -> str:
+    return "-" if x is None else f"{x:8.1f}"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark; exit code 0 (targets that fail are reported, not an error)."""
+    if args.cycles < 10:
+        raise UserError(f"--cycles must be at least 10, got {args.cycles}")
+    if args.runner_repeats < 0:
+        raise UserError(f"--runner-repeats must be >= 0, got {args.runner_repeats}")
+    print(f"recording {args.cycles} cycles of C-road with 4WICS and timing the controllers "
+          "...", file=sys.stderr, flush=True)
+    r = run_bench(args.cycles, parallel=not args.no_parallel,
+                  runner_repeats=args.runner_repeats, seed=args.seed)
+    if args.json:
+        write_json(args.json, r)
+    print(f"per control cycle over {r['cycles']} cycles (us)   median      p99")
+    rows = [("center layer", "center"), ("one local layer (FR)", "local"),
+            ("4 locals sequential", "locals_sequential"),
+            ("4 locals parallel (4 procs)", "locals_parallel"),
+            ("  same incl. barrier sync", "locals_parallel_sync"),
+            ("4 locals ideal parallel", "locals_ideal_parallel"),
+            ("centralized LQG", "centralized"), ("4WICS whole cycle, 1 proc", "hierarchical")]
+    for label, key in rows:
+        print(f"  {label:32s} {_us(r.get(key + '_us'))} {_us(r.get(key + '_p99_us'))}")
+    red = r["reduction_percent"]
+    paper = r["paper"]
+    print(f"(center + locals) / centralized: parallel {_ratio(r['ratio_4wics_to_centralized'])}"
+          f", sequential {_ratio(r['ratio_4wics_sequential_to_centralized'])}, ideal parallel "
+          f"{_ratio(r['ratio_4wics_ideal_parallel_to_centralized'])}")
+    print(f"reduction vs centralized: parallel {_pct(red['parallel'])}, sequential "
+          f"{_pct(red['sequential'])}, ideal parallel {_pct(red['ideal_parallel'])}; paper "
+          f"{paper['reduction_percent']:.1f} % ({paper['4wics_ms_per_cycle']:.2f} ms vs "
+          f"{paper['traditional_ms_per_cycle']:.2f} ms per cycle, MATLAB)")
+    for key, tg in r["targets"].items():
+        status = "SKIP" if tg["pass"] is None else ("PASS" if tg["pass"] else "FAIL")
+        m = tg["measured"]
+        print(f"  {status} {key}: {'-' if m is None else f'{m:.3g}'} ({tg['threshold']})")
+    if args.json:
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _ratio(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f} %"

@@ -1,0 +1,75 @@
+"""``fourwics compare``: passive, centralized and 4WICS over the same road (paper Sect. 4).
+
+Writes ``DIR/compare.json`` (metrics per controller, reductions against the passive
+car, the paper's Table 2 form, the issue's targets with pass/fail), ``DIR/compare.md``
+and PNG figures like the paper's: for ``bump`` the driver, bounce, pitch and roll
+accelerations over time (Figs. 5-8), for random roads their PSDs (Figs. 10-13) and the
+road under each wheel (Fig. 9).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from hil.cli import UserError
+from hil.commands.sim import add_run_arguments, config_from_args, simulate, write_json
+from hil.offline import SimConfig, SimResult
+from hil.report_offline import compare_markdown, compare_report, run_compare, write_figures
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``compare`` subcommand."""
+    p = subparsers.add_parser(
+        "compare",
+        help="run passive, centralized and 4WICS; JSON, Markdown report and figures",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_run_arguments(p)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the comparison; exit code 0 (targets that fail are reported, not an error)."""
+    cfg = config_from_args(args, "passive")  # validates the shared options
+
+    def runner(c: SimConfig, road: Any) -> tuple[SimResult, float]:
+        return simulate(c, args.quiet, label=f"compare {c.scenario} {c.controller}", road=road)
+
+    runs = run_compare(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=cfg.duration_s,
+                       seed=cfg.seed, params=cfg.params, runner=runner)
+    report = compare_report(runs)
+    out: Path = args.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create {out}: {exc.strerror or exc}") from exc
+    figures = [] if args.no_figures else write_figures(runs, out)
+    report["figures"] = [p.name for p in figures]
+    write_json(out / "compare.json", report)
+    (out / "compare.md").write_text(compare_markdown(report, figures))
+    c = report["controllers"]
+    red = report["reduction_vs_passive_percent"]
+    print(f"{report['scenario']} at {report['speed_kmh']:.1f} km/h, {report['duration_s']:g} s "
+          f"(wall {sum(report['wall_time_s'].values()):.2f} s for 3 runs)")
+    print(f"{'':12s} {'driver':>8s} {'heave':>8s} {'pitch':>8s} {'roll':>8s} {'Wk drv':>8s}")
+    for name in ("passive", "centralized", "4wics"):
+        r = c[name]["rms"]
+        print(f"{name:12s} {r['driver']:8.4f} {r['heave']:8.4f} {r['pitch']:8.4f} "
+              f"{r['roll']:8.4f} {c[name]['weighted_rms_driver']:8.4f}")
+    for name in ("centralized", "4wics"):
+        r = red[name]
+        print(f"{name + ' %':12s} " + " ".join(
+            f"{r[k]:8.1f}" for k in ("driver", "heave", "pitch", "roll", "weighted_rms_driver")))
+    for key, tg in report["targets"].items():
+        if isinstance(tg, dict):
+            m = tg["measured"]
+            ms = f"{m:.4g}" if isinstance(m, float) else str(m)
+            print(f"  {'PASS' if tg['pass'] else 'FAIL'} {key}: {ms} ({tg['threshold']})")
+    print(report["summary"])
+    print(f"wrote {out / 'compare.json'}, {out / 'compare.md'} and {len(figures)} figures")
+    return 0

@@ -1,0 +1,80 @@
+"""``fourwics design``: re-design the 4WICS and centralized calibrations for a vehicle.
+
+Runs :func:`design.calibrate.write_calibrations` (local LQG / H-infinity, center
+reference model, centralized LQG) and prints each calibration's version and the
+closed-loop spectral radii (< 1: stable). Without ``--out`` the shipped files in
+``firmware_py/calibration/`` are rewritten, which is only allowed for the paper's
+parameter set (another vehicle's calibrations would make every default run refuse them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from hil.cli import UserError
+from plant_sim.params import PAPER, fingerprint, load_params
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``design`` subcommand."""
+    p = subparsers.add_parser(
+        "design",
+        help="re-design the calibrations and print versions and closed-loop spectral radii",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--params", metavar="FILE",
+                   help="vehicle parameter JSON of overrides (default: the paper's Table 1)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output directory (default: the shipped firmware_py/calibration)")
+    p.set_defaults(func=run)
+
+
+def summarize(path: Path) -> list[str]:
+    """Version and closed-loop spectral radii of one written calibration file."""
+    cal = json.loads(path.read_text())
+    lines = [f"{path}: {cal['calibration_version']} (vehicle {cal['vehicle_name']}, "
+             f"{cal['vehicle_fingerprint'][:12]})"]
+    if cal["kind"] == "4wics":
+        for wheel, loc in cal["local"].items():
+            gamma = f", gamma {loc['gamma']:.4g}" if "gamma" in loc else ""
+            lines.append(f"  local {wheel}: {loc['strategy']}, closed-loop spectral radius "
+                         f"{loc['closed_loop_spectral_radius']:.6f}{gamma}")
+        if "full_vehicle_closed_loop_spectral_radius" in cal:
+            lines.append("  four locals on the full vehicle: closed-loop spectral radius "
+                         f"{cal['full_vehicle_closed_loop_spectral_radius']:.6f}")
+    else:
+        lines.append(f"  centralized LQG: closed-loop spectral radius "
+                     f"{cal['closed_loop_spectral_radius']:.6f}")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    """Design and write both calibrations; exit code 0."""
+    from design.calibrate import write_calibrations
+    from firmware_py.calibration import CALIBRATION_DIR
+
+    params = load_params(args.params)
+    out: Path = args.out if args.out is not None else CALIBRATION_DIR
+    if args.out is None and fingerprint(params) != fingerprint(PAPER):
+        raise UserError(f"vehicle {params.name!r} is not the paper's parameter set: pass --out "
+                        "DIR instead of overwriting the shipped calibrations")
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            paths = write_calibrations(params, out)
+    except RuntimeError as exc:  # the design module reports unstable or failed syntheses
+        raise UserError(f"design failed for vehicle {params.name!r}: {exc}") from exc
+    except OSError as exc:
+        raise UserError(f"cannot write calibrations to {out}: {exc.strerror or exc}") from exc
+    for path in paths:
+        for line in summarize(path):
+            print(line)
+    print(f"designed in {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,180 @@
+"""``fourwics hil --out DIR``: one HIL run as separate OS processes on a python-can bus.
+
+Starts the logger (waits for DIR/logger.ready), the controller nodes (except those
+named by ``--external``: run them yourself on the same bus, on this host or another
+one) and the plant; shows the simulated time while it runs; stops everything when the
+plant is done (or on Ctrl-C); then writes DIR/report.json, DIR/report.md and
+DIR/plots/*.png from DIR/run.mcap and prints a short summary. Exit code 0 when the run
+finished (targets are reported, not enforced), 1 when a node crashed, 130 when
+interrupted, 2 for bad input (nothing is started then).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from hil.cli import UserError
+from hil.orchestrator import (
+    PROCESSES_NAME,
+    OrchestratorError,
+    OrchestratorOptions,
+    prepare_run,
+    run_hil,
+)
+from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, SCENARIOS, RunConfig
+
+DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``hil`` subcommand."""
+    p = subparsers.add_parser(
+        "hil",
+        help="run plant, controllers and logger as separate processes on a CAN bus",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output directory (run.mcap, report.json, report.md, plots/)")
+    p.add_argument("--scenario", default="c-road", metavar="NAME",
+                   help=f"{', '.join(SCENARIOS)} (default %(default)s)")
+    p.add_argument("--controller", default="4wics", metavar="NAME",
+                   help=f"{', '.join(CONTROLLERS)} (default %(default)s)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated seconds (default: 3 for bump, 60 for c-road)")
+    p.add_argument("--speed", type=float, metavar="KMH", help="vehicle speed (scenario default)")
+    p.add_argument("--bus", default="auto", metavar="SPEC",
+                   help="auto (vcan0 if up, else udp_multicast on a run-unique port) or "
+                        "INTERFACE:CHANNEL, e.g. udp_multicast:239.0.0.1@45000, socketcan:vcan0")
+    p.add_argument("--clock", default="realtime", metavar="CLOCK",
+                   help=f"{' or '.join(CLOCKS)} (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="road random seed (default 0)")
+    p.add_argument("--external", action="append", default=[], metavar="NAME",
+                   help="a controller node run outside this command (repeatable)")
+    p.add_argument("--params", metavar="FILE", help="vehicle parameter overrides (JSON)")
+    p.add_argument("--calibration", metavar="FILE", help="controller calibration JSON")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S",
+                   help="time the plant waits for every controller's status (default 30)")
+    p.add_argument("--lockstep-timeout-ms", type=float, default=200.0, metavar="MS",
+                   help="lockstep: wall time the plant waits for a cycle's commands")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="SCHED_FIFO priority for the nodes where permitted (0: off)")
+    p.add_argument("--no-offline", action="store_true",
+                   help="skip the offline reference run in the report")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--report-only", action="store_true",
+                   help="do not run: rebuild the report of an earlier run in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)
+
+
+def build_config(args: argparse.Namespace) -> RunConfig:
+    """The RunConfig of the arguments; ValueError (exit 2) for bad input."""
+    for name in args.external:
+        if name not in NODE_NAMES:
+            raise UserError(f"unknown node {name!r} for --external; nodes: "
+                            f"{', '.join(NODE_NAMES)}")
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration must be > 0 s, got {args.duration:g}")
+    duration = args.duration or DEFAULT_DURATION_S.get(args.scenario, 60.0)
+    cal = args.calibration
+    if cal is not None and not Path(cal).is_file():
+        raise UserError(f"no such calibration file: {cal}")
+    return RunConfig(
+        scenario=args.scenario, controller=args.controller, speed_kmh=args.speed,
+        duration_s=duration, seed=args.seed, clock=args.clock, bus=args.bus,
+        out_dir=str(args.out), params_path=args.params,
+        calibration_4wics=cal if args.controller == "4wics" else None,
+        calibration_centralized=cal if args.controller == "centralized" else None,
+        external=tuple(dict.fromkeys(args.external)),
+        lockstep_timeout_ms=args.lockstep_timeout_ms,
+        startup_timeout_s=args.startup_timeout,
+        realtime_priority=args.rt_priority,
+    )
+
+
+class _Progress:
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.last_line_s = -1e9
+
+    def __call__(self, sim_s: float, duration_s: float, wall_s: float) -> None:
+        if self.quiet:
+            return
+        text = f"  simulated {sim_s:6.1f} / {duration_s:g} s   (wall {wall_s:6.1f} s)"
+        if self.tty:
+            print("\r" + text, end="", file=sys.stderr, flush=True)
+        elif wall_s - self.last_line_s >= 10.0 or sim_s >= duration_s:
+            print(text, file=sys.stderr, flush=True)
+            self.last_line_s = wall_s
+
+    def done(self) -> None:
+        if self.tty and not self.quiet:
+            print(file=sys.stderr)
+
+    def event(self, text: str) -> None:
+        if not self.quiet:
+            if self.tty:
+                print("\r", end="", file=sys.stderr)
+            print(f"fourwics hil: {text}", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run (or with --report-only re-report) one HIL session; returns the exit code."""
+    from hil.report_hil import summary_lines, write_report
+
+    out: Path = args.out
+    if args.report_only:
+        if not (out / "run.mcap").is_file():
+            raise UserError(f"no run.mcap in {out}")
+        report = write_report(out, with_offline=not args.no_offline, plots=not args.no_plots)
+        print("\n".join(summary_lines(report)))
+        return 0
+    cfg = build_config(args)
+    try:
+        cfg = prepare_run(cfg)
+    except OrchestratorError as exc:
+        raise UserError(str(exc)) from exc
+    progress = _Progress(args.quiet)
+    try:
+        outcome = run_hil(cfg, OrchestratorOptions(), on_progress=progress,
+                          on_event=progress.event)
+    except OrchestratorError as exc:
+        raise UserError(str(exc)) from exc
+    progress.done()
+    (out / PROCESSES_NAME).write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
+    if outcome.status == "interrupted":
+        print(f"fourwics hil: {outcome.message}; log in {out / 'run.mcap'} "
+              f"(report: fourwics hil --report-only --out {out})", file=sys.stderr)
+        return 130
+    if outcome.status != "ok":
+        print(f"fourwics hil: node {outcome.failed_node} failed: {outcome.message}",
+              file=sys.stderr)
+        _print_exit_codes(outcome.processes())
+        if (out / "run.mcap").is_file():
+            try:
+                write_report(out, with_offline=False, processes=outcome.processes(),
+                             plots=False)
+            except (ValueError, OSError) as exc:  # a partial log: report what we can
+                print(f"fourwics hil: no report: {exc}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        progress.event("writing the report" + ("" if args.no_offline else
+                                                " (with the offline reference run)"))
+    report = write_report(out, with_offline=not args.no_offline,
+                          processes=outcome.processes(), plots=not args.no_plots)
+    print("\n".join(summary_lines(report)))
+    print(f"  report: {out / 'report.md'}")
+    return 0
+
+
+def _print_exit_codes(processes: dict[str, Any]) -> None:
+    for name, p in processes.items():
+        if not p.get("external"):
+            print(f"  {name:<12} exit code {p.get('exit_code')}"
+                  + ("  (killed after timeout)" if p.get("killed") else ""), file=sys.stderr)

@@ -1,0 +1,55 @@
+"""What every node derives from the run configuration: vehicle, speed, calibration, period."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
+from plant_sim.params import VehicleParams, fingerprint, load_params
+from plant_sim.roads import Road, make_road
+from hil.offline import DEFAULT_DURATION_S
+from hil.runtime.config import RunConfig
+
+DEFAULT_PERIOD_NS = 20_000_000  # control period without a calibration (passive), ns
+
+
+@dataclass(frozen=True)
+class NodeSetup:
+    """Vehicle parameters, road, calibration (None for passive) and control period (ns)."""
+
+    params: VehicleParams
+    road: Road
+    calibration: Calibration | None
+    period_ns: int
+
+    @property
+    def speed_m_s(self) -> float:
+        return self.road.speed_m_s
+
+
+def calibration_for(cfg: RunConfig, kind: str, params: VehicleParams) -> Calibration:
+    """The configured (or shipped) calibration of ``kind``, checked against ``params``."""
+    given = cfg.calibration_4wics if kind == "4wics" else cfg.calibration_centralized
+    path = Path(given) if given else default_calibration_path(kind)
+    cal = load_calibration(path, expected_fingerprint=fingerprint(params))
+    if cal.kind != kind:
+        raise ValueError(f"{path}: a {kind!r} calibration is needed, got {cal.kind!r}")
+    return cal
+
+
+def duration_s(cfg: RunConfig) -> float:
+    """Run length: the configured duration (the scenario default only if unset)."""
+    return cfg.duration_s if cfg.duration_s else DEFAULT_DURATION_S.get(cfg.scenario, 60.0)
+
+
+def load_setup(cfg: RunConfig, kind: str | None = None) -> NodeSetup:
+    """Everything a node needs; ``kind`` ``"4wics"``/``"centralized"`` loads that calibration,
+    None the one of ``cfg.controller`` (none for passive)."""
+    params = load_params(cfg.params_path)
+    road = make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration_s(cfg),
+                     seed=cfg.seed, params=params)
+    want = kind if kind is not None else (None if cfg.controller == "passive" else cfg.controller)
+    cal = calibration_for(cfg, want, params) if want else None
+    period = cal.control_period_ns if cal else DEFAULT_PERIOD_NS
+    return NodeSetup(params, road, cal, period)

@@ -1,0 +1,142 @@
+"""Logger node: every frame on the bus into ``OUT/run.mcap`` (receive only, no transmit).
+
+``log_time`` is the receive time in ns: the kernel receive timestamp where the
+interface gives one (udp_multicast: SO_TIMESTAMPNS; socketcan), else the wall clock
+at receipt. ``publish_time`` is the sender's timestamp where the bus carries it:
+python-can's udp_multicast packs the sender's ``Message.timestamp`` (our nodes stamp
+``time.time()`` at send) into every datagram but its ``recv`` replaces it with the
+receive time, so on udp_multicast the logger reads the datagrams through the bus's
+own multicast socket and unpacks them itself, keeping both. Other interfaces carry no
+send time: ``publish_time = log_time``. Both are wall-clock (epoch) ns on one host.
+
+Readiness: ``OUT/logger.ready`` once the bus is open. SIGTERM/SIGINT close the MCAP
+file cleanly (summary and footer).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.udp_multicast.utils import unpack_message
+
+from firmware_py.comm.codec import NodeState
+from hil.bus import open_bus, resolve_bus_spec
+from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
+from hil.runtime.config import RunConfig
+from hil.runtime.node import POLL_S, NodeBase, NodeIO
+from plant_sim.params import fingerprint, load_params
+
+log = logging.getLogger("fourwics.logger")
+
+MCAP_FILE = "run.mcap"
+
+
+class FrameSource:
+    """Receive ``(message, log_time_ns, publish_time_ns | None)`` from any python-can bus."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        mc = getattr(bus, "_multicast", None)
+        # python-can's private socket wrapper: only used when it has the expected shape
+        self._udp = mc if isinstance(bus, UdpMulticastBus) and hasattr(mc, "recv") else None
+        self._kernel_stamp = type(bus).__name__ == "SocketcanBus"  # kernel receive stamps
+        self.bad_datagrams = 0
+
+    @property
+    def carries_send_time(self) -> bool:
+        return self._udp is not None
+
+    def recv(self, timeout_s: float) -> tuple[can.Message, int, int | None] | None:
+        if self._udp is not None:
+            got = self._udp.recv(timeout_s)
+            if got is None:
+                return None
+            data, _, rx_s = got
+            try:
+                msg = unpack_message(data, check=True)
+            except Exception:  # a foreign datagram on the group must not stop the log
+                self.bad_datagrams += 1
+                return None
+            sent = seconds_to_ns(msg.timestamp) if msg.timestamp > 0 else None
+            return msg, seconds_to_ns(rx_s), sent
+        msg = self.bus.recv(timeout_s)
+        if msg is None:
+            return None
+        log_ns = seconds_to_ns(msg.timestamp) if self._kernel_stamp else time.time_ns()
+        return msg, log_ns, None
+
+
+def run_metadata(cfg: RunConfig) -> dict[str, str]:
+    """The ``fourwics.run`` metadata: run config, parameter set, calibration versions."""
+    from hil.nodes.common import calibration_for
+
+    meta = {"run_config": cfg.to_json(), "clock": cfg.clock, "bus": cfg.bus,
+            "scenario": cfg.scenario, "controller": cfg.controller, "seed": str(cfg.seed)}
+    try:
+        params = load_params(cfg.params_path)
+        meta["params_name"] = params.name
+        meta["params_fingerprint"] = fingerprint(params)
+        for kind in ("4wics", "centralized"):
+            try:
+                meta[f"calibration_{kind}_version"] = calibration_for(
+                    cfg, kind, params).calibration_version
+            except ValueError as exc:
+                meta[f"calibration_{kind}_version"] = f"unavailable: {exc}"
+    except ValueError as exc:
+        meta["params_name"] = f"unavailable: {exc}"
+    return meta
+
+
+class LoggerNode(NodeBase):
+    name = "logger"
+    # below the controllers (it is on no event chain; kernel receive stamps keep its log
+    # times exact when it lags) but above normal tasks, so its socket never overflows
+    priority_offset = -1
+
+    def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
+        super().__init__(cfg, out_dir)
+        self.path = self.out_dir / MCAP_FILE
+        self.writer: McapCanWriter | None = None
+        self.source: FrameSource | None = None
+
+    def open(self, spec: str | None = None) -> None:
+        resolved = resolve_bus_spec(spec or self.cfg.bus)
+        bus = open_bus(spec or self.cfg.bus)
+        self.io = NodeIO(self.name, bus, (), self.now_ns)
+        self.source = FrameSource(bus)
+        meta = run_metadata(self.cfg)
+        meta["bus_resolved"] = str(resolved)
+        meta["publish_time"] = ("sender timestamp" if self.source.carries_send_time
+                                else "equals log_time")
+        self.writer = McapCanWriter(self.path, metadata=meta, decoder=CodecFrameDecoder())
+
+    def loop(self) -> int:
+        assert self.writer is not None and self.source is not None
+        self.state = NodeState.RUNNING
+        src, writer = self.source, self.writer
+        try:
+            while not self.stop.requested:
+                got = src.recv(POLL_S)
+                if got is None:
+                    continue
+                msg, log_ns, pub_ns = got
+                self.io.rx.frames += 1
+                writer.write_message(msg, log_time_ns=log_ns, publish_time_ns=pub_ns)
+        finally:
+            writer.close()
+        return 0
+
+    def stats(self) -> dict[str, Any]:
+        out = super().stats()
+        if self.writer is not None:
+            out["writer"] = json.loads(json.dumps(self.writer.stats.__dict__))
+        if self.source is not None:
+            out["bad_datagrams"] = self.source.bad_datagrams
+            out["publish_time_from_sender"] = self.source.carries_send_time
+        return out

@@ -1,0 +1,615 @@
+"""The report of one HIL run, from ``OUT/run.mcap`` (plus ``plant_result.json`` and
+``processes.json`` when present): ``report.json``, ``report.md`` and PNG plots.
+
+``report.json`` keys: ``messages``, ``chains``, ``bus_load``, ``nodes`` (from
+:func:`hil.analysis.timing.analyze_file`), ``log``, ``ride`` (50 Hz metrics of the body
+signals decoded from BodyImu1/BodyImu2), ``offline`` (the offline runner on the same
+scenario/controller/seed/duration, sampled at the same 50 Hz instants, and the relative
+differences in %), ``processes``, ``lockstep``, ``plant``, ``targets``, ``config``.
+
+The 50 Hz body samples: cycle ``k`` of the log (counted from the first BodyImu frame by
+AliveCounter steps) is the value the plant sent at ``t_k = k * 20 ms``; the offline
+runner gives the same instant as the measurement its controller sees at cycle ``k``
+(:func:`hil.offline.run_offline`'s ``on_cycle`` hook). The ISO 2631 Wk weighting needs
+the plant rate (>= 200 Hz), so ``weighted_rms_driver`` comes from the plant's own
+plant-rate metrics in ``plant_result.json`` when present.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_py.comm import codec
+from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
+from hil.analysis.timing import TimingResult, analyze_arrays, crc_ok, extract_raw
+from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
+from hil.runtime.config import RunConfig
+
+BODY_FS_HZ = 50.0
+CONTROL_PERIOD_S = 0.02
+# body signal name -> (message, DBC signal)
+BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
+    "heave": ("BodyImu1", "AccZ"),
+    "lateral": ("BodyImu1", "AccY"),
+    "driver": ("BodyImu1", "DriverAccZ"),
+    "pitch": ("BodyImu2", "PitchAcc"),
+    "roll": ("BodyImu2", "RollAcc"),
+    "yaw": ("BodyImu2", "YawAcc"),
+}
+# offline BodySensors field of each body signal
+OFFLINE_FIELDS: dict[str, str] = {
+    "heave": "acc_z_m_s2",
+    "lateral": "acc_y_m_s2",
+    "driver": "driver_acc_z_m_s2",
+    "pitch": "pitch_acc_rad_s2",
+    "roll": "roll_acc_rad_s2",
+    "yaw": "yaw_acc_rad_s2",
+}
+RIDE_GATED_SIGNALS = TABLE2_SIGNALS  # driver, heave, pitch, roll: the paper's Table 2
+
+
+@dataclass(frozen=True)
+class TargetLimits:
+    """The issue's targets (ms, %, counts)."""
+
+    center_jitter_p99_ms: float = 0.2
+    center_jitter_max_ms: float = 2.0
+    sensor_to_command_p99_ms: float = 1.0
+    command_to_applied_p99_ms: float = 1.0
+    controller_cpu_percent: float = 10.0
+    ride_difference_percent: float = 5.0
+
+
+@dataclass
+class BodySeries:
+    """50 Hz body signals of a run: ``values[name][k]`` for cycles ``k = 0..n-1``."""
+
+    values: dict[str, np.ndarray]
+    cycles: int
+    filled: dict[str, int]  # samples missing in the log, held from the previous one
+    repeats: dict[str, int]
+
+
+# -- body signals from the log -------------------------------------------------------
+
+
+def _cycle_index(counters: np.ndarray, times_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
+    """Cycle number of each frame from its AliveCounter steps (wraps unwrapped by time)."""
+    delta = np.mod(np.diff(counters), codec.COUNTER_MODULO)
+    if period_ns:
+        expected = np.diff(times_ns) / period_ns
+        turns = np.maximum(np.round((expected - delta) / codec.COUNTER_MODULO), 0)
+        delta = delta + codec.COUNTER_MODULO * turns.astype(np.int64)
+    return np.concatenate(([0], np.cumsum(delta))).astype(np.int64)
+
+
+def body_series(fa: FrameArrays, *, realtime: bool = True) -> BodySeries:
+    """Decode BodyImu1/BodyImu2 of a log into 50 Hz series (see module doc).
+
+    ``realtime``: unwrap lost counter turns by log time (in lockstep the wall time
+    between cycles says nothing about the cycle count).
+    """
+    db = codec.get_database()
+    per_message: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    filled: dict[str, int] = {}
+    repeats: dict[str, int] = {}
+    for message in ("BodyImu1", "BodyImu2"):
+        spec = db.spec(message)
+        rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
+                              & (fa.length == spec.dlc) & ~fa.is_error_frame)
+        if rows.size:
+            rows = rows[crc_ok(spec, fa.data[rows])]
+        rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
+        data = fa.data[rows]
+        counters = extract_raw(data, spec.message.get_signal_by_name(codec.COUNTER_SIGNAL))
+        if rows.size == 0:
+            per_message[message] = (np.zeros(0, dtype=np.int64), data)
+            continue
+        k = _cycle_index(counters, fa.log_time_ns[rows],
+                         spec.cycle_time_ns if realtime else None)
+        keep = np.concatenate(([True], np.diff(k) > 0))  # drop repeated counters
+        repeats[message] = int(np.count_nonzero(~keep))
+        per_message[message] = (k[keep], data[keep])
+    n = max((int(k[-1]) + 1 for k, _ in per_message.values() if k.size), default=0)
+    values: dict[str, np.ndarray] = {}
+    for name, (message, sig_name) in BODY_SIGNAL_SOURCES.items():
+        k, data = per_message[message]
+        if n == 0 or k.size == 0:
+            continue
+        sig = db.spec(message).message.get_signal_by_name(sig_name)
+        phys = extract_raw(data, sig) * float(sig.scale) + float(sig.offset)
+        out = np.full(n, np.nan)
+        out[k] = phys
+        # hold the last value over lost frames (counted in ``filled``)
+        missing = np.isnan(out)
+        filled[name] = int(np.count_nonzero(missing))
+        if missing.any():
+            idx = np.where(~missing, np.arange(n), 0)
+            np.maximum.accumulate(idx, out=idx)
+            out = out[idx]
+            out[np.isnan(out)] = 0.0
+        values[name] = out
+    return BodySeries(values, n, filled, repeats)
+
+
+def metrics_50hz(values: Mapping[str, np.ndarray], fs_hz: float = BODY_FS_HZ) -> dict[str, Any]:
+    """rms, peak (all body signals) and band_rms 1-10 Hz (Table 2 signals) at ``fs_hz``."""
+    sigs = {k: np.asarray(values[k], dtype=np.float64) for k in BODY_SIGNALS if k in values
+            and len(values[k]) > 1}
+    return {
+        "fs_hz": fs_hz,
+        "samples": int(min((v.size for v in sigs.values()), default=0)),
+        "rms": {k: rms(v) for k, v in sigs.items()},
+        "peak": {k: peak(v) for k, v in sigs.items()},
+        "band_rms": {k: band_rms(sigs[k], fs_hz) for k in TABLE2_SIGNALS if k in sigs},
+    }
+
+
+def _pct(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or b == 0.0 or not (math.isfinite(a) and math.isfinite(b)):
+        return None
+    return (a - b) / b * 100.0
+
+
+def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str, Any]:
+    """Relative differences (HIL - offline) / offline in % of the 50 Hz metrics."""
+    out: dict[str, Any] = {
+        "rms": {k: _pct(v, off["rms"].get(k)) for k, v in hil["rms"].items()},
+        "peak": {k: _pct(v, off["peak"].get(k)) for k, v in hil["peak"].items()},
+        "band_rms": {
+            sig: {b: _pct(v, off["band_rms"].get(sig, {}).get(b)) for b, v in bands.items()}
+            for sig, bands in hil["band_rms"].items()
+        },
+    }
+    return out
+
+
+# -- offline reference ---------------------------------------------------------------
+
+
+def offline_reference(cfg: RunConfig) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The offline runner's 50 Hz body samples (values at each t_k) and plant-rate metrics."""
+    from hil.offline import SimConfig, result_metrics, run_offline
+    from plant_sim.params import load_params
+
+    cal = cfg.calibration_4wics if cfg.controller == "4wics" else cfg.calibration_centralized
+    sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
+                    duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
+                    calibration_path=Path(cal) if cal else None)
+    samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
+
+    def on_cycle(k: int, meas: Any, forces: Any) -> None:
+        for name, fld in OFFLINE_FIELDS.items():
+            samples[name].append(getattr(meas.body, fld))
+
+    res = run_offline(sim, on_cycle=on_cycle)
+    plant_rate = result_metrics(res)
+    return {k: np.asarray(v) for k, v in samples.items()}, plant_rate
+
+
+def ride_comparison(hil: BodySeries, offline_values: Mapping[str, np.ndarray],
+                    offline_plant_rate: Mapping[str, Any] | None,
+                    plant_result: Mapping[str, Any] | None) -> tuple[dict[str, Any],
+                                                                     dict[str, Any]]:
+    """(``ride``, ``offline``) report sections over the samples both runs have."""
+    n = min([hil.cycles, *(v.size for v in offline_values.values())])
+    hil_cut = {k: v[:n] for k, v in hil.values.items()}
+    off_cut = {k: np.asarray(v)[:n] for k, v in offline_values.items() if k in hil_cut}
+    ride = metrics_50hz(hil.values)
+    ride.update(cycles=hil.cycles, lost_samples_filled=hil.filled, repeated_frames=hil.repeats)
+    w_hil = _plant_weighted_rms(plant_result)
+    ride["weighted_rms_driver"] = w_hil
+    ride["weighted_rms_note"] = (
+        "ISO 2631-1 Wk weighting needs >= 200 Hz: value from the plant's plant-rate series "
+        "(plant_result.json)" if w_hil is not None else
+        "ISO 2631-1 Wk weighting needs >= 200 Hz; no plant_result.json with plant-rate "
+        "metrics, so not available from the 50 Hz log"
+    )
+    offline: dict[str, Any] = {"samples_compared": n}
+    if n > 1:
+        hil_m = metrics_50hz(hil_cut)
+        off_m = metrics_50hz(off_cut)
+        diff = compare_metrics(hil_m, off_m)
+        w_off = None if offline_plant_rate is None else offline_plant_rate.get(
+            "weighted_rms_driver")
+        diff["weighted_rms_driver"] = _pct(w_hil, w_off)
+        sample_diff = {k: float(np.max(np.abs(hil_cut[k] - off_cut[k]))) for k in off_cut}
+        offline.update(
+            metrics=off_m,
+            hil_metrics_same_samples=hil_m,
+            weighted_rms_driver=w_off,
+            difference_percent=diff,
+            max_abs_sample_difference=sample_diff,
+            gated_signals=list(RIDE_GATED_SIGNALS),
+            max_abs_rms_difference_percent=_max_abs(
+                [diff["rms"].get(s) for s in RIDE_GATED_SIGNALS] + [diff["weighted_rms_driver"]]
+            ),
+            max_abs_band_difference_percent=_max_abs(
+                [v for bands in diff["band_rms"].values() for v in bands.values()]
+            ),
+        )
+        if offline_plant_rate is not None:
+            offline["plant_rate_metrics"] = {
+                k: offline_plant_rate[k] for k in ("rms", "weighted_rms_driver",
+                                                   "bump_stop_steps", "lift_off_steps")
+                if k in offline_plant_rate
+            }
+    return ride, offline
+
+
+def _max_abs(values: list[float | None]) -> float | None:
+    vals = [abs(v) for v in values if v is not None]
+    return max(vals) if vals else None
+
+
+def _plant_weighted_rms(plant_result: Mapping[str, Any] | None) -> float | None:
+    if not plant_result:
+        return None
+    for key in ("metrics", "ride_metrics", "plant_rate_metrics", "ride"):
+        m = plant_result.get(key)
+        if isinstance(m, Mapping) and m.get("weighted_rms_driver") is not None:
+            return float(m["weighted_rms_driver"])
+    value = plant_result.get("weighted_rms_driver")
+    return None if value is None else float(value)
+
+
+# -- targets -------------------------------------------------------------------------
+
+
+def _target(passed: bool | None, value: Any, limit: str, note: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {"pass": passed, "value": value, "limit": limit}
+    if note:
+        out["note"] = note
+    return out
+
+
+def _chain_p99_ms(chains: Mapping[str, Any], name: str) -> float | None:
+    vals = [w["p99_us"] for w in chains.get(name, {}).values() if w.get("p99_us") is not None]
+    return max(vals) / 1e3 if vals else None
+
+
+def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
+                     limits: TargetLimits | None = None) -> dict[str, Any]:
+    """Pass/fail of the issue's targets with the measured values (None: not applicable)."""
+    lim = limits or TargetLimits()
+    realtime = cfg.clock == "realtime"
+    rt_note = "" if realtime else "wall-clock timing target: not applicable in lockstep"
+    msgs = report.get("messages", {})
+    out: dict[str, Any] = {}
+    # center target jitter: the controller's top-level periodic output
+    top = {"4wics": "CenterTargetsZ", "centralized": "CentralCmd_FR"}.get(cfg.controller)
+    jit = msgs.get(top, {}).get("jitter_ms", {}) if top else {}
+    p99, mx = jit.get("p99"), jit.get("max")
+    na = not realtime or top is None
+    note = rt_note or ("" if top else "no controller messages (passive)")
+    out["center_target_jitter_p99_ms"] = _target(
+        None if na or p99 is None else p99 <= lim.center_jitter_p99_ms, p99,
+        f"<= {lim.center_jitter_p99_ms} ms ({top})", note)
+    out["center_target_jitter_max_ms"] = _target(
+        None if na or mx is None else mx <= lim.center_jitter_max_ms, mx,
+        f"<= {lim.center_jitter_max_ms} ms ({top})", note)
+    log_misses = {n: m["deadline_misses"] for n, m in msgs.items() if m.get("deadline_misses")}
+    node_misses = {n: v["deadline_misses_last"] for n, v in report.get("nodes", {}).items()
+                   if v.get("deadline_misses_last")}
+    total = sum(log_misses.values()) + sum(node_misses.values())
+    out["deadline_misses"] = _target(None if not realtime else total == 0,
+                                     {"total": total, "log_gaps": log_misses,
+                                      "node_reported": node_misses}, "== 0", rt_note)
+    chains = report.get("chains", {})
+    s2c_name = "sensor_to_central_command" if cfg.controller == "centralized" else (
+        "sensor_to_command")
+    s2c = _chain_p99_ms(chains, s2c_name)
+    c2a = _chain_p99_ms(chains, "command_to_applied")
+    out["sensor_to_command_p99_ms"] = _target(
+        None if s2c is None or not realtime else s2c <= lim.sensor_to_command_p99_ms, s2c,
+        f"<= {lim.sensor_to_command_p99_ms} ms ({s2c_name}, worst wheel)", rt_note)
+    out["command_to_applied_p99_ms"] = _target(
+        None if c2a is None or not realtime else c2a <= lim.command_to_applied_p99_ms, c2a,
+        f"<= {lim.command_to_applied_p99_ms} ms (worst wheel)", rt_note)
+    lost = {n: m["lost_frames"] for n, m in msgs.items() if m.get("lost_frames")}
+    crc = {n: m["crc_errors"] for n, m in msgs.items() if m.get("crc_errors")}
+    out["lost_frames"] = _target(not lost and not crc,
+                                 {"total": sum(lost.values()), "by_message": lost,
+                                  "crc_errors": crc}, "== 0 (and no CRC errors)")
+    procs = report.get("processes", {})
+    cpu = {n: p.get("cpu_percent_run") for n, p in procs.items()
+           if n in cfg.controller_nodes and not p.get("external")}
+    known = [v for v in cpu.values() if v is not None]
+    out["controller_cpu_percent"] = _target(
+        None if not realtime or not known else max(known) < lim.controller_cpu_percent,
+        cpu, f"< {lim.controller_cpu_percent} % of one core each (road start to plant exit)",
+        rt_note or ("" if known else "no process CPU data"))
+    off = report.get("offline", {})
+    worst = off.get("max_abs_rms_difference_percent")
+    out["ride_vs_offline_percent"] = _target(
+        None if worst is None else worst <= lim.ride_difference_percent, worst,
+        f"<= {lim.ride_difference_percent} % (rms of {', '.join(RIDE_GATED_SIGNALS)} and "
+        "Wk-weighted driver rms when available)",
+        "" if worst is not None else "no offline comparison")
+    verdicts = [t["pass"] for t in out.values() if t["pass"] is not None]
+    out["all_pass"] = all(verdicts) if verdicts else None
+    return out
+
+
+# -- the report ----------------------------------------------------------------------
+
+
+def _load_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def run_config_of(out_dir: Path, mcap_path: Path) -> RunConfig:
+    """The run's configuration: OUT/run_config.json, else the log's metadata."""
+    data = _load_json(out_dir / "run_config.json")
+    if data is None:
+        meta = read_metadata(mcap_path).get("fourwics.run", {})
+        text = meta.get("run_config") or meta.get("config")
+        data = json.loads(text) if text else {}
+    return RunConfig.from_dict(data)
+
+
+def build_report(out_dir: str | Path, *, with_offline: bool = True,
+                 processes: Mapping[str, Any] | None = None,
+                 limits: TargetLimits | None = None) -> tuple[dict[str, Any], TimingResult,
+                                                              BodySeries,
+                                                              dict[str, np.ndarray] | None]:
+    """Analyse ``out_dir/run.mcap``; returns (report, timing result, HIL body series,
+    offline body series or None)."""
+    out = Path(out_dir)
+    mcap_path = out / "run.mcap"
+    if not mcap_path.is_file():
+        raise ValueError(f"no log {mcap_path}: the logger did not write one")
+    cfg = run_config_of(out, mcap_path)
+    fa = read_frame_arrays(mcap_path)
+    timing = analyze_arrays(fa)
+    t = timing.report
+    plant_result = _load_json(out / "plant_result.json")
+    if processes is None:
+        procs_file = _load_json(out / "processes.json")
+        processes = procs_file.get("processes", {}) if procs_file else {}
+    processes = {name: dict(p) for name, p in processes.items()}
+    for name, p in processes.items():
+        stats = _load_json(out / f"{name}.stats.json")  # written by each node at exit
+        if stats is not None:
+            p["node_stats"] = stats
+    hil = body_series(fa, realtime=cfg.clock == "realtime")
+    off_values: dict[str, np.ndarray] | None = None
+    off_plant: dict[str, Any] | None = None
+    if with_offline and hil.cycles > 1:
+        off_values, off_plant = offline_reference(cfg)
+    ride, offline = ride_comparison(hil, off_values or {}, off_plant, plant_result)
+    if off_values is None:
+        offline = {"skipped": True, "samples_compared": 0}
+    report: dict[str, Any] = {
+        "config": {**json.loads(cfg.to_json()),
+                   "run_metadata": read_metadata(mcap_path).get("fourwics.run", {})},
+        "frames_total": t["frames_total"],
+        "duration_s": t["duration_s"],
+        "log": t["log"],
+        "messages": t["messages"],
+        "chains": t["chains"],
+        "bus_load": t["bus_load"],
+        "nodes": t["nodes"],
+        "unknown_ids": t["unknown_ids"],
+        "absent_messages": t["absent_messages"],
+        "ride": ride,
+        "offline": offline,
+        "processes": dict(processes),
+        "lockstep": _lockstep_stats(plant_result, cfg),
+        "plant": {k: v for k, v in (plant_result or {}).items()
+                  if not isinstance(v, list | dict) or k in ("events", "commands", "counts")},
+    }
+    report["targets"] = evaluate_targets(report, cfg, limits)
+    return report, timing, hil, off_values
+
+
+def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> dict[str, Any]:
+    out: dict[str, Any] = {"clock": cfg.clock}
+    if plant_result:
+        for key in ("lockstep", "lockstep_stats"):
+            if isinstance(plant_result.get(key), Mapping):
+                out.update(plant_result[key])
+        for key in ("lockstep_timeouts", "cycles"):
+            if key in plant_result:
+                out[key] = plant_result[key]
+    return out
+
+
+def write_report(out_dir: str | Path, *, with_offline: bool = True,
+                 processes: Mapping[str, Any] | None = None, plots: bool = True,
+                 limits: TargetLimits | None = None) -> dict[str, Any]:
+    """Build the report and write report.json, report.md and plots/*.png into ``out_dir``."""
+    out = Path(out_dir)
+    report, timing, hil, off = build_report(out, with_offline=with_offline,
+                                            processes=processes, limits=limits)
+    if plots:
+        report["plots"] = [str(p.relative_to(out)) for p in
+                           write_plots(out / "plots", timing, hil, off)]
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+    (out / "report.md").write_text(markdown_report(report, timing))
+    return report
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+# -- text ----------------------------------------------------------------------------
+
+
+def _f(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _verdict(passed: bool | None) -> str:
+    return {True: "PASS", False: "FAIL", None: "n/a"}[passed]
+
+
+def _target_value(t: Mapping[str, Any]) -> str:
+    v = t["value"]
+    if isinstance(v, dict):
+        if "total" in v:
+            return str(v["total"])
+        vals = {k: x for k, x in v.items() if x is not None}
+        return ", ".join(f"{k} {x:.1f}" for k, x in vals.items()) if vals else "-"
+    return _f(v)
+
+
+def summary_lines(report: Mapping[str, Any]) -> list[str]:
+    """A short summary of targets, ride comparison and processes (for the console)."""
+    cfg = report["config"]
+    lines = [f"HIL {cfg['scenario']} / {cfg['controller']} / {cfg['clock']}: "
+             f"{report['frames_total']} frames over {report['duration_s']:.1f} s, "
+             f"{report['ride'].get('cycles', 0)} control cycles"]
+    for name, t in report["targets"].items():
+        if name == "all_pass":
+            continue
+        lines.append(f"  {_verdict(t['pass']):<4} {name:<30} {_target_value(t):<24} "
+                     f"({t['limit']})")
+    lines.append(f"  targets: {_verdict(report['targets']['all_pass'])}")
+    procs = report.get("processes", {})
+    cpu = [f"{n} {p['cpu_percent_run']:.1f}%" for n, p in procs.items()
+           if p.get("cpu_percent_run") is not None]
+    if cpu:
+        lines.append("  CPU (% of one core, road start to plant exit): " + ", ".join(cpu))
+    return lines
+
+
+def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
+    """report.md: targets, processes, ride vs offline, then the timing tables."""
+    from hil.commands.analyze import markdown_report as timing_markdown
+
+    cfg = report["config"]
+    out = [
+        f"# HIL run: {cfg['scenario']}, {cfg['controller']}, {cfg['clock']} clock",
+        "",
+        f"- bus: `{cfg['bus']}`, duration {cfg['duration_s']} s, seed {cfg['seed']}, "
+        f"external nodes: {', '.join(cfg['external']) or 'none'}",
+        f"- frames logged: {report['frames_total']} over {report['duration_s']:.2f} s; "
+        f"log closed cleanly: {report['log']['closed_cleanly']}",
+        "",
+        "## Targets",
+        "",
+        "| target | result | measured | limit | note |",
+        "|---|---|---|---|---|",
+    ]
+    for name, t in report["targets"].items():
+        if name != "all_pass":
+            out.append(f"| {name} | {_verdict(t['pass'])} | {_target_value(t)} | {t['limit']} "
+                       f"| {t.get('note', '')} |")
+    out += ["", f"All applicable targets: **{_verdict(report['targets']['all_pass'])}**", "",
+            "## Processes", "",
+            "| node | exit code | CPU s (life) | CPU s (run) | CPU % of one core (run) "
+            "| max RSS MB |",
+            "|---|---:|---:|---:|---:|---:|"]
+    for name, p in report.get("processes", {}).items():
+        if p.get("external"):
+            out.append(f"| {name} | external | - | - | - | - |")
+            continue
+        rss = p.get("max_rss_kb")
+        out.append(f"| {name} | {p.get('exit_code')} | {_f(p.get('cpu_s'), 2)} | "
+                   f"{_f(p.get('cpu_s_run'), 2)} | {_f(p.get('cpu_percent_run'), 1)} | "
+                   f"{_f(None if rss is None else rss / 1024, 0)} |")
+    ride, off = report["ride"], report.get("offline", {})
+    out += ["", "## Ride (50 Hz body signals from the log) vs offline", "",
+            f"Cycles: {ride.get('cycles')}, samples compared: {off.get('samples_compared')}. "
+            f"{ride.get('weighted_rms_note', '')}", "",
+            "| signal | HIL rms | offline rms | diff % | HIL peak | offline peak | diff % "
+            "| max sample diff |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    om = off.get("metrics", {})
+    hm = off.get("hil_metrics_same_samples", ride)
+    dp = off.get("difference_percent", {})
+    for sig in BODY_SIGNALS:
+        if sig not in hm.get("rms", {}):
+            continue
+        out.append(
+            f"| {sig} | {_f(hm['rms'].get(sig), 4)} | {_f(om.get('rms', {}).get(sig), 4)} | "
+            f"{_f(dp.get('rms', {}).get(sig), 2)} | {_f(hm['peak'].get(sig), 4)} | "
+            f"{_f(om.get('peak', {}).get(sig), 4)} | {_f(dp.get('peak', {}).get(sig), 2)} | "
+            f"{_f(off.get('max_abs_sample_difference', {}).get(sig), 4)} |")
+    if "weighted_rms_driver" in dp:
+        out.append(f"| driver Wk (plant rate) | {_f(ride.get('weighted_rms_driver'), 4)} | "
+                   f"{_f(off.get('weighted_rms_driver'), 4)} | "
+                   f"{_f(dp.get('weighted_rms_driver'), 2)} | | | | |")
+    if off.get("max_abs_band_difference_percent") is not None:
+        out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
+                f"{off['max_abs_band_difference_percent']:.2f} %."]
+    plots = report.get("plots", [])
+    if plots:
+        out += ["", "## Plots", ""] + [f"- [{p}]({p})" for p in plots]
+    body = timing_markdown(dict(timing.report), title="run.mcap")
+    out += ["", "## Timing (from run.mcap)", ""]
+    out += ["#" + line if line.startswith("#") else line for line in body.splitlines()[1:]]
+    return "\n".join(out) + "\n"
+
+
+# -- plots ---------------------------------------------------------------------------
+
+
+def write_plots(directory: Path, timing: TimingResult, hil: BodySeries,
+                offline: Mapping[str, np.ndarray] | None) -> list[Path]:
+    """Latency, period and bus-load plots (from ``fourwics analyze``), the centre-target
+    jitter histogram and the body accelerations HIL vs offline."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hil.commands.analyze import _save
+    from hil.commands.analyze import write_plots as timing_plots
+
+    directory.mkdir(parents=True, exist_ok=True)
+    written = [p for p in timing_plots(timing, directory)
+               if p.name.startswith(("latency_", "bus_load", "period_"))]
+    for name in ("CenterTargetsZ", "CentralCmd_FR"):
+        dt = timing.inter_arrival_ms.get(name)
+        if dt is None or dt.size == 0:
+            continue
+        nominal = timing.report["messages"][name]["nominal_period_ms"] or 20.0
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.hist(dt - nominal, bins=100)
+        ax.set_xlabel(f"inter-arrival - {nominal:g} ms [ms]")
+        ax.set_ylabel("frames")
+        ax.set_yscale("log")
+        ax.set_title(f"Period jitter of {name}")
+        written.append(_save(fig, directory / "center_target_jitter.png"))
+        break
+    if hil.values:
+        names = [s for s in BODY_SIGNALS if s in hil.values]
+        fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.8 * len(names)), sharex=True)
+        axes = np.atleast_1d(axes)
+        for ax, sig in zip(axes, names, strict=True):
+            v = hil.values[sig]
+            t = np.arange(v.size) * CONTROL_PERIOD_S
+            ax.plot(t, v, lw=0.8, label="HIL (CAN)")
+            if offline is not None and sig in offline:
+                o = np.asarray(offline[sig])[: v.size]
+                ax.plot(t[: o.size], o, lw=0.8, ls="--", label="offline")
+            ax.set_ylabel(sig, fontsize="small")
+        axes[0].legend(fontsize="small", loc="upper right")
+        axes[0].set_title("Body accelerations at 50 Hz (m/s^2, rad/s^2)")
+        axes[-1].set_xlabel("simulated time t_k [s]")
+        written.append(_save(fig, directory / "body_hil_vs_offline.png"))
+    return written

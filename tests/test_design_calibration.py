@@ -1,0 +1,121 @@
+"""Calibrations: they load, match the vehicle, re-design reproducibly, and are stable."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from design.calibrate import write_calibrations
+from design.full_vehicle import lqg_problem as central_problem
+from design.quarter_car import QuarterCar, lqg_problem
+from design.sampled import ControllerMatrices, closed_loop_radius
+from firmware_py.calibration import default_calibration_path, load_calibration
+from plant_sim.params import PAPER, fingerprint
+
+KINDS = ("4wics", "centralized")
+
+
+@pytest.fixture(scope="module")
+def redesigned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("design")
+    write_calibrations(PAPER, out)
+    return out
+
+
+def _max_diff(a: Any, b: Any, path: str = "") -> float:
+    """Largest absolute difference of two JSON trees (structure and non-numbers must match)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), path
+        return max((_max_diff(a[k], b[k], f"{path}.{k}") for k in a), default=0.0)
+    if isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), path
+        return max((_max_diff(x, y, path) for x, y in zip(a, b, strict=True)), default=0.0)
+    if isinstance(a, bool) or not isinstance(a, int | float):
+        assert a == b, path
+        return 0.0
+    return abs(float(a) - float(b))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_shipped_calibration_loads_for_the_paper_vehicle(kind: str) -> None:
+    cal = load_calibration(default_calibration_path(kind), expected_fingerprint=fingerprint(PAPER))
+    assert cal.kind == kind
+    assert cal.vehicle_fingerprint == fingerprint(PAPER)
+    assert cal.control_period_s == pytest.approx(0.02)
+    assert cal.calibration_version.startswith(kind)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_calibration_for_other_params_is_refused(kind: str) -> None:
+    heavier = dataclasses.replace(PAPER, m_c_kg=800.0)
+    with pytest.raises(ValueError, match="designed for vehicle .* run `fourwics design`"):
+        load_calibration(default_calibration_path(kind), expected_fingerprint=fingerprint(heavier))
+
+
+def test_non_finite_matrix_in_calibration_is_refused(tmp_path: Path) -> None:
+    data = json.loads(default_calibration_path("4wics").read_text())
+    data["local"]["FR"]["controller"]["A"][0][0] = float("nan")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="non-finite"):
+        load_calibration(bad, fingerprint(PAPER))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_redesign_reproduces_the_shipped_files(redesigned: Path, kind: str) -> None:
+    new = json.loads((redesigned / f"{kind}.json").read_text())
+    shipped = json.loads(default_calibration_path(kind).read_text())
+    assert _max_diff(new, shipped) <= 1e-9
+
+
+def _lti(d: dict[str, Any]) -> ControllerMatrices:
+    return ControllerMatrices(np.array(d["A"]), np.array(d["B"]), np.array(d["C"]),
+                              np.array(d["D"]), float(d["dt_s"]), 0.0)
+
+
+def test_local_closed_loops_are_stable() -> None:
+    data = json.loads(default_calibration_path("4wics").read_text())
+    p = PAPER
+    for i, wheel in enumerate(("FR", "FL", "RR", "RL")):
+        loc = data["local"][wheel]
+        qc = QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
+                        p.k_u_N_m[i])
+        prob = lqg_problem(qc, _weights(data), 0.02)
+        rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, _lti(loc["controller"]))
+        assert rho < 1.0, wheel
+        assert rho == pytest.approx(loc["closed_loop_spectral_radius"], rel=1e-6)
+        assert loc["strategy"] == ("hinf" if i < 2 else "lqg")  # the paper's split
+
+
+def _weights(data: dict[str, Any]) -> Any:
+    from design.quarter_car import LocalWeights
+
+    return LocalWeights(**data["design"]["local"])
+
+
+def test_centralized_closed_loop_is_stable() -> None:
+    from design.full_vehicle import CentralWeights
+
+    data = json.loads(default_calibration_path("centralized").read_text())
+    prob = central_problem(PAPER, CentralWeights(**data["design"]["central"]), 0.02)
+    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, _lti(data["centralized"]))
+    assert rho < 1.0
+    assert rho == pytest.approx(data["closed_loop_spectral_radius"], rel=1e-6)
+
+
+def test_four_locals_are_stable_on_the_full_vehicle() -> None:
+    data = json.loads(default_calibration_path("4wics").read_text())
+    assert 0.0 < data["full_vehicle_closed_loop_spectral_radius"] < 1.0
+
+
+def test_front_hinf_design_has_finite_gamma() -> None:
+    data = json.loads(default_calibration_path("4wics").read_text())
+    for wheel in ("FR", "FL"):
+        gamma = data["local"][wheel]["gamma"]
+        assert math.isfinite(gamma) and gamma > 0.0

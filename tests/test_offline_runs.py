@@ -1,0 +1,139 @@
+"""Offline co-simulation: determinism, reductions vs passive, metrics, transport delay."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hil.bench import record_measurements, run_bench
+from hil.offline import SimConfig, SimResult, result_metrics, run_offline
+from hil.report_offline import compare_report, run_compare
+from plant_sim.params import PAPER
+
+SIGNALS = ("driver", "heave", "pitch", "roll")
+
+
+def run(scenario: str, controller: str, duration: float, **kw: object) -> SimResult:
+    return run_offline(SimConfig(scenario=scenario, controller=controller, duration_s=duration,
+                                 **kw))  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def bump_runs() -> dict[str, SimResult]:
+    return {c: run("bump", c, 3.0) for c in ("passive", "4wics")}
+
+
+@pytest.fixture(scope="module")
+def road_runs() -> dict[str, SimResult]:
+    return {c: run("c-road", c, 12.0, seed=3) for c in ("passive", "4wics")}
+
+
+def test_same_seed_gives_identical_runs() -> None:
+    a = run("c-road", "4wics", 2.0, seed=5)
+    b = run("c-road", "4wics", 2.0, seed=5)
+    for key in a.series:
+        np.testing.assert_array_equal(a.series[key], b.series[key])
+    assert a.lift_off_steps == b.lift_off_steps
+    c = run("c-road", "4wics", 2.0, seed=6)
+    assert not np.array_equal(a.series["driver"], c.series["driver"])
+
+
+@pytest.mark.parametrize("scenario", ["bump", "c-road"])
+def test_4wics_reduces_rms_vs_passive(scenario: str, bump_runs: dict, road_runs: dict) -> None:
+    runs = bump_runs if scenario == "bump" else road_runs
+    mp, m4 = result_metrics(runs["passive"]), result_metrics(runs["4wics"])
+    for sig in SIGNALS:
+        assert m4["rms"][sig] < mp["rms"][sig], sig
+    assert m4["weighted_rms_driver"] < mp["weighted_rms_driver"]
+
+
+def test_metrics_keys_present(bump_runs: dict, road_runs: dict) -> None:
+    m = result_metrics(road_runs["4wics"])
+    for key in ("rms", "peak", "weighted_rms_driver", "band_rms", "max_travel_m",
+                "max_tire_deflection_m", "force_rms_N", "bump_stop_steps", "lift_off_steps",
+                "min_tire_load_N"):
+        assert key in m, key
+    assert set(m["rms"]) == {"driver", "heave", "pitch", "roll", "lateral", "yaw"}
+    assert set(m["band_rms"]["driver"]) == {str(k) for k in range(1, 11)}
+    mb = result_metrics(bump_runs["4wics"])
+    assert set(mb["settling_time_s"]) == set(SIGNALS)
+    assert set(mb["recovery_rate"]) == set(SIGNALS)
+    assert result_metrics(bump_runs["passive"])["force_rms_N"] == 0.0
+
+
+def test_transport_delay_holds_the_previous_command() -> None:
+    base = run("bump", "4wics", 1.2)
+    late = run("bump", "4wics", 1.2, transport_delay_s=0.008)
+    f = late.series["force_N"]
+    assert f.shape == base.series["force_N"].shape
+    steps = 20
+    changed = 0
+    for k in range(1, f.shape[0] // steps):
+        s = k * steps
+        np.testing.assert_array_equal(f[s:s + 8], np.broadcast_to(f[s - 1], (8, 4)))
+        np.testing.assert_array_equal(f[s + 8:s + steps],
+                                      np.broadcast_to(f[s + 8], (steps - 8, 4)))
+        changed += int(np.any(f[s + 8] != f[s - 1]))
+    assert changed > 10
+    assert not np.array_equal(base.series["driver"], late.series["driver"])
+
+
+def test_transport_delay_beyond_one_period_is_refused() -> None:
+    with pytest.raises(ValueError, match="transport delay"):
+        run("bump", "4wics", 0.2, transport_delay_s=0.03)
+    with pytest.raises(ValueError, match="transport delay"):
+        SimConfig(transport_delay_s=-0.001)
+
+
+def test_cycle_hook_sees_every_cycle() -> None:
+    seen: list[tuple[int, tuple[float, ...]]] = []
+    res = run_offline(SimConfig(scenario="bump", controller="centralized", duration_s=1.0),
+                      on_cycle=lambda k, m, f: seen.append((k, f)))
+    assert [k for k, _ in seen] == list(range(50))
+    np.testing.assert_array_equal(res.series["force_N"][20 * 30], seen[30][1])
+
+
+def test_blown_up_vehicle_is_a_clear_error() -> None:
+    bad = dataclasses.replace(PAPER, m_c_kg=1e-300)
+    with pytest.raises(ValueError, match="non-finite plant model"):
+        run_offline(SimConfig(scenario="bump", controller="passive", duration_s=0.5, params=bad))
+
+
+def test_compare_report_has_the_issue_keys() -> None:
+    runs = run_compare("bump", duration_s=2.0)
+    rep = compare_report(runs)
+    for name in ("passive", "centralized", "4wics"):
+        c = rep["controllers"][name]
+        assert set(c["rms"]) == {"driver", "heave", "pitch", "roll", "lateral", "yaw"}
+        for key in ("weighted_rms_driver", "max_travel_m", "max_tire_deflection_m", "band_rms"):
+            assert key in c
+    red = rep["reduction_vs_passive_percent"]
+    assert red["4wics"]["driver"] == pytest.approx(
+        (rep["controllers"]["passive"]["rms"]["driver"] - rep["controllers"]["4wics"]["rms"]
+         ["driver"]) / rep["controllers"]["passive"]["rms"]["driver"] * 100.0)
+    band = rep["table2"]["band_rms"]["pitch"]["3"]
+    assert band["comparison_percent"] == pytest.approx(
+        (band["4wics"] - band["traditional"]) / band["traditional"] * 100.0)
+    t = rep["targets"]
+    assert {"travel_within_limit", "tire_deflection_within_limit", "no_lift_off",
+            "bump_recovery_rate"} <= set(t)
+    assert all(isinstance(v["pass"], bool) for v in t.values() if isinstance(v, dict))
+    assert "lift off even with the passive car" in t["no_lift_off"]["note"]
+
+
+def test_recorded_measurements_and_bench_numbers() -> None:
+    rec = record_measurements(30)
+    assert len(rec.measurements) == 30
+    assert any(m.wheels[0].sprung_acc_m_s2 != 0.0 for m in rec.measurements)
+    r = run_bench(40, parallel=True, runner_repeats=0)
+    for key in ("center_us", "local_us", "locals_sequential_us", "locals_parallel_us",
+                "centralized_us", "center_p99_us", "locals_parallel_p99_us",
+                "ratio_4wics_to_centralized", "ratio_4wics_sequential_to_centralized"):
+        assert r[key] is not None and r[key] > 0.0, key
+    assert r["ratio_4wics_to_centralized"] == pytest.approx(
+        (r["center_us"] + r["locals_parallel_us"]) / r["centralized_us"])
+    assert r["locals_ideal_parallel_us"] <= r["locals_sequential_us"] * 1.5
+    assert r["center_us"] < 50_000  # very loose: a cycle is 20 ms
+    assert r["targets"]["runner_60s_under_2s"]["pass"] is None  # not measured here

@@ -1,0 +1,157 @@
+"""HIL report from a synthetic MCAP: body series decoding, 50 Hz metrics, targets, files."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_py.comm import codec
+from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays
+from hil.report_hil import (
+    BodySeries,
+    body_series,
+    evaluate_targets,
+    metrics_50hz,
+    ride_comparison,
+    write_report,
+)
+from hil.runtime.config import RunConfig
+
+T0 = 1_700_000_000 * 10**9
+PERIOD = 20_000_000
+F_HZ = 2.0  # body test signal frequency
+AMP = 0.8  # m/s^2
+
+
+def _body(k: int) -> dict[str, dict[str, float]]:
+    t = k * 0.02
+    a = AMP * math.sin(2 * math.pi * F_HZ * t)
+    return {
+        "BodyImu1": {"AccZ": a, "AccY": 0.1 * a, "DriverAccZ": 1.2 * a},
+        "BodyImu2": {"PitchAcc": 0.5 * a, "RollAcc": 0.25 * a, "YawAcc": 0.05 * a},
+    }
+
+
+def write_synthetic(path: Path, n: int, *, drop: set[int] = frozenset(),  # type: ignore[assignment]
+                    target_jitter_ns: int = 0, seed: int = 1) -> None:
+    """n cycles of BodyImu1/2 and CenterTargetsZ (jittered by up to target_jitter_ns)."""
+    rng = np.random.default_rng(seed)
+    enc = {n_: codec.Encoder(n_) for n_ in ("BODY", "CENTER")}
+    with McapCanWriter(path, decoder=CodecFrameDecoder()) as w:
+        for k in range(n):
+            t = T0 + k * PERIOD
+            for msg, sig in _body(k).items():
+                fid, data = enc["BODY"].encode(msg, sig)
+                if k not in drop:
+                    w.write_frame(fid, data, log_time_ns=t + 100_000)
+            fid, data = enc["CENTER"].encode("CenterTargetsZ", {
+                "AccZ_FR": 0.0, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0})
+            jit = int(rng.integers(0, target_jitter_ns + 1)) if target_jitter_ns else 0
+            w.write_frame(fid, data, log_time_ns=t + 500_000 + jit)
+
+
+def test_body_series_decodes_the_sent_values(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    write_synthetic(path, 250)
+    s = body_series(read_frame_arrays(path))
+    assert s.cycles == 250
+    expected = np.array([_body(k)["BodyImu1"]["DriverAccZ"] for k in range(250)])
+    # CAN quantisation 0.001 m/s^2: at most half a step off
+    assert np.max(np.abs(s.values["driver"] - expected)) <= 0.0005 + 1e-12
+    assert s.filled["driver"] == 0
+    m = metrics_50hz(s.values)
+    assert m["rms"]["heave"] == pytest.approx(AMP / math.sqrt(2), rel=0.01)
+    assert m["peak"]["driver"] == pytest.approx(1.2 * AMP, rel=0.01)
+    # a 2 Hz sine: its energy sits in the 2 Hz band
+    bands = m["band_rms"]["heave"]
+    assert bands["2"] > 10 * max(bands["5"], bands["8"])
+
+
+def test_lost_frames_are_held_and_counted_in_realtime(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    # 20 consecutive cycles lost: more than one AliveCounter turn, recovered from log time
+    write_synthetic(path, 200, drop={50, *range(100, 120)})
+    s = body_series(read_frame_arrays(path), realtime=True)
+    assert s.cycles == 200
+    assert s.filled["heave"] == 21
+    assert s.values["heave"][50] == s.values["heave"][49]
+
+
+def test_ride_comparison_against_identical_offline_is_zero(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    write_synthetic(path, 300)
+    s = body_series(read_frame_arrays(path))
+    offline = {k: v.copy() for k, v in s.values.items()}
+    offline["heave"] = offline["heave"] * 1.10  # 10 % more heave offline
+    _, off = ride_comparison(s, offline, {"weighted_rms_driver": 0.5},
+                             {"metrics": {"weighted_rms_driver": 0.51}})
+    assert off["samples_compared"] == 300
+    assert off["difference_percent"]["rms"]["driver"] == pytest.approx(0.0, abs=1e-9)
+    assert off["difference_percent"]["rms"]["heave"] == pytest.approx(100 * (1 / 1.1 - 1))
+    assert off["difference_percent"]["weighted_rms_driver"] == pytest.approx(2.0)
+    assert off["max_abs_rms_difference_percent"] == pytest.approx(100 * (1 - 1 / 1.1))
+
+
+def _cfg(clock: str = "realtime") -> RunConfig:
+    return RunConfig(clock=clock, duration_s=6.0)
+
+
+def test_targets_pass_and_fail_on_measured_values() -> None:
+    good = {
+        "messages": {"CenterTargetsZ": {"jitter_ms": {"p99": 0.1, "max": 1.5},
+                                        "deadline_misses": 0, "lost_frames": 0,
+                                        "crc_errors": 0}},
+        "nodes": {"CENTER": {"deadline_misses_last": 0}},
+        "chains": {"sensor_to_command": {"FR": {"p99_us": 800.0}, "FL": {"p99_us": 900.0}},
+                   "command_to_applied": {"FR": {"p99_us": 300.0}}},
+        "processes": {"center": {"cpu_percent_run": 4.0}, "local_fr": {"cpu_percent_run": 3.0},
+                      "plant": {"cpu_percent_run": 40.0}},
+        "offline": {"max_abs_rms_difference_percent": 1.0},
+    }
+    t = evaluate_targets(good, _cfg())
+    assert t["all_pass"] is True
+    assert t["sensor_to_command_p99_ms"]["value"] == pytest.approx(0.9)
+    bad = json.loads(json.dumps(good))
+    bad["messages"]["CenterTargetsZ"]["jitter_ms"]["p99"] = 0.5
+    bad["chains"]["sensor_to_command"]["FL"]["p99_us"] = 1500.0
+    bad["processes"]["local_fr"]["cpu_percent_run"] = 12.0
+    bad["messages"]["CenterTargetsZ"]["lost_frames"] = 2
+    bad["offline"]["max_abs_rms_difference_percent"] = 7.0
+    t = evaluate_targets(bad, _cfg())
+    for name in ("center_target_jitter_p99_ms", "sensor_to_command_p99_ms",
+                 "controller_cpu_percent", "lost_frames", "ride_vs_offline_percent"):
+        assert t[name]["pass"] is False, name
+    assert t["center_target_jitter_max_ms"]["pass"] is True
+    assert t["all_pass"] is False
+    # lockstep: wall-clock jitter and CPU are not applicable, ride still is
+    t = evaluate_targets(bad, _cfg("lockstep"))
+    assert t["center_target_jitter_p99_ms"]["pass"] is None
+    assert t["controller_cpu_percent"]["pass"] is None
+    assert t["ride_vs_offline_percent"]["pass"] is False
+
+
+def test_write_report_from_log_alone(tmp_path: Path) -> None:
+    write_synthetic(tmp_path / "run.mcap", 300, target_jitter_ns=3_000_000)
+    (tmp_path / "run_config.json").write_text(_cfg().to_json())
+    report = write_report(tmp_path, with_offline=False)
+    for key in ("messages", "chains", "bus_load", "nodes", "ride", "offline", "processes",
+                "targets", "config", "lockstep"):
+        assert key in report, key
+    on_disk = json.loads((tmp_path / "report.json").read_text())
+    assert on_disk["ride"]["cycles"] == 300
+    # jitter up to 3 ms between consecutive frames: the max target fails
+    assert on_disk["targets"]["center_target_jitter_max_ms"]["pass"] is False
+    md = (tmp_path / "report.md").read_text()
+    assert "| center_target_jitter_max_ms | FAIL |" in md
+    assert (tmp_path / "plots" / "center_target_jitter.png").stat().st_size > 0
+    assert (tmp_path / "plots" / "body_hil_vs_offline.png").stat().st_size > 0
+
+
+def test_empty_body_series_gives_no_comparison() -> None:
+    ride, off = ride_comparison(BodySeries({}, 0, {}, {}), {}, None, None)
+    assert off["samples_compared"] == 0
+    assert ride["weighted_rms_driver"] is None
