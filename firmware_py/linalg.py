@@ -7,6 +7,7 @@ tuples beat numpy's per-call overhead and stay portable to a small target.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from operator import mul
 
 Vector = tuple[float, ...]
 Matrix = tuple[Vector, ...]
@@ -29,17 +30,13 @@ def shape(m: Matrix) -> tuple[int, int]:
 
 
 def matvec(m: Matrix, v: Sequence[float]) -> Vector:
-    """``m @ v``."""
-    return tuple(sum(a * b for a, b in zip(row, v, strict=True)) for row in m)
+    """``m @ v``; ``len(v)`` must equal the column count (checked by callers' shapes)."""
+    return tuple([sum(map(mul, row, v)) for row in m])
 
 
-def affine2(ma: Matrix, a: Sequence[float], mb: Matrix, b: Sequence[float]) -> Vector:
-    """``ma @ a + mb @ b`` in one pass."""
-    return tuple(
-        sum(x * y for x, y in zip(ra, a, strict=True))
-        + sum(x * y for x, y in zip(rb, b, strict=True))
-        for ra, rb in zip(ma, mb, strict=True)
-    )
+def hstack(a: Matrix, b: Matrix) -> Matrix:
+    """``[a | b]`` row by row."""
+    return tuple(ra + rb for ra, rb in zip(a, b, strict=True))
 
 
 def is_finite(v: Sequence[float]) -> bool:

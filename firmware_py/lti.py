@@ -7,10 +7,10 @@ these in a calibration file, so the firmware only runs matrix-vector products.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.linalg import Matrix, Vector, affine2, as_matrix, shape
+from firmware_py.linalg import Matrix, Vector, as_matrix, hstack, matvec, shape
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,9 @@ class DiscreteLTI:
     C: Matrix
     D: Matrix
     dt_s: float
+    # [A | B] and [C | D], so one product over [x, v] gives each result
+    _AB: Matrix = field(init=False, repr=False, compare=False)
+    _CD: Matrix = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n, n2 = shape(self.A)
@@ -33,6 +36,8 @@ class DiscreteLTI:
                 f"inconsistent state-space shapes A{n}x{n2} B{nb}x{m} C{p}x{nc} D{pd}x{md}")
         if not self.dt_s > 0.0:
             raise ValueError(f"sample period must be > 0 s, got {self.dt_s}")
+        object.__setattr__(self, "_AB", hstack(self.A, self.B))
+        object.__setattr__(self, "_CD", hstack(self.C, self.D))
 
     @property
     def n_states(self) -> int:
@@ -51,9 +56,11 @@ class DiscreteLTI:
 
     def step(self, x: Sequence[float], v: Sequence[float]) -> tuple[Vector, Vector]:
         """One sample: returns ``(x_next, y)``."""
-        y = affine2(self.C, x, self.D, v)
-        x_next = affine2(self.A, x, self.B, v)
-        return x_next, y
+        if len(x) != len(self.A) or len(v) != len(self.B[0]):
+            raise ValueError(f"state-space step needs {len(self.A)} states and "
+                             f"{len(self.B[0])} inputs, got {len(x)} and {len(v)}")
+        z = (*x, *v)
+        return matvec(self._AB, z), matvec(self._CD, z)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], name: str = "lti") -> DiscreteLTI:

@@ -30,7 +30,7 @@ from firmware_py.comm import codec
 from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
 from hil.analysis.timing import TimingResult, analyze_arrays, crc_ok, extract_raw
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
-from hil.runtime.config import RunConfig
+from hil.runtime.config import DBC_NODES, RunConfig
 
 BODY_FS_HZ = 50.0
 CONTROL_PERIOD_S = 0.02
@@ -174,7 +174,8 @@ def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str,
 # -- offline reference ---------------------------------------------------------------
 
 
-def offline_reference(cfg: RunConfig) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
+                      ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The offline runner's 50 Hz body samples (values at each t_k) and plant-rate metrics."""
     from hil.offline import SimConfig, result_metrics, run_offline
     from plant_sim.params import load_params
@@ -182,7 +183,8 @@ def offline_reference(cfg: RunConfig) -> tuple[dict[str, np.ndarray], dict[str, 
     cal = cfg.calibration_4wics if cfg.controller == "4wics" else cfg.calibration_centralized
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
-                    calibration_path=Path(cal) if cal else None)
+                    calibration_path=Path(cal) if cal else None,
+                    transport_delay_s=transport_delay_s)
     samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
 
     def on_cycle(k: int, meas: Any, forces: Any) -> None:
@@ -296,12 +298,20 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
         None if na or mx is None else mx <= lim.center_jitter_max_ms, mx,
         f"<= {lim.center_jitter_max_ms} ms ({top})", note)
     log_misses = {n: m["deadline_misses"] for n, m in msgs.items() if m.get("deadline_misses")}
-    node_misses = {n: v["deadline_misses_last"] for n, v in report.get("nodes", {}).items()
-                   if v.get("deadline_misses_last")}
+    nodes = report.get("nodes", {})
+    controller_dbc = {d for n in cfg.controller_nodes for d in DBC_NODES[n]}
+    node_misses = {n: v["deadline_misses_last"] for n, v in nodes.items()
+                   if v.get("deadline_misses_last") and n in controller_dbc}
+    # the plant's own 1 ms tick lateness (simulator, not system under test): reported only
+    plant_late = {n: v["deadline_misses_last"] for n, v in nodes.items()
+                  if v.get("deadline_misses_last") and n not in controller_dbc}
     total = sum(log_misses.values()) + sum(node_misses.values())
     out["deadline_misses"] = _target(None if not realtime else total == 0,
                                      {"total": total, "log_gaps": log_misses,
-                                      "node_reported": node_misses}, "== 0", rt_note)
+                                      "controller_reported": node_misses,
+                                      "plant_ticks_late": plant_late},
+                                     "== 0 (gaps > 1.5 periods in the log, controller "
+                                     "Status DeadlineMisses)", rt_note)
     chains = report.get("chains", {})
     s2c_name = "sensor_to_central_command" if cfg.controller == "centralized" else (
         "sensor_to_command")
@@ -391,6 +401,17 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
     ride, offline = ride_comparison(hil, off_values or {}, off_plant, plant_result)
     if off_values is None:
         offline = {"skipped": True, "samples_compared": 0}
+    delay_ms = _actuation_delay_ms(t["chains"]) if cfg.clock == "realtime" else 0
+    if off_values is not None and delay_ms > 0:
+        # what the offline runner gives with the HIL's median actuation delay: shows how
+        # much of the ride difference the delay explains (not a target)
+        d_values, d_plant = offline_reference(cfg, delay_ms / 1e3)
+        _, d_off = ride_comparison(hil, d_values, d_plant, plant_result)
+        offline["delay_matched"] = {
+            "transport_delay_ms": delay_ms,
+            "difference_percent": d_off.get("difference_percent"),
+            "max_abs_rms_difference_percent": d_off.get("max_abs_rms_difference_percent"),
+        }
     report: dict[str, Any] = {
         "config": {**json.loads(cfg.to_json()),
                    "run_metadata": read_metadata(mcap_path).get("fourwics.run", {})},
@@ -412,6 +433,16 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
     }
     report["targets"] = evaluate_targets(report, cfg, limits)
     return report, timing, hil, off_values
+
+
+def _actuation_delay_ms(chains: Mapping[str, Any]) -> int:
+    """Median sensor -> command latency rounded up to whole 1 ms plant ticks (a command
+    acts from the tick after it arrives), capped at one control period (offline limit)."""
+    lat = [w["p50_us"] for name in ("sensor_to_command", "sensor_to_central_command")
+           for w in chains.get(name, {}).values() if w.get("p50_us") is not None]
+    if not lat:
+        return 0
+    return min(int(math.ceil(float(np.median(lat)) / 1e3)), 20)
 
 
 def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> dict[str, Any]:
@@ -553,6 +584,11 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
         out.append(f"| driver Wk (plant rate) | {_f(ride.get('weighted_rms_driver'), 4)} | "
                    f"{_f(off.get('weighted_rms_driver'), 4)} | "
                    f"{_f(dp.get('weighted_rms_driver'), 2)} | | | | |")
+    dm = off.get("delay_matched")
+    if dm and dm.get("max_abs_rms_difference_percent") is not None:
+        out += ["", f"Offline with the HIL's median actuation delay ({dm['transport_delay_ms']} "
+                f"ms): largest |rms difference| {dm['max_abs_rms_difference_percent']:.2f} % "
+                "(informative, not a target)."]
     if off.get("max_abs_band_difference_percent") is not None:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]

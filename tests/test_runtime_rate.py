@@ -47,7 +47,8 @@ def test_late_cycles_and_catch_up_below_the_skip_limit() -> None:
     assert consumed == [1, 1, 1, 1]  # served back to back, nothing skipped
     assert rate.stats.skipped_cycles == 0
     assert rate.stats.worst_lateness_ns == 2 * MS + 200_000
-    assert rate.stats.late_cycles == 3  # 2.2, 1.2 and 0.2 ms... 0.2 is within tolerance
+    # deadlines 2, 3, 4 ms served at 4.2 ms: 2.2 and 1.2 ms late; 0.2 ms is within tolerance
+    assert rate.stats.late_cycles == 2
     assert rate.remaining_ns() > 0
 
 

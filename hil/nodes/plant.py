@@ -212,7 +212,7 @@ class PlantNode(NodeBase):
                           "DriverAccZ": b.driver_acc_z_m_s2})
         send("BodyImu2", {"PitchAcc": b.pitch_acc_rad_s2, "RollAcc": b.roll_acc_rad_s2,
                           "YawAcc": b.yaw_acc_rad_s2})
-        if k % 50 == 0:
+        if k % 10 == 0:  # every 0.2 s of simulated time
             self._progress(k)
 
     def _record_body(self, k: int, meas: VehicleMeasurements) -> None:
