@@ -17,7 +17,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return run(args)
     except UserError as exc:
-        print(f"hil.node {args.name}: error: {exc}", file=sys.stderr)
+        print(f"hil.node {args.name}: error: {exc}", file=sys.stderr)  # noqa: T201 - CLI
         return 2
 
 

@@ -242,7 +242,9 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
     assert codes == dict.fromkeys(codes, 0)
     res = _result(tmp_path)
     assert res["completed"] and res["cycles"] == 150
-    assert res["rate"]["cycles"] == 3000
+    # every 1 ms step integrated; the deadlines are the 150 control instants and the end
+    assert res["steps"] == 3000
+    assert res["rate"]["cycles"] == 151
     report = analyze_file(tmp_path / "run.mcap").report
     assert report["log"]["closed_cleanly"]
     assert report["messages"]["BodyPreview"]["count"] == 150

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterator
 
 import can
 import pytest
@@ -15,7 +16,7 @@ _chan = itertools.count()
 
 
 @pytest.fixture
-def pair() -> tuple[NodeIO, can.BusABC]:
+def pair() -> Iterator[tuple[NodeIO, can.BusABC]]:
     name = f"fourwics_node_io_{next(_chan)}"
     t = [0]
     io = NodeIO.open("local_fr", f"virtual:{name}", ["WheelSensor_FR", "CenterTargetsZ"],

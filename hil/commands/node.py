@@ -83,13 +83,13 @@ def run(args: argparse.Namespace) -> int:
         node = build_node(args.name, cfg)
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.name}: {exc}") from exc
-    from hil.nodes.plant import StartupTimeout
+    from hil.nodes.plant import StartupTimeoutError
 
     try:
         return int(node.run())
     except BusUnavailableError as exc:
         raise UserError(f"{args.name}: {exc}") from exc
-    except StartupTimeout as exc:
+    except StartupTimeoutError as exc:
         print(f"fourwics node: {exc}", file=sys.stderr)
         return 1
     except ValueError as exc:

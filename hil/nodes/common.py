@@ -6,10 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
-from plant_sim.params import VehicleParams, fingerprint, load_params
-from plant_sim.roads import Road, make_road
 from hil.offline import DEFAULT_DURATION_S
 from hil.runtime.config import RunConfig
+from plant_sim.params import VehicleParams, fingerprint, load_params
+from plant_sim.roads import Road, make_road
 
 DEFAULT_PERIOD_NS = 20_000_000  # control period without a calibration (passive), ns
 

@@ -75,11 +75,11 @@ class LocalNode(EventNode):
                 self._pending = (d, time.monotonic())
                 return
             self._run(d)
-        elif d.name == TARGETS_Z and d.ok and self._pending is not None:
-            if self._target_ready(self._pending[0]):
-                sensor = self._pending[0]
-                self._pending = None
-                self._run(sensor)
+        elif (d.name == TARGETS_Z and d.ok and self._pending is not None
+              and self._target_ready(self._pending[0])):
+            sensor = self._pending[0]
+            self._pending = None
+            self._run(sensor)
 
     def poll(self) -> None:
         if self._pending is not None and time.monotonic() - self._pending[1] > self.wait_s:

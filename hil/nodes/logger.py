@@ -65,11 +65,11 @@ class FrameSource:
                 return None
             sent = seconds_to_ns(msg.timestamp) if msg.timestamp > 0 else None
             return msg, seconds_to_ns(rx_s), sent
-        msg = self.bus.recv(timeout_s)
-        if msg is None:
+        frame = self.bus.recv(timeout_s)
+        if frame is None:
             return None
-        log_ns = seconds_to_ns(msg.timestamp) if self._kernel_stamp else time.time_ns()
-        return msg, log_ns, None
+        log_ns = seconds_to_ns(frame.timestamp) if self._kernel_stamp else time.time_ns()
+        return frame, log_ns, None
 
 
 def run_metadata(cfg: RunConfig) -> dict[str, str]:

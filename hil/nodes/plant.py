@@ -15,9 +15,13 @@ AliveCounter).
   (SensorCounter = this cycle's WheelSensor counter) or ``lockstep_timeout_ms`` of wall
   time (counted), then integrates the whole period with them - exactly the offline
   runner with zero transport delay.
-* realtime: 1 ms ticks on absolute deadlines (:class:`~hil.runtime.rate.Rate`, never
-  skipping: a late plant catches up step by step); a command received during a tick is
-  applied from the next tick.
+* realtime: the control instants are absolute deadlines (:class:`~hil.runtime.rate.Rate`,
+  never skipping: a late plant catches up). Between them the plant sleeps in the bus
+  receive and integrates lazily: a command received during 1 ms tick ``j`` (wall time
+  since the road start) is applied from tick ``j + 1``, so the plant first integrates up
+  to that tick with the old forces in one block. The physics are those of 1 ms ticks,
+  at a fraction of the wake-ups. A command that goes stale drops its wheel to zero force
+  at the exact tick its timeout expires.
 
 The road starts once every expected controller node's ``Status`` (READY or RUNNING)
 was seen (``startup_timeout_s``). At the end ``OUT/plant_result.json`` holds the
@@ -26,6 +30,7 @@ plant-rate ride metrics, events, the 50 Hz body series sent and command counts.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import time
@@ -57,7 +62,7 @@ PROGRESS_FILE = "plant.progress"
 _READY_STATES = (int(NodeState.READY), int(NodeState.RUNNING))
 
 
-class StartupTimeout(RuntimeError):
+class StartupTimeoutError(RuntimeError):
     """Not every expected controller node reported READY/RUNNING in time."""
 
 
@@ -111,13 +116,26 @@ class PlantNode(NodeBase):
         self.started = False
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
         self._last: StepOutputs | None = None
+        self.outs: list[StepOutputs] = []
+        # realtime: wall time of tick 0, ticks integrated so far, latest tick a frame may act at
+        self._t0_ns: int | None = None
+        self._integrated = 0
+        self._cycle_end = 0
 
     # -- node hooks --------------------------------------------------------------------
     def rx_messages(self) -> list[str]:
         return [*self.cmd_msgs, *(node_status_message(n) for n in self.expected)]
 
     def now_ns(self) -> int:
+        if self._t0_ns is not None:
+            return self._wall_tick() * PLANT_DT_NS
         return self.tick * PLANT_DT_NS
+
+    def _wall_tick(self) -> int:
+        """Realtime: the tick a frame received now acts from (the next 1 ms boundary)."""
+        assert self._t0_ns is not None
+        j = -(-(time.monotonic_ns() - self._t0_ns) // PLANT_DT_NS)
+        return min(max(j, self._integrated), self._cycle_end)
 
     def status_faults(self, dbc_node: str) -> int:
         if dbc_node.startswith("WHEEL_"):
@@ -132,6 +150,8 @@ class PlantNode(NodeBase):
         if not d.ok:
             self.bad_commands[i] += 1
             return
+        if self._t0_ns is not None:
+            self._integrate_to(self._wall_tick())
         now = self.now_ns()
         g = self.gates[i].update(self.io.health[d.name], now)
         self.forces[i] = g.force_N  # realtime: from the next tick on; lockstep: this period
@@ -175,7 +195,7 @@ class PlantNode(NodeBase):
                 return False
             if time.monotonic() > deadline:
                 missing = sorted(n for m, n in want.items() if m not in seen)
-                raise StartupTimeout(
+                raise StartupTimeoutError(
                     f"plant: no READY/RUNNING status from {', '.join(missing)} within "
                     f"{self.cfg.startup_timeout_s:g} s")
             r = self.io.recv(min(POLL_S, self.status_wall_timeout_s()))
@@ -224,15 +244,12 @@ class PlantNode(NodeBase):
             self.body[name].append(v)
 
     def _progress(self, k: int) -> None:
-        try:
+        with contextlib.suppress(OSError):  # progress is a convenience, never a failure
             (self.out_dir / PROGRESS_FILE).write_text(
                 f"{k * self.period_ns / 1e9:.3f} {self.n_cycles * self.period_ns / 1e9:.3f}\n")
-        except OSError:
-            pass
 
-    def _gate_tick(self) -> None:
-        """Staleness: every step, a command that timed out drops its wheel to zero force."""
-        now = self.now_ns()
+    def _gate_tick(self, now: int) -> None:
+        """Staleness: a command that timed out drops its wheel to zero force."""
         health = self.io.health
         for i, name in enumerate(self.cmd_msgs):
             h: MessageHealth = health[name]
@@ -244,6 +261,32 @@ class PlantNode(NodeBase):
                 self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
                                       "last_command_t_s": None if last is None else last / 1e9})
 
+    def _next_stale_tick(self) -> int | None:
+        """The first tick at which a wheel still under force sees its command stale."""
+        ticks = []
+        for i, name in enumerate(self.cmd_msgs):
+            h: MessageHealth = self.io.health[name]
+            if self.forces[i] != 0.0 and h.last_good_ns is not None:
+                ticks.append((h.last_good_ns + h.timeout_ns) // PLANT_DT_NS + 1)
+        return min(ticks) if ticks else None
+
+    def _integrate_to(self, target: int) -> None:
+        """Realtime: integrate from the last integrated tick to ``target`` in blocks."""
+        while self._integrated < target:
+            s = self._integrated
+            e = target
+            stale = self._next_stale_tick()
+            if stale is not None and s < stale < e:
+                e = stale
+            t0 = time.perf_counter_ns()
+            last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
+                                        self.yd[s:e])
+            self.compute_ns.append(time.perf_counter_ns() - t0)
+            self._last = last
+            self.outs.append(last)
+            self._integrated = self.tick = e
+            self._gate_tick(e * PLANT_DT_NS)
+
     # -- main loops --------------------------------------------------------------------
     def loop(self) -> int:
         if not self.wait_for_nodes():
@@ -254,7 +297,6 @@ class PlantNode(NodeBase):
         last = v.advance(np.zeros(4), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4)))
         v.reset()
         self._last = last
-        self.outs: list[StepOutputs] = []
         done = self._run_lockstep(last) if self.lockstep else self._run_realtime(last)
         self.write_result(done)
         return 0
@@ -279,7 +321,7 @@ class PlantNode(NodeBase):
                 if self.stop.requested:
                     return False
             self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
-            self._gate_tick()
+            self._gate_tick(self.now_ns())
             t0 = time.perf_counter_ns()
             last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
                                         self.yd[s:e])
@@ -308,29 +350,23 @@ class PlantNode(NodeBase):
     def _run_realtime(self, last: StepOutputs) -> bool:
         self._warm_modes()
         clock = MonotonicClock()
-        # never skip: every step is integrated; a late plant catches up back to back
-        rate = Rate(PLANT_DT_NS, clock, start_ns=clock.now_ns() + 2 * PLANT_DT_NS,
-                    max_lag_periods=None)
+        start = clock.now_ns() + 2 * PLANT_DT_NS
+        # never skip: every step is integrated; a late plant catches up
+        rate = Rate(self.period_ns, clock, start_ns=start, max_lag_periods=None)
         self.rate = rate
-        for j in range(self.n_steps):
-            while True:
-                left = rate.remaining_ns()
-                if left <= 0:
-                    break
+        self._t0_ns = start
+        for k in range(self.n_cycles + 1):
+            tick = k * self.spc
+            self._cycle_end = tick  # frames before this instant act within the last period
+            while (left := rate.remaining_ns()) > 0:
                 self._pump(min(left / 1e9, POLL_S))
+                if self.stop.requested:
+                    return False
             rate.mark()
-            if self.stop.requested:
-                return False
-            self.tick = j
-            self._gate_tick()
-            if j % self.spc == 0:
-                self._send_cycle(j // self.spc, last)
-            t0 = time.perf_counter_ns()
-            last = self.vehicle.advance(np.array(self.forces), self.z[j:j + 1],
-                                        self.zd[j:j + 1], self.yd[j:j + 1])
-            self.compute_ns.append(time.perf_counter_ns() - t0)
-            self._last = last
-            self.outs.append(last)
+            self._integrate_to(tick)
+            if k == self.n_cycles:
+                break
+            self._send_cycle(k, self._last if self._last is not None else last)
             self.deadline_misses = rate.stats.late_cycles
             if self.status_wall_due():
                 self.send_status()
@@ -350,7 +386,7 @@ class PlantNode(NodeBase):
             "period_s": self.period_ns / 1e9,
             "plant_dt_s": PLANT_DT_S,
             "cycles": self.cycle + 1,
-            "steps": sum(o.heave.shape[0] for o in getattr(self, "outs", [])),
+            "steps": sum(o.heave.shape[0] for o in self.outs),
             "calibration_version": (self.setup.calibration.calibration_version
                                     if self.setup.calibration else None),
             "body_series_50hz": self.body,
@@ -363,7 +399,7 @@ class PlantNode(NodeBase):
                                      "max": _ms(self.lockstep_wait_ns, 100)}},
             "rate": self.rate.stats.as_dict() if self.rate else None,
         }
-        outs = getattr(self, "outs", [])
+        outs = self.outs
         if outs:
             series = {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
             n = series["heave"].shape[0]
@@ -371,7 +407,8 @@ class PlantNode(NodeBase):
             sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller,
                             speed_kmh=cfg.speed_kmh, duration_s=n * PLANT_DT_S, seed=cfg.seed,
                             params=self.setup.params)
-            res = SimResult(sim, 1.0 / PLANT_DT_S, (np.arange(n) + 1) * PLANT_DT_S, series,
+            t_s = np.asarray((np.arange(n) + 1) * PLANT_DT_S, dtype=np.float64)
+            res = SimResult(sim, 1.0 / PLANT_DT_S, t_s, series,
                             self.z[:n], list(self.vehicle.events.bump_stop_steps),
                             list(self.vehicle.events.lift_off_steps))
             out["events"] = {"bump_stop_steps": res.bump_stop_steps,
@@ -385,7 +422,7 @@ class PlantNode(NodeBase):
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
-        out["tick_compute_us"] = out.pop("compute_us")
+        out["integration_compute_us"] = out.pop("compute_us")  # per integrated block
         out["lockstep_timeouts"] = self.lockstep_timeouts
         out["rate"] = self.rate.stats.as_dict() if self.rate else None
         return out

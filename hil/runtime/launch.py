@@ -13,6 +13,7 @@ pipes: a chatty node can never block on a full pipe).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -85,10 +86,8 @@ def wait_ready(proc: subprocess.Popen[bytes], ready_file: str | Path,
 def stop_node(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
     """SIGTERM, wait up to ``timeout_s``, then SIGKILL; returns the exit code."""
     if proc.poll() is None:
-        try:
+        with contextlib.suppress(ProcessLookupError):  # exited meanwhile
             proc.send_signal(signal.SIGTERM)
-        except ProcessLookupError:
-            pass
         try:
             proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
