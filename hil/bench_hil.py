@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -29,10 +27,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import can
-
 from firmware_py.comm import codec
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, udp_spec
+from hil.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, set_receive_buffer, udp_spec
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays, seconds_to_ns
 from hil.orchestrator import (
     LOGGER_READY_NAME,
@@ -43,25 +39,6 @@ from hil.orchestrator import (
     stop_children,
 )
 from hil.runtime.config import RunConfig
-
-
-def set_receive_buffer(bus: can.BusABC, nbytes: int) -> int | None:
-    """Ask for an ``nbytes`` socket receive buffer on a socket-based bus; returns the size
-    the kernel granted (Linux reports twice the request), None if the bus has no socket."""
-    try:
-        fd = bus.fileno()
-    except (NotImplementedError, AttributeError):
-        return None
-    if fd is None or fd < 0:
-        return None
-    sock = socket.socket(fileno=os.dup(fd))
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
-        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
-    except OSError:
-        return None
-    finally:
-        sock.close()
 
 
 def _loadgen(bus: str, rate: float, seconds: float, stats_path: Path) -> subprocess.Popen[bytes]:

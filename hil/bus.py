@@ -18,6 +18,8 @@ Everything returns a :class:`can.BusABC`; callers never depend on a backend.
 
 from __future__ import annotations
 
+import os
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,3 +159,23 @@ def open_bus(
         )
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailableError(f"cannot open bus {resolved}: {exc}; {_FALLBACK_HINT}") from exc
+
+
+def set_receive_buffer(bus: can.BusABC, nbytes: int) -> int | None:
+    """Ask for an ``nbytes`` socket receive buffer on a socket-based bus (socketcan,
+    udp_multicast), so bursts are queued rather than dropped. Returns the size the kernel
+    granted (Linux reports twice the request), None when the bus has no socket."""
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError):
+        return None
+    if fd is None or fd < 0:
+        return None
+    sock = socket.socket(fileno=os.dup(fd))
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+    except OSError:
+        return None
+    finally:
+        sock.close()

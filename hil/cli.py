@@ -14,7 +14,11 @@ import sys
 from collections.abc import Sequence
 
 # Modules under hil.commands, in the order they appear in --help.
-COMMAND_MODULES: tuple[str, ...] = ("dbc", "analyze", "sim", "compare", "bench", "design", "hil", "node")
+COMMAND_MODULES: tuple[str, ...] = (
+    "sim", "compare", "bench", "design",  # offline
+    "dbc",  # the CAN contract
+    "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
+)
 
 
 class UserError(Exception):

@@ -26,7 +26,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.utils import unpack_message
 
 from firmware_py.comm.codec import NodeState
-from hil.bus import open_bus, resolve_bus_spec
+from hil.bus import open_bus, resolve_bus_spec, set_receive_buffer
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
 from hil.runtime.node import POLL_S, NodeBase, NodeIO
@@ -35,6 +35,9 @@ from plant_sim.params import fingerprint, load_params
 log = logging.getLogger("fourwics.logger")
 
 MCAP_FILE = "run.mcap"
+
+
+LOGGER_RCVBUF_BYTES = 8 << 20  # requested socket receive buffer (bytes)
 
 
 class FrameSource:
@@ -108,6 +111,8 @@ class LoggerNode(NodeBase):
     def open(self, spec: str | None = None) -> None:
         resolved = resolve_bus_spec(spec or self.cfg.bus)
         bus = open_bus(spec or self.cfg.bus)
+        # the logger must not drop bursts: a saturated bus is ~9,000 frames/s
+        self.extra_stats["receive_buffer_bytes"] = set_receive_buffer(bus, LOGGER_RCVBUF_BYTES)
         self.io = NodeIO(self.name, bus, (), self.now_ns)
         self.source = FrameSource(bus)
         meta = run_metadata(self.cfg)

@@ -181,6 +181,14 @@ class PlantNode(NodeBase):
         if r is not None:
             self._handle(r[0])
 
+    def _drain(self, limit: int = 256) -> None:
+        """Handle every frame already queued: a late plant must still serve commands."""
+        for _ in range(limit):
+            r = self.io.recv(0.0)
+            if r is None:
+                return
+            self._handle(r[0])
+
     # -- start-up ----------------------------------------------------------------------
     def wait_for_nodes(self) -> bool:
         """Send READY status until every expected node's status was seen; False if stopped."""
@@ -362,6 +370,7 @@ class PlantNode(NodeBase):
                 self._pump(min(left / 1e9, POLL_S))
                 if self.stop.requested:
                     return False
+            self._drain()
             rate.mark()
             self._integrate_to(tick)
             if k == self.n_cycles:

@@ -1,0 +1,143 @@
+"""HIL runs on a real SocketCAN vcan0 (issue 5): lockstep ride equivalence, a real-time
+run checked by the timing analysis, candump as an independent observer, kernel filters.
+
+Run with ``bash hil/vm/run-vcan-tests.sh`` (boots a VM where the host has no vcan) or
+``pytest -m vcan`` on a host with ``vcan0`` up. Inside the emulated VM timing is not
+representative, so only functional properties are asserted there.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from firmware_py.comm.codec import get_database
+from hil.analysis.timing import analyze_file
+from hil.mcap_log import iter_frames
+from hil.offline import SimConfig, result_metrics, run_offline
+from hil.runtime.config import DBC_NODES
+from hil.runtime.node import filters_for
+from hil.vm import probe
+from hil.vm.pytest_support import require_vcan
+
+pytestmark = pytest.mark.vcan
+
+IN_VM = probe.in_vm()
+RUN_TIMEOUT_S = 1200.0 if IN_VM else 300.0
+SOL_CAN_RAW = 101  # linux/can.h
+CAN_RAW_FILTER = 1
+CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]+)#([0-9A-Fa-f]*)\s*$")
+
+
+@pytest.fixture
+def channel() -> str:
+    return require_vcan("vcan0")
+
+
+def run_hil(out: Path, channel: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """``fourwics hil`` on socketcan, generous start-up and lockstep timeouts in the VM."""
+    cmd = [sys.executable, "-m", "hil.cli", "hil", "--bus", f"socketcan:{channel}",
+           "--out", str(out), "--quiet", "--no-plots",
+           "--startup-timeout", "300" if IN_VM else "60",
+           "--lockstep-timeout-ms", "20000" if IN_VM else "2000", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+                          check=False)
+    assert proc.returncode == 0, f"fourwics hil failed:\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def test_lockstep_4wics_on_vcan_matches_offline(channel: str, tmp_path: Path) -> None:
+    duration = 2.0
+    run_hil(tmp_path, channel, "--clock", "lockstep", "--scenario", "c-road",
+            "--controller", "4wics", "--duration", str(duration), "--no-offline")
+    plant = json.loads((tmp_path / "plant_result.json").read_text())
+    assert plant["completed"] and plant["lockstep"]["timeouts"] == 0
+    hil = plant["metrics"]
+    ref = result_metrics(run_offline(SimConfig(scenario="c-road", controller="4wics",
+                                               duration_s=duration)))
+    for sig in ("driver", "heave", "pitch", "roll"):
+        a, b = hil["rms"][sig], ref["rms"][sig]
+        assert abs(a - b) <= 0.02 * b, f"{sig}: HIL {a:.5f} vs offline {b:.5f}"
+    assert abs(hil["max_travel_m"] - ref["max_travel_m"]) <= 0.02 * ref["max_travel_m"]
+
+
+def _candump_frames(text: str) -> list[tuple[int, bytes]]:
+    frames = []
+    for line in text.splitlines():
+        m = CANDUMP_LINE.match(line)
+        if m:
+            frames.append((int(m.group(3), 16), bytes.fromhex(m.group(4))))
+    return frames
+
+
+def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
+                                                          tmp_path: Path) -> None:
+    candump = shutil.which("candump")
+    assert candump, "candump (Debian can-utils) is needed as the independent observer"
+    dump = subprocess.Popen([candump, "-L", channel], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(0.5)  # candump's socket is open before the first node starts
+        run_hil(tmp_path, channel, "--clock", "realtime", "--scenario", "bump",
+                "--controller", "4wics", "--duration", "1", "--no-offline")
+        time.sleep(0.5)
+    finally:
+        dump.send_signal(signal.SIGINT)
+        out, err = dump.communicate(timeout=30)
+    seen = _candump_frames(out)
+    logged = [(f.arbitration_id, f.data) for f in iter_frames(tmp_path / "run.mcap")]
+    assert logged, "the MCAP log is empty"
+    assert len(seen) == len(logged), (len(seen), len(logged), err)
+    assert seen == logged  # same frames, same order, same bytes
+    # the timing analysis accepts the log (functional checks; timing is emulated in a VM)
+    report = analyze_file(tmp_path / "run.mcap").report
+    plant_stats = (tmp_path / "plant.stats.json").read_text()
+    plant_err = (tmp_path / "logs" / "plant.stderr.log").read_text()[-3000:]
+    assert set(report["chains"]) >= {"sensor_to_command", "command_to_applied"}, (
+        sorted(report["chains"]), plant_stats, plant_err)
+    assert report["log"]["closed_cleanly"]
+    msgs = report["messages"]
+    assert msgs["BodyPreview"]["count"] == 50  # 1 s at 50 Hz
+    assert msgs["CenterTargetsZ"]["count"] >= 45
+    for name, m in msgs.items():
+        assert m["crc_errors"] == 0, name
+    for chain in ("sensor_to_command", "command_to_applied"):
+        for wheel in ("FR", "FL", "RR", "RL"):
+            assert report["chains"][chain][wheel]["count"] >= 40, (chain, wheel)
+    if not IN_VM:
+        assert report["chains"]["sensor_to_command"]["FR"]["p99_us"] < 20_000
+
+
+def test_node_kernel_filter_passes_only_its_messages(channel: str) -> None:
+    """A local node's receive filter, installed in the kernel, drops the other wheels."""
+    db = get_database()
+    rx = db.rx_messages(DBC_NODES["local_fr"][0])
+    bus = can.Bus(interface="socketcan", channel=channel, can_filters=filters_for(rx))
+    tx = can.Bus(interface="socketcan", channel=channel)
+    try:
+        sock = socket.socket(fileno=__import__("os").dup(bus.fileno()))
+        raw = sock.getsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, 8 * 64)
+        sock.close()
+        kernel = sorted(struct.unpack(f"={len(raw) // 4}I", raw)[0::2])
+        assert kernel == sorted(db.spec(n).frame_id for n in rx)
+        wanted = db.spec("WheelSensor_FR").frame_id
+        other = db.spec("WheelSensor_RL").frame_id
+        for fid in (other, wanted, other):
+            tx.send(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
+        got = bus.recv(10.0 if IN_VM else 2.0)
+        assert got is not None and got.arbitration_id == wanted
+        assert bus.recv(0.3) is None
+    finally:
+        bus.shutdown()
+        tx.shutdown()
