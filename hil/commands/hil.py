@@ -61,8 +61,12 @@ def register(subparsers: Any) -> None:
                    help="time the plant waits for every controller's status (default 30)")
     p.add_argument("--lockstep-timeout-ms", type=float, default=200.0, metavar="MS",
                    help="lockstep: wall time the plant waits for a cycle's commands")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="SCHED_FIFO priority for the nodes where permitted (0: off)")
+    p.add_argument("--rt-priority", type=int, default=RunConfig.realtime_priority, metavar="N",
+                   help="realtime: SCHED_FIFO priority of the nodes where permitted, else "
+                        f"normal scheduling (default {RunConfig.realtime_priority}; 0: off)")
+    p.add_argument("--target-wait-ms", type=float, default=RunConfig.target_wait_ms,
+                   metavar="MS", help="realtime: how long a local waits for its cycle's "
+                   f"center target before using the latest (default {RunConfig.target_wait_ms})")
     p.add_argument("--no-offline", action="store_true",
                    help="skip the offline reference run in the report")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -94,6 +98,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         lockstep_timeout_ms=args.lockstep_timeout_ms,
         startup_timeout_s=args.startup_timeout,
         realtime_priority=args.rt_priority,
+        target_wait_ms=args.target_wait_ms,
     )
 
 

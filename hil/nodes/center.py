@@ -26,6 +26,7 @@ REPORTS = tuple(f"LocalReport_{w}" for w in WHEELS)
 
 class CenterNode(EventNode):
     name = "center"
+    priority_offset = 1  # its targets are what the four locals wait for
 
     def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
         setup = load_setup(cfg, "4wics")

@@ -1,9 +1,11 @@
 """Local controller node of one corner: LocalLayer + LocalSafetyGate behind the runner.
 
-Trigger: every ``WheelSensor_x`` frame. A good frame runs the local layer on the latest
-``CenterTargetsZ`` (in lockstep it first waits, at most half the lockstep timeout, for
-this cycle's target: the one whose AliveCounter equals the sensor frame's, both count
-control cycles from 0) and the safety gate (stale/invalid target -> HOLD -> DECAY ->
+Trigger: every ``WheelSensor_x`` frame. A good frame runs the local layer on this
+cycle's ``CenterTargetsZ`` - the one whose AliveCounter equals the sensor frame's (both
+count control cycles from 0) - waiting for it at most half the lockstep timeout in
+lockstep, ``target_wait_ms`` in realtime (then the latest target is used; after three
+such misses in a row the realtime wait is dropped, e.g. after a center restart), and
+the safety gate (stale/invalid target -> HOLD -> DECAY ->
 PASSIVE; limits from the calibration), then sends ``LocalCmd_x`` (ForceCmd,
 TargetCounter, SensorCounter, Mode) and ``LocalReport_x``. A bad sensor frame with the
 sensor message invalid (3 bad in a row, or stale) sends a PASSIVE zero-force command.
@@ -47,7 +49,9 @@ class LocalNode(EventNode):
             nominal_cycle_ns=setup.period_ns))
         self.sensor_msg = f"WheelSensor_{w}"
         self.status_msg = f"WheelStatus_{w}"
-        self.wait_s = cfg.lockstep_timeout_ms / 2e3
+        self.wait_s = (cfg.lockstep_timeout_ms / 2e3 if self.lockstep
+                       else cfg.target_wait_ms / 1e3)
+        self.misses_in_row = 0  # realtime: waits that ended without the target
         self._pending: tuple[Decoded, float] | None = None  # lockstep: sensor awaiting target
         self.lockstep_waits = 0
         self.lockstep_timeouts = 0
@@ -70,7 +74,8 @@ class LocalNode(EventNode):
                 self.lockstep_timeouts += 1
                 self._run(self._pending[0])
                 self._pending = None
-            if self.lockstep and d.ok and not self._target_ready(d):
+            waiting = self.lockstep or (self.wait_s > 0 and self.misses_in_row < 3)
+            if waiting and d.ok and not self._target_ready(d):
                 self.lockstep_waits += 1
                 self._pending = (d, time.monotonic())
                 return
@@ -79,14 +84,22 @@ class LocalNode(EventNode):
               and self._target_ready(self._pending[0])):
             sensor = self._pending[0]
             self._pending = None
+            self.misses_in_row = 0
             self._run(sensor)
 
     def poll(self) -> None:
         if self._pending is not None and time.monotonic() - self._pending[1] > self.wait_s:
             self.lockstep_timeouts += 1
+            self.misses_in_row += 1
             sensor = self._pending[0]
             self._pending = None
             self._run(sensor)
+
+    def poll_timeout_s(self) -> float:
+        if self._pending is None:
+            return super().poll_timeout_s()
+        left = self.wait_s - (time.monotonic() - self._pending[1])
+        return max(0.0, min(left, super().poll_timeout_s()))
 
     def _run(self, sensor: Decoded) -> None:
         h = self.io.health
@@ -136,6 +149,6 @@ class LocalNode(EventNode):
 
     def stats(self) -> dict[str, object]:
         out = super().stats()
-        out.update(lockstep_waits=self.lockstep_waits, lockstep_timeouts=self.lockstep_timeouts,
+        out.update(target_waits=self.lockstep_waits, target_wait_timeouts=self.lockstep_timeouts,
                    passive_commands=self.passive_commands, gate_mode=self.gate.mode.name)
         return out

@@ -73,7 +73,7 @@ def node_status_message(node: str) -> str:
 
 class PlantNode(NodeBase):
     name = "plant"
-    priority_offset = 1  # the simulated hardware preempts the controllers it serves
+    priority_offset = 2  # the simulated hardware preempts the controllers it serves
 
     def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
         super().__init__(cfg, out_dir)
@@ -150,16 +150,18 @@ class PlantNode(NodeBase):
         if not d.ok:
             self.bad_commands[i] += 1
             return
-        if self._t0_ns is not None:
-            self._integrate_to(self._wall_tick())
-        now = self.now_ns()
-        g = self.gates[i].update(self.io.health[d.name], now)
-        self.forces[i] = g.force_N  # realtime: from the next tick on; lockstep: this period
+        realtime = self._t0_ns is not None
+        arrival = self._wall_tick() if realtime else self.tick
+        g = self.gates[i].update(self.io.health[d.name], arrival * PLANT_DT_NS)
         self.faults[i] = g.faults
         self.applied[i] += 1
+        # answer first: the actuator has taken the command; the physics catch up after
         self.io.send(f"WheelStatus_{WHEELS[i]}", {
             "CmdCounter": d.counter or 0, "AppliedForce": g.force_N,
             "Faults": int(g.faults | self._event_faults(i))})
+        if realtime:
+            self._integrate_to(arrival)  # up to the arrival tick with the old forces
+        self.forces[i] = g.force_N  # realtime: from the next tick on; lockstep: this period
         if int(d.signals["SensorCounter"]) == self.sensor_counter[i] and not self.answered[i]:
             self.answered[i] = True
         else:

@@ -57,7 +57,8 @@ class RunConfig:
     external: tuple[str, ...] = ()  # nodes run by an outside process or a real ECU
     lockstep_timeout_ms: float = 200.0  # wall time the plant waits for a cycle's commands
     startup_timeout_s: float = 30.0  # for every expected node's status frame
-    realtime_priority: int = 0  # SCHED_FIFO priority where permitted (0: do not try)
+    realtime_priority: int = 50  # SCHED_FIFO priority where permitted (0: do not try)
+    target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
@@ -68,6 +69,8 @@ class RunConfig:
             raise ValueError(f"unknown clock {self.clock!r}; choose from {', '.join(CLOCKS)}")
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        if not 0.0 <= self.target_wait_ms < 20.0:
+            raise ValueError(f"target wait must be in [0, 20) ms, got {self.target_wait_ms}")
         if self.speed_kmh is not None and not self.speed_kmh > 0:
             raise ValueError(f"speed must be > 0 km/h, got {self.speed_kmh}")
         unknown = [n for n in self.external if n not in NODE_NAMES]

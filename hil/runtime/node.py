@@ -416,6 +416,10 @@ class EventNode(NodeBase):
     def poll(self) -> None:
         """Called after every receive (or receive timeout)."""
 
+    def poll_timeout_s(self) -> float:
+        """Longest blocking receive before :meth:`poll` must run again."""
+        return POLL_S
+
     def begin_cycle(self) -> int:
         """Count a trigger; returns the new cycle index."""
         self.cycle += 1
@@ -441,7 +445,7 @@ class EventNode(NodeBase):
         self.send_status()
         self.status_wall_due()
         while not self.stop.requested:
-            r = self.io.recv(min(POLL_S, self.status_wall_timeout_s()))
+            r = self.io.recv(min(self.poll_timeout_s(), self.status_wall_timeout_s()))
             if r is not None:
                 self.on_frame(*r)
             self.poll()
