@@ -20,10 +20,9 @@ from design.sampled import (
     ControllerMatrices,
     DiscreteLQGProblem,
     FloatArray,
-    closed_loop_radius,
-    lqg_controller,
     sampled_cost,
     sampled_noise,
+    stable_lqg,
     zoh,
 )
 from plant_sim.params import VehicleParams
@@ -133,12 +132,7 @@ def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQG
 
 def design_centralized(p: VehicleParams, w: CentralWeights, dt_s: float) -> ControllerMatrices:
     """Discrete full-vehicle LQG from the 20 measurements to the four actuator forces."""
-    prob = lqg_problem(p, w, dt_s)
-    ctrl = lqg_controller(prob, dt_s)
-    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
-    if rho >= 1.0:
-        raise RuntimeError(f"centralized LQG closed loop unstable (spectral radius {rho:.4f})")
-    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)
+    return stable_lqg(lqg_problem(p, w, dt_s), dt_s, "centralized LQG")
 
 
 def decentralized_closed_loop_radius(p: VehicleParams, local_ctrls: list[ControllerMatrices],

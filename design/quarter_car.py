@@ -26,9 +26,9 @@ from design.sampled import (
     DiscreteLQGProblem,
     FloatArray,
     closed_loop_radius,
-    lqg_controller,
     sampled_cost,
     sampled_noise,
+    stable_lqg,
     zoh,
 )
 
@@ -116,12 +116,7 @@ def lqg_problem(qc: QuarterCar, w: LocalWeights, dt_s: float) -> DiscreteLQGProb
 
 def design_lqg(qc: QuarterCar, w: LocalWeights, dt_s: float) -> ControllerMatrices:
     """Discrete LQG of one corner (used at the rear): input ``v = [meas(4), r]``, output ``u``."""
-    prob = lqg_problem(qc, w, dt_s)
-    ctrl = lqg_controller(prob, dt_s)
-    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
-    if rho >= 1.0:
-        raise RuntimeError(f"local LQG closed loop unstable (spectral radius {rho:.4f})")
-    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)
+    return stable_lqg(lqg_problem(qc, w, dt_s), dt_s, "local LQG")
 
 
 def _d2w(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, T: float

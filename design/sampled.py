@@ -138,3 +138,12 @@ def closed_loop_radius(Ad: FloatArray, Bd: FloatArray, Cy: FloatArray, Dy: Float
     Acl = np.vstack([top, mid, bot])
     assert Acl.shape == (n + m + nc, n + m + nc)
     return float(max(abs(np.linalg.eigvals(Acl))))
+
+
+def stable_lqg(prob: DiscreteLQGProblem, dt_s: float, what: str) -> ControllerMatrices:
+    """:func:`lqg_controller` with the closed loop on the plant checked stable."""
+    ctrl = lqg_controller(prob, dt_s)
+    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
+    if rho >= 1.0:
+        raise RuntimeError(f"{what} closed loop unstable (spectral radius {rho:.4f})")
+    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)

@@ -280,6 +280,16 @@ class PlantNode(NodeBase):
                 ticks.append((h.last_good_ns + h.timeout_ns) // PLANT_DT_NS + 1)
         return min(ticks) if ticks else None
 
+    def _advance(self, s: int, e: int) -> StepOutputs:
+        """Integrate steps ``s..e-1`` with the current forces (timed, recorded)."""
+        t0 = time.perf_counter_ns()
+        last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
+                                    self.yd[s:e])
+        self.compute_ns.append(time.perf_counter_ns() - t0)
+        self._last = last
+        self.outs.append(last)
+        return last
+
     def _integrate_to(self, target: int) -> None:
         """Realtime: integrate from the last integrated tick to ``target`` in blocks."""
         while self._integrated < target:
@@ -288,12 +298,7 @@ class PlantNode(NodeBase):
             stale = self._next_stale_tick()
             if stale is not None and s < stale < e:
                 e = stale
-            t0 = time.perf_counter_ns()
-            last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
-                                        self.yd[s:e])
-            self.compute_ns.append(time.perf_counter_ns() - t0)
-            self._last = last
-            self.outs.append(last)
+            self._advance(s, e)
             self._integrated = self.tick = e
             self._gate_tick(e * PLANT_DT_NS)
 
@@ -332,12 +337,7 @@ class PlantNode(NodeBase):
                     return False
             self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
             self._gate_tick(self.now_ns())
-            t0 = time.perf_counter_ns()
-            last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
-                                        self.yd[s:e])
-            self.compute_ns.append(time.perf_counter_ns() - t0)
-            self._last = last
-            self.outs.append(last)
+            last = self._advance(s, e)
             if k % LOCKSTEP_STATUS_CYCLES == 0:
                 self.send_status()
         self.tick = self.n_steps
