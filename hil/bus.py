@@ -161,6 +161,9 @@ def open_bus(
         raise BusUnavailableError(f"cannot open bus {resolved}: {exc}; {_FALLBACK_HINT}") from exc
 
 
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # linux/socket.h
+
+
 def set_receive_buffer(bus: can.BusABC, nbytes: int) -> int | None:
     """Ask for an ``nbytes`` socket receive buffer on a socket-based bus (socketcan,
     udp_multicast), so bursts are queued rather than dropped. Returns the size the kernel
@@ -173,7 +176,10 @@ def set_receive_buffer(bus: can.BusABC, nbytes: int) -> int | None:
         return None
     sock = socket.socket(fileno=os.dup(fd))
     try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+        try:  # as root, past the net.core.rmem_max cap (212 kB on a stock kernel)
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, nbytes)
+        except OSError:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
         return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
     except OSError:
         return None

@@ -38,6 +38,7 @@ MCAP_FILE = "run.mcap"
 
 
 LOGGER_RCVBUF_BYTES = 8 << 20  # requested socket receive buffer (bytes)
+DRAIN_LIMIT_S = 10.0  # longest time spent logging the queue after a stop request
 
 
 class FrameSource:
@@ -128,14 +129,21 @@ class LoggerNode(NodeBase):
         try:
             while not self.stop.requested:
                 got = src.recv(POLL_S)
-                if got is None:
-                    continue
-                msg, log_ns, pub_ns = got
-                self.io.rx.frames += 1
-                writer.write_message(msg, log_time_ns=log_ns, publish_time_ns=pub_ns)
+                if got is not None:
+                    self._write(got)
+            # lose no data: what is queued in the socket when the stop comes is logged too
+            deadline = time.monotonic() + DRAIN_LIMIT_S
+            while time.monotonic() < deadline and (got := src.recv(0.0)) is not None:
+                self._write(got)
         finally:
             writer.close()
         return 0
+
+    def _write(self, got: tuple[can.Message, int, int | None]) -> None:
+        assert self.writer is not None
+        msg, log_ns, pub_ns = got
+        self.io.rx.frames += 1
+        self.writer.write_message(msg, log_time_ns=log_ns, publish_time_ns=pub_ns)
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
