@@ -70,8 +70,7 @@ def center_calibration(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     # G_z F = [m_c z'' + F_p, I_y theta'' - x_seat F_p, I_x phi'' - y_seat F_p]
     Gz = np.vstack([np.ones(4), x, y])
     seat = np.array([1.0, p.seat_x_m, p.seat_y_m])
-    Mb = np.diag([p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2]) + p.m_p_kg * np.outer(
-        np.array([1.0, p.seat_x_m, p.seat_y_m]), seat)
+    Mb = np.diag([p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2]) + p.m_p_kg * np.outer(seat, seat)
     split_z = _weighted_split(Gz, masses) @ Mb
     Gy = np.vstack([np.ones(4), X])
     split_y = _weighted_split(Gy, masses) @ np.diag([p.m_c_kg, p.I_z_kgm2])
@@ -88,7 +87,7 @@ def center_calibration(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
         "force_split_z": split_z.tolist(),
         "force_split_y": split_y.tolist(),
         "reverse_z": np.linalg.pinv(Tz).tolist(),
-        "reverse_y": np.vstack([np.zeros((3, 4)), np.linalg.pinv(Ty)])[3:].tolist(),
+        "reverse_y": np.linalg.pinv(Ty).tolist(),
         "bound_floor": list(s.bound_floor),
         "preview_history": s.preview_history,
     }

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_py.linalg import Matrix, as_matrix
+from firmware_py.linalg import Matrix, as_matrix, is_finite
 from firmware_py.lti import DiscreteLTI
 from firmware_py.signals import WHEELS
 
@@ -103,7 +103,7 @@ def _floats(data: Any, n: int, name: str) -> tuple[float, ...]:
     if not isinstance(data, list) or len(data) != n:
         raise ValueError(f"calibration field {name} needs {n} numbers")
     out = tuple(float(v) for v in data)
-    if any(v != v or abs(v) == float("inf") for v in out):
+    if not is_finite(out):
         raise ValueError(f"calibration field {name} holds a non-finite value")
     return out
 

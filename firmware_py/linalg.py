@@ -18,10 +18,8 @@ def as_matrix(rows: Sequence[Sequence[float]], name: str = "matrix") -> Matrix:
     m = tuple(tuple(float(v) for v in row) for row in rows)
     if m and any(len(row) != len(m[0]) for row in m):
         raise ValueError(f"{name} is not rectangular")
-    for row in m:
-        for v in row:
-            if v != v or v in (float("inf"), float("-inf")):
-                raise ValueError(f"{name} holds a non-finite value")
+    if not all(is_finite(row) for row in m):
+        raise ValueError(f"{name} holds a non-finite value")
     return m
 
 

@@ -143,6 +143,35 @@ class SimResult:
 CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
 
 
+@dataclass(frozen=True)
+class RoadInputs:
+    """The road as the plant and the preview sensor see it over a run of ``n`` steps.
+
+    One road sample per half step: odd samples are mid-step (held over the step), even
+    samples at the control instants are what the preview sensor sees.
+    """
+
+    z_m: FloatArray  # (n, 4) mid-step heights
+    zdot_m_s: FloatArray  # (n, 4) their rates
+    ydot_m_s: FloatArray  # (n, 4) lateral excitation rates
+    preview: FloatArray  # (n_cycles, 4): z FR, z FL, y FR, y FL at the control instants
+
+
+def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int
+                ) -> RoadInputs:
+    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps."""
+    n = n_cycles * steps_per_cycle
+    half = road.sample(0.5 * plant_dt_s, 2 * n + 1)
+    at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
+    return RoadInputs(half.z_m[1::2], half.zdot_m_s[1::2], half.ydot_m_s[1::2],
+                      np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]]))
+
+
+def collect_series(outs: list[StepOutputs]) -> dict[str, FloatArray]:
+    """The plant-rate series of :data:`SERIES_FIELDS` over consecutive step blocks."""
+    return {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
+
+
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
                 progress: Callable[[float], None] | None = None,
                 clock_ns: Callable[[], int] | None = None,
@@ -176,14 +205,8 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     n_cycles = int(round(duration / period_s))
     n = n_cycles * steps_per_cycle
     t_end = (np.arange(n) + 1) * cfg.plant_dt_s
-    # one road sample per half step: odd samples are mid-step (held over the step), even
-    # samples at the control instants are what the preview sensor sees
-    half = road.sample(0.5 * cfg.plant_dt_s, 2 * n + 1)
-    z = half.z_m[1::2]
-    zd = half.zdot_m_s[1::2]
-    yd = half.ydot_m_s[1::2]
-    at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
-    preview = np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]])
+    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle)
+    z, zd, yd, preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
     controller.reset()
     outs: list[StepOutputs] = []
     compute_ns: list[int] = []
@@ -216,7 +239,7 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         u_prev = u
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
-    series = {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
+    series = collect_series(outs)
     return SimResult(cfg, 1.0 / cfg.plant_dt_s, np.asarray(t_end, dtype=np.float64), series, z,
                      list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
                      compute_ns, cal.calibration_version if cal else None)

@@ -141,11 +141,12 @@ class CenterLayer:
         rear_z, rear_y = self._rear_excitation(now_ns)
         ze = (front_z[0], front_z[1], rear_z[0], rear_z[1])
         ye = (front_y[0], front_y[1], rear_y[0], rear_y[1])
-        dt = self.period_s if s.last_t_ns is None else max((now_ns - s.last_t_ns) * 1e-9, 1e-6)
-        ydot = ((front_y[0] - s.last_front_y[0]) / dt, (front_y[1] - s.last_front_y[1]) / dt,
-                (rear_y[0] - s.last_rear_y[0]) / dt, (rear_y[1] - s.last_rear_y[1]) / dt)
         if s.last_t_ns is None:
-            ydot = (0.0, 0.0, 0.0, 0.0)
+            ydot: Vector = (0.0, 0.0, 0.0, 0.0)
+        else:
+            dt = max((now_ns - s.last_t_ns) * 1e-9, 1e-6)
+            ydot = ((front_y[0] - s.last_front_y[0]) / dt, (front_y[1] - s.last_front_y[1]) / dt,
+                    (rear_y[0] - s.last_rear_y[0]) / dt, (rear_y[1] - s.last_rear_y[1]) / dt)
         s.last_t_ns, s.last_front_y, s.last_rear_y = now_ns, front_y, rear_y
 
         # (A) pre-estimated body accelerations, bounded

@@ -44,7 +44,14 @@ from firmware_py.comm.freshness import MessageHealth
 from firmware_py.comm.safety import WheelSafetyGate
 from firmware_py.signals import WHEELS, VehicleMeasurements
 from hil.nodes.common import duration_s, load_setup
-from hil.offline import SERIES_FIELDS, SimConfig, SimResult, measurements_at, result_metrics
+from hil.offline import (
+    SimConfig,
+    SimResult,
+    collect_series,
+    measurements_at,
+    result_metrics,
+    sample_road,
+)
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase, percentile_us
@@ -87,12 +94,8 @@ class PlantNode(NodeBase):
         n = self.n_cycles * self.spc
         self.n_steps = n
         road = setup.road
-        half = road.sample(0.5 * PLANT_DT_S, 2 * n + 1)
-        self.z = half.z_m[1::2]
-        self.zd = half.zdot_m_s[1::2]
-        self.yd = half.ydot_m_s[1::2]
-        at_ctrl = slice(0, 2 * n, 2 * self.spc)
-        self.preview = np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]])
+        ri = sample_road(road, PLANT_DT_S, self.n_cycles, self.spc)
+        self.z, self.zd, self.yd, self.preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
         self.vehicle = VehicleModel(setup.params, speed_m_s=road.speed_m_s, dt_s=PLANT_DT_S)
         prefix = COMMAND_PREFIX.get(cfg.controller)
         self.cmd_msgs = tuple(f"{prefix}{w}" for w in WHEELS) if prefix else ()
@@ -412,7 +415,7 @@ class PlantNode(NodeBase):
         }
         outs = self.outs
         if outs:
-            series = {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
+            series = collect_series(outs)
             n = series["heave"].shape[0]
             cfg = self.cfg
             sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller,
