@@ -247,7 +247,7 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
 
 def result_metrics(res: SimResult) -> dict[str, Any]:
     """Ride metrics of a run (the JSON form of :func:`hil.analysis.ride.ride_metrics`)."""
-    from hil.analysis.ride import ride_metrics
+    from hil.analysis.ride import dynamic_tire_load_ratio, ride_metrics
 
     s = res.series
     named = {k: s[k] for k in ("driver", "heave", "pitch", "roll", "lateral", "yaw")}
@@ -259,4 +259,13 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     m["bump_stop_steps"] = res.bump_stop_steps
     m["lift_off_steps"] = res.lift_off_steps
     m["min_tire_load_N"] = float(s["tire_load_N"].min())
+    m["dynamic_tire_load_ratio"] = dynamic_tire_load_ratio(s["tire_load_N"],
+                                                           static_tire_loads(res))
     return m
+
+
+def static_tire_loads(res: SimResult) -> FloatArray:
+    """Static tire load per wheel (N, FR FL RR RL) of the run's vehicle."""
+    from plant_sim.vehicle import static_equilibrium
+
+    return static_equilibrium(res.config.params)[1]

@@ -187,3 +187,20 @@ def test_table2_comparison() -> None:
     assert table["rms"]["yaw"]["comparison_percent"] == pytest.approx(-50.0)
     assert table["weighted_rms_driver"]["comparison_percent"] == pytest.approx(-50.0, abs=1e-6)
     json.dumps(table)
+
+
+def test_dynamic_tire_load_ratio_per_wheel() -> None:
+    from hil.analysis.ride import dynamic_tire_load_ratio
+
+    t = np.arange(2000) / 1000.0
+    static = np.array([3000.0, 3000.0, 1500.0, 1500.0])
+    amp = np.array([300.0, 600.0, 150.0, 0.0])
+    load = static + amp * np.sin(2 * np.pi * 5.0 * t)[:, None]
+    r = dynamic_tire_load_ratio(load, static)
+    assert list(r) == ["FR", "FL", "RR", "RL"]
+    # RMS of a sine is amp / sqrt(2)
+    assert r["FR"] == pytest.approx(0.1 / np.sqrt(2), rel=1e-3)
+    assert r["FL"] == pytest.approx(0.2 / np.sqrt(2), rel=1e-3)
+    assert r["RL"] == 0.0
+    with pytest.raises(ValueError, match="static_load_N"):
+        dynamic_tire_load_ratio(load, [1.0, 0.0, 1.0, 1.0])

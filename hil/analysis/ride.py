@@ -308,6 +308,22 @@ def ride_metrics(series: Mapping[str, ArrayLike], fs: float, *,
     return out
 
 
+def dynamic_tire_load_ratio(tire_load_N: ArrayLike, static_load_N: ArrayLike) -> dict[str, float]:
+    """Road holding per wheel: RMS of the dynamic tire load over the static load (-).
+
+    ``tire_load_N`` is ``(n, 4)`` (FR, FL, RR, RL, compression +, 0 while lifted off),
+    ``static_load_N`` the four static loads (> 0 N). 1.0 or more means the tire is often off
+    the road; passive cars sit around 0.1-0.3 on a class-C road.
+    """
+    load = _wheels(tire_load_N, "tire_load_N")
+    static = np.asarray(static_load_N, dtype=np.float64).reshape(-1)
+    if static.shape != (4,) or not np.all(static > 0.0):
+        raise ValueError(f"static_load_N must be four loads > 0 N, got {static_load_N!r}")
+    dyn = load - static
+    ratio = np.sqrt(np.mean(dyn * dyn, axis=0)) / static
+    return dict(zip(WHEEL_NAMES, map(float, ratio), strict=True))
+
+
 def _pair(a: float | None, b: float | None, name_a: str, name_b: str) -> dict[str, Any]:
     pct = None if a is None or b is None or b == 0.0 else comparison_percent(a, b)
     return {name_a: a, name_b: b, "comparison_percent": pct}
