@@ -92,7 +92,7 @@ def logger_throughput(rate_fps: float = 9000.0, seconds: float = 10.0, *,
             cfg = prepare_run(RunConfig(out_dir=str(out), bus=bus, duration_s=seconds))
             child = start_child("logger", cfg, OrchestratorOptions())
             deadline = time.monotonic() + 30
-            while not (out / LOGGER_READY_NAME).exists():
+            while not (Path(cfg.out_dir) / LOGGER_READY_NAME).exists():
                 if time.monotonic() > deadline or child.popen.poll() is not None:
                     stop_children([child], 2.0)
                     raise RuntimeError("logger node did not become ready")
@@ -103,7 +103,7 @@ def logger_throughput(rate_fps: float = 9000.0, seconds: float = 10.0, *,
             stop_children([child], 10.0)
             result["logger_exit_code"] = child.returncode
             result["logger_cpu_s"] = (child.cpu_user_s or 0.0) + (child.cpu_system_s or 0.0)
-            mcap = out / "run.mcap"
+            mcap = Path(cfg.mcap_path)
         else:
             mcap = out / "bench.mcap"
             lg = _InProcessLogger(bus, mcap, rcvbuf)

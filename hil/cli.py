@@ -50,4 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m hil.cli``: run the imported module's main, so that the UserError the
+    # commands raise (hil.cli.UserError) is the class caught there, not __main__'s twin
+    from hil.cli import main as _main
+
+    sys.exit(_main())

@@ -1,11 +1,13 @@
 """Run one HIL session: start the node processes, watch them, stop them, collect the facts.
 
-Order: validate everything (names, duration, bus, a writable output directory) before
-any process starts; write ``OUT/run_config.json``; start the logger and wait for
-``OUT/logger.ready``; start the controller nodes (not the ``external`` ones: those are
-run by someone else on the same bus, possibly on another host); start the plant; wait
-for the plant to exit; SIGTERM the controllers, then the logger (last, so it records the
-tail), SIGKILL whatever outlives ``stop_timeout_s``.
+Order: validate everything (names, duration, each node's own set-up, bus, a usable
+run folder) before any process starts or any file is written; clear an earlier run
+from the folder; write ``RUN/nodes/run_config.json`` (layout: :mod:`hil.run_folder`);
+start the logger and wait for ``RUN/nodes/logger.ready``; start the controller nodes
+(not the ``external`` ones: those are run by someone else on the same bus, possibly on
+another host); start the plant; wait for the plant to exit; SIGTERM the controllers,
+then the logger (last, so it records the tail), SIGKILL whatever outlives
+``stop_timeout_s``.
 
 Every child runs in its own session (Ctrl-C in the terminal reaches only the
 orchestrator, which then stops the children in order) and gets ``PR_SET_PDEATHSIG``
@@ -13,8 +15,8 @@ orchestrator, which then stops the children in order) and gets ``PR_SET_PDEATHSI
 reaped with :func:`os.wait4` for their CPU time; the CPU time of the run window (road
 start to plant exit) comes from ``/proc/PID/stat`` snapshots.
 
-Progress: the plant writes ``OUT/plant.progress`` (simulated and total seconds) at road
-start and every 50 cycles; the orchestrator polls that file (no bus traffic, no CPU),
+Progress: the plant writes ``RUN/nodes/plant.progress`` (simulated and total seconds) at
+road start and every 50 cycles; the orchestrator polls that file (no bus traffic, no CPU),
 and its first appearance marks the start of the run window for the CPU figures.
 """
 
@@ -34,18 +36,21 @@ from pathlib import Path
 from typing import Any
 
 from hil.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
+from hil.run_folder import (
+    MCAP_NAME,
+    NODE_DIR,
+    RUN_CONFIG_NAME,
+    RunFolderError,
+    check_run_folder,
+    clear_earlier_run,
+    drop_empty_logs,
+    make_run_folder,
+)
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
 
-RUN_CONFIG_NAME = "run_config.json"
 LOGGER_READY_NAME = "logger.ready"
-PROCESSES_NAME = "processes.json"
 PROGRESS_NAME = "plant.progress"
-LOG_DIR_NAME = "logs"
-STALE_OUTPUTS = (
-    LOGGER_READY_NAME, "run.mcap", "plant_result.json", "report.json", "report.md",
-    PROCESSES_NAME, PROGRESS_NAME,
-)
 UDP_PORT_RANGE = (20000, 60999)
 STDERR_TAIL_LINES = 20
 _PR_SET_PDEATHSIG = 1
@@ -133,7 +138,7 @@ class ChildInfo:
 
 @dataclass
 class RunOutcome:
-    """What :func:`run_hil` observed. ``status``: ok, crashed, interrupted, startup_failed."""
+    """What :func:`run_hil` observed. ``status``: completed, crashed or interrupted."""
 
     config: RunConfig
     out_dir: Path
@@ -150,7 +155,7 @@ class RunOutcome:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        return self.status == "completed"
 
     @property
     def run_window_s(self) -> float | None:
@@ -187,16 +192,10 @@ class RunOutcome:
 
 def check_out_dir(path: Path) -> Path:
     """Create ``path`` if needed and prove it is writable; raises OrchestratorError."""
-    path = Path(path)
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".write-probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise OrchestratorError(f"output directory {path} is not writable: "
-                                f"{exc.strerror or exc}") from exc
-    return path.resolve()
+        return make_run_folder(Path(path))
+    except RunFolderError as exc:
+        raise OrchestratorError(str(exc)) from exc
 
 
 def _listening_udp_ports() -> set[int]:
@@ -263,26 +262,59 @@ def validate_config(cfg: RunConfig) -> None:
             raise OrchestratorError(f"no such file: {path}")
 
 
-def prepare_run(cfg: RunConfig) -> RunConfig:
-    """Validate ``cfg``, create and clean its output directory, write run_config.json.
+def preflight_nodes(cfg: RunConfig) -> None:
+    """Build every node this run starts, in this process, as the node process would.
 
-    Returns the configuration the nodes get (absolute out_dir, concrete bus spec).
-    Raises OrchestratorError (a ValueError) before anything was started.
+    This is what a node checks before it opens the bus: vehicle parameters, the road
+    (a CSV profile long enough for the duration), the calibration for this vehicle. A
+    failure here is bad input (exit code 2) found before any process starts. Building
+    a node object opens nothing and writes nothing (about 0.2 s for the plant).
+    """
+    from firmware_py.calibration import load_calibration
+    from hil.commands.node import build_node
+
+    for cal in (cfg.calibration_4wics, cfg.calibration_centralized):
+        if cal is not None:  # first alone, so that the message names the file
+            try:
+                load_calibration(cal)
+            except ValueError as exc:
+                raise OrchestratorError(f"--calibration {cal}: {exc}") from exc
+    for name in ("plant", *(n for n in cfg.controller_nodes if n not in cfg.external)):
+        try:
+            build_node(name, cfg)
+        except (ValueError, OSError, KeyError) as exc:
+            raise OrchestratorError(str(exc).splitlines()[0] if str(exc) else repr(exc)
+                                    ) from exc
+
+
+def prepare_run(cfg: RunConfig) -> RunConfig:
+    """Validate ``cfg``, then create (or clear) its run folder and write the node config.
+
+    ``cfg.out_dir`` is the run folder (layout in :mod:`hil.run_folder`). Every check
+    comes first (the folder, the nodes' own set-up, the bus); only then is anything
+    created or removed: an earlier run's artefacts, by name. Returns the configuration
+    the nodes get: ``out_dir`` is ``RUN/nodes`` (their internals), ``mcap_path`` is
+    ``RUN/run.mcap``, and a concrete bus spec. Raises OrchestratorError (a ValueError)
+    before anything was started or written.
     """
     validate_config(cfg)
-    out = check_out_dir(Path(cfg.out_dir))
+    run_dir = Path(cfg.out_dir)
+    try:
+        check_run_folder(run_dir)
+    except RunFolderError as exc:
+        raise OrchestratorError(str(exc)) from exc
+    preflight_nodes(cfg)
     bus = resolve_run_bus(cfg.bus, external=cfg.external)
     try:  # the bus must open here, or no node could open it
         open_bus(bus).shutdown()
     except BusUnavailableError as exc:
         raise OrchestratorError(str(exc)) from exc
-    final = replace(cfg, out_dir=str(out), bus=bus)
-    stale = [out / n for n in STALE_OUTPUTS] + [*out.glob("*.ready"), *out.glob("*.stats.json")]
-    for path in stale:
-        with contextlib.suppress(FileNotFoundError):
-            path.unlink()
-    (out / LOG_DIR_NAME).mkdir(exist_ok=True)
-    (out / RUN_CONFIG_NAME).write_text(final.to_json() + "\n")
+    run_dir = check_out_dir(run_dir)
+    clear_earlier_run(run_dir)
+    nodes = run_dir / NODE_DIR
+    nodes.mkdir(exist_ok=True)
+    final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus)
+    (nodes / RUN_CONFIG_NAME).write_text(final.to_json() + "\n")
     return final
 
 
@@ -318,23 +350,22 @@ def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> lis
 
 
 def start_child(name: str, cfg: RunConfig, options: OrchestratorOptions) -> ChildInfo:
-    """Start node ``name`` in its own session; stdout/stderr go to ``OUT/logs/NAME.*.log``.
+    """Start node ``name`` in its own session; stdout and stderr go to ``NODES/NAME.log``.
 
     Like :func:`hil.runtime.launch.start_node` plus ``PR_SET_PDEATHSIG`` (the child gets
     SIGTERM if the orchestrator dies, even by SIGKILL) and a :class:`ChildInfo`.
     """
     out = Path(cfg.out_dir)
     argv = node_argv(name, out / RUN_CONFIG_NAME, options)
-    # same file names as hil.runtime.launch.start_node
-    err_path = out / LOG_DIR_NAME / f"{name}.stderr.log"
-    out_path = out / LOG_DIR_NAME / f"{name}.stdout.log"
+    # one log per node, both streams (a node prints little; empty logs are dropped)
+    log_path = out / f"{name}.log"
     env = {**os.environ, **dict(options.extra_env), "PYTHONUNBUFFERED": "1"}
-    with err_path.open("wb") as err, out_path.open("wb") as sout:
+    with log_path.open("wb") as log:
         popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
-            argv, stdin=subprocess.DEVNULL, stdout=sout, stderr=err, env=env,
+            argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
             start_new_session=True, preexec_fn=_child_setup, close_fds=True,
         )
-    return ChildInfo(name, popen.pid, argv, err_path, out_path, popen, time.monotonic())
+    return ChildInfo(name, popen.pid, argv, log_path, log_path, popen, time.monotonic())
 
 
 def reap(child: ChildInfo, *, block: bool = False) -> bool:
@@ -388,6 +419,15 @@ def stop_children(children: Sequence[ChildInfo], timeout_s: float) -> None:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(c.pid, signal.SIGKILL)  # its own session: the group is its pid
             reap(c, block=True)
+
+
+def tidy_node_dir(folder: Path) -> None:
+    """After a run: drop the readiness files (only meaningful while the nodes live) and
+    the empty logs, so ``nodes/`` holds what is worth reading."""
+    for ready in folder.glob("*.ready"):
+        with contextlib.suppress(OSError):
+            ready.unlink()
+    drop_empty_logs(folder)
 
 
 # -- progress ------------------------------------------------------------------------
@@ -462,7 +502,7 @@ def run_hil(
 
     t_start = time.monotonic()
     cpu0 = time.process_time()
-    status, message, failed = "ok", "", None
+    status, message, failed = "completed", "", None
     road_start: float | None = None
     plant_exit: float | None = None
     progress_path = out / PROGRESS_NAME
@@ -540,6 +580,7 @@ def run_hil(
         finally:
             for sig_num, old in old_handlers.items():
                 signal.signal(sig_num, old)
+            tidy_node_dir(out)
     outcome = RunOutcome(
         config=cfg, out_dir=out, status=status, message=message, children=children,
         road_start_wall_s=road_start, plant_exit_wall_s=plant_exit,

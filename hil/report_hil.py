@@ -30,6 +30,7 @@ from firmware_py.comm import codec
 from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
 from hil.analysis.timing import TimingResult, analyze_arrays, crc_ok, extract_raw
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
+from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig
 
 BODY_FS_HZ = 50.0
@@ -359,9 +360,43 @@ def _load_json(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+RUN_STATUSES = ("completed", "crashed", "interrupted")
+
+
+def run_section(out_dir: Path, run: Mapping[str, Any] | None, cfg: RunConfig,
+                plant_result: Mapping[str, Any] | None, frames: int) -> dict[str, Any]:
+    """``report.run``: how the run ended (``status`` completed, crashed or interrupted).
+
+    ``run`` is what the orchestrator saw; without it (``--report-only``) the run's
+    ``nodes/processes.json``, else the plant's own result (``completed`` flag) decides.
+    """
+    info = dict(run) if run else dict(_load_json(node_dir(out_dir) / PROCESSES_NAME) or {})
+    status = info.get("status")
+    if status == "ok":  # processes.json of older runs
+        status = "completed"
+    if status not in RUN_STATUSES:
+        status = "completed" if plant_result and plant_result.get("completed") else "crashed"
+        info.setdefault("message", "no processes.json: status from plant_result.json")
+    sim_s = info.get("sim_s")
+    if sim_s is None and plant_result:
+        sim_s = plant_result.get("steps", 0) * plant_result.get("plant_dt_s", 0.001)
+    return {"status": status, "message": str(info.get("message") or "").split("\n")[0],
+            "failed_node": info.get("failed_node"), "simulated_s": sim_s,
+            "requested_duration_s": cfg.duration_s, "frames_logged": frames}
+
+
+def run_verdict(run: Mapping[str, Any]) -> tuple[bool, str]:
+    """(may the targets pass, why not): never for a crashed, interrupted or empty run."""
+    if run["status"] != "completed":
+        return False, f"the run {run['status']}: {run['message'] or 'no details'}"
+    if not run["frames_logged"]:
+        return False, "the log holds no frames"
+    return True, ""
+
+
 def run_config_of(out_dir: Path, mcap_path: Path) -> RunConfig:
-    """The run's configuration: OUT/run_config.json, else the log's metadata."""
-    data = _load_json(out_dir / "run_config.json")
+    """The run's configuration: RUN/nodes/run_config.json, else the log's metadata."""
+    data = _load_json(node_dir(out_dir) / RUN_CONFIG_NAME)
     if data is None:
         meta = read_metadata(mcap_path).get("fourwics.run", {})
         text = meta.get("run_config") or meta.get("config")
@@ -371,12 +406,15 @@ def run_config_of(out_dir: Path, mcap_path: Path) -> RunConfig:
 
 def build_report(out_dir: str | Path, *, with_offline: bool = True,
                  processes: Mapping[str, Any] | None = None,
-                 limits: TargetLimits | None = None) -> tuple[dict[str, Any], TimingResult,
-                                                              BodySeries,
-                                                              dict[str, np.ndarray] | None]:
+                 limits: TargetLimits | None = None,
+                 run: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], TimingResult,
+                                                                BodySeries,
+                                                                dict[str, np.ndarray] | None]:
     """Analyse ``out_dir/run.mcap``; returns (report, timing result, HIL body series,
-    offline body series or None)."""
+    offline body series or None). ``run``: the orchestrator's outcome (status, message,
+    failed_node, sim_s), see :func:`run_section`."""
     out = Path(out_dir)
+    internals = node_dir(out)
     mcap_path = out / "run.mcap"
     if not mcap_path.is_file():
         raise ValueError(f"no log {mcap_path}: the logger did not write one")
@@ -384,13 +422,13 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
     fa = read_frame_arrays(mcap_path)
     timing = analyze_arrays(fa)
     t = timing.report
-    plant_result = _load_json(out / "plant_result.json")
+    plant_result = _load_json(internals / "plant_result.json")
     if processes is None:
-        procs_file = _load_json(out / "processes.json")
+        procs_file = _load_json(internals / PROCESSES_NAME)
         processes = procs_file.get("processes", {}) if procs_file else {}
     processes = {name: dict(p) for name, p in processes.items()}
     for name, p in processes.items():
-        stats = _load_json(out / f"{name}.stats.json")  # written by each node at exit
+        stats = _load_json(internals / f"{name}.stats.json")  # written by each node at exit
         if stats is not None:
             p["node_stats"] = stats
     hil = body_series(fa, realtime=cfg.clock == "realtime")
@@ -413,6 +451,7 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
             "max_abs_rms_difference_percent": d_off.get("max_abs_rms_difference_percent"),
         }
     report: dict[str, Any] = {
+        "run": run_section(out, run, cfg, plant_result, int(t["frames_total"])),
         "config": {**json.loads(cfg.to_json()),
                    "run_metadata": read_metadata(mcap_path).get("fourwics.run", {})},
         "frames_total": t["frames_total"],
@@ -432,6 +471,10 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
                   if not isinstance(v, list | dict) or k in ("events", "commands", "counts")},
     }
     report["targets"] = evaluate_targets(report, cfg, limits)
+    may_pass, why = run_verdict(report["run"])
+    if not may_pass:
+        report["targets"]["all_pass"] = False
+        report["targets"]["all_pass_note"] = why
     return report, timing, hil, off_values
 
 
@@ -459,16 +502,37 @@ def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> d
 
 def write_report(out_dir: str | Path, *, with_offline: bool = True,
                  processes: Mapping[str, Any] | None = None, plots: bool = True,
-                 limits: TargetLimits | None = None) -> dict[str, Any]:
+                 limits: TargetLimits | None = None,
+                 run: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Build the report and write report.json, report.md and plots/*.png into ``out_dir``."""
     out = Path(out_dir)
     report, timing, hil, off = build_report(out, with_offline=with_offline,
-                                            processes=processes, limits=limits)
+                                            processes=processes, limits=limits, run=run)
     if plots:
         report["plots"] = [str(p.relative_to(out)) for p in
                            write_plots(out / "plots", timing, hil, off)]
     (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
     (out / "report.md").write_text(markdown_report(report, timing))
+    return report
+
+
+def write_no_log_report(out_dir: str | Path, run: Mapping[str, Any],
+                        processes: Mapping[str, Any], reason: str) -> dict[str, Any]:
+    """report.json/report.md of a run whose log cannot be read (or was never written)."""
+    out = Path(out_dir)
+    status = str(run["status"]) if run.get("status") in RUN_STATUSES else "crashed"
+    info = {"status": status, "message": str(run.get("message") or reason).split("\n")[0],
+            "failed_node": run.get("failed_node"), "simulated_s": run.get("sim_s"),
+            "requested_duration_s": run.get("duration_s"), "frames_logged": 0}
+    report = {"run": info, "log_error": reason, "processes": dict(processes),
+              "targets": {"all_pass": False, "all_pass_note": f"no usable log: {reason}"}}
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+    lines = ["# HIL run without a usable log", "",
+             f"**Run {status.upper()}: the targets are not met**: {info['message']}.",
+             f"No report from the log: {reason}.", "", "| node | exit code |", "|---|---:|"]
+    lines += [f"| {n} | {'external' if p.get('external') else p.get('exit_code')} |"
+              for n, p in processes.items()]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
     return report
 
 
@@ -507,14 +571,29 @@ def _target_value(t: Mapping[str, Any]) -> str:
     return _f(v)
 
 
+def status_lines(report: Mapping[str, Any]) -> list[str]:
+    """The first lines of report.md: how the run ended, simulated vs requested time."""
+    run = report["run"]
+    sim = run.get("simulated_s")
+    sim_text = "-" if sim is None else f"{sim:.1f}"
+    done = f"simulated {sim_text} s of {run['requested_duration_s']:g} s requested"
+    if run["status"] == "completed" and run["frames_logged"]:
+        return [f"**Run completed**: {done}."]
+    why = report["targets"].get("all_pass_note") or run["message"]
+    return [f"**Run {run['status'].upper()}: the targets are not met**: {why}.",
+            f"Only {done}; {run['frames_logged']} frames logged. Figures below cover "
+            "what was logged and are not a result."]
+
+
 def summary_lines(report: Mapping[str, Any]) -> list[str]:
     """A short summary of targets, ride comparison and processes (for the console)."""
     cfg = report["config"]
-    lines = [f"HIL {cfg['scenario']} / {cfg['controller']} / {cfg['clock']}: "
+    lines = [f"HIL {cfg['scenario']} / {cfg['controller']} / {cfg['clock']} "
+             f"({report['run']['status']}): "
              f"{report['frames_total']} frames over {report['duration_s']:.1f} s, "
              f"{report['ride'].get('cycles', 0)} control cycles"]
     for name, t in report["targets"].items():
-        if name == "all_pass":
+        if not isinstance(t, Mapping):  # all_pass, all_pass_note
             continue
         lines.append(f"  {_verdict(t['pass']):<4} {name:<30} {_target_value(t):<24} "
                      f"({t['limit']})")
@@ -535,7 +614,9 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     out = [
         f"# HIL run: {cfg['scenario']}, {cfg['controller']}, {cfg['clock']} clock",
         "",
-        f"- bus: `{cfg['bus']}`, duration {cfg['duration_s']} s, seed {cfg['seed']}, "
+        *status_lines(report),
+        "",
+        f"- bus: `{cfg['bus']}`, seed {cfg['seed']}, "
         f"external nodes: {', '.join(cfg['external']) or 'none'}",
         f"- frames logged: {report['frames_total']} over {report['duration_s']:.2f} s; "
         f"log closed cleanly: {report['log']['closed_cleanly']}",
@@ -546,7 +627,7 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
         "|---|---|---|---|---|",
     ]
     for name, t in report["targets"].items():
-        if name != "all_pass":
+        if isinstance(t, Mapping):
             out.append(f"| {name} | {_verdict(t['pass'])} | {_target_value(t)} | {t['limit']} "
                        f"| {t.get('note', '')} |")
     out += ["", f"All applicable targets: **{_verdict(report['targets']['all_pass'])}**", "",

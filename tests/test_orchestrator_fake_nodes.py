@@ -38,7 +38,7 @@ out = Path(cfg.out_dir)
 stop = []
 signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
 signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-Path(out / "logs" / f"{name}.started").write_text(str(os.getpid()))
+Path(out / f"{name}.started").write_text(str(os.getpid()))
 if os.environ.get("FAKE_CRASH") == name:
     time.sleep(0.3)
     print(f"{name}: calibration file /nonexistent.json not found", file=sys.stderr)
@@ -46,7 +46,7 @@ if os.environ.get("FAKE_CRASH") == name:
 bus = open_bus(cfg.bus)
 if name == "logger":
     from hil.mcap_log import CodecFrameDecoder, McapCanWriter
-    w = McapCanWriter(out / "run.mcap", metadata={"run_config": cfg.to_json()},
+    w = McapCanWriter(Path(cfg.mcap_path), metadata={"run_config": cfg.to_json()},
                       decoder=CodecFrameDecoder())
     (out / "logger.ready").touch()
     while not stop:
@@ -102,7 +102,7 @@ def _alive(pid: int) -> bool:
 
 
 def _started_pids(out: Path) -> list[int]:
-    return [int(p.read_text()) for p in (out / "logs").glob("*.started")]
+    return [int(p.read_text()) for p in out.glob("*.started")]
 
 
 def test_run_starts_all_nodes_counts_cycles_and_stops_them(tmp_path: Path) -> None:
@@ -121,7 +121,9 @@ def test_run_starts_all_nodes_counts_cycles_and_stops_them(tmp_path: Path) -> No
     assert procs["plant"]["cpu_s"] > 0 and procs["plant"]["exit_code"] == 0
     assert procs["center"]["cpu_percent_run"] is not None
     assert not any(_alive(p) for p in _started_pids(Path(cfg.out_dir)))
-    frames = list(iter_frames(Path(cfg.out_dir) / "run.mcap", recover=False))  # closed cleanly
+    frames = list(iter_frames(Path(cfg.mcap_path), recover=False))  # closed cleanly
+    assert Path(cfg.mcap_path) == tmp_path / "out" / "run.mcap"
+    assert Path(cfg.out_dir) == tmp_path / "out" / "nodes"  # node internals
     assert 2 * 55 <= len(frames) <= 2 * 60  # udp may drop a few, never invent
     assert json.loads((Path(cfg.out_dir) / "run_config.json").read_text())["bus"].startswith(
         "udp_multicast:239.74.163.2@")
@@ -171,4 +173,48 @@ def test_sigint_to_the_orchestrator_stops_every_child(tmp_path: Path) -> None:
     stdout, stderr = proc.communicate(timeout=30)
     assert stdout.strip() == "interrupted", stderr
     assert not any(_alive(p) for p in pids)
-    assert len(list(iter_frames(out / "run.mcap", recover=False))) > 0
+    assert len(list(iter_frames(Path(cfg.mcap_path), recover=False))) > 0
+
+
+def test_rerun_into_the_same_folder_leaves_no_file_of_the_earlier_run(tmp_path: Path) -> None:
+    cfg, opts = _setup(tmp_path, FAKE_CYCLES="20")
+    run_dir = tmp_path / "out"
+    assert run_hil(cfg, opts, install_signal_handlers=False).ok
+    # what a report and an earlier layout leave, plus a file of the user's
+    (run_dir / "plots").mkdir()
+    (run_dir / "plots" / "period_old.png").write_bytes(b"png")
+    (run_dir / "report.md").write_text("old report")
+    (run_dir / "nodes" / "center.stats.json").write_text("{}")
+    (run_dir / "notes.txt").write_text("mine")
+    first = {p.relative_to(run_dir): p.stat().st_mtime_ns for p in run_dir.rglob("*")
+             if p.is_file()}
+    cfg2 = prepare_run(RunConfig(duration_s=1.0, clock="lockstep", controller="passive",
+                                 out_dir=str(run_dir), bus="udp_multicast:239.74.163.2"))
+    assert run_hil(cfg2, opts, install_signal_handlers=False).ok
+    after = {p.relative_to(run_dir): p.stat().st_mtime_ns for p in run_dir.rglob("*")
+             if p.is_file()}
+    kept = {p for p in after if p in first and after[p] == first[p] and p.suffix != ".started"}
+    assert kept == {Path("notes.txt")}, kept  # the user's file only (and the stand-ins')
+    assert not (run_dir / "plots").exists() and not (run_dir / "report.md").exists()
+    assert not (run_dir / "nodes" / "center.stats.json").exists()
+    assert (run_dir / "run.mcap").is_file()
+    assert not list((run_dir / "nodes").glob("*.ready"))  # lifecycle files are gone
+
+
+def test_report_of_a_crashed_run_never_passes(tmp_path: Path) -> None:
+    from hil.report_hil import write_report
+
+    cfg, opts = _setup(tmp_path, FAKE_CRASH="local_fl", FAKE_CYCLES="100000",
+                       FAKE_PERIOD_S="0.02")
+    outcome = run_hil(cfg, opts, install_signal_handlers=False)
+    assert outcome.status == "crashed"
+    facts = {k: v for k, v in outcome.to_dict().items() if k != "processes"}
+    report = write_report(tmp_path / "out", with_offline=False, plots=False,
+                          processes=outcome.processes(), run=facts)
+    assert report["run"]["status"] == "crashed"
+    assert report["run"]["failed_node"] == "local_fl"
+    assert report["targets"]["all_pass"] is False
+    on_disk = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert on_disk["run"]["status"] == "crashed" and on_disk["targets"]["all_pass"] is False
+    head = (tmp_path / "out" / "report.md").read_text().splitlines()[:3]
+    assert head[2].startswith("**Run CRASHED: the targets are not met**"), head

@@ -70,15 +70,23 @@ def test_sigint_stops_all_children_and_keeps_a_valid_log(tmp_path: Path) -> None
     proc = subprocess.Popen([*FOURWICS, "hil", "--duration", "60", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while not (out / "plant.progress").exists() and time.monotonic() < deadline:
+    while not (out / "nodes" / "plant.progress").exists() and time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.1)
     time.sleep(1.5)  # some simulated seconds on the road
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    info = json.loads((out / "processes.json").read_text())
+    info = json.loads((out / "nodes" / "processes.json").read_text())
     assert info["status"] == "interrupted"
+    # the report says so: run.status, never a pass, and in report.md's first lines
+    report = json.loads((out / "report.json").read_text())
+    assert report["run"]["status"] == "interrupted"
+    assert report["run"]["requested_duration_s"] == 60
+    assert 0 < report["run"]["simulated_s"] < 60
+    assert report["targets"]["all_pass"] is False
+    head = (out / "report.md").read_text().splitlines()[:4]
+    assert any("Run INTERRUPTED" in line for line in head), head
     pids = [p["pid"] for p in info["processes"].values()]
     assert len(pids) == 7
     assert not any(_alive(pid) for pid in pids)
@@ -88,21 +96,16 @@ def test_sigint_stops_all_children_and_keeps_a_valid_log(tmp_path: Path) -> None
     assert (fa.arbitration_id == codec.frame_id_of("BodyImu1")).sum() > 20
 
 
-def test_a_node_failing_at_start_is_reported(tmp_path: Path) -> None:
+def test_a_calibration_a_node_would_refuse_is_bad_input(tmp_path: Path) -> None:
+    """Found before any process starts (it used to fail in the node, exit 1)."""
     bad_cal = tmp_path / "broken_calibration.json"
     bad_cal.write_text('{"kind": "4wics", "this is": "not a calibration"}')
     out = tmp_path / "hil"
     res = _hil("--clock", "lockstep", "--duration", "2", "--calibration", str(bad_cal),
                "--out", str(out))
-    assert res.returncode == 1
-    assert "failed" in res.stderr and "exited with code 2" in res.stderr
-    # the failing node's own error text is shown
-    assert "calibration" in res.stderr.lower()
-    info = json.loads((out / "processes.json").read_text())
-    assert info["status"] == "crashed"
-    failed = info["failed_node"]
-    assert info["processes"][failed]["exit_code"] == 2
-    assert not any(_alive(p["pid"]) for p in info["processes"].values())
+    assert res.returncode == 2, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "calibration" in res.stderr.lower()
+    assert not out.exists()
 
 
 def test_external_node_started_separately(tmp_path: Path) -> None:
@@ -125,8 +128,8 @@ def test_external_node_started_separately(tmp_path: Path) -> None:
     assert ext.returncode == 0, ext_err
     report = json.loads((out / "report.json").read_text())
     assert report["processes"]["local_fr"] == {"external": True, "exit_code": None}
-    assert "local_fr" not in json.loads((out / "processes.json").read_text())["processes"] or \
-        json.loads((out / "processes.json").read_text())["processes"]["local_fr"]["external"]
+    procs = json.loads((out / "nodes" / "processes.json").read_text())["processes"]
+    assert "local_fr" not in procs or procs["local_fr"]["external"]
     # the external local answered every cycle: its commands are in the log
     assert report["messages"]["LocalCmd_FR"]["count"] == 100
     assert report["plant"]["commands"]["applied"][0] == 100

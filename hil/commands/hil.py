@@ -1,12 +1,20 @@
 """``fourwics hil --out DIR``: one HIL run as separate OS processes on a python-can bus.
 
-Starts the logger (waits for DIR/logger.ready), the controller nodes (except those
-named by ``--external``: run them yourself on the same bus, on this host or another
-one) and the plant; shows the simulated time while it runs; stops everything when the
-plant is done (or on Ctrl-C); then writes DIR/report.json, DIR/report.md and
-DIR/plots/*.png from DIR/run.mcap and prints a short summary. Exit code 0 when the run
-finished (targets are reported, not enforced), 1 when a node crashed, 130 when
-interrupted, 2 for bad input (nothing is started then).
+Checks everything first (options, vehicle parameters, road, calibration, bus, the
+output folder): bad input exits 2 with one line, before any process starts or any file
+is written. Then starts the logger, the controller nodes (except those named by
+``--external``: run them yourself on the same bus, on this host or another one) and the
+plant; shows the simulated time while it runs; stops everything when the plant is done
+(or on Ctrl-C); writes the report. The run folder:
+
+  DIR/run.mcap  DIR/report.json  DIR/report.md  DIR/plots/*.png
+  DIR/nodes/    node internals (run_config.json, processes.json, NAME.log, *.stats.json)
+
+report.json ``run.status`` is completed, crashed or interrupted; only a completed run
+can pass its targets. A run into a folder holding an earlier run removes that run's
+files first (only those, by name); a non-empty folder without a run is refused.
+Exit code 0 when the run completed (targets are reported, not enforced), 1 when a node
+crashed, 130 when interrupted, 2 for bad input.
 """
 
 from __future__ import annotations
@@ -18,14 +26,15 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
+from hil.commands.sim import SCENARIO_HELP
 from hil.orchestrator import (
-    PROCESSES_NAME,
     OrchestratorError,
     OrchestratorOptions,
     prepare_run,
     run_hil,
 )
-from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, SCENARIOS, RunConfig
+from hil.run_folder import MCAP_NAME, PROCESSES_NAME
+from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
 
 DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
 
@@ -41,7 +50,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output directory (run.mcap, report.json, report.md, plots/)")
     p.add_argument("--scenario", default="c-road", metavar="NAME",
-                   help=f"{', '.join(SCENARIOS)} (default %(default)s)")
+                   help=f"{SCENARIO_HELP} (default %(default)s)")
     p.add_argument("--controller", default="4wics", metavar="NAME",
                    help=f"{', '.join(CONTROLLERS)} (default %(default)s)")
     p.add_argument("--duration", type=float, metavar="S",
@@ -131,15 +140,15 @@ class _Progress:
 
 def run(args: argparse.Namespace) -> int:
     """Run (or with --report-only re-report) one HIL session; returns the exit code."""
-    from hil.report_hil import summary_lines, write_report
+    from hil.report_hil import summary_lines, write_no_log_report, write_report
 
     out: Path = args.out
     if args.report_only:
-        if not (out / "run.mcap").is_file():
-            raise UserError(f"no run.mcap in {out}")
+        if not (out / MCAP_NAME).is_file():
+            raise UserError(f"no {MCAP_NAME} in {out}")
         report = write_report(out, with_offline=not args.no_offline, plots=not args.no_plots)
         print("\n".join(summary_lines(report)))
-        return 0
+        return 0 if report["run"]["status"] == "completed" else 1
     cfg = build_config(args)
     try:
         cfg = prepare_run(cfg)
@@ -152,27 +161,32 @@ def run(args: argparse.Namespace) -> int:
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
     progress.done()
-    (out / PROCESSES_NAME).write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
+    facts = outcome.to_dict()
+    (Path(cfg.out_dir) / PROCESSES_NAME).write_text(json.dumps(facts, indent=1) + "\n")
+    run_info = {k: v for k, v in facts.items() if k != "processes"}
+    run_info["duration_s"] = cfg.duration_s
     if outcome.status == "interrupted":
-        print(f"fourwics hil: {outcome.message}; log in {out / 'run.mcap'} "
-              f"(report: fourwics hil --report-only --out {out})", file=sys.stderr)
-        return 130
-    if outcome.status != "ok":
+        print(f"fourwics hil: {outcome.message}", file=sys.stderr)
+    elif outcome.status != "completed":
         print(f"fourwics hil: node {outcome.failed_node} failed: {outcome.message}",
               file=sys.stderr)
         _print_exit_codes(outcome.processes())
-        if (out / "run.mcap").is_file():
-            try:
-                write_report(out, with_offline=False, processes=outcome.processes(),
-                             plots=False)
-            except (ValueError, OSError) as exc:  # a partial log: report what we can
-                print(f"fourwics hil: no report: {exc}", file=sys.stderr)
-        return 1
+    if not outcome.ok:
+        # a partial log: report what it holds, quickly (no offline run, no plots), and
+        # say in the report's first lines that the run did not complete
+        try:
+            write_report(out, with_offline=False, processes=outcome.processes(), plots=False,
+                         run=run_info)
+        except (ValueError, OSError) as exc:
+            write_no_log_report(out, run_info, outcome.processes(), str(exc))
+        print(f"fourwics hil: report ({outcome.status} run, not a result): "
+              f"{out / 'report.md'}", file=sys.stderr)
+        return 130 if outcome.status == "interrupted" else 1
     if not args.quiet:
         progress.event("writing the report" + ("" if args.no_offline else
                                                 " (with the offline reference run)"))
     report = write_report(out, with_offline=not args.no_offline,
-                          processes=outcome.processes(), plots=not args.no_plots)
+                          processes=outcome.processes(), plots=not args.no_plots, run=run_info)
     print("\n".join(summary_lines(report)))
     print(f"  report: {out / 'report.md'}")
     return 0

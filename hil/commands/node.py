@@ -1,7 +1,10 @@
 """``fourwics node NAME``: run one HIL node process (plant, center, local_x, centralized, logger).
 
 Reads the run configuration (``--config DIR/run_config.json``, else the defaults);
-``--bus``, ``--clock`` and ``--out`` override it. Exit codes: 0 normal end (plant:
+``--bus``, ``--clock`` and ``--out`` override it. A node started alone (no ``--config``)
+writes its internals (ready file, stats) to ``--out DIR`` if given, else to a temporary
+folder removed at exit: nothing lands in the current directory. The logger alone needs
+``--out`` (its run.mcap goes there). Exit codes: 0 normal end (plant:
 scenario done; others: SIGTERM/SIGINT), 2 bad input or configuration, 1 crash or a
 failed start (plant: an expected node never reported READY).
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 from dataclasses import replace
 from typing import Any
 
@@ -33,7 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="run configuration JSON (run_config.json)")
     p.add_argument("--bus", metavar="SPEC", help="bus spec (auto, udp_multicast:GROUP@PORT, ...)")
     p.add_argument("--clock", choices=CLOCKS, help="realtime or lockstep")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: the config's)")
+    p.add_argument("--out", metavar="DIR",
+                   help="folder for the node's internals (default: the config's; alone: a "
+                        "temporary folder removed at exit)")
     p.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
 
 
@@ -77,6 +83,15 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
                         stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     cfg = load_config(args)
+    if args.config or args.out:
+        return _run(args, cfg)
+    if args.name == "logger":
+        raise UserError("the logger alone needs --out DIR (its run.mcap goes there)")
+    with tempfile.TemporaryDirectory(prefix=f"fourwics-{args.name}-") as tmp:
+        return _run(args, replace(cfg, out_dir=tmp))
+
+
+def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
     from hil.bus import BusUnavailableError
 
     try:

@@ -105,7 +105,7 @@ class LoggerNode(NodeBase):
 
     def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
         super().__init__(cfg, out_dir)
-        self.path = self.out_dir / MCAP_FILE
+        self.path = Path(cfg.mcap_path) if cfg.mcap_path else self.out_dir / MCAP_FILE
         self.writer: McapCanWriter | None = None
         self.source: FrameSource | None = None
 

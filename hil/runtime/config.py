@@ -50,7 +50,8 @@ class RunConfig:
     seed: int = 0
     clock: str = "realtime"
     bus: str = "auto"  # hil.bus.open_bus spec, the same for every node
-    out_dir: str = "out"
+    out_dir: str = "out"  # node internals (ready files, stats, logs)
+    mcap_path: str = ""  # the logger's MCAP file; "" = OUT_DIR/run.mcap
     params_path: str | None = None  # None: the paper set
     calibration_4wics: str | None = None  # None: the shipped file
     calibration_centralized: str | None = None
