@@ -37,7 +37,7 @@ import statistics
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -230,20 +230,34 @@ def time_parallel_locals(rec: Recording, local_inputs: list[list[LocalInputs]]
     return span, sync, info
 
 
-def runner_wall_times(repeats: int = 3, seed: int = 0) -> list[float]:
+def runner_wall_times(repeats: int = 3, seed: int = 0,
+                      on_step: Callable[[str], None] | None = None) -> list[float]:
     """Wall time (s) of 60 s of simulated C-road with 4WICS, ``repeats`` runs."""
     walls = []
-    for _ in range(repeats):
+    for i in range(repeats):
+        if on_step is not None:
+            on_step(f"runner speed {i + 1}/{repeats}")
         t0 = time.perf_counter()
         run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=60.0, seed=seed))
         walls.append(time.perf_counter() - t0)
     return walls
 
 
+def bench_steps(parallel: bool = True, runner_repeats: int = 3) -> int:
+    """How many times :func:`run_bench` calls ``on_step`` (for a progress bar)."""
+    return 2 + int(parallel) + runner_repeats
+
+
 def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int = 3,
-              seed: int = 0) -> dict[str, Any]:
-    """The whole benchmark as a JSON-ready dict (see the module docstring)."""
+              seed: int = 0, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The whole benchmark as a JSON-ready dict (see the module docstring).
+
+    ``on_step(label)`` is called before each of the :func:`bench_steps` phases.
+    """
+    step = on_step or (lambda label: None)
+    step("recording measurements")
     rec = record_measurements(cycles, seed=seed)
+    step("timing the layers")
     lt = time_layers(rec)
     out: dict[str, Any] = {"format": "fourwics-bench", "cycles": len(rec.measurements)}
 
@@ -257,6 +271,7 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
     ideal = [max(lt.local_ns[i][k] for i in range(4)) for k in range(len(lt.center_ns))]
     put("locals_ideal_parallel", ideal)
     if parallel:
+        step("four locals in parallel")
         span, sync, info = time_parallel_locals(rec, lt.local_inputs)
         put("locals_parallel", span)
         put("locals_parallel_sync", sync)
@@ -287,7 +302,7 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
                     "note": "MATLAB, 200 cycles (Sect. 4.3)"}
     period_us = rec.period_ns / 1e3
     out["cycle_share_of_period_percent"] = out["hierarchical_us"] / period_us * 100.0
-    walls = runner_wall_times(runner_repeats, seed) if runner_repeats > 0 else []
+    walls = runner_wall_times(runner_repeats, seed, step) if runner_repeats > 0 else []
     out["runner_60s_c_road_4wics_wall_s"] = statistics.median(walls) if walls else None
     out["runner_wall_s_all"] = walls
     out["targets"] = {

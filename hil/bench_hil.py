@@ -38,6 +38,8 @@ from hil.orchestrator import (
     start_child,
     stop_children,
 )
+from hil.outputs import check_output
+from hil.progress import progress_bar
 from hil.runtime.config import RunConfig
 
 
@@ -163,25 +165,54 @@ def analyze_big_log(n_frames: int = 3_000_000, directory: Path | None = None) ->
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, metavar="OUT", help="write the numbers here")
-    parser.add_argument("--rate", type=float, default=9000.0)
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--logger", choices=("node", "inprocess", "both"), default="both")
-    parser.add_argument("--rcvbuf", type=int, default=4 << 20,
-                        help="receive buffer bytes tried with the in-process logger")
-    parser.add_argument("--analyze-frames", type=int, default=3_000_000,
-                        help="frames of the synthetic log (0: skip benchmark b)")
+    parser = argparse.ArgumentParser(
+        prog="python -m hil.bench_hil", description=__doc__.splitlines()[0],
+        epilog="Benchmark (a) runs for --seconds per logger variant (3 with 'both'); (b) "
+               "writes and analyses the synthetic log in a temporary folder.")
+    parser.add_argument("--json", type=Path, metavar="OUT",
+                        help="write the numbers here (checked before the benchmarks run)")
+    parser.add_argument("--rate", type=float, default=9000.0, metavar="FPS",
+                        help="(a) frames/s of the load generator (default %(default)g, about "
+                             "a saturated 1 Mbit/s bus)")
+    parser.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                        help="(a) seconds of load per logger variant (default %(default)g)")
+    parser.add_argument("--logger", choices=("node", "inprocess", "both"), default="both",
+                        help="(a) the logger node process, an in-process writer (default "
+                             "and larger receive buffer), or both (default %(default)s)")
+    parser.add_argument("--rcvbuf", type=int, default=4 << 20, metavar="BYTES",
+                        help="(a) socket receive buffer tried with the in-process logger "
+                             "(default %(default)s)")
+    parser.add_argument("--analyze-frames", type=int, default=3_000_000, metavar="N",
+                        help="(b) frames of the synthetic log, 3 M ~ one hour of 4WICS "
+                             "traffic (default %(default)s; 0: skip benchmark b)")
     args = parser.parse_args(argv)
+    try:
+        if not args.rate > 0 or not args.seconds > 0 or args.analyze_frames < 0:
+            raise ValueError("--rate and --seconds must be > 0, --analyze-frames >= 0")
+        if args.json:
+            check_output(args.json, "--json")
+    except ValueError as exc:
+        print(f"bench_hil: error: {exc}", file=sys.stderr)  # noqa: T201 - entry point
+        return 2
     numbers: dict[str, Any] = {"logger_throughput": []}
+    variants: list[tuple[str, int | None]] = []
     if args.logger in ("node", "both"):
-        numbers["logger_throughput"].append(logger_throughput(args.rate, args.seconds))
+        variants.append(("node", None))
     if args.logger in ("inprocess", "both"):
-        for buf in (None, args.rcvbuf):
-            numbers["logger_throughput"].append(
-                logger_throughput(args.rate, args.seconds, logger="inprocess", rcvbuf=buf))
+        variants += [("inprocess", None), ("inprocess", args.rcvbuf)]
+    steps = [*(f"logger {k}" + (f" rcvbuf {b}" if b else "") for k, b in variants)]
     if args.analyze_frames > 0:
-        numbers["analyze"] = analyze_big_log(args.analyze_frames)
+        steps.append(f"analyze {args.analyze_frames} frames")
+    with progress_bar(total=len(steps), desc="bench_hil", unit="step") as bar:
+        for (kind, buf), label in zip(variants, steps, strict=False):
+            bar.set_postfix_str(label)
+            numbers["logger_throughput"].append(
+                logger_throughput(args.rate, args.seconds, logger=kind, rcvbuf=buf))
+            bar.update(1)
+        if args.analyze_frames > 0:
+            bar.set_postfix_str(steps[-1])
+            numbers["analyze"] = analyze_big_log(args.analyze_frames)
+            bar.update(1)
     text = json.dumps(numbers, indent=1)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -17,8 +17,9 @@ holds no run is refused (exit code 2): we never delete files that are not ours.
 from __future__ import annotations
 
 import contextlib
-import os
 from pathlib import Path
+
+from hil.outputs import OutputPathError, probe_folder
 
 MCAP_NAME = "run.mcap"
 REPORT_JSON = "report.json"
@@ -97,24 +98,10 @@ def check_run_folder(out: Path) -> bool:
 
 def make_run_folder(out: Path) -> Path:
     """Create ``out`` (and parents) and prove it writable; undo what it created on failure."""
-    out = Path(out)
-    created: list[Path] = []
-    p = out
-    while not p.exists() and p != p.parent:
-        created.append(p)
-        p = p.parent
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        for d in created:  # innermost first; only the empty folders we made
-            with contextlib.suppress(OSError):
-                d.rmdir()
-        raise RunFolderError(f"output directory {out} is not writable: "
-                             f"{exc.strerror or exc}") from exc
-    return out.resolve()
+        return probe_folder(Path(out), keep=True)
+    except OutputPathError as exc:
+        raise RunFolderError(f"output directory {exc}") from exc
 
 
 def clear_earlier_run(out: Path) -> list[Path]:

@@ -61,7 +61,7 @@ def test_lockstep_4wics_on_vcan_matches_offline(channel: str, tmp_path: Path) ->
     duration = 2.0
     run_hil(tmp_path, channel, "--clock", "lockstep", "--scenario", "c-road",
             "--controller", "4wics", "--duration", str(duration), "--no-offline")
-    plant = json.loads((tmp_path / "plant_result.json").read_text())
+    plant = json.loads((tmp_path / "nodes" / "plant_result.json").read_text())
     assert plant["completed"] and plant["lockstep"]["timeouts"] == 0
     hil = plant["metrics"]
     ref = result_metrics(run_offline(SimConfig(scenario="c-road", controller="4wics",
@@ -109,8 +109,9 @@ def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
     assert seen == logged  # same frames, same order, same bytes
     # the timing analysis accepts the log (functional checks; timing is emulated in a VM)
     report = analyze_file(tmp_path / "run.mcap").report
-    plant_stats = (tmp_path / "plant.stats.json").read_text()
-    plant_err = (tmp_path / "logs" / "plant.stderr.log").read_text()[-3000:]
+    plant_stats = (tmp_path / "nodes" / "plant.stats.json").read_text()
+    plant_log = tmp_path / "nodes" / "plant.log"  # dropped when empty
+    plant_err = plant_log.read_text()[-3000:] if plant_log.exists() else ""
     assert set(report["chains"]) >= {"sensor_to_command", "command_to_applied"}, (
         sorted(report["chains"]), plant_stats, plant_err)
     assert report["log"]["closed_cleanly"]

@@ -20,6 +20,8 @@ from hil.analysis.timing import TimingConfig, TimingResult, analyze_file
 from hil.cli import UserError
 from hil.mcap_log import McapFormatError, read_metadata
 from hil.mcap_log.records import MCAP_MAGIC
+from hil.outputs import check_output
+from hil.run_folder import MCAP_NAME
 
 
 def register(subparsers: Any) -> None:
@@ -30,7 +32,8 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("file", type=Path, metavar="FILE.mcap", help="log written by the HIL logger")
+    p.add_argument("file", type=Path, metavar="FILE.mcap|RUN_DIR",
+                   help="log written by the HIL logger, or a run folder (its run.mcap)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the full report as JSON")
     p.add_argument("--md", type=Path, metavar="OUT.md", help="write a Markdown report")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots into DIR")
@@ -49,22 +52,33 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _check_file(path: Path) -> None:
+def _check_file(path: Path) -> Path:
+    """The log to read (``RUN_DIR/run.mcap`` for a run folder); UserError if unusable."""
+    if path.is_dir():
+        if not (path / MCAP_NAME).is_file():
+            raise UserError(f"{path} is a folder without a {MCAP_NAME}")
+        path = path / MCAP_NAME
     if not path.is_file():
         raise UserError(f"no such file: {path}")
     with path.open("rb") as f:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise UserError(f"{path} is not an MCAP file")
+    return path
 
 
 def run(args: argparse.Namespace) -> int:
     """Analyse ``args.file``; returns the exit code (0)."""
-    path: Path = args.file
-    _check_file(path)
+    path = _check_file(args.file)
     if not args.deadline_factor > 1.0:
         raise UserError("--deadline-factor must be greater than 1")
     if not args.window_s > 0:
         raise UserError("--window-s must be positive")
+    # before the analysis, not after it: a wrong output path costs nothing
+    for opt, target in (("--json", args.json), ("--md", args.md)):
+        if target is not None:
+            check_output(target, opt)
+    if args.plots is not None:
+        check_output(args.plots, "--plots", directory=True)
     cfg = TimingConfig(deadline_factor=args.deadline_factor, bus_window_s=args.window_s)
     try:
         result = analyze_file(path, config=cfg)

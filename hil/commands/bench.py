@@ -14,9 +14,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hil.bench import run_bench
+from hil.bench import bench_steps, run_bench
 from hil.cli import UserError
 from hil.commands.sim import write_json
+from hil.outputs import check_output
+from hil.progress import progress_bar
 
 
 def register(subparsers: Any) -> None:
@@ -48,10 +50,22 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--cycles must be at least 10, got {args.cycles}")
     if args.runner_repeats < 0:
         raise UserError(f"--runner-repeats must be >= 0, got {args.runner_repeats}")
+    if args.json:
+        check_output(args.json, "--json")  # before minutes of work, not after
     print(f"recording {args.cycles} cycles of C-road with 4WICS and timing the controllers "
           "...", file=sys.stderr, flush=True)
-    r = run_bench(args.cycles, parallel=not args.no_parallel,
-                  runner_repeats=args.runner_repeats, seed=args.seed)
+    parallel = not args.no_parallel
+    with progress_bar(bench_steps(parallel, args.runner_repeats), "bench", "step") as bar:
+        begun: list[str] = []
+
+        def step(label: str) -> None:  # a phase begins: the one before it is done
+            bar.update(1 if begun else 0)
+            begun.append(label)
+            bar.set_postfix_str(label)
+
+        r = run_bench(args.cycles, parallel=parallel, runner_repeats=args.runner_repeats,
+                      seed=args.seed, on_step=step)
+        bar.update(1)
     if args.json:
         write_json(args.json, r)
     print(f"per control cycle over {r['cycles']} cycles (us)   median      p99")

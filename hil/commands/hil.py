@@ -33,6 +33,7 @@ from hil.orchestrator import (
     prepare_run,
     run_hil,
 )
+from hil.progress import progress_bar
 from hil.run_folder import MCAP_NAME, PROCESSES_NAME
 from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
 
@@ -112,30 +113,31 @@ def build_config(args: argparse.Namespace) -> RunConfig:
 
 
 class _Progress:
-    def __init__(self, quiet: bool) -> None:
+    """Simulated seconds as a tqdm bar on a TTY (updated every 0.5 s); events as lines.
+
+    Off a TTY (a log file, CI) there is no bar: only the few event lines.
+    """
+
+    def __init__(self, quiet: bool, duration_s: float) -> None:
         self.quiet = quiet
-        self.tty = sys.stderr.isatty()
-        self.last_line_s = -1e9
+        self.bar = progress_bar(duration_s, "simulated", "s", quiet=quiet,
+                                bar_format="{desc} {n:.1f}/{total:g} s |{bar}| "
+                                           "wall {elapsed} {postfix}")
 
     def __call__(self, sim_s: float, duration_s: float, wall_s: float) -> None:
-        if self.quiet:
-            return
-        text = f"  simulated {sim_s:6.1f} / {duration_s:g} s   (wall {wall_s:6.1f} s)"
-        if self.tty:
-            print("\r" + text, end="", file=sys.stderr, flush=True)
-        elif wall_s - self.last_line_s >= 10.0 or sim_s >= duration_s:
-            print(text, file=sys.stderr, flush=True)
-            self.last_line_s = wall_s
+        if not self.bar.disable and sim_s >= self.bar.n:
+            self.bar.update(sim_s - self.bar.n)
 
     def done(self) -> None:
-        if self.tty and not self.quiet:
-            print(file=sys.stderr)
+        self.bar.close()
 
     def event(self, text: str) -> None:
         if not self.quiet:
-            if self.tty:
-                print("\r", end="", file=sys.stderr)
-            print(f"fourwics hil: {text}", file=sys.stderr, flush=True)
+            line = f"fourwics hil: {text}"
+            if self.bar.disable:
+                print(line, file=sys.stderr, flush=True)
+            else:
+                self.bar.write(line, file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -154,13 +156,14 @@ def run(args: argparse.Namespace) -> int:
         cfg = prepare_run(cfg)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
-    progress = _Progress(args.quiet)
+    progress = _Progress(args.quiet, cfg.duration_s)
     try:
-        outcome = run_hil(cfg, OrchestratorOptions(), on_progress=progress,
-                          on_event=progress.event)
+        outcome = run_hil(cfg, OrchestratorOptions(progress_interval_s=0.5),
+                          on_progress=progress, on_event=progress.event)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
-    progress.done()
+    finally:
+        progress.done()
     facts = outcome.to_dict()
     (Path(cfg.out_dir) / PROCESSES_NAME).write_text(json.dumps(facts, indent=1) + "\n")
     run_info = {k: v for k, v in facts.items() if k != "processes"}

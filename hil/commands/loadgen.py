@@ -12,12 +12,15 @@ import argparse
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 from hil.bus import open_bus
 from hil.cli import UserError
 from hil.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
+from hil.outputs import check_output
+from hil.progress import progress_bar
 
 
 def register(subparsers: Any) -> None:
@@ -46,18 +49,35 @@ def run(args: argparse.Namespace) -> int:
     """Send for ``--duration`` seconds (SIGTERM/SIGINT stop early); exit code 0."""
     if not args.rate > 0 or not args.duration > 0 or not args.burst_ms > 0:
         raise UserError("--rate, --duration and --burst-ms must be > 0")
+    if args.json:
+        check_output(args.json, "--json")  # before sending, not after
     stop: list[int] = []
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda signum, _f: stop.append(signum))
     bus = open_bus(args.bus)
+    bar = progress_bar(args.duration, "loadgen", "s",
+                       bar_format="{desc} {n:.0f}/{total:g} s |{bar}| {postfix}")
+    t0 = time.monotonic()
+    next_s = [0.0]
+
+    def should_stop() -> bool:  # called per burst: the bar moves once a second
+        elapsed = time.monotonic() - t0
+        if elapsed >= next_s[0] and not bar.disable:
+            bar.update(min(elapsed, args.duration) - bar.n)
+            next_s[0] = elapsed + 1.0
+        return bool(stop)
+
     try:
         gen = LoadGenerator(bus, args.rate, messages=args.messages,
                             burst_period_s=args.burst_ms / 1e3)
-        stats = gen.run(args.duration, should_stop=lambda: bool(stop))
+        bar.set_postfix_str(f"{args.rate:g} frames/s on {args.bus}")
+        stats = gen.run(args.duration, should_stop=should_stop)
     finally:
+        bar.close()
         bus.shutdown()
     text = json.dumps(stats.to_dict(), indent=1)
     if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")
     else:
         print(text)

@@ -19,6 +19,7 @@ from typing import Any
 
 from hil.cli import UserError
 from hil.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
+from hil.outputs import check_output
 from plant_sim.params import fingerprint, load_params
 from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
 
@@ -211,6 +212,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"unknown controller {args.controller!r}; choose from "
                         f"{', '.join(CONTROLLERS)}")
     cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms)
+    if args.json:
+        check_output(args.json, "--json")
     res, wall = simulate(cfg, args.quiet)
     report = sim_report(res, wall)
     if args.json:
