@@ -115,3 +115,21 @@ def test_status_and_filter_helpers() -> None:
     f = filters_for(["CenterTargetsZ", "WheelSensor_FR"])
     assert sorted(x["can_id"] for x in f) == [0x090, 0x0A0]
     assert all(x["can_mask"] == 0x7FF and not x["extended"] for x in f)
+
+
+def test_own_frames_looped_back_are_not_foreign() -> None:
+    """The passive plant listens to nothing (no bus filter) and hears its own frames."""
+    name = f"fourwics_node_io_{next(_chan)}"
+    io = NodeIO.open("plant", f"virtual:{name}", [], lambda: 0)
+    peer = open_bus(f"virtual:{name}")
+    try:
+        own = Encoder("WHEEL_FR").encode("WheelStatus_FR", example_signals("WheelStatus_FR"))
+        other = Encoder("CENTER").encode("CenterTargetsZ", example_signals("CenterTargetsZ"))
+        for fid, data in (own, other):
+            _send(peer, fid, data)
+        assert io.recv(0.5) is None and io.recv(0.5) is None
+        assert io.rx.own == 1 and io.rx.foreign == 1
+        assert io._bad_logged.get("foreign") == 1  # warned about the other frame only
+    finally:
+        io.shutdown()
+        peer.shutdown()

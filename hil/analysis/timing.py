@@ -16,8 +16,9 @@ upper bound; the ``*_unstuffed`` figures are the lower bound without stuffing bi
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,10 @@ import numpy as np
 from firmware_py.comm import codec, e2e
 from firmware_py.comm.busload import worst_case_frame_bits
 from firmware_py.comm.codec import CanDatabase, MessageSpec
+from firmware_py.comm.freshness import FreshnessConfig
 from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
+from hil.analysis.faults import decode_faults, fault_summary
+from hil.mcap_log import McapFormatError, read_metadata
 from hil.mcap_log.reader import FrameArrays, RawFrame, read_frame_arrays
 
 STATUS_PREFIX = "Status_"
@@ -40,12 +44,15 @@ class TimingConfig:
     :param bus_window_s: width of the bus-load windows in seconds.
     :param bitrate_bps: bus bit rate; None takes the DBC ``Baudrate`` (500 kbit/s).
     :param chain_search_periods: how far back (source periods) a chain match may lie.
+    :param bus_name: the name of frames logged without a channel (python-can's
+        udp_multicast gives none): the run's bus spec when known.
     """
 
     deadline_factor: float = 1.5
     bus_window_s: float = 1.0
     bitrate_bps: int | None = None
     chain_search_periods: float = 4.0
+    bus_name: str = "bus"
 
 
 @dataclass
@@ -294,7 +301,7 @@ def _bus_load(
         series = 100.0 * per_window[:complete] / capacity
         mean = 100.0 * float(bits[sel].sum()) / (bitrate * duration_s)
         mean_lo = 100.0 * float(bits_lo[sel].sum()) / (bitrate * duration_s)
-        key = str(ch)
+        key = cfg.bus_name if ch is None else str(ch)
         channels[key] = {
             "mean_percent": mean,
             "max_percent": float(series.max()) if series.size else mean,
@@ -326,7 +333,8 @@ def _choice_name(signal: Any, value: int) -> str | int:
     return value
 
 
-def _node_stats(track: Track) -> dict[str, Any]:
+def _node_stats(track: Track, t0_ns: int = 0,
+                road_ns: tuple[int, int] | None = None) -> dict[str, Any]:
     msg = track.spec.message
     out: dict[str, Any] = {"count": int(track.times_ns.size)}
     names = {s.name for s in msg.signals}
@@ -347,7 +355,32 @@ def _node_stats(track: Track) -> dict[str, Any]:
         seen = sorted(int(v) for v in np.unique(faults) if v != 0)
         out["faults_seen"] = seen
         out["faults_or"] = int(np.bitwise_or.reduce(faults)) if faults.size else 0
+        node = track.spec.name[len(STATUS_PREFIX):]
+        out["faults_decoded"] = {str(v): decode_faults(node, v) for v in seen}
+        state_sig = msg.get_signal_by_name("State") if "State" in names else None
+        out["faults"] = fault_summary(
+            node, faults, track.times_ns, t0_ns, road_ns,
+            track.raw("State") if state_sig is not None else None,
+            {int(k): str(v) for k, v in (state_sig.choices or {}).items()}
+            if state_sig is not None else None)
     return out
+
+
+ROAD_MESSAGE = "BodyImu1"  # sent by the plant every control cycle while the road runs
+
+
+def road_window_ns(tracks: dict[str, Track]) -> tuple[int, int] | None:
+    """The log times in which a node's inputs must be fresh, None without plant frames.
+
+    From the plant's cycle frame number ``missed_cycles`` (before it, an input can not
+    yet have arrived often enough to be fresh: the first round has no reports of a
+    previous one) to one period after its last frame (then the plant has stopped).
+    """
+    track = tracks.get(ROAD_MESSAGE)
+    if track is None or track.times_ns.size == 0:
+        return None
+    first = min(FreshnessConfig().missed_cycles, track.times_ns.size - 1)
+    return int(track.times_ns[first]), int(track.times_ns[-1]) + int(track.period_ns or 0)
 
 
 # -- the analysis --------------------------------------------------------------------
@@ -457,9 +490,10 @@ def analyze_arrays(
 
     report["bus_load"], result.bus_load_series = _bus_load(fa, cfg, bitrate)
 
+    road = road_window_ns(tracks)
     for name, track in sorted(tracks.items()):
         if name.startswith(STATUS_PREFIX):
-            report["nodes"][name[len(STATUS_PREFIX) :]] = _node_stats(track)
+            report["nodes"][name[len(STATUS_PREFIX) :]] = _node_stats(track, t0, road)
     return result
 
 
@@ -485,5 +519,13 @@ def analyze(
 def analyze_file(
     path: str | Path, db: CanDatabase | None = None, config: TimingConfig | None = None
 ) -> TimingResult:
-    """Read ``/can/raw`` of an MCAP log (recovering a cut file) and analyse it."""
-    return analyze_arrays(read_frame_arrays(path), db, config)
+    """Read ``/can/raw`` of an MCAP log (recovering a cut file) and analyse it.
+
+    Frames without a channel are named after the run's bus (the log's metadata)."""
+    cfg = config or TimingConfig()
+    if cfg.bus_name == TimingConfig.bus_name:
+        with contextlib.suppress(McapFormatError, OSError):
+            bus = read_metadata(path).get("fourwics.run", {}).get("bus")
+            if bus:
+                cfg = replace(cfg, bus_name=str(bus))
+    return analyze_arrays(read_frame_arrays(path), db, cfg)

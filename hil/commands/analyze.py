@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.analysis.faults import fault_text
 from hil.analysis.timing import TimingConfig, TimingResult, analyze_file
 from hil.cli import UserError
 from hil.mcap_log import McapFormatError, read_metadata
@@ -151,10 +152,11 @@ def summary_text(report: dict[str, Any], path: Path) -> str:
         )
     for node, n in report["nodes"].items():
         ct = n.get("compute_time_us", {})
+        states = "/".join(map(str, n.get("states_seen", []))) or "-"
         lines.append(
             f"  node {node:<10} compute p99 {_fmt(ct.get('p99'), 0)} us, deadline misses "
-            f"{_fmt(n.get('deadline_misses_last'))}, states {n.get('states_seen')}, "
-            f"faults {n.get('faults_seen')}"
+            f"{_fmt(n.get('deadline_misses_last'))}, states {states}, "
+            f"{fault_text(n.get('faults', {}))}"
         )
     return "\n".join(lines)
 
@@ -218,7 +220,7 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 f"| {node} | {_fmt(ct.get('p50'), 0)} | {_fmt(ct.get('p99'), 0)} | "
                 f"{_fmt(ct.get('max'), 0)} | {_fmt(n.get('deadline_misses_last'))} | "
                 f"{', '.join(map(str, n.get('states_seen', [])))} | "
-                f"{', '.join(map(str, n.get('faults_seen', [])))} |"
+                f"{fault_text(n.get('faults', {}))} |"
             )
     return "\n".join(out) + "\n"
 

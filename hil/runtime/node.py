@@ -77,6 +77,7 @@ class RxCounts:
     frames: int = 0
     good: int = 0
     foreign: int = 0  # error/remote/extended frames, unknown ids, ids not monitored
+    own: int = 0  # this node's own frames looped back (udp_multicast, no bus filter)
     bad_dlc: int = 0
     bad_crc: int = 0
     out_of_range: int = 0
@@ -124,6 +125,8 @@ class NodeIO:
             enc = Encoder(dbc_node)
             for name in db.tx_allowlist(dbc_node):
                 self._owner[name] = enc
+        self._own_ids = frozenset(db.spec(n).frame_id for n in self._owner)
+        self._rx_ids = frozenset(db.spec(n).frame_id for n in self.health)
         self.rx = RxCounts()
         self.tx = TxCounts()
         self._bad_logged: dict[str, int] = {}
@@ -163,6 +166,9 @@ class NodeIO:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.rx.foreign += 1
             self._note_bad("foreign", msg)
+            return None
+        if msg.arbitration_id in self._own_ids and msg.arbitration_id not in self._rx_ids:
+            self.rx.own += 1  # e.g. the passive plant, which filters nothing
             return None
         try:
             d = self.decoder.decode(msg.arbitration_id, msg.data)
@@ -302,18 +308,21 @@ class NodeBase:
     # -- helpers -----------------------------------------------------------------------
     def send_status(self) -> None:
         last = self.compute_ns[-1] / 1e3 if self.compute_ns else 0.0
+        # before the first cycle no input is expected yet: READY reports no faults
+        ready = self.state == NodeState.READY
         for dbc_node in DBC_NODES[self.name]:
             self.io.send_status(dbc_node, self.state, last, self.deadline_misses,
-                                self.status_faults(dbc_node))
+                                0 if ready else self.status_faults(dbc_node))
 
     def status_wall_due(self) -> bool:
         """Status every 500 ms of wall time (realtime, and lockstep while idle)."""
         now = time.monotonic_ns()
         if now < self._next_status_ns:
             return False
-        # absolute schedule; after a long stall restart from now instead of bursting
-        self._next_status_ns = max(self._next_status_ns + STATUS_PERIOD_NS,
-                                   now + STATUS_PERIOD_NS // 2)
+        # absolute schedule; the first frame, or one after a stall of more than a
+        # period, restarts it from now (a full period on: no short gap, no burst)
+        nxt = self._next_status_ns + STATUS_PERIOD_NS
+        self._next_status_ns = nxt if nxt > now else now + STATUS_PERIOD_NS
         return True
 
     def status_wall_timeout_s(self) -> float:
