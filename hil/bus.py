@@ -9,6 +9,13 @@ Specs:
   ``socketcan:vcan0``, ``udp_multicast:239.0.0.1``. For ``udp_multicast`` a port may
   follow the group after ``@`` (``udp_multicast:239.0.0.1@43113``, IPv6 groups keep
   their colons); parallel runs need their own group or port or they hear each other.
+* ``"INTERFACE:CHANNEL@BITRATE"`` for a real interface: the bit rate in bit/s, e.g.
+  ``pcan:PCAN_USBBUS1@500000``, ``kvaser:0@500000``, ``vector:0@500000``. SocketCAN
+  takes its bit rate from the kernel (``ip link set can0 type can bitrate 500000``),
+  so ``socketcan:can0@500000`` is refused with that hint.
+* ``",KEY=VALUE"`` pairs after any of these: python-can configuration keys passed to
+  the bus as they are (``vector:0@500000,app_name=CANalyzer``, ``pcan:PCAN_USBBUS1,
+  fd=true,data_bitrate=2000000``); ``true``/``false`` and numbers are converted.
 * ``"INTERFACE"`` alone: that interface with its default channel.
 * ``None`` or ``""``: python-can's own configuration (``CAN_INTERFACE`` /
   ``CAN_CHANNEL`` environment, ``~/.canrc``) via :func:`can.util.load_config`.
@@ -52,7 +59,46 @@ class BusSpec:
         text = self.interface if self.channel is None else f"{self.interface}:{self.channel}"
         if "port" in self.kwargs:
             text += f"@{self.kwargs['port']}"
+        elif "bitrate" in self.kwargs:
+            text += f"@{self.kwargs['bitrate']}"
+        extra = {k: v for k, v in self.kwargs.items() if k not in ("port", "bitrate")}
+        text += "".join(f",{k}={v}" for k, v in extra.items())
         return text + (f" ({self.reason})" if self.reason else "")
+
+
+def _option_value(text: str) -> Any:
+    """A ``KEY=VALUE`` value: bool, int, float, else the string."""
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text.strip()
+
+
+def _split_options(spec: str, rest: str) -> tuple[str, dict[str, Any]]:
+    """``CHANNEL,KEY=VALUE,...`` -> (channel, options); BusUnavailableError if malformed."""
+    head, *pairs = rest.split(",")
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        if not eq or not key.strip() or not key.strip().isidentifier():
+            raise BusUnavailableError(f"bad bus option {pair!r} in {spec!r}: expected KEY=VALUE "
+                                      "(a python-can configuration key)")
+        options[key.strip()] = _option_value(value)
+    return head, options
+
+
+def bus_bitrate(spec: str | None) -> int | None:
+    """The bit rate named in a bus spec (``@BITRATE`` or ``bitrate=``), None if none."""
+    try:
+        value = resolve_bus_spec(spec).kwargs.get("bitrate") if spec != "auto" else None
+    except BusUnavailableError:
+        return None
+    return int(value) if isinstance(value, int | float) and value > 0 else None
 
 
 def netdev_up(name: str, sys_net: Path = _SYS_NET) -> bool:
@@ -105,7 +151,7 @@ def resolve_bus_spec(spec: str | None = "auto", sys_net: Path = _SYS_NET) -> Bus
             f"unknown python-can interface {interface!r} in bus spec {spec!r} "
             f"(known: {', '.join(sorted(can.interfaces.VALID_INTERFACES))}); {_FALLBACK_HINT}"
         )
-    kwargs: dict[str, Any] = {}
+    channel, kwargs = _split_options(spec, channel)
     chan: str | None = channel.strip() if sep and channel.strip() else None
     if interface == "udp_multicast":
         if chan is not None and "@" in chan:
@@ -117,7 +163,22 @@ def resolve_bus_spec(spec: str | None = "auto", sys_net: Path = _SYS_NET) -> Bus
                     f"bad udp_multicast port {port_text!r} in {spec!r}"
                 ) from None
         chan = chan.strip("[]") if chan else DEFAULT_UDP_GROUP
-    return BusSpec(interface, chan, kwargs)
+    elif chan is not None and "@" in chan:
+        chan, _, rate_text = chan.rpartition("@")
+        try:
+            rate = int(float(rate_text))
+        except ValueError:
+            rate = 0
+        if rate <= 0:
+            raise BusUnavailableError(f"bad bit rate {rate_text!r} in {spec!r}: expected "
+                                      "bit/s, e.g. @500000")
+        if interface == "socketcan":
+            raise BusUnavailableError(
+                f"socketcan takes its bit rate from the kernel, not from {spec!r}: "
+                f"ip link set {chan} type can bitrate {rate} && ip link set {chan} up; "
+                f"then --bus socketcan:{chan}")
+        kwargs["bitrate"] = rate
+    return BusSpec(interface, chan or None, kwargs)
 
 
 def describe_bus(spec: str | None = "auto") -> str:

@@ -25,11 +25,51 @@ class UserError(Exception):
     """A problem with the user's input: printed as one line, exit code 2."""
 
 
+def version_text() -> str:
+    """``fourwics --version``: package, shipped calibration versions, DBC SHA-256."""
+    import hashlib
+    from importlib.metadata import PackageNotFoundError, version
+
+    from firmware_py.calibration import default_calibration_path, load_calibration
+    from firmware_py.comm.codec import DBC_PATH
+
+    try:
+        pkg = version("fourwics")
+    except PackageNotFoundError:
+        pkg = "unknown (not installed)"
+    lines = [f"fourwics {pkg}"]
+    for kind in ("4wics", "centralized"):
+        path = default_calibration_path(kind)
+        try:
+            cal = load_calibration(path)
+            lines.append(f"calibration {kind}: {cal.calibration_version} ({path.name})")
+        except ValueError as exc:
+            lines.append(f"calibration {kind}: unavailable ({exc})")
+    digest = hashlib.sha256(DBC_PATH.read_bytes()).hexdigest()
+    lines.append(f"DBC {DBC_PATH.name}: sha256 {digest}")
+    return "\n".join(lines)
+
+
+class _VersionAction(argparse.Action):
+    """Like argparse's version action, but computed only when asked for."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0,
+                         help="show the version, calibration versions and DBC hash")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fourwics",
         description="4WICS active suspension: offline simulation, CAN contract and HIL runs.",
     )
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(f"hil.commands.{name}").register(sub)

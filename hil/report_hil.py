@@ -35,6 +35,7 @@ from hil.analysis.timing import (
     crc_ok,
     extract_raw,
 )
+from hil.bus import bus_bitrate
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig
@@ -426,7 +427,8 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
         raise ValueError(f"no log {mcap_path}: the logger did not write one")
     cfg = run_config_of(out, mcap_path)
     fa = read_frame_arrays(mcap_path)
-    timing = analyze_arrays(fa, config=TimingConfig(bus_name=cfg.bus))
+    timing = analyze_arrays(fa, config=TimingConfig(bus_name=cfg.bus,
+                                                    bitrate_bps=bus_bitrate(cfg.bus)))
     t = timing.report
     plant_result = _load_json(internals / "plant_result.json")
     if processes is None:

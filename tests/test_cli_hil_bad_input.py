@@ -59,6 +59,7 @@ CASES = [
     (["--duration", "-1"], "--duration must be > 0"),
     (["--scenario", "moon"], "unknown scenario"),
     (["--bus", "nosuchiface:x"], "unknown python-can interface"),
+    (["--bus", "socketcan:can0@500000"], "ip link set can0 type can bitrate 500000"),
     (["--params", "/nonexistent/params.json"], "/nonexistent/params.json"),
 ]
 
@@ -92,3 +93,17 @@ def test_bad_input_through_the_real_command(tmp_path: Path) -> None:
     assert res.stderr.strip().splitlines() == [
         "fourwics hil: error: vehicle parameter m_c_kg must be > 0, got -10.0"]
     assert not out.exists()
+
+
+def test_version_names_calibrations_and_dbc_hash(capsys: pytest.CaptureFixture[str]) -> None:
+    import hashlib
+
+    from firmware_py.comm.codec import DBC_PATH
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("fourwics ")
+    assert "calibration 4wics: 4wics-paper-" in out and "calibration centralized: " in out
+    assert hashlib.sha256(DBC_PATH.read_bytes()).hexdigest() in out

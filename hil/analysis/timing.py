@@ -521,11 +521,16 @@ def analyze_file(
 ) -> TimingResult:
     """Read ``/can/raw`` of an MCAP log (recovering a cut file) and analyse it.
 
-    Frames without a channel are named after the run's bus (the log's metadata)."""
+    Frames without a channel are named after the run's bus (the log's metadata), and
+    a bit rate in that bus spec (``pcan:...@250000``) is the bus-load reference."""
+    from hil.bus import bus_bitrate
+
     cfg = config or TimingConfig()
     if cfg.bus_name == TimingConfig.bus_name:
         with contextlib.suppress(McapFormatError, OSError):
             bus = read_metadata(path).get("fourwics.run", {}).get("bus")
             if bus:
                 cfg = replace(cfg, bus_name=str(bus))
+                if cfg.bitrate_bps is None:
+                    cfg = replace(cfg, bitrate_bps=bus_bitrate(str(bus)))
     return analyze_arrays(read_frame_arrays(path), db, cfg)
