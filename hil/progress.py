@@ -29,8 +29,9 @@ class StatusLine:
     """One status line on stderr, rewritten at most every ``min_interval_s``."""
 
     def __init__(self, desc: str, *, quiet: bool = False, min_interval_s: float = 0.5) -> None:
+        self._desc = desc
         self._bar = tqdm(total=None, desc=desc, file=sys.stderr, leave=False,
-                         disable=quiet or not on_tty(), bar_format="{desc}: {postfix}",
+                         disable=quiet or not on_tty(), bar_format="{desc}",
                          mininterval=min_interval_s, dynamic_ncols=True)
 
     @property
@@ -39,14 +40,7 @@ class StatusLine:
 
     def show(self, text: str) -> None:
         if self.enabled:
-            self._bar.set_postfix_str(text, refresh=True)
-
-    def write(self, text: str) -> None:
-        """A line of its own above the status line (or on stderr when disabled)."""
-        if self.enabled:
-            self._bar.write(text, file=sys.stderr)
-        else:
-            print(text, file=sys.stderr, flush=True)  # noqa: T201 - CLI progress
+            self._bar.set_description_str(f"{self._desc}: {text}", refresh=True)
 
     def close(self) -> None:
         self._bar.close()

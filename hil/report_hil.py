@@ -655,6 +655,11 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     out += ["", "## Ride (50 Hz body signals from the log) vs offline", "",
             f"Cycles: {ride.get('cycles')}, samples compared: {off.get('samples_compared')}. "
             f"{ride.get('weighted_rms_note', '')}", "",
+            "These RMS values are over the 50 Hz samples the plant sent in BodyImu1/2 (what "
+            "the controllers see), and the offline run is sampled at the same instants. "
+            "`fourwics sim` gives RMS over the 1 kHz plant signal, which also holds what "
+            "happens between the samples, so its numbers for the same run differ slightly.",
+            "",
             "| signal | HIL rms | offline rms | diff % | HIL peak | offline peak | diff % "
             "| max sample diff |",
             "|---|---:|---:|---:|---:|---:|---:|---:|"]

@@ -187,6 +187,11 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
         )
     out += [
         "",
+        "`Status_<NODE>` is a 500 ms heartbeat on each node's wall clock (no event chain "
+        "depends on it); the plant sends its own (WHEEL_x, BODY) between control cycles, so "
+        "their period varies by a few 20 ms cycles. In lockstep runs periods are wall time "
+        "of virtual-time cycles and say nothing about real-time behaviour.",
+        "",
         "## Event chains (latency, us)",
         "",
         "| chain | wheel | count | unmatched | p50 | p99 | max |",

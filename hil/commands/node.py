@@ -15,10 +15,12 @@ import argparse
 import logging
 import sys
 import tempfile
+import threading
 from dataclasses import replace
 from typing import Any
 
 from hil.cli import UserError
+from hil.progress import StatusLine, on_tty
 from hil.runtime.config import CLOCKS, NODE_NAMES, RunConfig
 
 
@@ -100,6 +102,10 @@ def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
         raise UserError(f"{args.name}: {exc}") from exc
     from hil.nodes.plant import StartupTimeoutError
 
+    done = threading.Event()
+    status = threading.Thread(target=_status_line, args=(args.name, node, done), daemon=True)
+    if on_tty():  # an orchestrated node has no terminal: no thread at all
+        status.start()
     try:
         return int(node.run())
     except BusUnavailableError as exc:
@@ -110,3 +116,21 @@ def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
     except ValueError as exc:
         # a ValueError out of the running loop is a crash (exit 1), not a user error
         raise RuntimeError(f"{args.name} crashed: {exc}") from exc
+    finally:
+        done.set()
+        if status.is_alive():
+            status.join(1.0)
+
+
+def _status_line(name: str, node: Any, done: threading.Event) -> None:
+    """A node run by hand on a terminal: state and frame counts, twice a second."""
+    line = StatusLine(f"fourwics node {name}")
+    while not done.wait(0.5):
+        io = getattr(node, "io", None)
+        if io is None:
+            line.show("opening the bus")
+            continue
+        line.show(f"{getattr(node.state, 'name', node.state)}, rx {io.rx.good} good / "
+                  f"{io.rx.frames}, tx {io.tx.frames}, deadline misses {node.deadline_misses}"
+                  " (Ctrl-C stops)")
+    line.close()

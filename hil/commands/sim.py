@@ -188,14 +188,22 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
         "roll {:.4f} rad/s^2".format(rms["driver"], m["weighted_rms_driver"], rms["heave"],
                                      rms["pitch"], rms["roll"]),
         f"max travel {m['max_travel_m']:.4f} m, max tire deflection "
-        f"{m['max_tire_deflection_m']:.4f} m, lift-off steps {e['lift_off_steps']}, "
-        f"bump-stop steps {e['bump_stop_steps']}",
+        f"{m['max_tire_deflection_m']:.4f} m",
+        f"1 ms steps with a lifted tire: {_per_wheel(e, 'lift_off_steps')}; at a bump "
+        f"stop: {_per_wheel(e, 'bump_stop_steps')}",
+        "(RMS values are over the 1 kHz plant signal; the HIL report's are over the 50 Hz "
+        "samples sent on CAN, so they differ slightly for the same run)",
     ]
     if "recovery_rate" in m:
         rr = m["recovery_rate"]
         lines.append("recovery rate (settling / pulse) " + ", ".join(
             f"{k} {'not settled' if v is None else f'{v:.2f}'}" for k, v in rr.items()))
     return lines
+
+
+def _per_wheel(events: dict[str, Any], key: str) -> str:
+    """``FR 0, FL 0, RR 12, RL 3`` from the events' per-wheel counts."""
+    return ", ".join(f"{w} {n}" for w, n in zip(events["wheels"], events[key], strict=True))
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
