@@ -1,7 +1,7 @@
 """Vehicle parameter sets (SI units), built once and frozen.
 
-The ``paper`` set is Table 1 of the 4WICS paper used verbatim, read as the design
-notes say (``../shared/reference/design-notes.md``):
+The ``paper`` set is Table 1 of the 4WICS paper used verbatim, read as follows (see
+also the README's "Model and design choices"):
 
 * Table 1 lists ``k_u1, k_u2`` twice and ``m_u3, m_u2``: read as ``k_u = 175500 N/m`` on
   all four tires, ``m_u = 40 kg`` front and ``35.5 kg`` rear.
