@@ -10,20 +10,7 @@ from pathlib import Path
 
 import pytest
 
-import hil.orchestrator as orch
 from hil.cli import main
-
-
-@pytest.fixture
-def no_processes(monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    started: list[str] = []
-
-    def refuse(name: str, *args: object, **kwargs: object) -> None:
-        started.append(name)
-        raise AssertionError(f"process {name} started despite bad input")
-
-    monkeypatch.setattr(orch, "start_child", refuse)
-    return started
 
 
 def _tree(root: Path) -> dict[str, int]:

@@ -6,21 +6,8 @@ from pathlib import Path
 
 import pytest
 
-import hil.orchestrator as orch
 from hil.cli import main
 from hil.orchestrator import pick_udp_port, resolve_run_bus
-
-
-@pytest.fixture
-def no_processes(monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    started: list[str] = []
-
-    def refuse(name: str, *args: object, **kwargs: object) -> None:
-        started.append(name)
-        raise AssertionError(f"process {name} started despite bad input")
-
-    monkeypatch.setattr(orch, "start_child", refuse)
-    return started
 
 
 @pytest.mark.parametrize(
