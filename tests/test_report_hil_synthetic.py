@@ -155,3 +155,56 @@ def test_empty_body_series_gives_no_comparison() -> None:
     ride, off = ride_comparison(BodySeries({}, 0, {}, {}), {}, None, None)
     assert off["samples_compared"] == 0
     assert ride["weighted_rms_driver"] is None
+
+
+def _run_folder(tmp_path: Path, status: str, sim_s: float, duration_s: float = 20.0) -> Path:
+    """A run folder in the current layout whose nodes/processes.json says ``status``."""
+    write_synthetic(tmp_path / "run.mcap", 90)
+    nodes = tmp_path / "nodes"
+    nodes.mkdir()
+    (nodes / "run_config.json").write_text(RunConfig(clock="lockstep",
+                                                     duration_s=duration_s).to_json())
+    (nodes / "processes.json").write_text(json.dumps(
+        {"status": status, "message": f"test: {status}", "failed_node": None, "sim_s": sim_s,
+         "processes": {}}))
+    return tmp_path
+
+
+def test_interrupted_run_is_never_a_pass_and_says_so_first(tmp_path: Path) -> None:
+    from hil.cli import main
+
+    out = _run_folder(tmp_path, "interrupted", 1.8)
+    report = write_report(out, with_offline=False, plots=False)
+    assert report["run"]["status"] == "interrupted"
+    assert report["run"]["simulated_s"] == 1.8 and report["run"]["requested_duration_s"] == 20
+    assert report["targets"]["all_pass"] is False
+    assert "interrupted" in report["targets"]["all_pass_note"]
+    head = (out / "report.md").read_text().splitlines()[:4]
+    assert head[2].startswith("**Run INTERRUPTED: the targets are not met**"), head
+    assert "simulated 1.8 s of 20 s requested" in head[3]
+    # rebuilding the report later keeps the verdict (and the exit code says so)
+    assert main(["hil", "--report-only", "--no-offline", "--no-plots", "--out", str(out)]) == 1
+    assert json.loads((out / "report.json").read_text())["run"]["status"] == "interrupted"
+
+
+def test_completed_run_may_pass(tmp_path: Path) -> None:
+    out = _run_folder(tmp_path, "completed", 1.8, duration_s=1.8)
+    report = write_report(out, with_offline=False, plots=False)
+    assert report["run"]["status"] == "completed"
+    assert report["targets"]["all_pass"] is not False  # lost_frames passes, the rest n/a
+    assert (out / "report.md").read_text().splitlines()[2].startswith("**Run completed**")
+
+
+def test_run_verdict_and_a_run_without_a_log(tmp_path: Path) -> None:
+    from hil.report_hil import run_verdict, write_no_log_report
+
+    empty = {"status": "completed", "message": "", "frames_logged": 0}
+    assert run_verdict(empty) == (False, "the log holds no frames")
+    assert run_verdict({**empty, "frames_logged": 5}) == (True, "")
+    report = write_no_log_report(tmp_path, {"status": "crashed", "message": "logger exited "
+                                            "with code 1\nstderr...", "sim_s": 0.0},
+                                 {"logger": {"exit_code": 1}}, "no log run.mcap")
+    assert report["targets"]["all_pass"] is False and report["run"]["status"] == "crashed"
+    md = (tmp_path / "report.md").read_text().splitlines()
+    assert md[2] == "**Run CRASHED: the targets are not met**: logger exited with code 1."
+    assert "| logger | 1 |" in md
