@@ -180,8 +180,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             write_report(out, with_offline=False, processes=outcome.processes(), plots=False,
                          run=run_info)
-        except (ValueError, OSError) as exc:
-            write_no_log_report(out, run_info, outcome.processes(), str(exc))
+        except (ValueError, OSError, KeyError, IndexError) as exc:  # a log cut short
+            write_no_log_report(out, run_info, outcome.processes(), str(exc) or repr(exc))
         print(f"fourwics hil: report ({outcome.status} run, not a result): "
               f"{out / 'report.md'}", file=sys.stderr)
         return 130 if outcome.status == "interrupted" else 1
