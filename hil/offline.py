@@ -29,7 +29,11 @@ from plant_sim.roads import Road, make_road
 from plant_sim.vehicle import StepOutputs, VehicleModel
 
 FloatArray = NDArray[np.float64]
-CONTROLLERS = ("passive", "centralized", "4wics")
+CONTROLLERS = ("passive", "centralized", "4wics", "locals-only")
+# 4WICS variants: controller name -> HierarchicalController options ("locals-only" is the
+# ablation with the center's targets at zero, the locals unchanged)
+HIERARCHICAL_VARIANTS: dict[str, dict[str, Any]] = {
+    "4wics": {}, "locals-only": {"center_targets": False}}
 SCENARIOS = ("bump", "c-road")
 DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
 
@@ -96,13 +100,13 @@ def build_controller(name: str, params: VehicleParams, speed_m_s: float,
     """The named controller with its calibration, checked against ``params``."""
     if name == "passive":
         return PassiveController(), None
-    kind = "4wics" if name == "4wics" else "centralized"
+    kind = "4wics" if name in HIERARCHICAL_VARIANTS else "centralized"
     cal = load_calibration(calibration_path or default_calibration_path(kind),
                            expected_fingerprint=fingerprint(params))
     if cal.kind != kind:
         raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
-    if name == "4wics":
-        return HierarchicalController(cal, speed_m_s), cal
+    if name in HIERARCHICAL_VARIANTS:
+        return HierarchicalController(cal, speed_m_s, **HIERARCHICAL_VARIANTS[name]), cal
     assert cal.centralized is not None
     return _CentralAdapter(CentralizedController(cal.centralized, cal.limits)), cal
 

@@ -35,7 +35,9 @@ PAPER_FIGURES = {"bump": {"driver": 5, "heave": 6, "pitch": 7, "roll": 8},
                  "road": {"driver": 10, "heave": 11, "pitch": 12, "roll": 13}}
 STYLE = {"4wics": ("tab:blue", "-", "4WICS"),
          "centralized": ("tab:red", ":", "centralized (traditional)"),
-         "passive": ("0.5", "--", "passive")}
+         "passive": ("0.5", "--", "passive"),
+         "locals-only": ("tab:green", "-.", "locals only (center targets 0)")}
+CONTRIBUTION_SIGNALS = ("driver", "heave", "pitch", "roll")
 
 # Issue targets (random road, 4WICS against the passive car) and the paper's bump figures
 TARGET_DRIVER_REDUCTION_PCT = 35.0
@@ -195,7 +197,7 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
     controllers = {n: result_metrics(r) for n, r in runs.results.items()}
     reductions: dict[str, dict[str, float | None]] = {}
     pm = controllers["passive"]
-    for name in ("centralized", "4wics"):
+    for name in [n for n in controllers if n != "passive"]:
         m = controllers[name]
         red = {s: _reduction(pm["rms"].get(s), m["rms"].get(s)) for s in RMS_SIGNALS}
         red["weighted_rms_driver"] = _reduction(pm["weighted_rms_driver"],
@@ -221,9 +223,36 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
     }
     if _is_bump(runs):
         report["settling_after_rear_wheels_leave_s"] = _settling_after_excitation(runs)
+    if "locals-only" in controllers:
+        report["center_contribution"] = center_contribution(controllers)
     report["targets"] = evaluate_targets(runs, controllers, reductions)
     report["summary"] = centralized_vs_4wics_sentence(report)
     return report
+
+
+def center_contribution(controllers: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """What the center layer's targets add: RMS ratios 4WICS / locals-only (< 1 is a gain)."""
+    a, b = controllers["4wics"], controllers["locals-only"]
+    ratios = {s: (a["rms"][s] / b["rms"][s] if b["rms"][s] else None)
+              for s in CONTRIBUTION_SIGNALS}
+    finite = [r for r in ratios.values() if r is not None]
+    mean = sum(finite) / len(finite) if finite else None
+    dyn_a, dyn_b = a["dynamic_tire_load_ratio"], b["dynamic_tire_load_ratio"]
+    dyn = {w: (dyn_a[w] / dyn_b[w] if dyn_b[w] else None) for w in dyn_a}
+    if mean is None:
+        sentence = "center contribution undefined (zero RMS)"
+    else:
+        verdict = ("improves" if mean < 1.0 and max(finite) <= 1.0 else
+                   "worsens" if min(finite) >= 1.0 else "mixes")
+        sentence = (f"The center layer {verdict} ride over the locals alone: 4WICS / "
+                    "locals-only RMS " + ", ".join(
+                        f"{s} {r:.3f}" for s, r in ratios.items() if r is not None)
+                    + f" (mean {mean:.3f}).")
+    return {"rms_ratio": ratios, "mean_rms_ratio": mean,
+            "max_rms_ratio": max(finite) if finite else None,
+            "dynamic_tire_load_ratio_ratio": dyn, "sentence": sentence,
+            "definition": "RMS(4wics) / RMS(locals-only) per signal; locals-only is 4WICS "
+                          "with the center's targets at zero and the locals unchanged"}
 
 
 def centralized_vs_4wics_sentence(report: Mapping[str, Any]) -> str:
@@ -284,7 +313,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
 def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) -> str:
     """``compare.md``: RMS per controller, reductions, Table 2, targets with PASS/FAIL."""
     c = report["controllers"]
-    names = list(CONTROLLERS)
+    names = [n for n in CONTROLLERS if n in c]
     lines = [f"# Offline comparison: {report['scenario']}", "",
              f"Road {report['road']} at {report['speed_kmh']:.1f} km/h, "
              f"{report['duration_s']:g} s, seed {report['seed']}, vehicle "
@@ -298,6 +327,8 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     rows.append(["max tire deflection (m)", *(c[n]["max_tire_deflection_m"] for n in names)])
     rows.append(["force RMS (N)", *(c[n].get("force_rms_N") for n in names)])
     rows.append(["lift-off steps", *(int(sum(c[n]["lift_off_steps"])) for n in names)])
+    rows.append(["dyn. tire load / static, worst corner",
+                 *(max(c[n]["dynamic_tire_load_ratio"].values()) for n in names)])
     if report["scenario"] == "bump" or "settling_time_s" in c["4wics"]:
         for s in TABLE2_SIGNALS:
             rows.append([f"settling {s} (s)", *(c[n].get("settling_time_s", {}).get(s)
@@ -307,7 +338,15 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     red = report["reduction_vs_passive_percent"]
     keys = [*RMS_SIGNALS, "weighted_rms_driver"]
     lines += _table(["controller", *keys],
-                    [[n, *(red[n].get(k) for k in keys)] for n in ("centralized", "4wics")])
+                    [[n, *(red[n].get(k) for k in keys)] for n in names if n in red])
+    if "center_contribution" in report:
+        cc = report["center_contribution"]
+        lines += ["## Center layer contribution (4WICS / locals-only, < 1 is a gain)", ""]
+        lines += _table(["signal", "ratio"], [[s, r] for s, r in cc["rms_ratio"].items()]
+                        + [["mean", cc["mean_rms_ratio"]],
+                           ["dyn. tire load " + "/".join(cc["dynamic_tire_load_ratio_ratio"]),
+                            list(cc["dynamic_tire_load_ratio_ratio"].values())]])
+        lines += [cc["sentence"], ""]
     lines += ["## Table 2 form: band RMS at 1..10 Hz (4WICS vs traditional = centralized)", "",
               "Comparison % = (4WICS - Traditional) / Traditional; negative is better.", ""]
     t2 = report["table2"]["band_rms"]
@@ -349,7 +388,7 @@ def write_figures(runs: CompareRuns, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     bump = _is_bump(runs)
-    order = ("passive", "centralized", "4wics")
+    order = [n for n in ("passive", "centralized", "locals-only", "4wics") if n in runs.results]
     for sig in TABLE2_SIGNALS:
         fig, ax = plt.subplots(figsize=(7.0, 3.6))
         for name in order:

@@ -137,3 +137,18 @@ def test_recorded_measurements_and_bench_numbers() -> None:
     assert r["locals_ideal_parallel_us"] <= r["locals_sequential_us"] * 1.5
     assert r["center_us"] < 50_000  # very loose: a cycle is 20 ms
     assert r["targets"]["runner_60s_under_2s"]["pass"] is None  # not measured here
+
+
+def test_locals_only_ablation_zeroes_the_center_targets() -> None:
+    """``locals-only`` runs the same locals with zero targets: different forces from 4WICS,
+    identical to a 4WICS controller whose targets are forced to zero."""
+    from firmware_py.controllers.hierarchical import HierarchicalController
+    from hil.offline import build_controller
+
+    ctrl, cal = build_controller("locals-only", PAPER, 60 / 3.6)
+    assert isinstance(ctrl, HierarchicalController) and not ctrl.center_targets
+    cfg = dict(scenario="bump", duration_s=1.5)
+    a = run_offline(SimConfig(controller="4wics", **cfg))
+    b = run_offline(SimConfig(controller="locals-only", **cfg))
+    assert not np.allclose(a.series["force_N"], b.series["force_N"])
+    assert b.calibration_version == a.calibration_version

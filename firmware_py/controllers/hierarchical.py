@@ -4,6 +4,10 @@ Used by the offline runner and benchmarks. Over CAN each piece runs in its own n
 with the same classes; the wiring here mirrors the bus: the center uses the reports of
 the previous round (they arrive after its targets), and each local uses this round's
 target.
+
+``center_targets=False`` is the ``locals-only`` ablation: the center still runs (its
+outputs stay observable) but every local receives zero targets, so the comparison
+isolates what the center layer's targets contribute.
 """
 
 from __future__ import annotations
@@ -15,11 +19,12 @@ from firmware_py.signals import LocalReport, VehicleMeasurements
 
 
 class HierarchicalController:
-    def __init__(self, cal: Calibration, speed_m_s: float) -> None:
+    def __init__(self, cal: Calibration, speed_m_s: float, center_targets: bool = True) -> None:
         if cal.kind != "4wics" or cal.center is None or cal.locals is None:
             raise ValueError(f"4WICS needs a '4wics' calibration, got {cal.kind!r}")
         self.center = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
         self.locals = tuple(LocalLayer(lc, cal.limits) for lc in cal.locals)
+        self.center_targets = center_targets
         self.reports: tuple[LocalReport | None, ...] = (None,) * 4
         self.last_center: CenterOutputs | None = None
 
@@ -34,11 +39,12 @@ class HierarchicalController:
         r = self.reports
         out = self.center.update(CenterInputs(meas.preview, (r[0], r[1], r[2], r[3])), now_ns)
         self.last_center = out
+        tz, ty = ((out.target_z_m_s2, out.target_y_m_s2) if self.center_targets
+                  else ((0.0,) * 4, (0.0,) * 4))
         forces = []
         reports = []
         for i, loc in enumerate(self.locals):
-            lo = loc.update(LocalInputs(out.target_z_m_s2[i], out.target_y_m_s2[i],
-                                        meas.wheels[i]), now_ns)
+            lo = loc.update(LocalInputs(tz[i], ty[i], meas.wheels[i]), now_ns)
             forces.append(lo.force_N)
             reports.append(lo.report)
         self.reports = tuple(reports)

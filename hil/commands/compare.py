@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
     """Add the ``compare`` subcommand."""
     p = subparsers.add_parser(
         "compare",
-        help="run passive, centralized and 4WICS; JSON, Markdown report and figures",
+        help="run passive, centralized, 4WICS and locals-only; JSON, Markdown report and figures",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -55,16 +55,18 @@ def run(args: argparse.Namespace) -> int:
     c = report["controllers"]
     red = report["reduction_vs_passive_percent"]
     print(f"{report['scenario']} at {report['speed_kmh']:.1f} km/h, {report['duration_s']:g} s "
-          f"(wall {sum(report['wall_time_s'].values()):.2f} s for 3 runs)")
+          f"(wall {sum(report['wall_time_s'].values()):.2f} s for {len(c)} runs)")
     print(f"{'':12s} {'driver':>8s} {'heave':>8s} {'pitch':>8s} {'roll':>8s} {'Wk drv':>8s}")
-    for name in ("passive", "centralized", "4wics"):
+    for name in c:
         r = c[name]["rms"]
         print(f"{name:12s} {r['driver']:8.4f} {r['heave']:8.4f} {r['pitch']:8.4f} "
               f"{r['roll']:8.4f} {c[name]['weighted_rms_driver']:8.4f}")
-    for name in ("centralized", "4wics"):
+    for name in red:
         r = red[name]
         print(f"{name + ' %':12s} " + " ".join(
             f"{r[k]:8.1f}" for k in ("driver", "heave", "pitch", "roll", "weighted_rms_driver")))
+    if "center_contribution" in report:
+        print(report["center_contribution"]["sentence"])
     for key, tg in report["targets"].items():
         if isinstance(tg, dict):
             m = tg["measured"]
