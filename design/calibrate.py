@@ -18,14 +18,15 @@ from design.full_vehicle import (
     decentralized_closed_loop_radius,
     design_centralized,
 )
+from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
-from design.reference import ReferenceWeights, discrete_reference
+from design.reference import ReferenceWeights, lateral_reference, lateral_reference_sigma
 from design.sampled import ControllerMatrices, FloatArray
 from firmware_py.calibration import CALIBRATION_DIR, FORMAT, SCHEMA_VERSION
 from firmware_py.signals import WHEELS
 from plant_sim.params import VehicleParams, fingerprint
 
-CALIBRATION_VERSION = "1.0.0"
+CALIBRATION_VERSION = "2.0.0"  # 2: preview feed-forward, step E, running bounds
 
 
 @dataclass(frozen=True)
@@ -39,12 +40,17 @@ class DesignSettings:
     front_strategy: str = "hinf"  # the paper: robust control at the front
     rear_strategy: str = "lqg"  # and LQG at the rear
     local: LocalWeights = field(default_factory=LocalWeights)
+    local_front: LocalWeights | None = None  # front corners' weights (None: ``local``)
     central: CentralWeights = field(default_factory=CentralWeights)
     reference: ReferenceWeights = field(default_factory=ReferenceWeights)
     comp_gain: float = 0.1
     comp_leak: float = 0.8
     comp_max_N: float = 500.0
-    bound_floor: tuple[float, ...] = (2.0, 1.0, 1.0, 1.0, 1.0)
+    preview: PreviewWeights = field(default_factory=PreviewWeights)
+    preview_lookahead_m: float = 0.0  # preview sensor range ahead of the front axle (paper: 0)
+    bound_time_constant_s: float = 1.0  # running sigma of the 3-sigma bounds
+    bound_floor_fraction: float = 0.1  # floor of each bound, as a fraction of its design sigma
+    step_e_max_m_s2: float = 1.0  # bound of the step-E correction, per body channel (SI)
     preview_history: int = 128
     coupling_force_N: float = 50.0
 
@@ -60,37 +66,52 @@ def _weighted_split(G: FloatArray, weights: FloatArray) -> FloatArray:
     return W @ G.T @ np.linalg.inv(G @ W @ G.T)
 
 
-def center_calibration(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
-    Ad, Bd, Cd, Dd = discrete_reference(p, s.reference, s.design_speed_m_s, s.control_period_s)
+def center_calibration(p: VehicleParams, s: DesignSettings, loops: list[LocalLoop]
+                       ) -> tuple[dict[str, Any], PreviewDesign]:
+    """Center calibration: feed-forward and step E designed on the coupled car with the
+    four local loops (:func:`design.preview.design_preview`)."""
+    Ad, Bd, Cd, Dd = lateral_reference(p, s.reference, s.design_speed_m_s, s.control_period_s)
+    pd = design_preview(p, loops, s.preview, s.design_speed_m_s, s.control_period_s,
+                        s.preview_lookahead_m, s.preview_history)
     masses = np.array(p.decoupled_masses_kg)
     x = np.array(p.corner_x_m)
     y = np.array(p.corner_y_m)
     X = np.array(p.corner_long_m)
-    # Eqs. 1, 3, 4 with F_p = m_p * seat acceleration (the stiff seat moves with the body):
-    # G_z F = [m_c z'' + F_p, I_y theta'' - x_seat F_p, I_x phi'' - y_seat F_p]
-    Gz = np.vstack([np.ones(4), x, y])
-    seat = np.array([1.0, p.seat_x_m, p.seat_y_m])
-    Mb = np.diag([p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2]) + p.m_p_kg * np.outer(seat, seat)
-    split_z = _weighted_split(Gz, masses) @ Mb
     Gy = np.vstack([np.ones(4), X])
     split_y = _weighted_split(Gy, masses) @ np.diag([p.m_c_kg, p.I_z_kgm2])
     Tz = np.vstack([np.ones(4), x, y]).T
     Ty = np.vstack([np.ones(4), X]).T
-    return {
-        "reference": {"A": Ad.tolist(), "B": Bd.tolist(), "C": Cd.tolist(), "D": Dd.tolist(),
-                      "dt_s": s.control_period_s},
+    sy = lateral_reference_sigma(p, s.reference, s.design_speed_m_s, s.control_period_s,
+                                 s.preview.design_duration_s, s.preview.design_seed)
+    sigma0 = [*pd.body_sigma, *sy]
+    cal = {
+        "lateral_reference": {"A": Ad.tolist(), "B": Bd.tolist(), "C": Cd.tolist(),
+                              "D": Dd.tolist(), "dt_s": s.control_period_s},
+        "preview": {"front_tau_s": pd.front_tau_s, "rear_tau_s": pd.rear_tau_s, **pd.taps,
+                    "lookahead_m": s.preview_lookahead_m},
+        "step_e": {"gain": pd.step_e_gain, "leak": pd.step_e_leak,
+                   "max_m_s2": s.step_e_max_m_s2},
+        "bounds": {"sigma0": sigma0, "floor": [s.bound_floor_fraction * v for v in sigma0],
+                   "time_constant_s": s.bound_time_constant_s},
         "masses_kg": masses.tolist(),
         "corner_x_m": x.tolist(),
         "corner_y_m": y.tolist(),
         "corner_long_m": X.tolist(),
         "l_f_m": p.l_f_m, "l_r_m": p.l_r_m, "l_1_m": p.l_1_m, "l_2_m": p.l_2_m,
-        "force_split_z": split_z.tolist(),
         "force_split_y": split_y.tolist(),
         "reverse_z": np.linalg.pinv(Tz).tolist(),
         "reverse_y": np.linalg.pinv(Ty).tolist(),
-        "bound_floor": list(s.bound_floor),
         "preview_history": s.preview_history,
+        "design_check": {
+            "design_road": f"ISO C at {s.design_speed_m_s * 3.6:.0f} km/h, seed "
+                           f"{s.preview.design_seed}, {s.preview.design_duration_s:g} s",
+            "rms_ratio_feedforward_vs_zero_targets": pd.design_cost_ratio,
+            "rms_ratio_with_step_e_vs_zero_targets": pd.design_cost_ratio_step_e,
+            "step_e_closed_loop_spectral_radius": pd.step_e_spectral_radius,
+            "step_e_gains_tried": list(s.preview.step_e_gains),
+        },
     }
+    return cal, pd
 
 
 def _header(p: VehicleParams, s: DesignSettings, kind: str) -> dict[str, Any]:
@@ -118,7 +139,6 @@ def _jsonable(d: Any) -> Any:
 
 def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     cal = _header(p, s, "4wics")
-    cal["center"] = center_calibration(p, s)
     local: dict[str, Any] = {}
     ctrls: list[ControllerMatrices] = []
     for i, wheel in enumerate(WHEELS):
@@ -126,11 +146,12 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
                         p.k_u_N_m[i])
         strategy = s.front_strategy if i < 2 else s.rear_strategy
         entry: dict[str, Any] = {"strategy": strategy}
+        lw = s.local_front if (i < 2 and s.local_front is not None) else s.local
         if strategy == "hinf":
-            ctrl, gamma = design_hinf(qc, s.local, s.control_period_s, s.coupling_force_N)
+            ctrl, gamma = design_hinf(qc, lw, s.control_period_s, s.coupling_force_N)
             entry["gamma"] = gamma
         elif strategy == "lqg":
-            ctrl = design_lqg(qc, s.local, s.control_period_s)
+            ctrl = design_lqg(qc, lw, s.control_period_s)
         else:
             raise ValueError(f"unknown local strategy {strategy!r}")
         entry.update(controller=_lti(ctrl),
@@ -145,6 +166,13 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
                            f"(spectral radius {rho:.4f}); change the local weights")
     cal["local"] = local
     cal["full_vehicle_closed_loop_spectral_radius"] = rho
+    loops = [LocalLoop(c, p.decoupled_masses_kg[i], s.comp_gain, s.comp_leak)
+             for i, c in enumerate(ctrls)]
+    center, pd = center_calibration(p, s, loops)
+    if pd.step_e_spectral_radius >= 1.0:
+        raise RuntimeError(f"the step-E loop destabilises the coupled car (spectral radius "
+                           f"{pd.step_e_spectral_radius:.4f})")
+    cal["center"] = center
     return cal
 
 

@@ -53,7 +53,7 @@ class LocalWeights:
 
     q_acc: float = 3.0  # per (m/s^2)^2
     q_travel: float = 2.0e3  # per m^2
-    q_tire: float = 2.0e4  # per m^2
+    q_tire: float = 6.0e4  # per m^2 (road holding: 3x the comfort-only 2e4, issue 9)
     r_force: float = 1.0e-8  # per N^2
     road_intensity_m2_s: float = 8.4e-4  # white road-velocity intensity (ISO C, 60 km/h)
     road_leak_1_s: float = 1.15  # 2 pi n00 v

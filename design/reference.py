@@ -81,3 +81,33 @@ def discrete_reference(p: VehicleParams, rw: ReferenceWeights, speed_m_s: float,
     A, B, C, D = reference_model(p, rw, speed_m_s)
     sysd = control.sample_system(control.ss(A, B, C, D), dt_s, method="foh")
     return (np.asarray(sysd.A), np.asarray(sysd.B), np.asarray(sysd.C), np.asarray(sysd.D))
+
+
+def lateral_reference(p: VehicleParams, rw: ReferenceWeights, speed_m_s: float, dt_s: float
+                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The lateral/yaw part of the reference (inputs ``dy_e/dt``, outputs ``[y'', psi'']``),
+    sampled with a first-order hold. The vertical part is decoupled from it."""
+    A, B, C, D = reference_model(p, rw, speed_m_s)
+    sysd = control.sample_system(control.ss(A[6:8, 6:8], B[6:8, 4:8], C[3:5, 6:8], D[3:5, 4:8]),
+                                 dt_s, method="foh")
+    return (np.asarray(sysd.A), np.asarray(sysd.B), np.asarray(sysd.C), np.asarray(sysd.D))
+
+
+def lateral_reference_sigma(p: VehicleParams, rw: ReferenceWeights, speed_m_s: float,
+                            dt_s: float, duration_s: float, seed: int) -> tuple[float, float]:
+    """Standard deviation of ``[y'', psi'']`` of the lateral reference on an ISO C road."""
+    from plant_sim.roads import make_road
+
+    Ad, Bd, Cd, Dd = lateral_reference(p, rw, speed_m_s, dt_s)
+    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=duration_s, seed=seed,
+                     params=p)
+    n = int(round(duration_s / dt_s))
+    y = road.sample(dt_s, n).y_m
+    ydot = np.vstack([np.zeros((1, 4)), np.diff(y, axis=0) / dt_s])
+    x = np.zeros(Ad.shape[0])
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = Cd @ x + Dd @ ydot[k]
+        x = Ad @ x + Bd @ ydot[k]
+    s = out.std(axis=0)
+    return float(s[0]), float(s[1])

@@ -20,7 +20,7 @@ from firmware_py.lti import DiscreteLTI
 from firmware_py.signals import WHEELS
 
 FORMAT = "fourwics-calibration"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: center preview feed-forward, step E, running bounds
 CALIBRATION_DIR = Path(__file__).resolve().parent / "calibration"
 KINDS = ("4wics", "centralized")
 
@@ -38,10 +38,44 @@ class ForceLimits:
 
 
 @dataclass(frozen=True)
-class CenterCalibration:
-    """Center layer: reference model, geometry, force split and reverse process."""
+class PreviewTaps:
+    """Road-preview feed-forward (m/s^2 of target per m of road at ``now + tau``)."""
 
-    reference: DiscreteLTI  # v = [z_e(4) m, dy_e/dt(4) m/s] -> [z'', theta'', phi'', y'', psi'']
+    front_tau_s: tuple[float, ...]
+    rear_tau_s: tuple[float, ...]
+    front_own: tuple[float, ...]  # on the corner's own track
+    front_opp: tuple[float, ...]  # on the opposite track
+    rear_own: tuple[float, ...]
+    rear_opp: tuple[float, ...]
+    lookahead_m: float  # how far ahead of the front axle the preview sensor sees
+
+
+@dataclass(frozen=True)
+class StepE:
+    """Step-E correction ``c+ = leak c + gain (reference - rebuilt)``, bounded to +/- max."""
+
+    gain: float
+    leak: float
+    max_m_s2: float
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """3-sigma bounds: running sigma per channel started at ``sigma0``, at least ``floor``."""
+
+    sigma0: tuple[float, ...]  # [z'', theta'', phi'', y'', psi''], SI
+    floor: tuple[float, ...]
+    time_constant_s: float
+
+
+@dataclass(frozen=True)
+class CenterCalibration:
+    """Center layer: preview feed-forward, lateral reference, geometry, force split, step E."""
+
+    lateral_reference: DiscreteLTI  # v = dy_e/dt(4) m/s -> [y'', psi'']
+    preview: PreviewTaps
+    step_e: StepE
+    bounds: Bounds
     masses_kg: tuple[float, ...]  # decoupled quarter masses m_c1..m_c4 (Eqs. 22-25)
     corner_x_m: tuple[float, ...]  # pitch arms, Eqs. 11-14
     corner_y_m: tuple[float, ...]  # roll arms
@@ -50,11 +84,9 @@ class CenterCalibration:
     l_r_m: float
     l_1_m: float
     l_2_m: float
-    force_split_z: Matrix  # (4, 3): [z'', theta'', phi''] -> corner forces F_iz (N)
     force_split_y: Matrix  # (4, 2): [y'', psi''] -> corner forces F_iy (N)
     reverse_z: Matrix  # (3, 4): corner accelerations -> [z'', theta'', phi''] (step E)
     reverse_y: Matrix  # (2, 4): corner lateral accelerations -> [y'', psi'']
-    bound_floor: tuple[float, ...]  # lower limit of the 3-sigma bounds (5), SI
     preview_history: int  # samples of front preview kept for the rear delay
 
     @property
@@ -127,8 +159,31 @@ def _lti(data: Any, n_in: int, n_out: int, dt_s: float, name: str) -> DiscreteLT
 
 
 def _center(d: Mapping[str, Any], dt_s: float) -> CenterCalibration:
+    pv = d["preview"]
+    nf = len(pv["front_tau_s"])
+    nr = len(pv["rear_tau_s"])
+    se = d["step_e"]
+    bd = d["bounds"]
+    step_e = StepE(float(se["gain"]), float(se["leak"]), float(se["max_m_s2"]))
+    if not (0.0 <= step_e.leak < 1.0 and step_e.max_m_s2 >= 0.0):
+        raise ValueError("center.step_e needs 0 <= leak < 1 and max_m_s2 >= 0")
+    bounds = Bounds(_floats(bd["sigma0"], 5, "center.bounds.sigma0"),
+                    _floats(bd["floor"], 5, "center.bounds.floor"),
+                    float(bd["time_constant_s"]))
+    if not bounds.time_constant_s > 0.0:
+        raise ValueError("center.bounds.time_constant_s must be > 0")
     return CenterCalibration(
-        reference=_lti(d["reference"], 8, 5, dt_s, "center.reference"),
+        lateral_reference=_lti(d["lateral_reference"], 4, 2, dt_s, "center.lateral_reference"),
+        preview=PreviewTaps(
+            front_tau_s=_floats(pv["front_tau_s"], nf, "center.preview.front_tau_s"),
+            rear_tau_s=_floats(pv["rear_tau_s"], nr, "center.preview.rear_tau_s"),
+            front_own=_floats(pv["front_own"], nf, "center.preview.front_own"),
+            front_opp=_floats(pv["front_opp"], nf, "center.preview.front_opp"),
+            rear_own=_floats(pv["rear_own"], nr, "center.preview.rear_own"),
+            rear_opp=_floats(pv["rear_opp"], nr, "center.preview.rear_opp"),
+            lookahead_m=float(pv["lookahead_m"])),
+        step_e=step_e,
+        bounds=bounds,
         masses_kg=_floats(d["masses_kg"], 4, "center.masses_kg"),
         corner_x_m=_floats(d["corner_x_m"], 4, "center.corner_x_m"),
         corner_y_m=_floats(d["corner_y_m"], 4, "center.corner_y_m"),
@@ -137,11 +192,9 @@ def _center(d: Mapping[str, Any], dt_s: float) -> CenterCalibration:
         l_r_m=float(d["l_r_m"]),
         l_1_m=float(d["l_1_m"]),
         l_2_m=float(d["l_2_m"]),
-        force_split_z=_matrix(d["force_split_z"], 4, 3, "center.force_split_z"),
         force_split_y=_matrix(d["force_split_y"], 4, 2, "center.force_split_y"),
         reverse_z=_matrix(d["reverse_z"], 3, 4, "center.reverse_z"),
         reverse_y=_matrix(d["reverse_y"], 2, 4, "center.reverse_y"),
-        bound_floor=_floats(d["bound_floor"], 5, "center.bound_floor"),
         preview_history=int(d["preview_history"]),
     )
 

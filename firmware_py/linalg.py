@@ -7,6 +7,7 @@ tuples beat numpy's per-call overhead and stay portable to a small target.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from math import isfinite
 from operator import mul
 
 Vector = tuple[float, ...]
@@ -38,4 +39,6 @@ def hstack(a: Matrix, b: Matrix) -> Matrix:
 
 
 def is_finite(v: Sequence[float]) -> bool:
-    return all(x == x and x not in (float("inf"), float("-inf")) for x in v)
+    """All values finite. One sum: NaN and inf propagate through it; a sum that overflows
+    (values near 1e308, far beyond any signal here) is reported non-finite, the safe side."""
+    return isfinite(sum(v))

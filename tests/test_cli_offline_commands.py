@@ -61,7 +61,7 @@ def _bad_calibration(tmp_path: Path) -> str:
     from firmware_py.calibration import default_calibration_path
 
     data = json.loads(default_calibration_path("4wics").read_text())
-    data["center"]["reference"]["B"][0][0] = float("nan")
+    data["center"]["lateral_reference"]["B"][0][0] = float("nan")
     p = tmp_path / "nan.json"
     p.write_text(json.dumps(data))
     return str(p)
@@ -208,7 +208,7 @@ def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monk
     monkeypatch.setattr(design.calibrate, "write_calibrations", fake)
     assert fourwics(["design", "--out", str(tmp_path / "cal")]) == 0
     text = capsys.readouterr().out
-    assert "4wics-paper-1.0.0" in text and "centralized-paper-1.0.0" in text
+    assert "4wics-paper-2.0.0" in text and "centralized-paper-2.0.0" in text
     assert text.count("closed-loop spectral radius") == 6
     assert (tmp_path / "cal" / "4wics.json").is_file()
 

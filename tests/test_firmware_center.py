@@ -1,5 +1,6 @@
-"""Center layer: corner geometry (Eqs. 11-14), 3-sigma bounds (Eqs. 64-73), rear delay,
-reverse process and missing reports."""
+"""Center layer: preview feed-forward (front now, rear delayed by wheelbase / speed, look-ahead),
+running 3-sigma bounds and their clipped fractions, step-E correction, reverse process
+(Eqs. 11-14, 28-31), missing reports."""
 
 from __future__ import annotations
 
@@ -8,15 +9,9 @@ import math
 
 import pytest
 
-from design.calibrate import DesignSettings, center_calibration
-from firmware_py.calibration import (
-    CenterCalibration,
-    _center,
-    default_calibration_path,
-    load_calibration,
-)
+from firmware_py.calibration import CenterCalibration, default_calibration_path, load_calibration
 from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
-from firmware_py.lti import DiscreteLTI
+from firmware_py.controllers.preview import fold_taps
 from firmware_py.signals import LocalReport, RoadPreview
 from plant_sim.params import PAPER
 
@@ -31,52 +26,133 @@ def shipped_center() -> CenterCalibration:
     return cal.center
 
 
-def seat_at_cg_center() -> CenterCalibration:
-    """Center calibration of the paper's car with the seat over the CG (no seat moments)."""
-    p = dataclasses.replace(PAPER, l_3_m=0.0, l_4_m=0.0)
-    return _center(center_calibration(p, DesignSettings()), DT)
+def with_taps(cal: CenterCalibration, **taps: list[float]) -> CenterCalibration:
+    """The calibration with some tap vectors replaced (the others zero)."""
+    pv = cal.preview
+    zero_f = (0.0,) * len(pv.front_tau_s)
+    zero_r = (0.0,) * len(pv.rear_tau_s)
+    new = dict(front_own=zero_f, front_opp=zero_f, rear_own=zero_r, rear_opp=zero_r)
+    new.update({k: tuple(v) for k, v in taps.items()})
+    return dataclasses.replace(cal, preview=dataclasses.replace(pv, **new))
 
 
-def passthrough(cal: CenterCalibration, rows: dict[int, list[float]]) -> CenterCalibration:
-    """Replace the reference model by ``body_ref = D v`` (a static map of the road input)."""
-    D = [[0.0] * 8 for _ in range(5)]
-    for k, row in rows.items():
-        D[k] = list(row)
-    ref = DiscreteLTI(A=((0.0,),), B=((0.0,) * 8,), C=((0.0,),) * 5,
-                      D=tuple(tuple(r) for r in D), dt_s=DT)
-    return dataclasses.replace(cal, reference=ref)
+def run_step(layer: CenterLayer, step_k: int, h: float, n: int, right_only: bool = False):
+    outs = []
+    for k in range(n):
+        zf = h if k >= step_k else 0.0
+        pv = RoadPreview(zf, 0.0 if right_only else zf, 0.0, 0.0)
+        outs.append(layer.update(CenterInputs(pv, NO_REPORTS), k * DT_NS))
+    return outs
 
 
-def one_round(cal: CenterCalibration, z_front: tuple[float, float], speed: float = 10.0):
-    layer = CenterLayer(cal, speed, DT)
-    return layer.update(CenterInputs(RoadPreview(z_front[0], z_front[1], 0.0, 0.0), NO_REPORTS),
-                        0)
+def test_fold_interpolates_between_samples_and_clamps_the_unseen_future() -> None:
+    folded, clamped = fold_taps([0.01], [2.0], [0.0], own_track=1, lag0_s=0.0, period_s=DT,
+                                history=8)
+    assert clamped == 1.0 and folded == ((1, 0, 2.0),)  # 10 ms ahead of the sensor: newest
+    folded, clamped = fold_taps([-0.03], [2.0], [1.0], own_track=0, lag0_s=0.0, period_s=DT,
+                                history=8)
+    assert clamped == 0.0
+    w = {(t, k): v for t, k, v in folded}
+    assert w == pytest.approx({(0, 1): 1.0, (0, 2): 1.0, (1, 1): 0.5, (1, 2): 0.5})
+    with pytest.raises(ValueError, match="history"):
+        fold_taps([-1.0], [1.0], [0.0], own_track=0, lag0_s=0.0, period_s=DT, history=8)
 
 
-def test_pure_heave_reference_gives_equal_corner_targets() -> None:
-    cal = passthrough(seat_at_cg_center(), {0: [1.0, 0, 0, 0, 0, 0, 0, 0]})
-    out = one_round(cal, (0.5, 0.0))  # heave reference 0.5 m/s^2, below its bound
-    assert out.body_reference[0] == pytest.approx(0.5)
-    assert out.body_reference[1:3] == (0.0, 0.0)
-    t = out.target_z_m_s2
-    assert t[0] > 0.0
-    assert t == pytest.approx((t[0],) * 4, rel=1e-12)
+def test_front_tap_acts_on_the_front_road_now() -> None:
+    cal = with_taps(shipped_center(), front_own=[5.0] + [0.0] * 6)
+    outs = run_step(CenterLayer(cal, 16.0, DT), 3, 0.01, 6, right_only=True)
+    assert outs[2].target_z_m_s2 == (0.0,) * 4
+    t = outs[3].target_z_m_s2
+    assert t[0] == pytest.approx(0.05)  # FR, own track, at once
+    assert t[1] == 0.0 and t[2] == 0.0 and t[3] == 0.0
 
 
-def test_pure_pitch_reference_gives_front_rear_targets_in_ratio_lf_lr() -> None:
-    cal = passthrough(seat_at_cg_center(), {1: [1.0, 0, 0, 0, 0, 0, 0, 0]})
-    out = one_round(cal, (0.5, 0.0))  # pitch reference 0.5 rad/s^2 (nose down)
-    fr, fl, rr, rl = out.target_z_m_s2
-    assert fr == pytest.approx(fl) and rr == pytest.approx(rl)
-    assert fr < 0.0 < rr  # nose down: the front goes down, the rear up
-    assert fr / rr == pytest.approx(-PAPER.l_f_m / PAPER.l_r_m, rel=1e-9)
+@pytest.mark.parametrize("speed_m_s", [16.7, 8.3])
+def test_rear_targets_prepare_before_the_rear_wheels_reach_the_step(speed_m_s: float) -> None:
+    """A rear tap at tau = +8 T reacts 8 rounds before the rear wheel meets the road."""
+    cal = shipped_center()
+    n_r = len(cal.preview.rear_tau_s)
+    lead = cal.preview.rear_tau_s[0]
+    assert lead == pytest.approx(8 * DT)
+    cal = with_taps(cal, rear_own=[1.0] + [0.0] * (n_r - 1))
+    layer = CenterLayer(cal, speed_m_s, DT)
+    step_k = 2
+    outs = run_step(layer, step_k, 0.01, 60)
+    first = next(k for k, o in enumerate(outs) if o.target_z_m_s2[2] != 0.0)
+    t_reach = step_k * DT + PAPER.wheelbase_m / speed_m_s  # the rear wheel meets the step
+    assert first * DT == pytest.approx(t_reach - lead, abs=DT)
+    assert first * DT < t_reach - 0.1  # well ahead of the wheel
+    assert all(o.target_z_m_s2[:2] == (0.0, 0.0) for o in outs)  # fronts untouched
+    assert outs[-1].target_z_m_s2[2] == pytest.approx(0.01)
 
 
-def test_pure_roll_reference_moves_right_and_left_opposite() -> None:
-    cal = passthrough(seat_at_cg_center(), {2: [1.0, 0, 0, 0, 0, 0, 0, 0]})
-    fr, fl, rr, rl = one_round(cal, (0.5, 0.0)).target_z_m_s2
-    assert fr > 0.0 and fl < 0.0  # right side up
-    assert fr == pytest.approx(-fl) and rr == pytest.approx(-rl) and fr == pytest.approx(rr)
+def test_look_ahead_moves_the_front_taps_onto_older_preview_samples() -> None:
+    """With a sensor ``L`` ahead, the road now under the front wheels is the preview
+    ``L / v`` ago: a step seen by the sensor reaches the front targets that much later."""
+    cal = with_taps(shipped_center(), front_own=[1.0] + [0.0] * 6)
+    speed = 10.0
+    layer = CenterLayer(cal, speed, DT, lookahead_m=0.6)  # 0.06 s = 3 rounds
+    outs = run_step(layer, 2, 0.01, 10)
+    first = next(k for k, o in enumerate(outs) if o.target_z_m_s2[0] != 0.0)
+    assert first == 5
+    with pytest.raises(ValueError, match="look-ahead"):
+        CenterLayer(cal, speed, DT, lookahead_m=-1.0)
+
+
+def test_bounds_clip_at_three_running_sigma_and_count_the_clipped_rounds() -> None:
+    cal = with_taps(shipped_center(), front_own=[1e4] + [0.0] * 6)
+    sigma0 = cal.bounds.sigma0[0]
+    layer = CenterLayer(cal, 16.0, DT)
+    out = run_step(layer, 0, 0.05, 1)[0]
+    assert out.bounded_mask & 1
+    assert out.body_reference[0] == pytest.approx(3.0 * sigma0)
+    # the clipped part is taken off the corner targets: their heave is the bound
+    heave = sum(m * t for m, t in zip(cal.reverse_z[0], out.target_z_m_s2, strict=True))
+    assert heave == pytest.approx(3.0 * sigma0)
+    assert layer.clipped_fraction()[0] == 1.0
+    for k in range(1, 50):  # a flat road: nothing clipped, the fraction falls
+        layer.update(CenterInputs(RoadPreview(0.0, 0.0, 0.0, 0.0), NO_REPORTS), k * DT_NS)
+    frac = layer.clipped_fraction()
+    assert 0.0 < frac[0] < 0.5
+    assert frac[3] == 0.0
+
+
+def test_running_sigma_adapts_and_the_floor_holds() -> None:
+    cal = with_taps(shipped_center(), front_own=[100.0] + [0.0] * 6)
+    layer = CenterLayer(cal, 16.0, DT)
+    for k in range(700):  # a long flat road (14 s): sigma decays below the floor
+        layer.update(CenterInputs(RoadPreview(0.0, 0.0, 0.0, 0.0), NO_REPORTS), k * DT_NS)
+    assert math.sqrt(layer.state.sigma2[0]) < cal.bounds.floor[0] / 3.0 * 1.01
+    out = layer.update(CenterInputs(RoadPreview(1.0, 1.0, 0.0, 0.0), NO_REPORTS), 700 * DT_NS)
+    assert abs(out.body_reference[0]) == pytest.approx(cal.bounds.floor[0])
+
+
+def test_step_e_corrects_the_next_targets_by_the_body_error_and_is_bounded() -> None:
+    base = shipped_center()
+    cal = dataclasses.replace(with_taps(base), step_e=dataclasses.replace(
+        base.step_e, gain=0.5, leak=0.8, max_m_s2=0.3))
+    layer = CenterLayer(cal, 16.0, DT)
+    heave = 0.2  # the reports say the body heaves at 0.2 m/s^2; the reference is zero
+    rep = LocalReport(heave, 0.0, 0.0)
+    pv = RoadPreview(0.0, 0.0, 0.0, 0.0)
+    out = layer.update(CenterInputs(pv, (rep, rep, rep, rep)), 0)
+    assert out.body_actual[0] == pytest.approx(heave)
+    assert out.target_z_m_s2 == pytest.approx((-0.5 * heave,) * 4)  # gain * error, as heave
+    for k in range(1, 30):
+        out = layer.update(CenterInputs(pv, (rep, rep, rep, rep)), k * DT_NS)
+    assert out.target_z_m_s2 == pytest.approx((-0.3,) * 4)  # bounded
+    for k in range(30, 60):  # reports missing: the correction decays
+        out = layer.update(CenterInputs(pv, NO_REPORTS), k * DT_NS)
+    assert max(abs(t) for t in out.target_z_m_s2) < 0.01
+
+
+def test_step_e_recovers_yaw_from_per_corner_lateral_reports() -> None:
+    layer = CenterLayer(shipped_center(), 16.0, DT)
+    ay, psi = 0.3, 0.5
+    r = [LocalReport(0.0, ay + x * psi, 0.0) for x in PAPER.corner_long_m]
+    out = layer.update(CenterInputs(RoadPreview(0.0, 0.0, 0.0, 0.0), (r[0], r[1], r[2], r[3])),
+                       0)
+    assert out.body_actual[3:] == pytest.approx((ay, psi))
 
 
 def test_reverse_process_inverts_the_corner_mapping() -> None:
@@ -95,41 +171,12 @@ def test_reverse_process_inverts_the_corner_mapping() -> None:
     assert out.body_actual == pytest.approx((z, th, ph, y, ps), abs=1e-12)
 
 
-def test_huge_reference_is_clipped_to_a_third_of_sigma() -> None:
-    cal = passthrough(shipped_center(), {0: [1e6, 0, 0, 0, 0, 0, 0, 0]})
-    zf = 0.05
-    out = one_round(cal, (zf, 0.0))  # rear still flat (delay)
-    sigma1 = 0.6 * (zf + 0.0 + 0.0 + 0.0) / (4.0 * DT**2)  # Eq. 69
-    assert sigma1 / 3.0 > cal.bound_floor[0]  # the bound, not the floor, is active
-    assert out.body_reference[0] == pytest.approx(sigma1 / 3.0)
-    assert out.bounded_mask & 1
-
-
-def test_small_reference_is_not_clipped_and_floor_holds_at_zero_road() -> None:
-    cal = passthrough(shipped_center(), {0: [0.0, 0, 0, 0, 0, 0, 0, 0]})
-    out = one_round(cal, (0.0, 0.0))
-    assert out.bounded_mask == 0
-    cal = passthrough(shipped_center(), {0: [1e4, 0, 0, 0, 0, 0, 0, 0]})
-    out = one_round(cal, (1e-3, 0.0))  # |sigma| / 3 = 0.125 < floor: the floor bounds it
-    assert out.body_reference[0] == pytest.approx(cal.bound_floor[0])
-
-
-def test_pitch_bound_follows_eq_71() -> None:
-    cal = passthrough(shipped_center(), {1: [-1e6, 0, 0, 0, 0, 0, 0, 0]})
-    zf = 0.04
-    out = one_round(cal, (zf, zf))
-    L = PAPER.l_f_m + PAPER.l_r_m
-    sigma3 = 0.6 * math.atan((0.0 - 2 * zf) / (2.0 * L)) / DT**2
-    assert out.body_reference[1] == pytest.approx(-abs(sigma3) / 3.0)
-    assert out.bounded_mask & 2
-
-
 @pytest.mark.parametrize("speed_m_s", [2.814 / 0.16, 12.3])
 def test_preview_step_reaches_the_rear_after_wheelbase_over_speed(speed_m_s: float) -> None:
     cal = shipped_center()
     layer = CenterLayer(cal, speed_m_s, DT)
     delay_s = (PAPER.l_f_m + PAPER.l_r_m) / speed_m_s
-    assert layer.delay_ns == round(delay_s * 1e9)
+    assert layer.rear_lag_s == pytest.approx(delay_s)
     step_k, h = 5, 0.01
     rear = []
     for k in range(40):

@@ -2,30 +2,45 @@
 
 Per round (every control period):
 
-A. Road excitations under the four wheels: the front ones from the preview sensor, the
-   rear ones the front preview delayed by wheelbase / speed. The reference model turns
-   them into the five pre-estimated body accelerations, each bounded by the 3-sigma
-   rule ``|a| <= max(|sigma_k| / 3, floor_k)`` with ``sigma_1..5`` of Eqs. 69-73
-   (``t_s`` = the control period; the floor keeps the bound from collapsing to zero
-   when the road height crosses zero).
-B. Pre-estimated corner forces (Eqs. 6-10 in the small-angle case: a geometric split,
-   the weighted least-norm solution of Eqs. 1-5), corner accelerations (Eqs. 11-14,
-   28-31 with the yaw typo corrected and no roll term at mount height), the decoupling
-   terms (Eqs. 36, 43-45, 48-51 with ``cos g = 1``), giving each quarter mass's target
-   ``a_i = a_ci + Delta_i = (a_ci + F_i / m_ci) / 2``.
+A. Road excitations under the four wheels come from the preview sensor: the front road
+   now (or ``lookahead_m`` ahead, as a real preview sensor sees it) and, delayed by
+   wheelbase / speed, the road the rear wheels are about to meet. The pre-estimated
+   corner accelerations are a feed-forward of that road (:mod:`.preview`: taps over the
+   road under each corner at ``now + tau``, own and opposite track, rear taps up to
+   0.16 s ahead), designed on the coupled car (:mod:`design.preview`). The five
+   pre-estimated body accelerations ``[z'', theta'', phi'', y'', psi'']`` are the
+   least-squares body motion of those corner targets (vertical) and a single-track
+   reference model driven by the lateral road excitation (lateral, yaw).
+   Each is bounded by the 3-sigma rule of Eqs. 64-73 with ``sigma`` a running estimate
+   (exponential, time constant from the calibration, started at the calibrated design
+   value, updated with the bounded value so one spike does not widen its own bound); the
+   fraction of clipped rounds per channel is kept (:attr:`CenterState.clipped`).
+B. Corner targets: vertical, the feed-forward plus the corner motion of the clipped part
+   and of the step-E correction (Eqs. 11-14); lateral, ``(a_ci + F_i / m_ci) / 2`` of
+   Eqs. 28-31, 36, 43-45 with the weighted least-norm force split.
 C. Targets go to the local layers (the caller sends them).
-D/E. The locals' actual-motion reports are mapped back to the body's five
-   accelerations (least squares over Eqs. 11-14 and 28-31): the reverse process.
+D/E. The locals' reports (corner vertical and lateral accelerations, the lateral one
+   including the yaw term at that corner) are mapped back to the body's five
+   accelerations (least squares over Eqs. 11-14 and 28-31, which recovers yaw from the
+   four lateral reports). The error between last round's reference and this rebuilt
+   motion drives a leaky, bounded integrator that corrects the next round's targets:
+   the paper's model-reference mechanism, its gain and stability checked on the coupled
+   car at design time.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from math import isfinite
+from operator import mul
 
 from firmware_py.calibration import CenterCalibration
-from firmware_py.linalg import Vector, is_finite, matvec
+from firmware_py.controllers.preview import Folded, fold_taps, folded_rows, window_length
+from firmware_py.linalg import Vector
 from firmware_py.signals import LocalReport, RoadPreview
+
+N_BODY = 5  # [z'', theta'', phi'', y'', psi'']
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,7 +57,7 @@ class CenterOutputs:
     target_y_m_s2: Vector  # per wheel, lateral targets
     body_reference: Vector  # [z'', theta'', phi'', y'', psi''] pre-estimated (bounded)
     body_actual: Vector  # same, rebuilt from the reports (step E)
-    road_z_m: Vector  # excitations used, per wheel
+    road_z_m: Vector  # excitations under the wheels now, per wheel
     bounded_mask: int  # bit k set: pre-estimate k was clipped by its 3-sigma bound
     missing_reports_mask: int  # bit i set: no fresh report from wheel i
     preview_valid: bool
@@ -50,148 +65,202 @@ class CenterOutputs:
 
 @dataclass
 class CenterState:
-    reference_x: Vector = ()
-    history_t_ns: list[int] = field(default_factory=list)
-    history_z: list[tuple[float, float]] = field(default_factory=list)
-    history_y: list[tuple[float, float]] = field(default_factory=list)
+    lateral_x: Vector = ()
+    hist_z_right: list[float] = field(default_factory=list)  # front preview, newest last
+    hist_z_left: list[float] = field(default_factory=list)
     last_preview: RoadPreview | None = None
-    last_rear_y: tuple[float, float] = (0.0, 0.0)
-    last_front_y: tuple[float, float] = (0.0, 0.0)
-    last_t_ns: int | None = None
-    body_actual: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
+    last_y: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    hist_y_right: list[float] = field(default_factory=list)
+    hist_y_left: list[float] = field(default_factory=list)
+    started: bool = False
+    sigma2: list[float] = field(default_factory=list)  # running variance per channel
+    last_reference: Vector = (0.0,) * N_BODY
+    correction: list[float] = field(default_factory=lambda: [0.0] * N_BODY)
+    body_actual: Vector = (0.0,) * N_BODY
+    rounds: int = 0
+    clipped: list[int] = field(default_factory=lambda: [0] * N_BODY)  # rounds clipped
 
 
 class CenterLayer:
-    """The center layer over explicit :class:`CenterState`; ``speed_m_s`` sets the rear delay."""
+    """The center layer over explicit :class:`CenterState`; ``speed_m_s`` sets the rear delay.
 
-    def __init__(self, cal: CenterCalibration, speed_m_s: float, period_s: float) -> None:
+    ``lookahead_m`` (default: the calibration's, 0 = the paper) is how far ahead of the
+    front axle the preview sensor sees.
+    """
+
+    def __init__(self, cal: CenterCalibration, speed_m_s: float, period_s: float,
+                 lookahead_m: float | None = None) -> None:
         if not (speed_m_s > 0.0 and math.isfinite(speed_m_s)):
             raise ValueError(f"vehicle speed must be > 0 m/s, got {speed_m_s}")
         self.cal = cal
         self.speed_m_s = speed_m_s
         self.period_s = period_s
-        self.delay_ns = round(cal.wheelbase_m / speed_m_s * 1e9)
-        # the rear excitation is the front preview delayed: the history must span the delay,
-        # or the rear wheels would silently see a flat road
-        history_s = (cal.preview_history - 1) * period_s
-        if self.delay_ns * 1e-9 > history_s:
+        pv = cal.preview
+        la = pv.lookahead_m if lookahead_m is None else lookahead_m
+        if not (la >= 0.0 and math.isfinite(la)):
+            raise ValueError(f"preview look-ahead must be >= 0 m, got {la}")
+        self.lookahead_m = la
+        lag_f = la / speed_m_s
+        self.rear_lag_s = (cal.wheelbase_m + la) / speed_m_s
+        folded: list[Folded] = []
+        clamped = 0.0
+        try:
+            for i in range(4):
+                front = i < 2
+                f, c = fold_taps(pv.front_tau_s if front else pv.rear_tau_s,
+                                 pv.front_own if front else pv.rear_own,
+                                 pv.front_opp if front else pv.rear_opp,
+                                 own_track=0 if i in (0, 2) else 1,
+                                 lag0_s=lag_f if front else self.rear_lag_s,
+                                 period_s=period_s, history=cal.preview_history)
+                folded.append(f)
+                clamped = max(clamped, c)
+        except ValueError as exc:
             raise ValueError(
                 f"vehicle speed {speed_m_s:.3g} m/s is too low for the calibration: the rear "
-                f"delay {self.delay_ns * 1e-9:.3f} s exceeds the preview history "
-                f"{history_s:.3f} s")
+                f"delay {self.rear_lag_s:.3f} s exceeds the preview history "
+                f"{(cal.preview_history - 1) * period_s:.3f} s ({exc})") from exc
+        # the rear rows read the whole window, the front ones only its newest part
+        self.window = max(window_length(folded), int(self.rear_lag_s / period_s) + 2)
+        self.front_window = window_length(folded[:2])
+        self.W_front = folded_rows(folded[:2], self.front_window)
+        self.W_rear = folded_rows(folded[2:], self.window)
+        lat = cal.lateral_reference
+        self.lat_AB = tuple(a + b for a, b in zip(lat.A, lat.B, strict=True))
+        self.lat_CD = tuple(a + b for a, b in zip(lat.C, lat.D, strict=True))
+        self.inv_period = 1.0 / period_s
+        self.floor2 = tuple(f * f for f in cal.bounds.floor)
+        self.half_inv_mass = tuple(0.5 / m for m in cal.masses_kg)
+        # share of rear tap weight that needs road beyond what the sensor has seen (speed
+        # above the design range): those taps read the newest sample instead
+        self.clamped_tap_fraction = clamped
+        self.rear_index = self.rear_lag_s / period_s
+        alpha = period_s / cal.bounds.time_constant_s
+        self.alpha = min(max(alpha, 0.0), 1.0)
         self.state = CenterState()
         self.reset()
 
     def reset(self) -> None:
-        self.state = CenterState(reference_x=self.cal.reference.zero_state())
+        n_y = int(self.rear_index) + 2
+        # the road before the start is flat: histories start as zeros
+        self.state = CenterState(lateral_x=self.cal.lateral_reference.zero_state(),
+                                 sigma2=[s * s for s in self.cal.bounds.sigma0],
+                                 hist_z_right=[0.0] * self.window,
+                                 hist_z_left=[0.0] * self.window,
+                                 hist_y_right=[0.0] * n_y, hist_y_left=[0.0] * n_y)
 
-    def _rear_excitation(self, now_ns: int) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Front preview at ``now - wheelbase/speed``, interpolated (0 before the start)."""
+    def clipped_fraction(self) -> Vector:
+        """Fraction of rounds in which each pre-estimate was clipped (0..1)."""
         s = self.state
-        t_want = now_ns - self.delay_ns
-        ts = s.history_t_ns
-        if not ts or t_want < ts[0]:
-            return (0.0, 0.0), (0.0, 0.0)
-        for k in range(len(ts) - 1, -1, -1):
-            if ts[k] <= t_want:
-                if k == len(ts) - 1:
-                    return s.history_z[k], s.history_y[k]
-                w = (t_want - ts[k]) / (ts[k + 1] - ts[k])
-                z0, z1 = s.history_z[k], s.history_z[k + 1]
-                y0, y1 = s.history_y[k], s.history_y[k + 1]
-                return ((z0[0] + w * (z1[0] - z0[0]), z0[1] + w * (z1[1] - z0[1])),
-                        (y0[0] + w * (y1[0] - y0[0]), y0[1] + w * (y1[1] - y0[1])))
-        return s.history_z[0], s.history_y[0]
+        return tuple(c / s.rounds if s.rounds else 0.0 for c in s.clipped)
 
-    def _bounds(self, ze: Vector, ye: Vector) -> Vector:
-        """``|sigma_k| / 3`` of Eqs. 64-73, at least the calibrated floor, in the order of
-        the reference outputs ``[z'', theta'', phi'', y'', psi'']``."""
-        c = self.cal
-        ts2 = self.period_s**2
-        lf, lr, l1, l2 = c.l_f_m, c.l_r_m, c.l_1_m, c.l_2_m
-        s1 = 0.6 * (ze[0] + ze[1] + ze[2] + ze[3]) / (4.0 * ts2)
-        s2 = 0.6 * (ye[0] + ye[1] + ye[2] + ye[3]) / (4.0 * ts2)
-        s3 = 0.6 * math.atan(((ze[2] + ze[3]) - (ze[0] + ze[1])) / (2.0 * (lf + lr))) / ts2
-        # Eq. 72 with the paper's wheel numbering: 1 FR, 2 FL, 3 RR, 4 RL
-        s4 = 0.6 * math.atan((lf * (ze[3] - ze[2]) + lr * (ze[1] - ze[0]))
-                             / ((lf + lr) * (l1 + l2))) / ts2
-        s5 = 0.6 * math.atan(((ye[1] - ye[0]) - (ye[3] - ye[2])) / (lf + lr)) / ts2
-        # sigma_1..5 belong to z'', y'', theta'', phi'', psi'' (Eqs. 64-68); the reference
-        # and the floors are ordered z'', theta'', phi'', y'', psi''
-        return tuple(max(abs(s) / 3.0, f) for s, f in zip((s1, s3, s4, s2, s5), c.bound_floor,
-                                                           strict=True))
+    def _delayed(self, hist: list[float]) -> float:
+        """History sample ``rear_index`` rounds ago, interpolated (the road under the rear
+        wheels now)."""
+        n = len(hist)
+        m = self.rear_index
+        k = int(m)
+        frac = m - k
+        a = hist[n - 1 - k]
+        return a + frac * (hist[n - 2 - k] - a)
 
     def update(self, inp: CenterInputs, now_ns: int) -> CenterOutputs:
+        """One round; rounds are periodic (``now_ns`` is kept for the firmware signature)."""
         s = self.state
         c = self.cal
         preview = inp.preview
-        valid = preview is not None and is_finite(
-            (preview.z_fr_m, preview.z_fl_m, preview.y_fr_m, preview.y_fl_m))
+        valid = preview is not None and isfinite(
+            preview.z_fr_m + preview.z_fl_m + preview.y_fr_m + preview.y_fl_m)
         if not valid:
             preview = s.last_preview or RoadPreview(0.0, 0.0, 0.0, 0.0)
         assert preview is not None
         s.last_preview = preview
-        front_z = (preview.z_fr_m, preview.z_fl_m)
-        front_y = (preview.y_fr_m, preview.y_fl_m)
-        s.history_t_ns.append(now_ns)
-        s.history_z.append(front_z)
-        s.history_y.append(front_y)
-        if len(s.history_t_ns) > c.preview_history:
-            del s.history_t_ns[0], s.history_z[0], s.history_y[0]
-        rear_z, rear_y = self._rear_excitation(now_ns)
-        ze = (front_z[0], front_z[1], rear_z[0], rear_z[1])
-        ye = (front_y[0], front_y[1], rear_y[0], rear_y[1])
-        if s.last_t_ns is None:
-            ydot: Vector = (0.0, 0.0, 0.0, 0.0)
-        else:
-            dt = max((now_ns - s.last_t_ns) * 1e-9, 1e-6)
-            ydot = ((front_y[0] - s.last_front_y[0]) / dt, (front_y[1] - s.last_front_y[1]) / dt,
-                    (rear_y[0] - s.last_rear_y[0]) / dt, (rear_y[1] - s.last_rear_y[1]) / dt)
-        s.last_t_ns, s.last_front_y, s.last_rear_y = now_ns, front_y, rear_y
-
-        # (A) pre-estimated body accelerations, bounded
-        s.reference_x, raw = c.reference.step(s.reference_x, ze + ydot)
-        bounds = self._bounds(ze, ye)
+        hr, hl, yr, yl = s.hist_z_right, s.hist_z_left, s.hist_y_right, s.hist_y_left
+        del hr[0], hl[0], yr[0], yl[0]
+        hr.append(preview.z_fr_m)
+        hl.append(preview.z_fl_m)
+        yr.append(preview.y_fr_m)
+        yl.append(preview.y_fl_m)
+        # (A) feed-forward corner accelerations from the road ahead: one product per axle
+        mf = self.front_window
+        wf = hr[-mf:] + hl[-mf:]
+        wr = hr + hl
+        f_fr, f_fl = [sum(map(mul, row, wf)) for row in self.W_front]
+        f_rr, f_rl = [sum(map(mul, row, wr)) for row in self.W_rear]
+        ye = (preview.y_fr_m, preview.y_fl_m, self._delayed(yr), self._delayed(yl))
+        ly = s.last_y
+        inv_t = self.inv_period if s.started else 0.0
+        s.started = True
+        s.last_y = ye
+        z = (*s.lateral_x, (ye[0] - ly[0]) * inv_t, (ye[1] - ly[1]) * inv_t,
+             (ye[2] - ly[2]) * inv_t, (ye[3] - ly[3]) * inv_t)
+        s.lateral_x = tuple([sum(map(mul, row, z)) for row in self.lat_AB])
+        rz = c.reverse_z
+        ff = (f_fr, f_fl, f_rr, f_rl)
+        raw = (sum(map(mul, rz[0], ff)), sum(map(mul, rz[1], ff)), sum(map(mul, rz[2], ff)),
+               sum(map(mul, self.lat_CD[0], z)), sum(map(mul, self.lat_CD[1], z)))
+        # 3-sigma bounds from the running estimate (compared squared: no root unless clipped)
+        a_ = self.alpha
+        sig2 = s.sigma2
+        floor2 = self.floor2
         mask = 0
-        ref = []
-        for k, (a, b) in enumerate(zip(raw, bounds, strict=True)):
-            if abs(a) > b:
+        ref = list(raw)
+        for k in range(N_BODY):
+            v = raw[k]
+            var = sig2[k]
+            b2 = 9.0 * var
+            if b2 < floor2[k]:
+                b2 = floor2[k]
+            v2 = v * v
+            if v2 > b2:
                 mask |= 1 << k
-                a = math.copysign(b, a)
-            ref.append(a)
-        body_ref = tuple(ref)
-        # (B) force split and corner targets
-        fz = matvec(c.force_split_z, body_ref[0:3])
-        fy = matvec(c.force_split_y, body_ref[3:5])
-        tz = []
-        ty = []
-        for i in range(4):
-            a_ci = body_ref[0] + c.corner_x_m[i] * body_ref[1] + c.corner_y_m[i] * body_ref[2]
-            ay_ci = body_ref[3] + c.corner_long_m[i] * body_ref[4]
-            m = c.masses_kg[i]
-            tz.append(0.5 * (a_ci + fz[i] / m))
-            ty.append(0.5 * (ay_ci + fy[i] / m))
-        # (D, E) reverse process from the reports
+                s.clipped[k] += 1
+                v = math.sqrt(b2) if v > 0.0 else -math.sqrt(b2)
+                ref[k] = v
+                v2 = b2
+            sig2[k] = var + a_ * (v2 - var)
+        s.rounds += 1
+        # (D, E) reverse process of last round's reports; error against last reference
         missing = 0
-        az = []
-        ay = []
-        for i, rep in enumerate(inp.reports):
-            if rep is None or not is_finite((rep.actual_acc_z_m_s2, rep.actual_acc_y_m_s2)):
+        reps = inp.reports
+        for i in range(4):
+            rep = reps[i]
+            if rep is None or not isfinite(rep.actual_acc_z_m_s2 + rep.actual_acc_y_m_s2):
                 missing |= 1 << i
-                az.append(0.0)
-                ay.append(0.0)
-            else:
-                az.append(rep.actual_acc_z_m_s2)
-                ay.append(rep.actual_acc_y_m_s2)
+        se = c.step_e
+        corr = s.correction
         if missing == 0:
-            s.body_actual = matvec(c.reverse_z, az) + matvec(c.reverse_y, ay)
-        return CenterOutputs(
-            target_z_m_s2=tuple(tz),
-            target_y_m_s2=tuple(ty),
-            body_reference=body_ref,
-            body_actual=s.body_actual,
-            road_z_m=ze,
-            bounded_mask=mask,
-            missing_reports_mask=missing,
-            preview_valid=valid,
-        )
+            r0, r1, r2, r3 = reps
+            assert r0 is not None and r1 is not None and r2 is not None and r3 is not None
+            az = (r0.actual_acc_z_m_s2, r1.actual_acc_z_m_s2, r2.actual_acc_z_m_s2,
+                  r3.actual_acc_z_m_s2)
+            ay = (r0.actual_acc_y_m_s2, r1.actual_acc_y_m_s2, r2.actual_acc_y_m_s2,
+                  r3.actual_acc_y_m_s2)
+            ry = c.reverse_y
+            actual = (sum(map(mul, rz[0], az)), sum(map(mul, rz[1], az)),
+                      sum(map(mul, rz[2], az)), sum(map(mul, ry[0], ay)),
+                      sum(map(mul, ry[1], ay)))
+            s.body_actual = actual
+            if se.gain != 0.0:
+                lim = se.max_m_s2
+                last = s.last_reference
+                for k in range(N_BODY):
+                    v = se.leak * corr[k] + se.gain * (last[k] - actual[k])
+                    corr[k] = lim if v > lim else (-lim if v < -lim else v)
+        else:  # no fresh body motion: let the correction decay
+            for k in range(N_BODY):
+                corr[k] *= se.leak
+        s.last_reference = ref_t = tuple(ref)
+        # (B) corner targets: feed-forward + corner motion of (clipping + correction)
+        d0 = ref[0] - raw[0] + corr[0]
+        d1 = ref[1] - raw[1] + corr[1]
+        d2 = ref[2] - raw[2] + corr[2]
+        by0 = ref[3] + corr[3]
+        by1 = ref[4] + corr[4]
+        cx, cy, cl, half_m = c.corner_x_m, c.corner_y_m, c.corner_long_m, self.half_inv_mass
+        sy = c.force_split_y
+        tz = tuple([ff[i] + d0 + cx[i] * d1 + cy[i] * d2 for i in range(4)])
+        ty = tuple([0.5 * (by0 + cl[i] * by1) + half_m[i] * (sy[i][0] * by0 + sy[i][1] * by1)
+                    for i in range(4)])
+        road = (preview.z_fr_m, preview.z_fl_m, self._delayed(hr), self._delayed(hl))
+        return CenterOutputs(tz, ty, ref_t, s.body_actual, road, mask, missing, valid)

@@ -14,9 +14,11 @@ The force is limited in magnitude and rate from the calibration.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import isfinite
+from operator import mul
 
 from firmware_py.calibration import ForceLimits, LocalCalibration
-from firmware_py.linalg import Vector, is_finite
+from firmware_py.linalg import Vector
 from firmware_py.signals import LocalReport, WheelSensors
 
 
@@ -57,6 +59,10 @@ class LocalLayer:
         self.cal = cal
         self.limits = limits
         self.dt_s = cal.controller.dt_s
+        ctrl = cal.controller
+        self._AB = tuple(a + b for a, b in zip(ctrl.A, ctrl.B, strict=True))
+        self._CD0 = ctrl.C[0] + ctrl.D[0]
+        self._comp_k = cal.comp_gain * cal.sprung_mass_kg
         self.state = LocalState()
         self.reset()
 
@@ -68,19 +74,25 @@ class LocalLayer:
         common firmware signature."""
         s = self.state
         c = self.cal
-        meas = inp.wheel.as_vector()
-        if not is_finite(meas + (inp.target_z_m_s2,)):
+        w = inp.wheel
+        target = inp.target_z_m_s2
+        acc = w.sprung_acc_m_s2
+        z = (*s.x, acc, w.unsprung_acc_m_s2, w.susp_defl_m, w.susp_defl_rate_m_s, target)
+        if not isfinite(acc + z[-4] + z[-3] + z[-2] + target):
             raise ValueError("local layer input is not finite")
         # (c) error of the last round: its target against the acceleration it produced
-        error = 0.0 if s.last_target_m_s2 is None else s.last_target_m_s2 - meas[0]
-        comp = c.comp_leak * s.compensation_N + c.comp_gain * c.sprung_mass_kg * error
-        s.compensation_N = min(max(comp, -c.comp_max_N), c.comp_max_N)
-        # (b) quarter-car controller
-        s.x, u = c.controller.step(s.x, meas + (inp.target_z_m_s2,))
-        force, saturated = limit_force(u[0] + s.compensation_N, s.last_force_N, self.limits,
-                                       self.dt_s)
+        last = s.last_target_m_s2
+        error = 0.0 if last is None else last - acc
+        comp = c.comp_leak * s.compensation_N + self._comp_k * error
+        lim = c.comp_max_N
+        comp = lim if comp > lim else (-lim if comp < -lim else comp)
+        s.compensation_N = comp
+        # (b) quarter-car controller: one product over [x, v] per output (no shape checks:
+        # the calibration loader checked them)
+        s.x = tuple([sum(map(mul, row, z)) for row in self._AB])
+        u = sum(map(mul, self._CD0, z)) + comp
+        force, saturated = limit_force(u, s.last_force_N, self.limits, self.dt_s)
         s.last_force_N = force
-        s.last_target_m_s2 = inp.target_z_m_s2
+        s.last_target_m_s2 = target
         # (d) actual motion for the center's reverse process
-        report = LocalReport(meas[0], inp.wheel.sprung_acc_y_m_s2, error)
-        return LocalOutputs(force, report, saturated)
+        return LocalOutputs(force, LocalReport(acc, w.sprung_acc_y_m_s2, error), saturated)

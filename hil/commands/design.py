@@ -48,6 +48,15 @@ def summarize(path: Path) -> list[str]:
         if "full_vehicle_closed_loop_spectral_radius" in cal:
             lines.append("  four locals on the full vehicle: closed-loop spectral radius "
                          f"{cal['full_vehicle_closed_loop_spectral_radius']:.6f}")
+        check = cal.get("center", {}).get("design_check")
+        if check:
+            se = cal["center"]["step_e"]
+            lines.append(f"  center step E (gain {se['gain']:g}, leak {se['leak']:g}) on the "
+                         f"coupled car: spectral radius "
+                         f"{check['step_e_closed_loop_spectral_radius']:.6f}")
+            r = check["rms_ratio_with_step_e_vs_zero_targets"]
+            lines.append("  center vs zero targets on the design road (RMS ratio): " + ", ".join(
+                f"{k} {v:.3f}" for k, v in r.items()))
     else:
         lines.append(f"  centralized LQG: closed-loop spectral radius "
                      f"{cal['closed_loop_spectral_radius']:.6f}")

@@ -1,0 +1,340 @@
+"""Center-layer design on the coupled car: preview feed-forward taps and the step-E loop.
+
+The four local layers are designed one by one on their quarter cars; what the center adds
+is designed here on the *coupled* full vehicle (the linear vertical model of
+:mod:`design.full_vehicle`) with the four local controllers (and their step-(c)
+compensation) in the loop, at the real rates: plant 1 ms, control 20 ms, zero-order hold.
+
+* **Feed-forward** (step A/B): each corner's target is a sum of taps over the road under
+  that corner at ``now + tau`` (own and opposite track; rear taps reach ``tau > 0``, the
+  road ahead that the preview buys, see :mod:`firmware_py.controllers.preview`). The
+  system is linear in the taps, so the ride cost is a quadratic in them: one batched
+  simulation gives the baseline (targets zero) and the response to every tap's regressor,
+  and the optimal taps solve a small least-squares problem (a Wiener preview filter). The
+  cost is ``sum_s (RMS_s / RMS_s,0)^2`` over driver, heave, pitch and roll accelerations
+  (normalised by the locals-only run) ``+ q_tire_load * sum_i (RMS dF_i / RMS dF_i,0)^2``
+  (road holding) + a small ridge on the taps. The design road is an ISO C realisation
+  with its own seed (``design_seed``), not one of the evaluation seeds.
+* **Step E** (the model-reference loop): the error between the body accelerations the
+  targets ask for and those rebuilt from the four reports corrects the next round's
+  targets through a leaky, bounded integrator ``c+ = leak c + gain e``. The gain is
+  chosen on the same simulation over a grid; :func:`step_e_spectral_radius` checks the
+  loop it closes on the coupled car (road zero, the one-round report delay included).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from design.full_vehicle import continuous_model, measurement_model
+from design.sampled import ControllerMatrices, FloatArray, zoh
+from firmware_py.controllers.preview import fold_taps
+from plant_sim.params import VehicleParams
+from plant_sim.roads import make_road
+from plant_sim.vehicle import IDX_PHI, IDX_THETA, IDX_ZC, IDX_ZP, IDX_ZU, N_DOF
+
+RIDE = ("driver", "heave", "pitch", "roll")
+
+
+@dataclass(frozen=True)
+class PreviewWeights:
+    """Feed-forward and step-E design settings (SI units; taps every control period)."""
+
+    front_past_taps: int = 6  # front taps at tau = 0, -T, ..., -6T
+    rear_future_taps: int = 8  # rear taps from tau = +8T (0.16 s ahead) ...
+    rear_past_taps: int = 6  # ... down to -6T
+    q_tire_load: float = 0.3  # weight of the normalised dynamic tire load (road holding)
+    q_tire_load_rear: float | None = None  # rear corners' weight (None: q_tire_load)
+    ridge: float = 1e-4  # on the taps, relative to the cost's diagonal scale
+    design_duration_s: float = 30.0
+    design_seed: int = 100  # the design road (evaluation uses seeds 0, 1, 2)
+    step_e_gains: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3)  # grid searched
+    step_e_leak: float = 0.8
+    plant_dt_s: float = 0.001
+
+
+@dataclass(frozen=True)
+class LocalLoop:
+    """One local layer as the design simulates it (force limits left out: linear)."""
+
+    ctrl: ControllerMatrices
+    sprung_mass_kg: float
+    comp_gain: float
+    comp_leak: float
+
+
+def tap_times(w: PreviewWeights, period_s: float) -> tuple[list[float], list[float]]:
+    """``tau`` (s) of the front and the rear taps."""
+    front = [-j * period_s for j in range(w.front_past_taps + 1)]
+    rear = [(w.rear_future_taps - j) * period_s
+            for j in range(w.rear_future_taps + w.rear_past_taps + 1)]
+    return front, rear
+
+
+class CoupledLoop:
+    """The full vehicle with the four locals, batched over columns (independent runs)."""
+
+    def __init__(self, p: VehicleParams, loops: Sequence[LocalLoop], period_s: float,
+                 plant_dt_s: float = 0.001, leak_1_s: float = 1.15) -> None:
+        A, B, G, Aq, Bq = continuous_model(p, leak_1_s)
+        n = A.shape[0]
+        A0 = A.copy()
+        A0[2 * N_DOF:, 2 * N_DOF:] = 0.0  # road states integrate the given road velocity
+        Ad, BG = zoh(A0, np.hstack([B, G]), plant_dt_s)
+        self.Ad, self.Bu, self.Bw = Ad, BG[:, :4], BG[:, 4:]
+        Cy, Dy = measurement_model(p, leak_1_s)
+        self.Cy, self.Dy = Cy, Dy
+        self.n = n
+        self.steps = round(period_s / plant_dt_s)
+        self.period_s = period_s
+        self.loops = list(loops)
+        rows_x, rows_u = [], []
+        for idx in (IDX_ZP, IDX_ZC, IDX_THETA, IDX_PHI):
+            rows_x.append(Aq[idx])
+            rows_u.append(Bq[idx])
+        for i in range(4):  # dynamic tire load, compression + (N)
+            r = np.zeros(n)
+            r[2 * N_DOF + i] = p.k_u_N_m[i]
+            r[IDX_ZU[i]] = -p.k_u_N_m[i]
+            rows_x.append(r)
+            rows_u.append(np.zeros(4))
+        self.Cout = np.array(rows_x)
+        self.Dout = np.array(rows_u)
+        # step E: corner sprung accelerations -> body [z'', theta'', phi''] and back
+        Tz = np.vstack([np.ones(4), np.array(p.corner_x_m), np.array(p.corner_y_m)]).T
+        self.Tz = Tz
+        self.reverse_z = np.linalg.pinv(Tz)
+
+    def simulate(self, road_z0: FloatArray, road_zdot: FloatArray, targets: FloatArray,
+                 e_gain: FloatArray | None = None, e_leak: float = 0.8,
+                 e_ref: FloatArray | None = None) -> FloatArray:
+        """Run ``K`` columns; returns the output Gram matrix ``(K, K, 8)`` (per output).
+
+        ``road_z0`` (4, K) initial road heights, ``road_zdot`` (n_steps, 4, K) road velocity
+        per plant step, ``targets`` (n_cycles, 4, K) feed-forward targets per round,
+        ``e_gain`` (K,) the step-E gain per column (None: no step E), ``e_ref`` (n_cycles,
+        3, K) the body accelerations the feed-forward asks for (default: reverse of it).
+        """
+        n_cyc, _, K = targets.shape
+        x = np.zeros((self.n, K))
+        x[2 * N_DOF:] = road_z0
+        u = np.zeros((4, K))
+        xc = [np.zeros((lp.ctrl.A.shape[0], K)) for lp in self.loops]
+        comp = np.zeros((4, K))
+        last_t = np.zeros((4, K))
+        corr = np.zeros((3, K))
+        body_prev_ref = np.zeros((3, K))
+        acc_prev = None
+        gram = np.zeros((8, K, K))
+        for k in range(n_cyc):
+            meas = self.Cy @ x + self.Dy @ u
+            r = targets[k].copy()
+            if e_gain is not None:
+                if acc_prev is not None:
+                    err = body_prev_ref - self.reverse_z @ acc_prev
+                    corr = e_leak * corr + e_gain[None, :] * err
+                ref_k = self.reverse_z @ targets[k] if e_ref is None else e_ref[k]
+                r = r + self.Tz @ corr
+                body_prev_ref = ref_k
+                acc_prev = meas[0:16:4]
+            u_new = np.empty((4, K))
+            for i, lp in enumerate(self.loops):
+                mi = meas[4 * i:4 * i + 4]
+                err_c = last_t[i] - mi[0] if k > 0 else np.zeros(K)
+                comp[i] = lp.comp_leak * comp[i] + lp.comp_gain * lp.sprung_mass_kg * err_c
+                v = np.vstack([mi, r[i][None, :]])
+                ui = lp.ctrl.C @ xc[i] + lp.ctrl.D @ v
+                xc[i] = lp.ctrl.A @ xc[i] + lp.ctrl.B @ v
+                u_new[i] = ui[0] + comp[i]
+            last_t = r
+            u = u_new
+            Bu_u = self.Bu @ u
+            s0 = k * self.steps
+            ys = []
+            for j in range(self.steps):
+                x = self.Ad @ x + Bu_u + self.Bw @ road_zdot[s0 + j]
+                ys.append(self.Cout @ x + self.Dout @ u)
+            Y = np.stack(ys)  # (steps, 8, K)
+            gram += np.einsum("tok,tol->okl", Y, Y)
+        return gram
+
+    def one_period_matrix(self, e_gain: float, e_leak: float) -> FloatArray:
+        """The closed loop's map over one control period (road zero, targets from step E
+        only), built column by column from the simulator's own update equations."""
+        sizes = [self.n, 4] + [lp.ctrl.A.shape[0] for lp in self.loops] + [4, 4, 3, 3, 4]
+        N = sum(sizes)
+        E = np.eye(N)
+        offs = np.cumsum([0] + sizes)
+
+        def part(i: int) -> FloatArray:
+            return E[offs[i]:offs[i + 1]]
+
+        x, u = part(0), part(1)
+        xc = [part(2 + i) for i in range(4)]
+        comp, last_t, corr, ref_prev, acc_prev = (part(6 + i) for i in range(5))
+        meas = self.Cy @ x + self.Dy @ u
+        err = ref_prev - self.reverse_z @ acc_prev
+        corr_n = e_leak * corr + e_gain * err
+        r = self.Tz @ corr_n
+        comp_n = np.empty_like(comp)
+        u_n = np.empty_like(u)
+        xc_n = []
+        for i, lp in enumerate(self.loops):
+            mi = meas[4 * i:4 * i + 4]
+            comp_n[i] = lp.comp_leak * comp[i] + lp.comp_gain * lp.sprung_mass_kg * (
+                last_t[i] - mi[0])
+            v = np.vstack([mi, r[i][None, :]])
+            u_n[i] = (lp.ctrl.C @ xc[i] + lp.ctrl.D @ v)[0] + comp_n[i]
+            xc_n.append(lp.ctrl.A @ xc[i] + lp.ctrl.B @ v)
+        Ad_T = np.linalg.matrix_power(self.Ad, self.steps)
+        Bsum = sum(np.linalg.matrix_power(self.Ad, j) for j in range(self.steps)) @ self.Bu
+        x_n = Ad_T @ x + Bsum @ u_n
+        ref_n = self.reverse_z @ r * 0.0  # feed-forward zero: the body reference is zero
+        acc_n = meas[0:16:4]
+        return np.vstack([x_n, u_n, *xc_n, comp_n, r, corr_n, ref_n, acc_n])
+
+
+def step_e_spectral_radius(loop: CoupledLoop, gain: float, leak: float) -> float:
+    """Spectral radius of the coupled car under the locals plus the step-E loop.
+
+    The road states are integrators of the road (eigenvalue 1, not driven by the loop);
+    they are left out so that the radius is that of the controlled modes.
+    """
+    M = loop.one_period_matrix(gain, leak)
+    road = list(range(2 * N_DOF, loop.n))
+    keep = [i for i in range(M.shape[0]) if i not in road]
+    return float(max(abs(np.linalg.eigvals(M[np.ix_(keep, keep)]))))
+
+
+def regressors(preview: FloatArray, w: PreviewWeights, p: VehicleParams, speed_m_s: float,
+               period_s: float, lookahead_m: float, history: int
+               ) -> tuple[FloatArray, list[tuple[str, int]]]:
+    """Per-tap regressor targets ``(n_cycles, 4, n_taps)`` from the preview ``(n_cycles, 2)``
+    (right, left front track), folded exactly as the firmware folds them."""
+    front_tau, rear_tau = tap_times(w, period_s)
+    lag_f = lookahead_m / speed_m_s
+    lag_r = (p.wheelbase_m + lookahead_m) / speed_m_s
+    n_cyc = preview.shape[0]
+    cols = []
+    names: list[tuple[str, int]] = []
+
+    def shifted(track: int, k: int) -> FloatArray:
+        out = np.zeros(n_cyc)
+        out[k:] = preview[:n_cyc - k, track]
+        return out
+
+    for group, taus, lag0, corners in (("front", front_tau, lag_f, (0, 1)),
+                                       ("rear", rear_tau, lag_r, (2, 3))):
+        for side in ("own", "opp"):
+            for j, tau in enumerate(taus):
+                reg = np.zeros((n_cyc, 4))
+                for c in corners:
+                    own_track = 0 if c in (0, 2) else 1
+                    g = ([1.0], [0.0]) if side == "own" else ([0.0], [1.0])
+                    folded, _ = fold_taps([tau], g[0], g[1], own_track=own_track, lag0_s=lag0,
+                                          period_s=period_s, history=history)
+                    for track, m, wt in folded:
+                        reg[:, c] += wt * shifted(track, m)
+                cols.append(reg)
+                names.append((f"{group}_{side}", j))
+    return np.stack(cols, axis=2), names
+
+
+@dataclass(frozen=True)
+class PreviewDesign:
+    """The designed taps and step-E gain, with the design-road evidence."""
+
+    front_tau_s: list[float]
+    rear_tau_s: list[float]
+    taps: dict[str, list[float]]  # front_own, front_opp, rear_own, rear_opp
+    step_e_gain: float
+    step_e_leak: float
+    step_e_spectral_radius: float
+    design_cost_ratio: dict[str, float]  # RMS ratio vs targets zero on the design road
+    design_cost_ratio_step_e: dict[str, float]
+    body_sigma: tuple[float, float, float]  # std of the feed-forward's body accelerations
+    step_e_tried: dict[str, dict[str, float]]  # gain -> RMS ratios on the design road
+
+
+def _ratios(gram: FloatArray, a: FloatArray, q_load: float) -> dict[str, float]:
+    """RMS ratios against column 0 for the combination ``a`` of the columns."""
+    out = {}
+    for o, name in enumerate((*RIDE, "tire_FR", "tire_FL", "tire_RR", "tire_RL")):
+        g = gram[o]
+        out[name] = float(np.sqrt((a @ g @ a) / g[0, 0]))
+    return out
+
+
+def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+                   speed_m_s: float, period_s: float, lookahead_m: float, history: int
+                   ) -> PreviewDesign:
+    """Least-squares feed-forward taps, then the step-E gain over ``w.step_e_gains``."""
+    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s)
+    n_cyc = int(round(w.design_duration_s / period_s))
+    steps = loop.steps
+    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=w.design_duration_s,
+                     seed=w.design_seed, params=p)
+    n = n_cyc * steps
+    half = road.sample(0.5 * w.plant_dt_s, 2 * n + 1)
+    zdot = half.zdot_m_s[1::2]  # mid-step road velocity (n, 4)
+    preview = half.z_m[0:2 * n:2 * steps, :2]  # at the control instants (n_cyc, 2)
+    reg, names = regressors(preview, w, p, speed_m_s, period_s, lookahead_m, history)
+    n_taps = reg.shape[2]
+    K = 1 + n_taps
+    targets = np.zeros((n_cyc, 4, K))
+    targets[:, :, 1:] = reg
+    road_zdot = np.zeros((n, 4, K))
+    road_zdot[:, :, 0] = zdot
+    z0 = np.zeros((4, K))
+    z0[:, 0] = half.z_m[0]
+    gram = loop.simulate(z0, road_zdot, targets)
+    # cost weights: ride outputs and tire loads normalised by the baseline
+    q_f = w.q_tire_load
+    q_r = w.q_tire_load if w.q_tire_load_rear is None else w.q_tire_load_rear
+    q_tire = np.array([q_f, q_f, q_r, q_r])
+    wts = np.array([1.0] * 4 + list(q_tire)) / np.array(
+        [gram[o, 0, 0] for o in range(8)])
+    H = np.einsum("o,okl->kl", wts, gram)
+    Hhh = H[1:, 1:]
+    ridge = w.ridge * float(np.mean(np.diag(Hhh)))
+    h = -np.linalg.solve(Hhh + ridge * np.eye(n_taps), H[1:, 0])
+    a = np.concatenate([[1.0], h])
+    ff_ratio = _ratios(gram, a, w.q_tire_load)
+    taps: dict[str, list[float]] = {"front_own": [], "front_opp": [], "rear_own": [],
+                                    "rear_opp": []}
+    for (key, _), v in zip(names, h, strict=True):
+        taps[key].append(float(v))
+    # step E: one column per gain, with the feed-forward on
+    gains = np.array(w.step_e_gains, dtype=np.float64)
+    Kg = len(gains) + 1
+    ff = reg @ h  # (n_cyc, 4)
+    body = ff @ loop.reverse_z.T
+    body_sigma = (float(body[:, 0].std()), float(body[:, 1].std()), float(body[:, 2].std()))
+    t2 = np.repeat(ff[:, :, None], Kg, axis=2)
+    t2[:, :, 0] = 0.0  # column 0: locals only, for normalisation
+    zd2 = np.repeat(zdot[:, :, None], Kg, axis=2)
+    z02 = np.repeat(half.z_m[0][:, None], Kg, axis=1)
+    g_col = np.concatenate([[0.0], gains])
+    gram2 = loop.simulate(z02, zd2, t2, e_gain=g_col, e_leak=w.step_e_leak)
+    best_cost, best = np.inf, 0
+    costs = []
+    for c in range(1, Kg):
+        e = np.zeros(Kg)
+        e[c] = 1.0
+        r = _ratios(gram2, e, w.q_tire_load)
+        cost = sum(r[s] ** 2 for s in RIDE) + sum(
+            q * r[f"tire_{x}"] ** 2 for q, x in zip(q_tire, ("FR", "FL", "RR", "RL"),
+                                                     strict=True))
+        costs.append(r)
+        rho = step_e_spectral_radius(loop, float(g_col[c]), w.step_e_leak)
+        if rho < 1.0 and cost < best_cost:
+            best_cost, best = cost, c
+    gain = float(g_col[best])
+    rho = step_e_spectral_radius(loop, gain, w.step_e_leak)
+    front_tau, rear_tau = tap_times(w, period_s)
+    return PreviewDesign(front_tau, rear_tau, taps, gain, w.step_e_leak, rho, ff_ratio,
+                         costs[best - 1], body_sigma,
+                         {f"{g:g}": r for g, r in zip(gains, costs, strict=True)})
