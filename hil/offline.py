@@ -116,7 +116,7 @@ def measurements_at(out: StepOutputs, k: int, preview: FloatArray) -> VehicleMea
     wheels = tuple(
         WheelSensors(float(out.corner_sprung_acc[k, i]), float(out.unsprung_acc[k, i]),
                      float(out.travel_m[k, i]), float(out.travel_rate_m_s[k, i]),
-                     float(out.lateral[k]))
+                     float(out.corner_lateral[k, i]))
         for i in range(4)
     )
     body = BodySensors(float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
@@ -142,6 +142,7 @@ class SimResult:
     lift_off_steps: list[int]
     cycle_compute_ns: list[int] = field(default_factory=list)
     calibration_version: str | None = None
+    controller_stats: dict[str, Any] = field(default_factory=dict)  # e.g. clipped fractions
 
 
 CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
@@ -244,9 +245,11 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
     series = collect_series(outs)
+    stats = getattr(controller, "stats", None)
     return SimResult(cfg, 1.0 / cfg.plant_dt_s, np.asarray(t_end, dtype=np.float64), series, z,
                      list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
-                     compute_ns, cal.calibration_version if cal else None)
+                     compute_ns, cal.calibration_version if cal else None,
+                     stats() if callable(stats) else {})
 
 
 def result_metrics(res: SimResult) -> dict[str, Any]:
@@ -265,6 +268,8 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     m["min_tire_load_N"] = float(s["tire_load_N"].min())
     m["dynamic_tire_load_ratio"] = dynamic_tire_load_ratio(s["tire_load_N"],
                                                            static_tire_loads(res))
+    if "center_clipped_fraction" in res.controller_stats:
+        m["center_clipped_fraction"] = res.controller_stats["center_clipped_fraction"]
     return m
 
 

@@ -347,6 +347,11 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
                            ["dyn. tire load " + "/".join(cc["dynamic_tire_load_ratio_ratio"]),
                             list(cc["dynamic_tire_load_ratio_ratio"].values())]])
         lines += [cc["sentence"], ""]
+        clip = c["4wics"].get("center_clipped_fraction")
+        if clip:
+            lines += ["3-sigma bounds (running estimate): fraction of rounds clipped per "
+                      "pre-estimate: " + ", ".join(f"{k} {v * 100:.2f} %"
+                                                  for k, v in clip.items()) + ".", ""]
     lines += ["## Table 2 form: band RMS at 1..10 Hz (4WICS vs traditional = centralized)", "",
               "Comparison % = (4WICS - Traditional) / Traditional; negative is better.", ""]
     t2 = report["table2"]["band_rms"]

@@ -186,6 +186,9 @@ class StepOutputs:
     force_N: FloatArray  # noqa: N815 (n, 4) actuator force applied during the step
     bump_stop: NDArray[np.bool_]  # (n, 4)
     lift_off: NDArray[np.bool_]  # (n, 4)
+    # (n, 4) lateral acceleration at each body corner: ``lateral + X_i yaw`` (m/s^2, the
+    # yaw term at the corner's longitudinal position X_i), what a corner sensor measures
+    corner_lateral: FloatArray
 
 
 MAX_DT_S = 0.001  # 1 ms or finer: the wheel hop near 11-12 Hz needs it (design notes)
@@ -400,6 +403,8 @@ class VehicleModel:
             force_N=np.broadcast_to(force, (n, 4)).copy(),
             bump_stop=bump,
             lift_off=lifted,
+            corner_lateral=lateral[:, None] + yaw[:, None] * np.asarray(
+                self.params.corner_long_m)[None, :],
         )
 
     def _tire_load(self, X: FloatArray, z: FloatArray, zdot: FloatArray) -> FloatArray:

@@ -152,3 +152,24 @@ def test_locals_only_ablation_zeroes_the_center_targets() -> None:
     b = run_offline(SimConfig(controller="locals-only", **cfg))
     assert not np.allclose(a.series["force_N"], b.series["force_N"])
     assert b.calibration_version == a.calibration_version
+
+
+def test_center_bounds_act_and_their_clipped_fraction_is_reported() -> None:
+    res = run_offline(SimConfig(scenario="bump", controller="4wics", duration_s=2.0))
+    clip = result_metrics(res)["center_clipped_fraction"]
+    assert set(clip) == {"heave", "pitch", "roll", "lateral", "yaw"}
+    assert all(0.0 <= v <= 1.0 for v in clip.values())
+    assert max(clip.values()) > 0.0  # the bump exceeds the running 3-sigma bounds
+
+
+def test_wheel_sensors_carry_the_corner_lateral_acceleration() -> None:
+    """Per-corner lateral = body lateral + yaw acceleration x corner position (Eqs. 28-31)."""
+    seen = []
+    run_offline(SimConfig(scenario="c-road", controller="passive", duration_s=1.0),
+                on_cycle=lambda k, m, f: seen.append(m))
+    m = seen[-1]
+    x = PAPER.corner_long_m
+    for i in range(4):
+        want = m.body.acc_y_m_s2 + x[i] * m.body.yaw_acc_rad_s2
+        assert m.wheels[i].sprung_acc_y_m_s2 == pytest.approx(want, abs=1e-9)
+    assert m.wheels[0].sprung_acc_y_m_s2 != m.wheels[2].sprung_acc_y_m_s2

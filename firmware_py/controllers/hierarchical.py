@@ -35,6 +35,14 @@ class HierarchicalController:
         self.reports = (None,) * 4
         self.last_center = None
 
+    def stats(self) -> dict[str, object]:
+        """Run statistics: the fraction of rounds each pre-estimate was clipped (0..1)."""
+        names = ("heave", "pitch", "roll", "lateral", "yaw")
+        frac = self.center.clipped_fraction()
+        return {"center_clipped_fraction": dict(zip(names, frac, strict=True)),
+                "center_rounds": self.center.state.rounds,
+                "center_targets": self.center_targets}
+
     def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
         r = self.reports
         out = self.center.update(CenterInputs(meas.preview, (r[0], r[1], r[2], r[3])), now_ns)
