@@ -34,6 +34,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-parallel", action="store_true",
                    help="skip the four-process parallel measurement")
     p.add_argument("--seed", type=int, default=0, help="road seed (default 0)")
+    p.add_argument("--online", action="store_true",
+                   help="time online redesign rounds instead (paper Sect. 4.3: every layer "
+                        "re-derives its models and Riccati solutions for a new sprung mass)")
+    p.add_argument("--rounds", type=int, default=200, metavar="N",
+                   help="online rounds (default %(default)s, the paper's)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the results here")
     p.set_defaults(func=run)
 
@@ -44,6 +49,8 @@ def _us(x: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; exit code 0 (targets that fail are reported, not an error)."""
+    if args.online:
+        return run_online(args)
     if args.cycles < 10:
         raise UserError(f"--cycles must be at least 10, got {args.cycles}")
     if args.runner_repeats < 0:
@@ -87,3 +94,34 @@ def _ratio(x: float | None) -> str:
 
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{x:.1f} %"
+
+
+def run_online(args: argparse.Namespace) -> int:
+    """``--online``: the redesign rounds (:mod:`hil.bench_online`), JSON key ``online``."""
+    from hil.bench_online import run_online_bench
+
+    if args.rounds < 1:
+        raise UserError(f"--rounds must be at least 1, got {args.rounds}")
+    print(f"timing {args.rounds} online redesign rounds (center, four locals, centralized; "
+          "then the locals in four processes) ...", file=sys.stderr, flush=True)
+    o = run_online_bench(args.rounds, parallel=not args.no_parallel)
+    if args.json:
+        write_json(args.json, {"format": "fourwics-bench", "online": o})
+    print(f"online redesign, median per round over {o['rounds']} rounds (us)")
+    for label, key in (("center (m_ci, split, reference)", "center_us"),
+                       ("slowest local (model, Riccati)", "local_us"),
+                       ("4 locals sequential", "locals_sequential_us"),
+                       ("4 locals in 4 processes", "locals_parallel_measured_us"),
+                       ("centralized (full model, Riccati)", "centralized_us")):
+        print(f"  {label:36s} {_us(o.get(key))}")
+    t = o["totals_for_200_rounds_s"]
+    pp = o["paper"]
+    print(f"(center + slowest local) / centralized {o['ratio_parallel']:.3f} (target <= 0.294), "
+          f"sequential {o['ratio_sequential']:.3f} (target <= 0.5), measured parallel "
+          f"{_ratio(o['ratio_parallel_measured'])}")
+    print(f"200 rounds: 4WICS {t['4wics_parallel']:.3f} s parallel / "
+          f"{t['4wics_sequential']:.3f} s sequential, centralized {t['centralized']:.3f} s; "
+          f"paper {pp['4wics_s']} s / {pp['traditional_s']} s (ratio {pp['ratio']:.3f}, MATLAB)")
+    if args.json:
+        print(f"wrote {args.json}")
+    return 0
