@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 # Modules under hil.commands, in the order they appear in --help.
 COMMAND_MODULES: tuple[str, ...] = (
-    "sim", "compare", "bench", "design",  # offline
+    "sim", "compare", "tradeoff", "bench", "design",  # offline
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
 )

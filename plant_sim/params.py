@@ -154,6 +154,19 @@ class VehicleParams:
 
 PAPER = VehicleParams()
 
+# Table 1 with a realistically loaded body. The paper's premise is sprung-mass variation,
+# and 730 kg is about half a full car's body for these springs (design notes): add four
+# 75 kg occupants (300 kg, over the CG: kept simple) and scale the body inertias with the
+# mass (occupants spread over the cabin). Everything else is Table 1. Static tire loads
+# rise from 1.5-3.2 kN to 2.0-4.2 kN (rear right the lightest in both).
+LOADED_EXTRA_KG = 300.0
+_LOAD_SCALE = (PAPER.m_c_kg + LOADED_EXTRA_KG) / PAPER.m_c_kg
+PAPER_LOADED = dataclasses.replace(
+    PAPER, name="paper-loaded", m_c_kg=PAPER.m_c_kg + LOADED_EXTRA_KG,
+    I_y_kgm2=PAPER.I_y_kgm2 * _LOAD_SCALE, I_x_kgm2=PAPER.I_x_kgm2 * _LOAD_SCALE,
+    I_z_kgm2=PAPER.I_z_kgm2 * _LOAD_SCALE)
+PARAM_SETS: dict[str, VehicleParams] = {"paper": PAPER, "paper-loaded": PAPER_LOADED}
+
 
 def params_from_dict(data: dict[str, Any], base: VehicleParams = PAPER) -> VehicleParams:
     """Return ``base`` with the entries of ``data`` overridden; unknown keys are errors."""
@@ -188,9 +201,12 @@ def params_from_dict(data: dict[str, Any], base: VehicleParams = PAPER) -> Vehic
 
 
 def load_params(path: str | Path | None) -> VehicleParams:
-    """Load a parameter set: ``None`` or ``"paper"`` is Table 1, else a JSON file of overrides."""
-    if path is None or str(path) == "paper":
+    """Load a parameter set: ``None`` or ``"paper"`` is Table 1, ``"paper-loaded"`` Table 1
+    with four occupants (:data:`PAPER_LOADED`), else a JSON file of overrides."""
+    if path is None:
         return PAPER
+    if str(path) in PARAM_SETS:
+        return PARAM_SETS[str(path)]
     p = Path(path)
     try:
         data = json.loads(p.read_text())

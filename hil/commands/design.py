@@ -29,7 +29,8 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--params", metavar="FILE",
-                   help="vehicle parameter JSON of overrides (default: the paper's Table 1)")
+                   help="paper (Table 1, default), paper-loaded (Table 1 + four 75 kg "
+                        "occupants) or a JSON file of overrides")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default: the shipped firmware_py/calibration)")
     p.set_defaults(func=run)

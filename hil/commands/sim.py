@@ -55,7 +55,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated time in s (default: 3 for bump, 60 for roads)")
     p.add_argument("--seed", type=int, default=0, help="road random seed (default 0)")
     p.add_argument("--params", metavar="FILE",
-                   help="vehicle parameter JSON of overrides (default: the paper's Table 1)")
+                   help="paper (Table 1, default), paper-loaded (Table 1 + four 75 kg "
+                        "occupants) or a JSON file of overrides")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
