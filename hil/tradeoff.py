@@ -41,8 +41,9 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
     if not weights or any(not w > 0.0 for w in weights):
         raise ValueError("road-holding weights must be > 0")
     road = make_road(scenario, duration_s=duration_s, seed=seed, params=params)
-    base = dict(scenario=scenario, duration_s=duration_s, seed=seed, params=params)
-    passive = _point(SimConfig(controller="passive", **base), road)
+    base = SimConfig(scenario=scenario, controller="passive", duration_s=duration_s, seed=seed,
+                     params=params)
+    passive = _point(base, road)
     shipped = DesignSettings()
     points = []
     with tempfile.TemporaryDirectory(prefix="fourwics-tradeoff-") as tmp:
@@ -53,8 +54,9 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
             out = Path(tmp) / f"q{w:g}"
             write_calibrations(params, out, s)
             cal = out / "4wics.json"
-            p4 = _point(SimConfig(controller="4wics", calibration_path=cal, **base), road)
-            pl = _point(SimConfig(controller="locals-only", calibration_path=cal, **base), road)
+            p4 = _point(dataclasses.replace(base, controller="4wics", calibration_path=cal), road)
+            pl = _point(dataclasses.replace(base, controller="locals-only", calibration_path=cal),
+                        road)
             points.append({"q_tire": w, "4wics": p4, "locals-only": pl})
     return {"format": "fourwics-tradeoff", "scenario": scenario, "road": road.name,
             "duration_s": duration_s, "seed": seed, "vehicle": params.name,
