@@ -108,7 +108,8 @@ def center_calibration(p: VehicleParams, s: DesignSettings, loops: list[LocalLoo
             "rms_ratio_feedforward_vs_zero_targets": pd.design_cost_ratio,
             "rms_ratio_with_step_e_vs_zero_targets": pd.design_cost_ratio_step_e,
             "step_e_closed_loop_spectral_radius": pd.step_e_spectral_radius,
-            "step_e_gains_tried": list(s.preview.step_e_gains),
+            "step_e_gains_tried": pd.step_e_tried,
+            "feedforward_target_rms_m_s2": pd.target_rms_m_s2,
         },
     }
     return cal, pd

@@ -47,8 +47,11 @@ class PreviewWeights:
     rear_future_taps: int = 8  # rear taps from tau = +8T (0.16 s ahead) ...
     rear_past_taps: int = 6  # ... down to -6T
     q_tire_load: float = 0.3  # weight of the normalised dynamic tire load (road holding)
-    q_tire_load_rear: float | None = None  # rear corners' weight (None: q_tire_load)
+    q_tire_load_rear: float | None = 1.0  # rear corners' weight (None: q_tire_load)
     ridge: float = 1e-4  # on the taps, relative to the cost's diagonal scale
+    # on the target's mean square, per (m/s^2)^2: keeps the targets physical and inside the
+    # CAN signal range (CenterTargetsZ: +/- 20 m/s^2 at 0.01)
+    q_target: float = 0.01
     design_duration_s: float = 30.0
     design_seed: int = 100  # the design road (evaluation uses seeds 0, 1, 2)
     step_e_gains: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3)  # grid searched
@@ -257,6 +260,7 @@ class PreviewDesign:
     design_cost_ratio_step_e: dict[str, float]
     body_sigma: tuple[float, float, float]  # std of the feed-forward's body accelerations
     step_e_tried: dict[str, dict[str, float]]  # gain -> RMS ratios on the design road
+    target_rms_m_s2: list[float]  # feed-forward target RMS per corner on the design road
 
 
 def _ratios(gram: FloatArray, a: FloatArray, q_load: float) -> dict[str, float]:
@@ -299,6 +303,8 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
         [gram[o, 0, 0] for o in range(8)])
     H = np.einsum("o,okl->kl", wts, gram)
     Hhh = H[1:, 1:]
+    Rg = np.einsum("kit,kis->ts", reg, reg) / (n_cyc * 4)  # target mean square per tap pair
+    Hhh = Hhh + w.q_target * Rg
     ridge = w.ridge * float(np.mean(np.diag(Hhh)))
     h = -np.linalg.solve(Hhh + ridge * np.eye(n_taps), H[1:, 0])
     a = np.concatenate([[1.0], h])
@@ -311,6 +317,7 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     gains = np.array(w.step_e_gains, dtype=np.float64)
     Kg = len(gains) + 1
     ff = reg @ h  # (n_cyc, 4)
+    target_rms = [float(np.sqrt(np.mean(ff[:, i] ** 2))) for i in range(4)]
     body = ff @ loop.reverse_z.T
     body_sigma = (float(body[:, 0].std()), float(body[:, 1].std()), float(body[:, 2].std()))
     t2 = np.repeat(ff[:, :, None], Kg, axis=2)
@@ -337,4 +344,4 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     front_tau, rear_tau = tap_times(w, period_s)
     return PreviewDesign(front_tau, rear_tau, taps, gain, w.step_e_leak, rho, ff_ratio,
                          costs[best - 1], body_sigma,
-                         {f"{g:g}": r for g, r in zip(gains, costs, strict=True)})
+                         {f"{g:g}": r for g, r in zip(gains, costs, strict=True)}, target_rms)

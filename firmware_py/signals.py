@@ -44,7 +44,7 @@ class RoadPreview:
     y_fl_m: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every round by each local: not frozen (5x cheaper to build)
 class LocalReport:
     """A local layer's actual-motion report to the center (step d): m/s^2."""
 

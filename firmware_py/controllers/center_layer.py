@@ -51,7 +51,7 @@ class CenterInputs:
     reports: tuple[LocalReport | None, LocalReport | None, LocalReport | None, LocalReport | None]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a fresh object per round (not frozen: 5x cheaper to build)
 class CenterOutputs:
     target_z_m_s2: Vector  # per wheel, vertical sprung acceleration targets
     target_y_m_s2: Vector  # per wheel, lateral targets
@@ -69,7 +69,6 @@ class CenterState:
     hist_z_right: list[float] = field(default_factory=list)  # front preview, newest last
     hist_z_left: list[float] = field(default_factory=list)
     last_preview: RoadPreview | None = None
-    last_y: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     hist_y_right: list[float] = field(default_factory=list)
     hist_y_left: list[float] = field(default_factory=list)
     started: bool = False
@@ -125,23 +124,34 @@ class CenterLayer:
         self.front_window = window_length(folded[:2])
         self.W_front = folded_rows(folded[:2], self.front_window)
         self.W_rear = folded_rows(folded[2:], self.window)
+        # the lateral reference's input: the excitation rates, front now and rear delayed
+        # (interpolated between history samples k, k + 1 rounds ago with weight frac)
+        self.rear_index = self.rear_lag_s / period_s
+        self.y_window = int(self.rear_index) + 3
+        self.y_k = int(self.rear_index)
+        self.y_frac = self.rear_index - self.y_k
+        self.inv_period = 1.0 / period_s
         lat = cal.lateral_reference
         self.lat_AB = tuple(a + b for a, b in zip(lat.A, lat.B, strict=True))
         self.lat_CD = tuple(a + b for a, b in zip(lat.C, lat.D, strict=True))
-        self.inv_period = 1.0 / period_s
+        cl = cal.corner_long_m
+        sy = cal.force_split_y
+        # lateral targets (a_ci + F_iy / m_ci) / 2 as rows over [y'', psi'']
+        self.ty_rows = tuple((0.5 + 0.5 * sy[i][0] / cal.masses_kg[i],
+                              0.5 * cl[i] + 0.5 * sy[i][1] / cal.masses_kg[i])
+                             for i in range(4))
         self.floor2 = tuple(f * f for f in cal.bounds.floor)
-        self.half_inv_mass = tuple(0.5 / m for m in cal.masses_kg)
+
         # share of rear tap weight that needs road beyond what the sensor has seen (speed
         # above the design range): those taps read the newest sample instead
         self.clamped_tap_fraction = clamped
-        self.rear_index = self.rear_lag_s / period_s
         alpha = period_s / cal.bounds.time_constant_s
         self.alpha = min(max(alpha, 0.0), 1.0)
         self.state = CenterState()
         self.reset()
 
     def reset(self) -> None:
-        n_y = int(self.rear_index) + 2
+        n_y = self.y_window
         # the road before the start is flat: histories start as zeros
         self.state = CenterState(lateral_x=self.cal.lateral_reference.zero_state(),
                                  sigma2=[s * s for s in self.cal.bounds.sigma0],
@@ -187,13 +197,18 @@ class CenterLayer:
         wr = hr + hl
         f_fr, f_fl = [sum(map(mul, row, wf)) for row in self.W_front]
         f_rr, f_rl = [sum(map(mul, row, wr)) for row in self.W_rear]
-        ye = (preview.y_fr_m, preview.y_fl_m, self._delayed(yr), self._delayed(yl))
-        ly = s.last_y
-        inv_t = self.inv_period if s.started else 0.0
-        s.started = True
-        s.last_y = ye
-        z = (*s.lateral_x, (ye[0] - ly[0]) * inv_t, (ye[1] - ly[1]) * inv_t,
-             (ye[2] - ly[2]) * inv_t, (ye[3] - ly[3]) * inv_t)
+        if not s.started:  # the lateral road before the start continues the first sample
+            s.started = True
+            yr[:] = [preview.y_fr_m] * len(yr)
+            yl[:] = [preview.y_fl_m] * len(yl)
+        inv_t = self.inv_period
+        j = -1 - self.y_k
+        fr = self.y_frac
+        gr = 1.0 - fr
+        # rear rate: (delayed now - delayed one round ago) / T, each interpolated
+        z = (*s.lateral_x, (yr[-1] - yr[-2]) * inv_t, (yl[-1] - yl[-2]) * inv_t,
+             (gr * (yr[j] - yr[j - 1]) + fr * (yr[j - 1] - yr[j - 2])) * inv_t,
+             (gr * (yl[j] - yl[j - 1]) + fr * (yl[j - 1] - yl[j - 2])) * inv_t)
         s.lateral_x = tuple([sum(map(mul, row, z)) for row in self.lat_AB])
         rz = c.reverse_z
         ff = (f_fr, f_fl, f_rr, f_rl)
@@ -202,35 +217,34 @@ class CenterLayer:
         # 3-sigma bounds from the running estimate (compared squared: no root unless clipped)
         a_ = self.alpha
         sig2 = s.sigma2
-        floor2 = self.floor2
+        sq = [v * v for v in raw]
+        b2s = [max(9.0 * var, f2) for var, f2 in zip(sig2, self.floor2, strict=True)]
         mask = 0
         ref = list(raw)
         for k in range(N_BODY):
-            v = raw[k]
-            var = sig2[k]
-            b2 = 9.0 * var
-            if b2 < floor2[k]:
-                b2 = floor2[k]
-            v2 = v * v
-            if v2 > b2:
+            if sq[k] > b2s[k]:
+                b2 = b2s[k]
                 mask |= 1 << k
                 s.clipped[k] += 1
-                v = math.sqrt(b2) if v > 0.0 else -math.sqrt(b2)
-                ref[k] = v
-                v2 = b2
-            sig2[k] = var + a_ * (v2 - var)
+                ref[k] = math.sqrt(b2) if raw[k] > 0.0 else -math.sqrt(b2)
+                sq[k] = b2
+        s.sigma2 = [var + a_ * (v2 - var) for var, v2 in zip(sig2, sq, strict=True)]
         s.rounds += 1
         # (D, E) reverse process of last round's reports; error against last reference
         missing = 0
         reps = inp.reports
-        for i in range(4):
-            rep = reps[i]
-            if rep is None or not isfinite(rep.actual_acc_z_m_s2 + rep.actual_acc_y_m_s2):
-                missing |= 1 << i
+        r0, r1, r2, r3 = reps
+        if r0 is None or r1 is None or r2 is None or r3 is None or not isfinite(
+                r0.actual_acc_z_m_s2 + r1.actual_acc_z_m_s2 + r2.actual_acc_z_m_s2
+                + r3.actual_acc_z_m_s2 + r0.actual_acc_y_m_s2 + r1.actual_acc_y_m_s2
+                + r2.actual_acc_y_m_s2 + r3.actual_acc_y_m_s2):
+            for i in range(4):
+                rep = reps[i]
+                if rep is None or not isfinite(rep.actual_acc_z_m_s2 + rep.actual_acc_y_m_s2):
+                    missing |= 1 << i
         se = c.step_e
         corr = s.correction
         if missing == 0:
-            r0, r1, r2, r3 = reps
             assert r0 is not None and r1 is not None and r2 is not None and r3 is not None
             az = (r0.actual_acc_z_m_s2, r1.actual_acc_z_m_s2, r2.actual_acc_z_m_s2,
                   r3.actual_acc_z_m_s2)
@@ -257,10 +271,11 @@ class CenterLayer:
         d2 = ref[2] - raw[2] + corr[2]
         by0 = ref[3] + corr[3]
         by1 = ref[4] + corr[4]
-        cx, cy, cl, half_m = c.corner_x_m, c.corner_y_m, c.corner_long_m, self.half_inv_mass
-        sy = c.force_split_y
-        tz = tuple([ff[i] + d0 + cx[i] * d1 + cy[i] * d2 for i in range(4)])
-        ty = tuple([0.5 * (by0 + cl[i] * by1) + half_m[i] * (sy[i][0] * by0 + sy[i][1] * by1)
-                    for i in range(4)])
+        if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
+            tz = ff
+        else:
+            cx, cy = c.corner_x_m, c.corner_y_m
+            tz = tuple([ff[i] + d0 + cx[i] * d1 + cy[i] * d2 for i in range(4)])
+        ty = tuple([a * by0 + b * by1 for a, b in self.ty_rows])
         road = (preview.z_fr_m, preview.z_fl_m, self._delayed(hr), self._delayed(hl))
         return CenterOutputs(tz, ty, ref_t, s.body_actual, road, mask, missing, valid)

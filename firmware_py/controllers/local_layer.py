@@ -29,7 +29,7 @@ class LocalInputs:
     wheel: WheelSensors
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a fresh object per round (not frozen: 5x cheaper to build)
 class LocalOutputs:
     force_N: float
     report: LocalReport
