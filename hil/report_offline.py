@@ -188,7 +188,61 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
             per_signal=rr, settling_time_s=st,
             settling_after_rear_wheels_leave_s=after.get("4wics", {}),
             centralized_settling_time_s=cen)
+    t.update(_issue9_targets(runs, controllers))
     t["all_pass"] = all(v["pass"] for v in t.values() if isinstance(v, dict))
+    return t
+
+
+TARGET_CENTER_MEAN_RATIO = 0.90
+TARGET_SETTLE_AFTER_REAR_S = 0.5
+
+
+def _issue9_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, Any]]
+                    ) -> dict[str, Any]:
+    """The center layer's contribution, 4WICS vs centralized and road holding vs passive."""
+    t: dict[str, Any] = {}
+    if "locals-only" not in controllers:
+        return t
+    cc = center_contribution(controllers)
+    ratios = cc["rms_ratio"]
+    bump = _is_bump(runs)
+    if not bump:
+        t["center_mean_rms_ratio"] = _target(
+            "4WICS / locals-only, mean of the driver, heave, pitch, roll RMS ratios",
+            cc["mean_rms_ratio"], f"<= {TARGET_CENTER_MEAN_RATIO:g}",
+            cc["mean_rms_ratio"] is not None
+            and cc["mean_rms_ratio"] <= TARGET_CENTER_MEAN_RATIO, per_signal=ratios)
+    t["center_no_ratio_above_1"] = _target(
+        "4WICS / locals-only, largest single RMS ratio (driver, heave, pitch, roll)",
+        cc["max_rms_ratio"], "<= 1.0",
+        cc["max_rms_ratio"] is not None and cc["max_rms_ratio"] <= 1.0, per_signal=ratios)
+    ours, cen, pas = controllers["4wics"], controllers["centralized"], controllers["passive"]
+    if not bump:
+        worse = [s for s in ("driver", "heave", "pitch") if ours["rms"][s] > cen["rms"][s]]
+        t["no_worse_than_centralized"] = _target(
+            "4WICS driver, heave and pitch RMS no worse than the centralized LQG",
+            {s: ours["rms"][s] / cen["rms"][s] for s in ("driver", "heave", "pitch")},
+            "each ratio <= 1.0", not worse,
+            note=("worse on: " + ", ".join(worse)) if worse else "")
+        dyn_o, dyn_p = ours["dynamic_tire_load_ratio"], pas["dynamic_tire_load_ratio"]
+        bad = [w for w in dyn_o if dyn_o[w] > dyn_p[w]]
+        t["tire_load_no_worse_than_passive"] = _target(
+            "4WICS dynamic tire load RMS / static load no worse than passive at every corner",
+            dyn_o, "each <= passive", not bad, passive=dyn_p,
+            note=("worse at: " + ", ".join(bad)) if bad else "")
+        lo, lp = int(sum(ours["lift_off_steps"])), int(sum(pas["lift_off_steps"]))
+        t["lift_off_no_more_than_passive"] = _target(
+            "4WICS tire lift-off steps no more than passive's", lo, f"<= {lp} (passive)",
+            lo <= lp)
+    else:
+        after = _settling_after_excitation(runs).get("4wics", {})
+        vals = [v for v in after.values()]
+        worst = None if any(v is None for v in vals) or not vals else max(
+            v for v in vals if v is not None)
+        t["bump_settled_after_rear_wheels_leave"] = _target(
+            "4WICS settling after the rear wheels leave the bump (slowest of driver, heave, "
+            "pitch, roll; 5 % of peak)", worst, f"<= {TARGET_SETTLE_AFTER_REAR_S:g} s",
+            worst is not None and worst <= TARGET_SETTLE_AFTER_REAR_S, per_signal=after)
     return t
 
 
