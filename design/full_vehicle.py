@@ -97,10 +97,12 @@ def measurement_model(p: VehicleParams, leak_1_s: float) -> tuple[FloatArray, Fl
     return Cy, Dy
 
 
-def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQGProblem:
-    A, B, G, Aq, Bq = continuous_model(p, w.road_leak_1_s)
+def performance_outputs(p: VehicleParams, w: CentralWeights, Aq: FloatArray, Bq: FloatArray
+                        ) -> tuple[FloatArray, FloatArray]:
+    """``z = Cz x + Dz u`` whose square is the cost: driver, heave, pitch, roll accelerations,
+    each corner's travel and tire deflection, weighted."""
     m = linear_vertical_model(p)
-    n = A.shape[0]
+    n = Aq.shape[1]
     rows_x = []
     rows_u = []
     for q, idx in ((w.q_driver, IDX_ZP), (w.q_heave, IDX_ZC), (w.q_pitch, IDX_THETA),
@@ -117,8 +119,13 @@ def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQG
         tire[2 * N_DOF + i] = -1.0
         rows_x.append(math.sqrt(w.q_tire) * tire)
         rows_u.append(np.zeros(4))
-    Cz = np.array(rows_x)
-    Dz = np.array(rows_u)
+    return np.array(rows_x), np.array(rows_u)
+
+
+def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQGProblem:
+    A, B, G, Aq, Bq = continuous_model(p, w.road_leak_1_s)
+    n = A.shape[0]
+    Cz, Dz = performance_outputs(p, w, Aq, Bq)
     Ad, Bd = zoh(A, B, dt_s)
     Q, R, N = sampled_cost(A, B, Cz, Dz, dt_s)
     R = R + w.r_force * dt_s * np.eye(4)

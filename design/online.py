@@ -25,9 +25,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 
-from design.full_vehicle import CentralWeights
+from design.full_vehicle import CentralWeights, performance_outputs
 from design.full_vehicle import continuous_model as full_model
 from design.full_vehicle import measurement_model as full_measurements
 from design.quarter_car import LocalWeights, QuarterCar, measurement_model
@@ -35,20 +35,11 @@ from design.quarter_car import continuous_model as quarter_model
 from design.reference import ReferenceWeights, reference_model
 from design.sampled import FloatArray
 from plant_sim.params import VehicleParams
-from plant_sim.vehicle import IDX_PHI, IDX_THETA, IDX_ZC, IDX_ZP
+from plant_sim.vehicle import discretize
 
 HINF_GAMMA = 100.0  # fixed gamma of the online H-infinity rounds (the design margin is 1.5x
 # the optimum; online the paper fixes the level, so one value that is feasible over the
 # mass range is used)
-
-
-def _zoh(A: FloatArray, B: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
-    n, m = B.shape
-    F = np.zeros((n + m, n + m))
-    F[:n, :n] = A
-    F[:n, n:] = B
-    E = expm(F * dt_s)
-    return E[:n, :n], E[:n, n:]
 
 
 def with_mass(p: VehicleParams, m_c_kg: float) -> VehicleParams:
@@ -77,7 +68,7 @@ def center_round(p: VehicleParams, dt_s: float, rw: ReferenceWeights, speed_m_s:
         [p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2])
     split_y = W @ Gy.T @ np.linalg.inv(Gy @ W @ Gy.T) @ np.diag([p.m_c_kg, p.I_z_kgm2])
     A, B, _, _ = reference_model(p, rw, speed_m_s)
-    Ad, Bd = _zoh(A, B, dt_s)
+    Ad, Bd = discretize(A, B, dt_s)
     return CenterRound(masses, split_z, split_y, Ad, Bd)
 
 
@@ -93,7 +84,7 @@ def local_round(qc: QuarterCar, w: LocalWeights, dt_s: float, strategy: str
                 ) -> tuple[FloatArray, FloatArray]:
     """One local's model, discretisation and Riccati solutions; returns its gains."""
     A, B, G = quarter_model(qc, w.road_leak_1_s)
-    Ad, BG = _zoh(A, np.hstack([B, G]), dt_s)
+    Ad, BG = discretize(A, np.hstack([B, G]), dt_s)
     Bd, Gd = BG[:, :1], BG[:, 1:]
     Ad[5, 5] = w.ref_markov
     Cz = np.zeros((3, 6))
@@ -141,29 +132,12 @@ def local_round(qc: QuarterCar, w: LocalWeights, dt_s: float, strategy: str
 def centralized_round(p: VehicleParams, w: CentralWeights, dt_s: float
                       ) -> tuple[FloatArray, FloatArray]:
     """The full vehicle's model, discretisation and LQG Riccati solutions."""
-    from plant_sim.vehicle import IDX_ZU, N_DOF, linear_vertical_model
-
     A, B, G, Aq, Bq = full_model(p, w.road_leak_1_s)
     n = A.shape[0]
-    Ad, BG = _zoh(A, np.hstack([B, G]), dt_s)
+    Ad, BG = discretize(A, np.hstack([B, G]), dt_s)
     Bd, Gd = BG[:, :4], BG[:, 4:]
-    m = linear_vertical_model(p)
-    rows_x, rows_u = [], []
-    for q, idx in ((w.q_driver, IDX_ZP), (w.q_heave, IDX_ZC), (w.q_pitch, IDX_THETA),
-                   (w.q_roll, IDX_PHI)):
-        rows_x.append(math.sqrt(q) * Aq[idx])
-        rows_u.append(math.sqrt(q) * Bq[idx])
-    for i in range(4):
-        travel = np.zeros(n)
-        travel[:N_DOF] = m.travel_rows[i]
-        rows_x.append(math.sqrt(w.q_travel) * travel)
-        rows_u.append(np.zeros(4))
-        tire = np.zeros(n)
-        tire[IDX_ZU[i]] = 1.0
-        tire[2 * N_DOF + i] = -1.0
-        rows_x.append(math.sqrt(w.q_tire) * tire)
-        rows_u.append(np.zeros(4))
-    Q, R, N = _lq_weights(A, B, np.array(rows_x), np.array(rows_u), dt_s, w.r_force)
+    Cz, Dz = performance_outputs(p, w, Aq, Bq)
+    Q, R, N = _lq_weights(A, B, Cz, Dz, dt_s, w.r_force)
     P = solve_discrete_are(Ad, Bd, Q, R, s=N)
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad + N.T)
     Cy, _ = full_measurements(p, w.road_leak_1_s)

@@ -8,7 +8,6 @@ import pytest
 
 from design.calibrate import DesignSettings
 from design.online import (
-    _zoh,
     center_round,
     centralized_round,
     local_round,
@@ -18,6 +17,7 @@ from design.online import (
 )
 from design.quarter_car import continuous_model
 from plant_sim.params import PAPER
+from plant_sim.vehicle import discretize
 
 
 @pytest.mark.parametrize("scale", [0.8, 1.0, 1.2])
@@ -28,7 +28,7 @@ def test_online_local_gains_stabilise_the_quarter_car(scale: float, wheel: int) 
     strategy = "hinf" if wheel < 2 else "lqg"
     K, L = local_round(qc, s.local, 0.02, strategy)
     A, B, _ = continuous_model(qc, s.local.road_leak_1_s)
-    Ad, Bd = _zoh(A, B, 0.02)
+    Ad, Bd = discretize(A, B, 0.02)
     Ad[5, 5] = s.local.ref_markov
     # the road and reference states are uncontrollable by design: check the car's modes
     rho = max(abs(np.linalg.eigvals((Ad - Bd @ K)[:4, :4])))
