@@ -22,7 +22,7 @@ from hil.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.roads import make_road
 
-DEFAULT_WEIGHTS: tuple[float, ...] = (1e4, 2e4, 4e4, 6e4, 1e5)
+DEFAULT_WEIGHTS: tuple[float, ...] = (2e4, 3e4, 4e4, 6e4, 1e5)
 
 
 def _point(cfg: SimConfig, road: Any) -> dict[str, Any]:
@@ -46,13 +46,20 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
     passive = _point(base, road)
     shipped = DesignSettings()
     points = []
+    failed: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="fourwics-tradeoff-") as tmp:
         for w in weights:
             if progress:
                 progress(f"q_tire {w:g}: design and run")
             s = dataclasses.replace(shipped, local=dataclasses.replace(shipped.local, q_tire=w))
             out = Path(tmp) / f"q{w:g}"
-            write_calibrations(params, out, s)
+            try:
+                write_calibrations(params, out, s)
+            except RuntimeError as exc:  # e.g. no H-infinity controller at this weight
+                failed.append({"q_tire": w, "error": str(exc)})
+                if progress:
+                    progress(f"q_tire {w:g}: design failed ({exc}); skipped")
+                continue
             cal = out / "4wics.json"
             p4 = _point(dataclasses.replace(base, controller="4wics", calibration_path=cal), road)
             pl = _point(dataclasses.replace(base, controller="locals-only", calibration_path=cal),
@@ -61,7 +68,8 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
     return {"format": "fourwics-tradeoff", "scenario": scenario, "road": road.name,
             "duration_s": duration_s, "seed": seed, "vehicle": params.name,
             "weight": "local q_tire (tire deflection, per m^2)",
-            "shipped_q_tire": LocalWeights().q_tire, "passive": passive, "points": points}
+            "shipped_q_tire": LocalWeights().q_tire, "passive": passive, "points": points,
+            "failed": failed}
 
 
 def write_tradeoff_figure(doc: dict[str, Any], path: Path) -> Path:

@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "tradeoff", help="comfort vs road holding: sweep the road-holding weight, Pareto figure",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--weights", default="1e4,2e4,4e4,6e4,1e5", metavar="Q,Q,...",
+    p.add_argument("--weights", default="2e4,3e4,4e4,6e4,1e5", metavar="Q,Q,...",
                    help="local q_tire values per m^2 (default %(default)s; shipped 6e4)")
     p.add_argument("--scenario", default="c-road", metavar="NAME",
                    help="road (default %(default)s)")
@@ -55,6 +55,9 @@ def run(args: argparse.Namespace) -> int:
                            progress=lambda m: print(m, file=sys.stderr, flush=True))
     except RuntimeError as exc:
         raise UserError(f"design failed: {exc}") from exc
+    if not doc["points"]:
+        raise UserError("no weight could be designed: " + "; ".join(
+            f"{f['q_tire']:g}: {f['error']}" for f in doc["failed"]))
     out: Path = args.out
     write_json(out / "tradeoff.json", doc)
     fig = write_tradeoff_figure(doc, out / "tradeoff.png")
