@@ -69,9 +69,12 @@ class LocalLoop:
     comp_leak: float
 
 
-def tap_times(w: PreviewWeights, period_s: float) -> tuple[list[float], list[float]]:
-    """``tau`` (s) of the front and the rear taps."""
-    front = [-j * period_s for j in range(w.front_past_taps + 1)]
+def tap_times(w: PreviewWeights, period_s: float, lookahead_s: float = 0.0
+              ) -> tuple[list[float], list[float]]:
+    """``tau`` (s) of the front and the rear taps; a look-ahead sensor (``lookahead_s`` =
+    range / speed) adds front taps into the future it sees."""
+    ahead = int(lookahead_s / period_s + 1e-9)
+    front = [(ahead - j) * period_s for j in range(ahead + w.front_past_taps + 1)]
     rear = [(w.rear_future_taps - j) * period_s
             for j in range(w.rear_future_taps + w.rear_past_taps + 1)]
     return front, rear
@@ -217,7 +220,7 @@ def regressors(preview: FloatArray, w: PreviewWeights, p: VehicleParams, speed_m
                ) -> tuple[FloatArray, list[tuple[str, int]]]:
     """Per-tap regressor targets ``(n_cycles, 4, n_taps)`` from the preview ``(n_cycles, 2)``
     (right, left front track), folded exactly as the firmware folds them."""
-    front_tau, rear_tau = tap_times(w, period_s)
+    front_tau, rear_tau = tap_times(w, period_s, lookahead_m / speed_m_s)
     lag_f = lookahead_m / speed_m_s
     lag_r = (p.wheelbase_m + lookahead_m) / speed_m_s
     n_cyc = preview.shape[0]
@@ -285,6 +288,8 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     half = road.sample(0.5 * w.plant_dt_s, 2 * n + 1)
     zdot = half.zdot_m_s[1::2]  # mid-step road velocity (n, 4)
     preview = half.z_m[0:2 * n:2 * steps, :2]  # at the control instants (n_cyc, 2)
+    if lookahead_m > 0.0:  # the sensor sees the front road that far ahead
+        preview = road.heights(half.t_s[0:2 * n:2 * steps] + lookahead_m / speed_m_s)[:, :2]
     reg, names = regressors(preview, w, p, speed_m_s, period_s, lookahead_m, history)
     n_taps = reg.shape[2]
     K = 1 + n_taps
@@ -341,7 +346,7 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
             best_cost, best = cost, c
     gain = float(g_col[best])
     rho = step_e_spectral_radius(loop, gain, w.step_e_leak)
-    front_tau, rear_tau = tap_times(w, period_s)
+    front_tau, rear_tau = tap_times(w, period_s, lookahead_m / speed_m_s)
     return PreviewDesign(front_tau, rear_tau, taps, gain, w.step_e_leak, rho, ff_ratio,
                          costs[best - 1], body_sigma,
                          {f"{g:g}": r for g, r in zip(gains, costs, strict=True)}, target_rms)

@@ -162,14 +162,21 @@ class RoadInputs:
     preview: FloatArray  # (n_cycles, 4): z FR, z FL, y FR, y FL at the control instants
 
 
-def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int
-                ) -> RoadInputs:
-    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps."""
+def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int,
+                preview_ahead_s: float = 0.0) -> RoadInputs:
+    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps.
+
+    ``preview_ahead_s`` (look-ahead range / speed, default 0: the sensor at the front axle)
+    makes the preview sensor see the front road that much ahead.
+    """
     n = n_cycles * steps_per_cycle
     half = road.sample(0.5 * plant_dt_s, 2 * n + 1)
     at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
+    z_pv = half.z_m[at_ctrl, :2]
+    if preview_ahead_s > 0.0:
+        z_pv = road.heights(half.t_s[at_ctrl] + preview_ahead_s)[:, :2]
     return RoadInputs(half.z_m[1::2], half.zdot_m_s[1::2], half.ydot_m_s[1::2],
-                      np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]]))
+                      np.hstack([z_pv, half.y_m[at_ctrl, :2]]))
 
 
 def collect_series(outs: list[StepOutputs]) -> dict[str, FloatArray]:
@@ -210,7 +217,9 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     n_cycles = int(round(duration / period_s))
     n = n_cycles * steps_per_cycle
     t_end = (np.arange(n) + 1) * cfg.plant_dt_s
-    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle)
+    # a calibration designed for a look-ahead preview sensor: the simulated sensor has it too
+    ahead_m = cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
+    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle, ahead_m / speed)
     z, zd, yd, preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
     controller.reset()
     outs: list[StepOutputs] = []

@@ -199,7 +199,7 @@ def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monk
     import design.calibrate
     from firmware_py.calibration import CALIBRATION_DIR
 
-    def fake(params, out_dir):  # noqa: ANN001, ANN202
+    def fake(params, out_dir, settings=None):  # noqa: ANN001, ANN202
         assert params == PAPER
         out_dir.mkdir(parents=True, exist_ok=True)
         return [Path(shutil.copy(CALIBRATION_DIR / f"{k}.json", out_dir))

@@ -173,3 +173,16 @@ def test_wheel_sensors_carry_the_corner_lateral_acceleration() -> None:
         want = m.body.acc_y_m_s2 + x[i] * m.body.yaw_acc_rad_s2
         assert m.wheels[i].sprung_acc_y_m_s2 == pytest.approx(want, abs=1e-9)
     assert m.wheels[0].sprung_acc_y_m_s2 != m.wheels[2].sprung_acc_y_m_s2
+
+
+def test_preview_sensor_look_ahead_samples_the_road_ahead() -> None:
+    from hil.offline import sample_road
+    from plant_sim.roads import make_road
+
+    road = make_road("c-road", duration_s=1.0, seed=3, params=PAPER)
+    base = sample_road(road, 0.001, 10, 20)
+    ahead = sample_road(road, 0.001, 10, 20, preview_ahead_s=0.1)
+    t = np.arange(10) * 0.02
+    assert np.allclose(ahead.preview[:, :2], road.heights(t + 0.1)[:, :2])
+    assert np.allclose(base.preview[:, :2], road.heights(t)[:, :2])
+    assert np.array_equal(ahead.z_m, base.z_m)  # the plant's road is unchanged

@@ -33,6 +33,9 @@ def register(subparsers: Any) -> None:
                         "occupants) or a JSON file of overrides")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default: the shipped firmware_py/calibration)")
+    p.add_argument("--preview-lookahead", type=float, default=0.0, metavar="M",
+                   help="range of the road-preview sensor ahead of the front axle in m "
+                        "(default 0, the paper: the front road now); needs --out")
     p.set_defaults(func=run)
 
 
@@ -66,7 +69,7 @@ def summarize(path: Path) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Design and write both calibrations; exit code 0."""
-    from design.calibrate import write_calibrations
+    from design.calibrate import DesignSettings, write_calibrations
     from firmware_py.calibration import CALIBRATION_DIR
 
     params = load_params(args.params)
@@ -74,11 +77,17 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None and fingerprint(params) != fingerprint(PAPER):
         raise UserError(f"vehicle {params.name!r} is not the paper's parameter set: pass --out "
                         "DIR instead of overwriting the shipped calibrations")
+    la = args.preview_lookahead
+    if not (la >= 0.0 and la <= 20.0):
+        raise UserError(f"--preview-lookahead must be within 0..20 m, got {la}")
+    if la > 0.0 and args.out is None:
+        raise UserError("--preview-lookahead needs --out DIR (the shipped calibrations are "
+                        "the paper's, without look-ahead)")
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            paths = write_calibrations(params, out)
+            paths = write_calibrations(params, out, DesignSettings(preview_lookahead_m=la))
     except RuntimeError as exc:  # the design module reports unstable or failed syntheses
         raise UserError(f"design failed for vehicle {params.name!r}: {exc}") from exc
     except OSError as exc:
