@@ -159,7 +159,7 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
             note += (", so on this vehicle and road 'no lift-off' is not met by the passive "
                      f"car either; 4WICS has {lift['4wics'] / lift['passive']:.2f}x and the "
                      f"centralized LQG {lift['centralized'] / lift['passive']:.2f}x the passive "
-                     "car's lift-off steps (active control makes it worse).")
+                     "car's lift-off steps.")
         else:
             note += "; 4WICS prevents it."
     t["no_lift_off"] = _target("4WICS tire lift-off steps (all wheels)", lift["4wics"], "== 0",
@@ -354,6 +354,8 @@ def _f(x: Any, digits: int = 4) -> str:
         return f"{x:.{digits}f}"
     if isinstance(x, list):
         return "[" + ", ".join(_f(v, digits) for v in x) + "]"
+    if isinstance(x, dict):
+        return ", ".join(f"{k} {_f(v, digits)}" for k, v in x.items())
     return str(x)
 
 
