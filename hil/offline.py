@@ -29,7 +29,11 @@ from plant_sim.roads import Road, make_road
 from plant_sim.vehicle import StepOutputs, VehicleModel
 
 FloatArray = NDArray[np.float64]
-CONTROLLERS = ("passive", "centralized", "4wics")
+CONTROLLERS = ("passive", "centralized", "4wics", "locals-only")
+# 4WICS variants: controller name -> HierarchicalController options ("locals-only" is the
+# ablation with the center's targets at zero, the locals unchanged)
+HIERARCHICAL_VARIANTS: dict[str, dict[str, Any]] = {
+    "4wics": {}, "locals-only": {"center_targets": False}}
 SCENARIOS = ("bump", "c-road")
 DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
 
@@ -96,13 +100,13 @@ def build_controller(name: str, params: VehicleParams, speed_m_s: float,
     """The named controller with its calibration, checked against ``params``."""
     if name == "passive":
         return PassiveController(), None
-    kind = "4wics" if name == "4wics" else "centralized"
+    kind = "4wics" if name in HIERARCHICAL_VARIANTS else "centralized"
     cal = load_calibration(calibration_path or default_calibration_path(kind),
                            expected_fingerprint=fingerprint(params))
     if cal.kind != kind:
         raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
-    if name == "4wics":
-        return HierarchicalController(cal, speed_m_s), cal
+    if name in HIERARCHICAL_VARIANTS:
+        return HierarchicalController(cal, speed_m_s, **HIERARCHICAL_VARIANTS[name]), cal
     assert cal.centralized is not None
     return _CentralAdapter(CentralizedController(cal.centralized, cal.limits)), cal
 
@@ -112,7 +116,7 @@ def measurements_at(out: StepOutputs, k: int, preview: FloatArray) -> VehicleMea
     wheels = tuple(
         WheelSensors(float(out.corner_sprung_acc[k, i]), float(out.unsprung_acc[k, i]),
                      float(out.travel_m[k, i]), float(out.travel_rate_m_s[k, i]),
-                     float(out.lateral[k]))
+                     float(out.corner_lateral[k, i]))
         for i in range(4)
     )
     body = BodySensors(float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
@@ -138,6 +142,7 @@ class SimResult:
     lift_off_steps: list[int]
     cycle_compute_ns: list[int] = field(default_factory=list)
     calibration_version: str | None = None
+    controller_stats: dict[str, Any] = field(default_factory=dict)  # e.g. clipped fractions
 
 
 CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
@@ -157,14 +162,21 @@ class RoadInputs:
     preview: FloatArray  # (n_cycles, 4): z FR, z FL, y FR, y FL at the control instants
 
 
-def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int
-                ) -> RoadInputs:
-    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps."""
+def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int,
+                preview_ahead_s: float = 0.0) -> RoadInputs:
+    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps.
+
+    ``preview_ahead_s`` (look-ahead range / speed, default 0: the sensor at the front axle)
+    makes the preview sensor see the front road that much ahead.
+    """
     n = n_cycles * steps_per_cycle
     half = road.sample(0.5 * plant_dt_s, 2 * n + 1)
     at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
+    z_pv = half.z_m[at_ctrl, :2]
+    if preview_ahead_s > 0.0:
+        z_pv = road.heights(half.t_s[at_ctrl] + preview_ahead_s)[:, :2]
     return RoadInputs(half.z_m[1::2], half.zdot_m_s[1::2], half.ydot_m_s[1::2],
-                      np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]]))
+                      np.hstack([z_pv, half.y_m[at_ctrl, :2]]))
 
 
 def collect_series(outs: list[StepOutputs]) -> dict[str, FloatArray]:
@@ -205,7 +217,9 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     n_cycles = int(round(duration / period_s))
     n = n_cycles * steps_per_cycle
     t_end = (np.arange(n) + 1) * cfg.plant_dt_s
-    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle)
+    # a calibration designed for a look-ahead preview sensor: the simulated sensor has it too
+    ahead_m = cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
+    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle, ahead_m / speed)
     z, zd, yd, preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
     controller.reset()
     outs: list[StepOutputs] = []
@@ -240,9 +254,11 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
     series = collect_series(outs)
+    stats = getattr(controller, "stats", None)
     return SimResult(cfg, 1.0 / cfg.plant_dt_s, np.asarray(t_end, dtype=np.float64), series, z,
                      list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
-                     compute_ns, cal.calibration_version if cal else None)
+                     compute_ns, cal.calibration_version if cal else None,
+                     stats() if callable(stats) else {})
 
 
 def result_metrics(res: SimResult) -> dict[str, Any]:
@@ -261,6 +277,8 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     m["min_tire_load_N"] = float(s["tire_load_N"].min())
     m["dynamic_tire_load_ratio"] = dynamic_tire_load_ratio(s["tire_load_N"],
                                                            static_tire_loads(res))
+    if "center_clipped_fraction" in res.controller_stats:
+        m["center_clipped_fraction"] = res.controller_stats["center_clipped_fraction"]
     return m
 
 

@@ -35,7 +35,9 @@ PAPER_FIGURES = {"bump": {"driver": 5, "heave": 6, "pitch": 7, "roll": 8},
                  "road": {"driver": 10, "heave": 11, "pitch": 12, "roll": 13}}
 STYLE = {"4wics": ("tab:blue", "-", "4WICS"),
          "centralized": ("tab:red", ":", "centralized (traditional)"),
-         "passive": ("0.5", "--", "passive")}
+         "passive": ("0.5", "--", "passive"),
+         "locals-only": ("tab:green", "-.", "locals only (center targets 0)")}
+CONTRIBUTION_SIGNALS = ("driver", "heave", "pitch", "roll")
 
 # Issue targets (random road, 4WICS against the passive car) and the paper's bump figures
 TARGET_DRIVER_REDUCTION_PCT = 35.0
@@ -157,7 +159,7 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
             note += (", so on this vehicle and road 'no lift-off' is not met by the passive "
                      f"car either; 4WICS has {lift['4wics'] / lift['passive']:.2f}x and the "
                      f"centralized LQG {lift['centralized'] / lift['passive']:.2f}x the passive "
-                     "car's lift-off steps (active control makes it worse).")
+                     "car's lift-off steps.")
         else:
             note += "; 4WICS prevents it."
     t["no_lift_off"] = _target("4WICS tire lift-off steps (all wheels)", lift["4wics"], "== 0",
@@ -186,7 +188,61 @@ def evaluate_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, A
             per_signal=rr, settling_time_s=st,
             settling_after_rear_wheels_leave_s=after.get("4wics", {}),
             centralized_settling_time_s=cen)
+    t.update(_issue9_targets(runs, controllers))
     t["all_pass"] = all(v["pass"] for v in t.values() if isinstance(v, dict))
+    return t
+
+
+TARGET_CENTER_MEAN_RATIO = 0.90
+TARGET_SETTLE_AFTER_REAR_S = 0.5
+
+
+def _issue9_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, Any]]
+                    ) -> dict[str, Any]:
+    """The center layer's contribution, 4WICS vs centralized and road holding vs passive."""
+    t: dict[str, Any] = {}
+    if "locals-only" not in controllers:
+        return t
+    cc = center_contribution(controllers)
+    ratios = cc["rms_ratio"]
+    bump = _is_bump(runs)
+    if not bump:
+        t["center_mean_rms_ratio"] = _target(
+            "4WICS / locals-only, mean of the driver, heave, pitch, roll RMS ratios",
+            cc["mean_rms_ratio"], f"<= {TARGET_CENTER_MEAN_RATIO:g}",
+            cc["mean_rms_ratio"] is not None
+            and cc["mean_rms_ratio"] <= TARGET_CENTER_MEAN_RATIO, per_signal=ratios)
+    t["center_no_ratio_above_1"] = _target(
+        "4WICS / locals-only, largest single RMS ratio (driver, heave, pitch, roll)",
+        cc["max_rms_ratio"], "<= 1.0",
+        cc["max_rms_ratio"] is not None and cc["max_rms_ratio"] <= 1.0, per_signal=ratios)
+    ours, cen, pas = controllers["4wics"], controllers["centralized"], controllers["passive"]
+    if not bump:
+        worse = [s for s in ("driver", "heave", "pitch") if ours["rms"][s] > cen["rms"][s]]
+        t["no_worse_than_centralized"] = _target(
+            "4WICS driver, heave and pitch RMS no worse than the centralized LQG",
+            {s: ours["rms"][s] / cen["rms"][s] for s in ("driver", "heave", "pitch")},
+            "each ratio <= 1.0", not worse,
+            note=("worse on: " + ", ".join(worse)) if worse else "")
+        dyn_o, dyn_p = ours["dynamic_tire_load_ratio"], pas["dynamic_tire_load_ratio"]
+        bad = [w for w in dyn_o if dyn_o[w] > dyn_p[w]]
+        t["tire_load_no_worse_than_passive"] = _target(
+            "4WICS dynamic tire load RMS / static load no worse than passive at every corner",
+            dyn_o, "each <= passive", not bad, passive=dyn_p,
+            note=("worse at: " + ", ".join(bad)) if bad else "")
+        lo, lp = int(sum(ours["lift_off_steps"])), int(sum(pas["lift_off_steps"]))
+        t["lift_off_no_more_than_passive"] = _target(
+            "4WICS tire lift-off steps no more than passive's", lo, f"<= {lp} (passive)",
+            lo <= lp)
+    else:
+        after = _settling_after_excitation(runs).get("4wics", {})
+        vals = [v for v in after.values()]
+        worst = None if any(v is None for v in vals) or not vals else max(
+            v for v in vals if v is not None)
+        t["bump_settled_after_rear_wheels_leave"] = _target(
+            "4WICS settling after the rear wheels leave the bump (slowest of driver, heave, "
+            "pitch, roll; 5 % of peak)", worst, f"<= {TARGET_SETTLE_AFTER_REAR_S:g} s",
+            worst is not None and worst <= TARGET_SETTLE_AFTER_REAR_S, per_signal=after)
     return t
 
 
@@ -195,7 +251,7 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
     controllers = {n: result_metrics(r) for n, r in runs.results.items()}
     reductions: dict[str, dict[str, float | None]] = {}
     pm = controllers["passive"]
-    for name in ("centralized", "4wics"):
+    for name in [n for n in controllers if n != "passive"]:
         m = controllers[name]
         red = {s: _reduction(pm["rms"].get(s), m["rms"].get(s)) for s in RMS_SIGNALS}
         red["weighted_rms_driver"] = _reduction(pm["weighted_rms_driver"],
@@ -221,9 +277,36 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
     }
     if _is_bump(runs):
         report["settling_after_rear_wheels_leave_s"] = _settling_after_excitation(runs)
+    if "locals-only" in controllers:
+        report["center_contribution"] = center_contribution(controllers)
     report["targets"] = evaluate_targets(runs, controllers, reductions)
     report["summary"] = centralized_vs_4wics_sentence(report)
     return report
+
+
+def center_contribution(controllers: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """What the center layer's targets add: RMS ratios 4WICS / locals-only (< 1 is a gain)."""
+    a, b = controllers["4wics"], controllers["locals-only"]
+    ratios = {s: (a["rms"][s] / b["rms"][s] if b["rms"][s] else None)
+              for s in CONTRIBUTION_SIGNALS}
+    finite = [r for r in ratios.values() if r is not None]
+    mean = sum(finite) / len(finite) if finite else None
+    dyn_a, dyn_b = a["dynamic_tire_load_ratio"], b["dynamic_tire_load_ratio"]
+    dyn = {w: (dyn_a[w] / dyn_b[w] if dyn_b[w] else None) for w in dyn_a}
+    if mean is None:
+        sentence = "center contribution undefined (zero RMS)"
+    else:
+        verdict = ("improves" if mean < 1.0 and max(finite) <= 1.0 else
+                   "worsens" if min(finite) >= 1.0 else "mixes")
+        sentence = (f"The center layer {verdict} ride over the locals alone: 4WICS / "
+                    "locals-only RMS " + ", ".join(
+                        f"{s} {r:.3f}" for s, r in ratios.items() if r is not None)
+                    + f" (mean {mean:.3f}).")
+    return {"rms_ratio": ratios, "mean_rms_ratio": mean,
+            "max_rms_ratio": max(finite) if finite else None,
+            "dynamic_tire_load_ratio_ratio": dyn, "sentence": sentence,
+            "definition": "RMS(4wics) / RMS(locals-only) per signal; locals-only is 4WICS "
+                          "with the center's targets at zero and the locals unchanged"}
 
 
 def centralized_vs_4wics_sentence(report: Mapping[str, Any]) -> str:
@@ -271,6 +354,8 @@ def _f(x: Any, digits: int = 4) -> str:
         return f"{x:.{digits}f}"
     if isinstance(x, list):
         return "[" + ", ".join(_f(v, digits) for v in x) + "]"
+    if isinstance(x, dict):
+        return ", ".join(f"{k} {_f(v, digits)}" for k, v in x.items())
     return str(x)
 
 
@@ -284,7 +369,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
 def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) -> str:
     """``compare.md``: RMS per controller, reductions, Table 2, targets with PASS/FAIL."""
     c = report["controllers"]
-    names = list(CONTROLLERS)
+    names = [n for n in CONTROLLERS if n in c]
     lines = [f"# Offline comparison: {report['scenario']}", "",
              f"Road {report['road']} at {report['speed_kmh']:.1f} km/h, "
              f"{report['duration_s']:g} s, seed {report['seed']}, vehicle "
@@ -298,6 +383,8 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     rows.append(["max tire deflection (m)", *(c[n]["max_tire_deflection_m"] for n in names)])
     rows.append(["force RMS (N)", *(c[n].get("force_rms_N") for n in names)])
     rows.append(["lift-off steps", *(int(sum(c[n]["lift_off_steps"])) for n in names)])
+    rows.append(["dyn. tire load / static, worst corner",
+                 *(max(c[n]["dynamic_tire_load_ratio"].values()) for n in names)])
     if report["scenario"] == "bump" or "settling_time_s" in c["4wics"]:
         for s in TABLE2_SIGNALS:
             rows.append([f"settling {s} (s)", *(c[n].get("settling_time_s", {}).get(s)
@@ -307,7 +394,20 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     red = report["reduction_vs_passive_percent"]
     keys = [*RMS_SIGNALS, "weighted_rms_driver"]
     lines += _table(["controller", *keys],
-                    [[n, *(red[n].get(k) for k in keys)] for n in ("centralized", "4wics")])
+                    [[n, *(red[n].get(k) for k in keys)] for n in names if n in red])
+    if "center_contribution" in report:
+        cc = report["center_contribution"]
+        lines += ["## Center layer contribution (4WICS / locals-only, < 1 is a gain)", ""]
+        lines += _table(["signal", "ratio"], [[s, r] for s, r in cc["rms_ratio"].items()]
+                        + [["mean", cc["mean_rms_ratio"]],
+                           ["dyn. tire load " + "/".join(cc["dynamic_tire_load_ratio_ratio"]),
+                            list(cc["dynamic_tire_load_ratio_ratio"].values())]])
+        lines += [cc["sentence"], ""]
+        clip = c["4wics"].get("center_clipped_fraction")
+        if clip:
+            lines += ["3-sigma bounds (running estimate): fraction of rounds clipped per "
+                      "pre-estimate: " + ", ".join(f"{k} {v * 100:.2f} %"
+                                                  for k, v in clip.items()) + ".", ""]
     lines += ["## Table 2 form: band RMS at 1..10 Hz (4WICS vs traditional = centralized)", "",
               "Comparison % = (4WICS - Traditional) / Traditional; negative is better.", ""]
     t2 = report["table2"]["band_rms"]
@@ -349,7 +449,7 @@ def write_figures(runs: CompareRuns, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     bump = _is_bump(runs)
-    order = ("passive", "centralized", "4wics")
+    order = [n for n in ("passive", "centralized", "locals-only", "4wics") if n in runs.results]
     for sig in TABLE2_SIGNALS:
         fig, ax = plt.subplots(figsize=(7.0, 3.6))
         for name in order:

@@ -61,7 +61,7 @@ def _bad_calibration(tmp_path: Path) -> str:
     from firmware_py.calibration import default_calibration_path
 
     data = json.loads(default_calibration_path("4wics").read_text())
-    data["center"]["reference"]["B"][0][0] = float("nan")
+    data["center"]["lateral_reference"]["B"][0][0] = float("nan")
     p = tmp_path / "nan.json"
     p.write_text(json.dumps(data))
     return str(p)
@@ -139,10 +139,16 @@ def test_compare_bump_writes_json_markdown_and_figures(fourwics, tmp_path: Path,
     out = tmp_path / "cmp"
     assert fourwics(["compare", "--scenario", "bump", "--out", str(out), "--duration", "2"]) == 0
     data = json.loads((out / "compare.json").read_text())
-    assert set(data["controllers"]) == {"passive", "centralized", "4wics"}
-    assert set(data["reduction_vs_passive_percent"]) == {"centralized", "4wics"}
+    assert set(data["controllers"]) == {"passive", "centralized", "4wics", "locals-only"}
+    assert set(data["reduction_vs_passive_percent"]) == {"centralized", "4wics", "locals-only"}
+    cc = data["center_contribution"]
+    for sig in ("driver", "heave", "pitch", "roll"):
+        want = (data["controllers"]["4wics"]["rms"][sig]
+                / data["controllers"]["locals-only"]["rms"][sig])
+        assert cc["rms_ratio"][sig] == pytest.approx(want)
     assert {"table2", "targets"} <= set(data)
     md = (out / "compare.md").read_text()
+    assert "## Center layer contribution" in md
     assert "## Table 2 form" in md and ("PASS" in md or "FAIL" in md)
     for name in ("bump_driver", "bump_heave", "bump_pitch", "bump_roll", "bump_road"):
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
@@ -193,7 +199,7 @@ def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monk
     import design.calibrate
     from firmware_py.calibration import CALIBRATION_DIR
 
-    def fake(params, out_dir):  # noqa: ANN001, ANN202
+    def fake(params, out_dir, settings=None):  # noqa: ANN001, ANN202
         assert params == PAPER
         out_dir.mkdir(parents=True, exist_ok=True)
         return [Path(shutil.copy(CALIBRATION_DIR / f"{k}.json", out_dir))
@@ -202,7 +208,7 @@ def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monk
     monkeypatch.setattr(design.calibrate, "write_calibrations", fake)
     assert fourwics(["design", "--out", str(tmp_path / "cal")]) == 0
     text = capsys.readouterr().out
-    assert "4wics-paper-1.0.0" in text and "centralized-paper-1.0.0" in text
+    assert "4wics-paper-2.0.0" in text and "centralized-paper-2.0.0" in text
     assert text.count("closed-loop spectral radius") == 6
     assert (tmp_path / "cal" / "4wics.json").is_file()
 

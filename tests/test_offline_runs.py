@@ -137,3 +137,52 @@ def test_recorded_measurements_and_bench_numbers() -> None:
     assert r["locals_ideal_parallel_us"] <= r["locals_sequential_us"] * 1.5
     assert r["center_us"] < 50_000  # very loose: a cycle is 20 ms
     assert r["targets"]["runner_60s_under_2s"]["pass"] is None  # not measured here
+
+
+def test_locals_only_ablation_zeroes_the_center_targets() -> None:
+    """``locals-only`` runs the same locals with zero targets: different forces from 4WICS,
+    identical to a 4WICS controller whose targets are forced to zero."""
+    from firmware_py.controllers.hierarchical import HierarchicalController
+    from hil.offline import build_controller
+
+    ctrl, cal = build_controller("locals-only", PAPER, 60 / 3.6)
+    assert isinstance(ctrl, HierarchicalController) and not ctrl.center_targets
+    cfg = dict(scenario="bump", duration_s=1.5)
+    a = run_offline(SimConfig(controller="4wics", **cfg))
+    b = run_offline(SimConfig(controller="locals-only", **cfg))
+    assert not np.allclose(a.series["force_N"], b.series["force_N"])
+    assert b.calibration_version == a.calibration_version
+
+
+def test_center_bounds_act_and_their_clipped_fraction_is_reported() -> None:
+    res = run_offline(SimConfig(scenario="bump", controller="4wics", duration_s=2.0))
+    clip = result_metrics(res)["center_clipped_fraction"]
+    assert set(clip) == {"heave", "pitch", "roll", "lateral", "yaw"}
+    assert all(0.0 <= v <= 1.0 for v in clip.values())
+    assert max(clip.values()) > 0.0  # the bump exceeds the running 3-sigma bounds
+
+
+def test_wheel_sensors_carry_the_corner_lateral_acceleration() -> None:
+    """Per-corner lateral = body lateral + yaw acceleration x corner position (Eqs. 28-31)."""
+    seen = []
+    run_offline(SimConfig(scenario="c-road", controller="passive", duration_s=1.0),
+                on_cycle=lambda k, m, f: seen.append(m))
+    m = seen[-1]
+    x = PAPER.corner_long_m
+    for i in range(4):
+        want = m.body.acc_y_m_s2 + x[i] * m.body.yaw_acc_rad_s2
+        assert m.wheels[i].sprung_acc_y_m_s2 == pytest.approx(want, abs=1e-9)
+    assert m.wheels[0].sprung_acc_y_m_s2 != m.wheels[2].sprung_acc_y_m_s2
+
+
+def test_preview_sensor_look_ahead_samples_the_road_ahead() -> None:
+    from hil.offline import sample_road
+    from plant_sim.roads import make_road
+
+    road = make_road("c-road", duration_s=1.0, seed=3, params=PAPER)
+    base = sample_road(road, 0.001, 10, 20)
+    ahead = sample_road(road, 0.001, 10, 20, preview_ahead_s=0.1)
+    t = np.arange(10) * 0.02
+    assert np.allclose(ahead.preview[:, :2], road.heights(t + 0.1)[:, :2])
+    assert np.allclose(base.preview[:, :2], road.heights(t)[:, :2])
+    assert np.array_equal(ahead.z_m, base.z_m)  # the plant's road is unchanged
