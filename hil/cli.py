@@ -16,6 +16,7 @@ from collections.abc import Sequence
 # Modules under hil.commands, in the order they appear in --help.
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "bench", "design",  # offline
+    "sweep",  # offline runs over a grid of conditions (issue 13)
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
 )

@@ -24,7 +24,7 @@ from firmware_py.controllers.centralized import CentralInputs, CentralizedContro
 from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.passive import PassiveController
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
-from plant_sim.params import PAPER, VehicleParams, fingerprint
+from plant_sim.params import PAPER, VehicleParams, fingerprint, with_payload
 from plant_sim.roads import Road, make_road
 from plant_sim.vehicle import StepOutputs, VehicleModel
 
@@ -56,7 +56,13 @@ class _CentralAdapter:
 
 @dataclass(frozen=True)
 class SimConfig:
-    """One offline run. ``speed_kmh``/``duration_s`` default per scenario."""
+    """One offline run. ``speed_kmh``/``duration_s`` default per scenario.
+
+    ``params`` is the nominal vehicle: the controllers' calibrations must match it.
+    ``payload_kg`` (kg, >= 0) is added to the plant's sprung body at the seat position
+    (:func:`plant_sim.params.with_payload`), so the plant is :attr:`plant_params` while
+    the controllers keep the nominal calibration (the paper's sprung-mass variation).
+    """
 
     scenario: str = "c-road"
     controller: str = "4wics"
@@ -67,6 +73,7 @@ class SimConfig:
     transport_delay_s: float = 0.0
     params: VehicleParams = PAPER
     calibration_path: Path | None = None
+    payload_kg: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
@@ -83,6 +90,13 @@ class SimConfig:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if self.transport_delay_s < 0:
             raise ValueError(f"transport delay must be >= 0 s, got {self.transport_delay_s}")
+        if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0.0):
+            raise ValueError(f"payload must be a finite mass >= 0 kg, got {self.payload_kg}")
+
+    @property
+    def plant_params(self) -> VehicleParams:
+        """The simulated vehicle: :attr:`params` with the payload on the sprung body."""
+        return with_payload(self.params, self.payload_kg)
 
     @property
     def resolved_duration_s(self) -> float:
@@ -184,15 +198,16 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     ValueError with the simulated time, instead of letting NaN reach the metrics.
     """
     duration = cfg.resolved_duration_s
+    plant_params = cfg.plant_params
     road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
-                             seed=cfg.seed, params=cfg.params)
+                             seed=cfg.seed, params=plant_params)
     speed = road.speed_m_s
     with np.errstate(all="ignore"), warnings.catch_warnings():
         # absurd parameters make the matrix functions warn before the check below
         warnings.simplefilter("ignore")
-        plant = VehicleModel(cfg.params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
+        plant = VehicleModel(plant_params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
     if not (np.all(np.isfinite(plant.Ad)) and np.all(np.isfinite(plant.static_q))):
-        raise ValueError(f"vehicle parameters {cfg.params.name!r} give a non-finite plant "
+        raise ValueError(f"vehicle parameters {plant_params.name!r} give a non-finite plant "
                          "model (masses, inertias or rates out of range)")
     controller, cal = build_controller(cfg.controller, cfg.params, speed, cfg.calibration_path)
     period_s = cal.control_period_s if cal else 0.02
@@ -265,7 +280,7 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
 
 
 def static_tire_loads(res: SimResult) -> FloatArray:
-    """Static tire load per wheel (N, FR FL RR RL) of the run's vehicle."""
+    """Static tire load per wheel (N, FR FL RR RL) of the run's simulated vehicle."""
     from plant_sim.vehicle import static_equilibrium
 
-    return static_equilibrium(res.config.params)[1]
+    return static_equilibrium(res.config.plant_params)[1]

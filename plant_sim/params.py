@@ -204,6 +204,49 @@ def load_params(path: str | Path | None) -> VehicleParams:
     return params_from_dict(data)
 
 
+def with_payload(params: VehicleParams, payload_kg: float, *, forward_m: float | None = None,
+                 left_m: float | None = None) -> VehicleParams:
+    """``params`` with a point mass ``payload_kg`` (kg) rigidly added to the sprung body.
+
+    The payload sits at ``forward_m`` ahead of and ``left_m`` to the left of the body's
+    centre of gravity (m; default: the seat position, ``l_4`` forward and ``l_3`` left).
+    The body mass grows by the payload, the centre of gravity moves towards it (so the
+    axle and track arms ``l_f, l_r, l_1, l_2`` and the seat offsets ``l_3, l_4``, all
+    measured from the CG, change; wheelbase and track do not) and the pitch, roll and
+    yaw inertias about the new CG grow by the parallel-axis terms
+    ``m M / (M + m) * d^2``. The seat mass ``m_p`` and everything unsprung are unchanged.
+    A payload of 0 returns ``params`` itself. Negative or non-finite payloads raise
+    ValueError. This is a plant-side variation: the calibrations stay tied to the
+    nominal vehicle's :func:`fingerprint`.
+    """
+    if not (isinstance(payload_kg, float | int) and math.isfinite(payload_kg)
+            and payload_kg >= 0.0):
+        raise ValueError(f"payload must be a finite mass >= 0 kg, got {payload_kg!r}")
+    if payload_kg == 0.0:
+        return params
+    a = params.l_4_m if forward_m is None else float(forward_m)
+    b = params.l_3_m if left_m is None else float(left_m)
+    m_body = params.m_c_kg
+    m_new = m_body + payload_kg
+    shift_fwd = payload_kg * a / m_new  # CG moves this far forward (m)
+    shift_left = payload_kg * b / m_new  # and this far to the left (m)
+    reduced = m_body * payload_kg / m_new  # kg, parallel-axis factor about the new CG
+    return dataclasses.replace(
+        params,
+        name=f"{params.name}+{payload_kg:g}kg",
+        m_c_kg=m_new,
+        I_y_kgm2=params.I_y_kgm2 + reduced * a * a,
+        I_x_kgm2=params.I_x_kgm2 + reduced * b * b,
+        I_z_kgm2=params.I_z_kgm2 + reduced * (a * a + b * b),
+        l_f_m=params.l_f_m - shift_fwd,
+        l_r_m=params.l_r_m + shift_fwd,
+        l_1_m=params.l_1_m + shift_left,
+        l_2_m=params.l_2_m - shift_left,
+        l_3_m=params.l_3_m - shift_left,
+        l_4_m=params.l_4_m - shift_fwd,
+    )
+
+
 def fingerprint(params: VehicleParams) -> str:
     """SHA-256 of the parameter values (name excluded): ties a calibration to its vehicle."""
     import hashlib

@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
-from plant_sim.params import fingerprint, load_params
-from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
+from hil.offline import CONTROLLERS, SimConfig, SimResult, run_offline
+from hil.sim_report import sim_report
+from plant_sim.params import load_params
 
 SCENARIO_HELP = "bump, c-road, iso-A..iso-H or csv:PATH (a measured profile)"
 PROGRESS_MIN_S = 10.0  # simulated seconds above which a run shows progress on stderr
@@ -41,6 +41,9 @@ def register(subparsers: Any) -> None:
                    help="calibration JSON (default: the shipped one for the controller)")
     p.add_argument("--transport-delay-ms", type=float, default=0.0, metavar="MS",
                    help="delay from the control instant until the force acts (default 0)")
+    p.add_argument("--payload-kg", type=float, default=0.0, metavar="KG",
+                   help="mass added to the simulated body at the seat position; the "
+                        "controllers keep the nominal calibration (default 0)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the metrics here")
     p.set_defaults(func=run)
 
@@ -71,12 +74,13 @@ def _finite_option(value: float | None, name: str, unit: str, allow_zero: bool =
 
 
 def config_from_args(args: argparse.Namespace, controller: str,
-                     calibration: Path | None = None, transport_delay_ms: float = 0.0
-                     ) -> SimConfig:
+                     calibration: Path | None = None, transport_delay_ms: float = 0.0,
+                     payload_kg: float = 0.0) -> SimConfig:
     """Validated :class:`SimConfig` from the command line (UserError on bad input)."""
     speed = _finite_option(args.speed, "speed", "km/h")
     duration = _finite_option(args.duration, "duration", "s")
     delay = _finite_option(transport_delay_ms, "transport-delay-ms", "ms", allow_zero=True)
+    payload = _finite_option(payload_kg, "payload-kg", "kg", allow_zero=True)
     if calibration is not None and not calibration.is_file():
         raise UserError(f"calibration file not found: {calibration}")
     if calibration is not None and controller == "passive":
@@ -84,7 +88,8 @@ def config_from_args(args: argparse.Namespace, controller: str,
     params = load_params(args.params)
     return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
                      duration_s=duration, seed=args.seed, params=params,
-                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3)
+                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3,
+                     payload_kg=payload or 0.0)
 
 
 class Progress:
@@ -132,50 +137,6 @@ def simulate(cfg: SimConfig, quiet: bool = False, label: str | None = None,
     return res, wall
 
 
-def config_dict(cfg: SimConfig) -> dict[str, Any]:
-    """The run configuration as JSON data (resolved defaults, vehicle fingerprint)."""
-    return {
-        "scenario": cfg.scenario,
-        "controller": cfg.controller,
-        "speed_kmh": speed_kmh(cfg),
-        "duration_s": cfg.resolved_duration_s,
-        "seed": cfg.seed,
-        "plant_dt_s": cfg.plant_dt_s,
-        "transport_delay_s": cfg.transport_delay_s,
-        "vehicle_name": cfg.params.name,
-        "vehicle_fingerprint": fingerprint(cfg.params),
-        "calibration_path": None if cfg.calibration_path is None else str(cfg.calibration_path),
-    }
-
-
-def events_dict(res: SimResult) -> dict[str, Any]:
-    """Bump-stop and lift-off step counts per wheel (plant steps of ``plant_dt_s``)."""
-    dt = res.config.plant_dt_s
-    return {
-        "wheels": ["FR", "FL", "RR", "RL"],
-        "bump_stop_steps": list(res.bump_stop_steps),
-        "lift_off_steps": list(res.lift_off_steps),
-        "bump_stop_s": [n * dt for n in res.bump_stop_steps],
-        "lift_off_s": [n * dt for n in res.lift_off_steps],
-        "bump_stop_total_steps": int(sum(res.bump_stop_steps)),
-        "lift_off_total_steps": int(sum(res.lift_off_steps)),
-        "min_tire_load_N": float(res.series["tire_load_N"].min()),
-    }
-
-
-def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
-    """The ``fourwics sim`` JSON document."""
-    cfg = config_dict(res.config)
-    return {
-        "format": "fourwics-sim",
-        "config": cfg,
-        "calibration_version": res.calibration_version,
-        "metrics": result_metrics(res),
-        "events": events_dict(res),
-        "wall_time_s": wall_s,
-    }
-
-
 def summary_lines(report: dict[str, Any]) -> list[str]:
     c, m, e = report["config"], report["metrics"], report["events"]
     rms = m["rms"]
@@ -210,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise UserError(f"unknown controller {args.controller!r}; choose from "
                         f"{', '.join(CONTROLLERS)}")
-    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms)
+    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms,
+                           args.payload_kg)
     res, wall = simulate(cfg, args.quiet)
     report = sim_report(res, wall)
     if args.json:
@@ -220,10 +182,3 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(f"wrote {args.json}")
     return 0
-
-
-def speed_kmh(cfg: SimConfig) -> float:
-    """The speed a run uses (the scenario default when ``--speed`` was not given)."""
-    if cfg.speed_kmh is not None:
-        return float(cfg.speed_kmh)
-    return BUMP_SPEED_KMH if cfg.scenario == "bump" else C_ROAD_SPEED_KMH

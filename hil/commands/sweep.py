@@ -1,0 +1,211 @@
+"""``fourwics sweep``: ``fourwics sim`` over a grid of roads, speeds, payloads, seeds, controllers.
+
+Every case is exactly the run ``fourwics sim --scenario ROAD --speed KMH --payload-kg KG
+--seed N --controller NAME [--duration S]`` computes; its whole ``sim --json`` document is
+kept in ``DIR/cases/`` (one file per case, written atomically), so a rerun of the same
+command skips the finished cases and an interrupted sweep loses nothing.
+
+Writes ``DIR/sweep.json`` ({"rows": [...]}, one row per case in grid order),
+``DIR/sweep.csv`` (the same rows flattened), ``DIR/sweep.md`` (per road, speed and
+payload: median and spread over seeds of the driver RMS ratios 4WICS/passive and
+4WICS/centralized) and heatmaps ``DIR/heatmap_vs_BASELINE_payload_KGkg.png``.
+
+Engines: a local process pool (``--workers``, default one per core), or a Dask
+cluster with ``--scheduler tcp://HOST:PORT`` (needs ``pip install 'fourwics[cluster]'``
+here and on the workers; start workers with ``dask worker tcp://HOST:PORT --nthreads 1``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hil import offline
+from hil.cli import UserError
+from hil.offline import build_controller
+from hil.report_sweep import sweep_markdown, write_csv, write_heatmaps
+from hil.sweep import (
+    ROAD_HELP,
+    CaseStore,
+    SweepCase,
+    SweepGrid,
+    case_key,
+    case_row,
+    connect_scheduler,
+    default_workers,
+    parse_controllers,
+    parse_payloads,
+    parse_roads,
+    parse_seeds,
+    parse_speeds,
+    run_dask,
+    run_local,
+)
+from plant_sim.params import load_params
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sweep`` subcommand."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="offline runs over a grid of roads, speeds, payloads, seeds and controllers",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--roads", default="iso-C", metavar="LIST",
+                   help=f"comma-separated: {ROAD_HELP} (default %(default)s)")
+    p.add_argument("--speeds", default="60", metavar="KMH,...",
+                   help="vehicle speeds in km/h (default %(default)s)")
+    p.add_argument("--payload-kg", default="0", metavar="KG,...",
+                   help="masses added to the simulated body at the seat position; the "
+                        "controllers keep the nominal calibration (default %(default)s)")
+    p.add_argument("--seeds", default="0", metavar="LIST",
+                   help="road seeds: numbers and ranges, e.g. 0-9 or 0-4,10 (default %(default)s)")
+    p.add_argument("--controllers", default=None, metavar="LIST",
+                   help="comma-separated, from " + ", ".join(offline.CONTROLLERS)
+                        + " (default: all of them)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time per case in s (default: as sim, 3 for bump, 60 else)")
+    p.add_argument("--params", metavar="FILE",
+                   help="nominal vehicle parameter JSON (default: the paper's Table 1)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help=f"local worker processes (default: one per core, here "
+                        f"{default_workers()})")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the cases on this Dask distributed scheduler instead")
+    p.add_argument("--scheduler-timeout", type=float, default=5.0, metavar="S",
+                   help="wait this long for the scheduler and a worker (default %(default)s)")
+    p.add_argument("--no-figures", action="store_true", help="skip the heatmap PNGs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def grid_from_args(args: argparse.Namespace) -> SweepGrid:
+    """The validated grid (UserError on bad input), checked before any case runs."""
+    try:
+        controllers = parse_controllers(args.controllers or ",".join(offline.CONTROLLERS))
+        grid = SweepGrid(parse_roads(args.roads), parse_speeds(args.speeds),
+                         parse_payloads(args.payload_kg), parse_seeds(args.seeds),
+                         controllers, args.duration, load_params(args.params))
+        for name in grid.controllers:  # a calibration for another vehicle fails here
+            build_controller(name, grid.params, grid.speeds_kmh[0] / 3.6)
+        for case in grid.cases()[: len(grid.controllers)]:
+            case.sim_config()
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    return grid
+
+
+class _Bar:
+    """tqdm on stderr when it is a terminal (cases done / total, ETA), else silent."""
+
+    def __init__(self, total: int, done: int, quiet: bool) -> None:
+        self.bar: Any = None
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=done, desc="sweep", unit="case",
+                            file=sys.stderr, dynamic_ncols=True)
+
+    def update(self) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; exit code 0, or 1 when some cases failed (the others are kept)."""
+    grid = grid_from_args(args)
+    if args.workers is not None and args.scheduler:
+        raise UserError("--workers sizes the local pool; with --scheduler the cluster's "
+                        "workers run the cases")
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    client = None
+    if args.scheduler:  # an unreachable scheduler is an error before anything is written
+        try:
+            client = connect_scheduler(args.scheduler, timeout_s=args.scheduler_timeout)
+        except ValueError as exc:
+            raise UserError(str(exc)) from exc
+    try:
+        return _run(args, grid, workers, client)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -> int:
+    cases = grid.cases()
+    keys = {c: case_key(c) for c in cases}
+    out: Path = args.out
+    store = CaseStore(out)
+    try:
+        store.prepare()
+    except OSError as exc:
+        raise UserError(f"cannot create {store.dir}: {exc.strerror or exc}") from exc
+    docs: dict[SweepCase, dict[str, Any]] = {}
+    for c in cases:
+        doc = store.load(c, keys[c])
+        if doc is not None:
+            docs[c] = doc
+    todo = [c for c in cases if c not in docs]
+    failed: list[tuple[SweepCase, str]] = []
+    bar = _Bar(len(cases), len(docs), args.quiet)
+
+    def done(case: SweepCase, doc: dict[str, Any]) -> None:
+        store.save(case, keys[case], doc)
+        docs[case] = doc
+        bar.update()
+
+    def fail(case: SweepCase, exc: BaseException) -> None:
+        failed.append((case, f"{type(exc).__name__}: {exc}"))
+        bar.update()
+
+    t0 = time.perf_counter()
+    try:
+        if client is not None:
+            run_dask(todo, client, done, fail)
+        else:
+            run_local(todo, workers, done, fail)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"fourwics sweep: {len(docs)} of {len(cases)} cases are stored in {store.dir}; "
+              "rerun the same command to resume", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    rows = [case_row(c, docs[c]) for c in cases if c in docs]
+    stats = {"cases_total": len(cases), "cases_run": len(todo) - len(failed),
+             "cases_skipped": len(cases) - len(todo), "cases_failed": len(failed),
+             "wall_time_s": wall,
+             "engine": f"dask {args.scheduler}" if client is not None
+             else f"local pool, {workers} worker(s)"}
+    grid_dict = grid.to_dict()
+    doc_out = {"format": "fourwics-sweep", "grid": grid_dict, **stats, "rows": rows,
+               "failed": [{"case": c.args(), "error": e} for c, e in failed]}
+    try:
+        (out / "sweep.json").write_text(json.dumps(doc_out, indent=1, allow_nan=False) + "\n")
+        write_csv(out / "sweep.csv", rows)
+        figures = [] if args.no_figures else write_heatmaps(rows, grid_dict, out)
+        (out / "sweep.md").write_text(sweep_markdown(rows, grid_dict, stats, figures))
+    except OSError as exc:
+        raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from exc
+    print(f"{len(cases)} cases: {stats['cases_run']} run, {stats['cases_skipped']} already "
+          f"done, {len(failed)} failed, in {wall:.1f} s ({stats['engine']})")
+    print(f"wrote {out / 'sweep.json'}, sweep.csv, sweep.md and {len(figures)} heatmaps")
+    if failed:
+        case, err = failed[0]
+        print(f"fourwics sweep: {len(failed)} case(s) failed, e.g. {case.args()}: {err}",
+              file=sys.stderr)
+        return 1
+    return 0

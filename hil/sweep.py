@@ -1,0 +1,413 @@
+"""Scenario sweeps: the offline run of ``fourwics sim`` over a grid of conditions.
+
+A :class:`SweepGrid` is the product roads x speeds x payloads x seeds x controllers;
+each :class:`SweepCase` is one ``fourwics sim`` run and :func:`run_case` computes
+exactly the document ``fourwics sim --json`` writes (:func:`hil.sim_report.sim_report`
+over :func:`hil.offline.run_offline`).
+
+Resumable: :class:`CaseStore` keeps one JSON file per finished case under
+``DIR/cases/``, named by the case's arguments and a SHA-256 key over the arguments, the
+nominal vehicle fingerprint, the shipped calibrations and (for ``csv:`` roads) the
+profile file. Files are written to a temporary name and renamed, so a case file is
+either complete or absent; the parent process writes each case as soon as it arrives,
+so an interrupted sweep loses only the cases in flight.
+
+Engines: a local process pool (:func:`run_local`) or a Dask distributed cluster
+(:func:`run_dask`, optional extra ``fourwics[cluster]``). Workers only compute; they
+need the same fourwics installed, not a shared file system.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import re
+import time
+import warnings
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from firmware_py.calibration import CALIBRATION_DIR
+from hil import offline
+from hil.offline import SimConfig, run_offline
+from hil.sim_report import sim_report
+from plant_sim.params import PAPER, VehicleParams, fingerprint
+from plant_sim.roads import read_profile_csv
+
+CASE_FORMAT = "fourwics-sweep-case-1"  # bump when a code change invalidates stored cases
+ROAD_HELP = "bump, c-road, iso-A..iso-H, csv:PATH"
+_ISO_RE = re.compile(r"^iso-([A-Ha-h])$")
+_SEED_RANGE_RE = re.compile(r"^(\d+)\s*-\s*(\d+)$")
+_SCHEDULER_RE = re.compile(r"^(tcp|tls)://[^\s:/]+:\d{1,5}$")
+
+
+# --- grid ------------------------------------------------------------------------------
+def _items(text: str, option: str) -> list[str]:
+    items = [s.strip() for s in text.split(",")]
+    if all(not s for s in items):
+        raise ValueError(f"empty grid: {option} gives no values")
+    if any(not s for s in items):
+        raise ValueError(f"{option} has an empty item in {text!r}")
+    return items
+
+
+def _no_duplicates(values: Sequence[Any], shown: Sequence[str], option: str) -> None:
+    seen: dict[Any, str] = {}
+    for v, s in zip(values, shown, strict=True):
+        if v in seen:
+            raise ValueError(f"duplicate key in {option}: {s!r} repeats {seen[v]!r}")
+        seen[v] = s
+
+
+def normalize_road(road: str) -> str:
+    """The canonical name of a road (``iso-c``, ``c-road`` -> ``iso-C``); ValueError if unknown.
+
+    Two names with one canonical form give the same road, so a grid may not hold both.
+    """
+    if road.lower() == "bump":
+        return "bump"
+    if road.lower() == "c-road":
+        return "iso-C"
+    if m := _ISO_RE.match(road):
+        return f"iso-{m.group(1).upper()}"
+    if road.lower().startswith("csv:"):
+        path = road[4:].strip()
+        if not path:
+            raise ValueError("road 'csv:PATH' needs a file path after 'csv:'")
+        read_profile_csv(path)  # raises ValueError on a missing or malformed file
+        return f"csv:{Path(path).resolve()}"
+    raise ValueError(f"unknown road {road!r}; choose from {ROAD_HELP}")
+
+
+def parse_roads(text: str) -> tuple[str, ...]:
+    """``--roads``: comma-separated road names, kept as given (validated, no duplicates)."""
+    roads = _items(text, "--roads")
+    _no_duplicates([normalize_road(r) for r in roads], roads, "--roads")
+    return tuple(roads)
+
+
+def _floats(text: str, option: str, unit: str, minimum_exclusive: bool) -> tuple[float, ...]:
+    items = _items(text, option)
+    values: list[float] = []
+    for s in items:
+        try:
+            v = float(s)
+        except ValueError:
+            raise ValueError(f"{option}: {s!r} is not a number ({unit})") from None
+        ok = math.isfinite(v) and (v > 0.0 if minimum_exclusive else v >= 0.0)
+        if not ok:
+            bound = "> 0" if minimum_exclusive else ">= 0"
+            raise ValueError(f"{option}: {s!r} must be a finite number {bound} {unit}")
+        values.append(v)
+    _no_duplicates(values, items, option)
+    return tuple(values)
+
+
+def parse_speeds(text: str) -> tuple[float, ...]:
+    """``--speeds``: vehicle speeds in km/h (> 0)."""
+    return _floats(text, "--speeds", "km/h", minimum_exclusive=True)
+
+
+def parse_payloads(text: str) -> tuple[float, ...]:
+    """``--payload-kg``: masses (kg, >= 0) added to the simulated body at the seat."""
+    return _floats(text, "--payload-kg", "kg", minimum_exclusive=False)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``--seeds``: integers >= 0 and inclusive ranges, e.g. ``0-9`` or ``0-4,10,20-21``."""
+    seeds: list[int] = []
+    shown: list[str] = []
+    for s in _items(text, "--seeds"):
+        if m := _SEED_RANGE_RE.match(s):
+            lo, hi = int(m.group(1)), int(m.group(2))
+            if hi < lo:
+                raise ValueError(f"--seeds: range {s!r} is empty (end before start)")
+            seeds.extend(range(lo, hi + 1))
+            shown.extend(str(v) for v in range(lo, hi + 1))
+        elif s.isdigit():
+            seeds.append(int(s))
+            shown.append(s)
+        else:
+            raise ValueError(f"--seeds: {s!r} is not a seed >= 0 or a range like 0-9")
+    _no_duplicates(seeds, shown, "--seeds")
+    return tuple(seeds)
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """``--controllers``: names from :data:`hil.offline.CONTROLLERS`."""
+    names = [s.lower() for s in _items(text, "--controllers")]
+    known = offline.CONTROLLERS  # read at call time: other modules may add controllers
+    for n in names:
+        if n not in known:
+            raise ValueError(f"unknown controller {n!r}; choose from {', '.join(known)}")
+    _no_duplicates(names, names, "--controllers")
+    return tuple(names)
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    """One run: the arguments of ``fourwics sim`` for one grid point."""
+
+    road: str  # as given on the command line
+    speed_kmh: float
+    payload_kg: float
+    seed: int
+    controller: str
+    duration_s: float | None = None  # None: the road's ``fourwics sim`` default
+    params: VehicleParams = PAPER  # nominal vehicle (the calibrations' fingerprint)
+
+    def sim_config(self) -> SimConfig:
+        return SimConfig(scenario=self.road, controller=self.controller,
+                         speed_kmh=self.speed_kmh, duration_s=self.duration_s, seed=self.seed,
+                         params=self.params, payload_kg=self.payload_kg)
+
+    def args(self) -> dict[str, Any]:
+        """The case's arguments as JSON data (resolved duration)."""
+        return {"road": self.road, "speed_kmh": self.speed_kmh, "payload_kg": self.payload_kg,
+                "seed": self.seed, "controller": self.controller,
+                "duration_s": self.sim_config().resolved_duration_s}
+
+    def condition(self) -> tuple[str, float, float]:
+        """(road, speed, payload): the cases that differ only in seed and controller."""
+        return (self.road, self.speed_kmh, self.payload_kg)
+
+
+@dataclass(frozen=True)
+class SweepGrid:
+    """The product of the five axes, in this order (seed and controller innermost)."""
+
+    roads: tuple[str, ...]
+    speeds_kmh: tuple[float, ...]
+    payloads_kg: tuple[float, ...]
+    seeds: tuple[int, ...]
+    controllers: tuple[str, ...]
+    duration_s: float | None = None
+    params: VehicleParams = PAPER
+
+    def __post_init__(self) -> None:
+        for name in ("roads", "speeds_kmh", "payloads_kg", "seeds", "controllers"):
+            if not getattr(self, name):
+                raise ValueError(f"empty grid: no {name.split('_')[0]}")
+        if self.duration_s is not None and not (math.isfinite(self.duration_s)
+                                                and self.duration_s > 0.0):
+            raise ValueError(f"--duration must be a finite number > 0 s, got {self.duration_s}")
+
+    def cases(self) -> list[SweepCase]:
+        return [SweepCase(r, v, p, s, c, self.duration_s, self.params)
+                for r in self.roads for v in self.speeds_kmh for p in self.payloads_kg
+                for s in self.seeds for c in self.controllers]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"roads": list(self.roads), "speeds_kmh": list(self.speeds_kmh),
+                "payloads_kg": list(self.payloads_kg), "seeds": list(self.seeds),
+                "controllers": list(self.controllers), "duration_s": self.duration_s,
+                "vehicle_name": self.params.name,
+                "vehicle_fingerprint": fingerprint(self.params)}
+
+
+# --- keys ------------------------------------------------------------------------------
+@lru_cache(maxsize=64)
+def _file_sha256(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@lru_cache(maxsize=1)
+def calibrations_sha256() -> str:
+    """One hash over the shipped calibration files (any change invalidates active cases)."""
+    h = hashlib.sha256()
+    for p in sorted(Path(CALIBRATION_DIR).glob("*.json")):
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def case_key(case: SweepCase) -> str:
+    """SHA-256 over the case's arguments and everything else its result depends on."""
+    cfg = case.sim_config()
+    road_file = None
+    if case.road.lower().startswith("csv:"):
+        road_file = _file_sha256(str(Path(case.road[4:].strip()).resolve()))
+    data = {
+        "format": CASE_FORMAT,
+        "args": case.args(),
+        "plant_dt_s": cfg.plant_dt_s,
+        "transport_delay_s": cfg.transport_delay_s,
+        "vehicle_fingerprint": fingerprint(case.params),
+        "calibrations_sha256": None if case.controller == "passive" else calibrations_sha256(),
+        "road_file_sha256": road_file,
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.]+", "-", text).strip("-")[-40:]
+
+
+def case_file_name(case: SweepCase, key: str) -> str:
+    """Readable and unique: the arguments, then the first 16 hex digits of the key."""
+    return (f"{_slug(case.road)}_v{case.speed_kmh:g}_p{case.payload_kg:g}_s{case.seed}_"
+            f"{_slug(case.controller)}_{key[:16]}.json")
+
+
+# --- store -----------------------------------------------------------------------------
+class CaseStore:
+    """Finished cases as JSON files under ``root/cases`` (atomic: temporary file + rename)."""
+
+    def __init__(self, root: Path) -> None:
+        self.dir = Path(root) / "cases"
+
+    def prepare(self) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def path(self, case: SweepCase, key: str) -> Path:
+        return self.dir / case_file_name(case, key)
+
+    def load(self, case: SweepCase, key: str) -> dict[str, Any] | None:
+        """The stored document, or None when absent or not this case's (then it reruns)."""
+        try:
+            doc = json.loads(self.path(case, key).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(doc, dict) or doc.get("sweep_key") != key:
+            return None
+        return doc
+
+    def save(self, case: SweepCase, key: str, report: dict[str, Any]) -> Path:
+        doc = {"sweep_key": key, "sweep_case": case.args(), **report}
+        final = self.path(case, key)
+        tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+        with open(tmp, "w") as f:
+            f.write(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, final)
+        return final
+
+
+# --- engines ---------------------------------------------------------------------------
+def run_case(case: SweepCase) -> dict[str, Any]:
+    """The ``fourwics sim`` JSON document of one case (what ``sim --json`` writes)."""
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # as ``fourwics sim`` does
+        res = run_offline(case.sim_config())
+    return sim_report(res, time.perf_counter() - t0)
+
+
+Done = Callable[[SweepCase, dict[str, Any]], None]
+Failed = Callable[[SweepCase, BaseException], None]
+
+
+def default_workers() -> int:
+    """One worker per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def run_local(cases: Sequence[SweepCase], workers: int, on_done: Done, on_failed: Failed) -> None:
+    """Run ``cases`` on a local process pool (in this process when ``workers`` is 1)."""
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if workers == 1 or len(cases) <= 1:
+        for case in cases:
+            try:
+                doc = run_case(case)
+            except Exception as exc:  # a case that fails does not stop the others
+                on_failed(case, exc)
+            else:
+                on_done(case, doc)
+        return
+    # forkserver: workers fork from a clean server that imported this module once
+    # (fast start, and no fork of this process's threads, e.g. the progress bar's)
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["hil.sweep"])
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx)
+    try:
+        futures: dict[Future[dict[str, Any]], SweepCase] = {
+            pool.submit(run_case, c): c for c in cases}
+        _collect(futures, as_completed(futures), on_done, on_failed)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _collect(futures: dict[Any, SweepCase], completed: Iterable[Any], on_done: Done,
+             on_failed: Failed) -> None:
+    for fut in completed:
+        case = futures[fut]
+        try:
+            doc = fut.result()
+        except Exception as exc:
+            on_failed(case, exc)
+        else:
+            on_done(case, doc)
+
+
+def check_scheduler_address(address: str) -> None:
+    if not _SCHEDULER_RE.match(address):
+        raise ValueError(f"--scheduler must look like tcp://HOST:PORT, got {address!r}")
+
+
+def connect_scheduler(address: str, timeout_s: float = 10.0) -> Any:
+    """A ``distributed.Client`` on ``address`` with at least one worker, else ValueError."""
+    check_scheduler_address(address)
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs Dask: pip install 'fourwics[cluster]'") from None
+    try:
+        client = Client(address, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot reach the Dask scheduler at {address}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                         ) from None
+    try:
+        client.wait_for_workers(1, timeout=timeout_s)
+    except (OSError, TimeoutError):
+        client.close()
+        raise ValueError(f"the Dask scheduler at {address} has no workers "
+                         f"(waited {timeout_s:g} s)") from None
+    return client
+
+
+def run_dask(cases: Sequence[SweepCase], client: Any, on_done: Done, on_failed: Failed) -> None:
+    """Run ``cases`` on the cluster behind ``client`` (from :func:`connect_scheduler`)."""
+    from distributed import as_completed as dask_completed
+
+    if not cases:
+        return
+    keys = [f"fourwics-case-{case_key(c)}" for c in cases]
+    futs = client.map(run_case, list(cases), key=keys, pure=False)
+    futures = dict(zip(futs, cases, strict=True))
+    try:
+        _collect(futures, dask_completed(futs), on_done, on_failed)
+    finally:
+        client.cancel(futs)
+
+
+# --- rows ------------------------------------------------------------------------------
+ROW_KEYS = ("road", "speed_kmh", "payload_kg", "seed", "controller", "rms",
+            "weighted_rms_driver", "max_travel_m", "dynamic_tire_load_ratio",
+            "lift_off_steps")
+
+
+def case_row(case: SweepCase, doc: dict[str, Any]) -> dict[str, Any]:
+    """One ``sweep.json`` row: the case's arguments and its ride metrics from ``sim``."""
+    m = doc["metrics"]
+    return {
+        "road": case.road, "speed_kmh": case.speed_kmh, "payload_kg": case.payload_kg,
+        "seed": case.seed, "controller": case.controller, "rms": m["rms"],
+        "weighted_rms_driver": m["weighted_rms_driver"], "max_travel_m": m["max_travel_m"],
+        "dynamic_tire_load_ratio": m["dynamic_tire_load_ratio"],
+        "lift_off_steps": m["lift_off_steps"],
+        "bump_stop_steps": m["bump_stop_steps"],
+        "duration_s": doc["config"]["duration_s"],
+        "calibration_version": doc.get("calibration_version"),
+    }
