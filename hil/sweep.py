@@ -292,12 +292,18 @@ class CaseStore:
 
 # --- engines ---------------------------------------------------------------------------
 def run_case(case: SweepCase) -> dict[str, Any]:
-    """The ``fourwics sim`` JSON document of one case (what ``sim --json`` writes)."""
-    t0 = time.perf_counter()
+    """The ``fourwics sim`` JSON document of one case (what ``sim --json`` writes).
+
+    Adds ``sweep_cpu_time_s``: the CPU time (s) the worker spent on the case, so a
+    sweep can tell its computing time from waiting for a busy machine.
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # as ``fourwics sim`` does
         res = run_offline(case.sim_config())
-    return sim_report(res, time.perf_counter() - t0)
+    doc = sim_report(res, time.perf_counter() - t0)
+    doc["sweep_cpu_time_s"] = time.process_time() - c0
+    return doc
 
 
 Done = Callable[[SweepCase, dict[str, Any]], None]

@@ -185,9 +185,10 @@ def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -
         bar.close()
     wall = time.perf_counter() - t0
     rows = [case_row(c, docs[c]) for c in cases if c in docs]
+    cpu = sum(float(docs[c].get("sweep_cpu_time_s", 0.0)) for c in todo if c in docs)
     stats = {"cases_total": len(cases), "cases_run": len(todo) - len(failed),
              "cases_skipped": len(cases) - len(todo), "cases_failed": len(failed),
-             "wall_time_s": wall,
+             "wall_time_s": wall, "cases_cpu_time_s": cpu,
              "engine": f"dask {args.scheduler}" if client is not None
              else f"local pool, {workers} worker(s)"}
     grid_dict = grid.to_dict()
@@ -201,7 +202,8 @@ def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from exc
     print(f"{len(cases)} cases: {stats['cases_run']} run, {stats['cases_skipped']} already "
-          f"done, {len(failed)} failed, in {wall:.1f} s ({stats['engine']})")
+          f"done, {len(failed)} failed, in {wall:.1f} s wall, {cpu:.1f} s CPU in the cases "
+          f"({stats['engine']})")
     print(f"wrote {out / 'sweep.json'}, sweep.csv, sweep.md and {len(figures)} heatmaps")
     if failed:
         case, err = failed[0]

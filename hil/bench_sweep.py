@@ -1,0 +1,89 @@
+"""Sweep benchmarks (not tests): the issue's 200-case grid, and scaling with workers.
+
+``python -m hil.bench_sweep [--json OUT] [--skip-full] [--repeats 2]``
+
+(a) 200 cases of 20 s simulated (ISO C and D, 40/60/80/100 km/h, seeds 0-4, payloads
+0/75/150/225/300 kg, 4WICS only) with the local process pool of ``--workers`` (default
+2) processes, through ``fourwics sweep`` itself into a fresh directory.
+
+(b) Scaling on a smaller grid (20 cases of 20 s): alternately 1 and 2 workers,
+``--repeats`` times each, fresh directories; the ratio of the median wall times.
+Each run also reports its CPU time (this process and its reaped pool workers, user +
+system) and the 1-minute load average before it: on a machine shared with other
+users the wall-time ratio only means something next to the CPU time actually
+obtained (``cpu / wall`` is the parallelism the run got).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from hil import cli
+
+FULL_GRID = ["--roads", "iso-C,iso-D", "--speeds", "40,60,80,100", "--seeds", "0-4",
+             "--payload-kg", "0,75,150,225,300", "--controllers", "4wics", "--duration", "20"]
+SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-4",
+                "--payload-kg", "0", "--controllers", "4wics", "--duration", "20"]
+
+
+def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
+    """One ``fourwics sweep`` into a fresh directory: wall and CPU time (s)."""
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="fourwics-bench-sweep-") as tmp:
+        t0, c0 = time.perf_counter(), os.times()
+        code = cli.main(["sweep", *grid, "--out", tmp, "--workers", str(workers),
+                         "--quiet", "--no-figures"])
+        t1, c1 = time.perf_counter(), os.times()
+        doc = json.loads((Path(tmp) / "sweep.json").read_text())
+    if code != 0:
+        raise RuntimeError(f"sweep failed with exit code {code}")
+    # the pool's workers are forkserver children, not ours: their CPU time comes from
+    # the cases themselves (``sweep_cpu_time_s``), this process's from os.times()
+    parent_cpu = c1.user - c0.user + c1.system - c0.system
+    cpu = parent_cpu if workers == 1 else doc["cases_cpu_time_s"] + parent_cpu
+    wall = t1 - t0
+    return {"workers": workers, "cases": len(doc["rows"]), "wall_s": wall,
+            "cases_cpu_s": doc["cases_cpu_time_s"], "parent_cpu_s": parent_cpu,
+            "cpu_s": cpu, "parallelism": cpu / wall, "load_avg_1min_before": load}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--workers", type=int, default=2, help="pool size for (a) (default 2)")
+    ap.add_argument("--repeats", type=int, default=2, help="runs per worker count in (b)")
+    ap.add_argument("--skip-full", action="store_true", help="only the scaling part (b)")
+    args = ap.parse_args(argv)
+    result: dict[str, Any] = {"cores": len(os.sched_getaffinity(0))}
+    if not args.skip_full:
+        full = timed_sweep(FULL_GRID, args.workers)
+        full["target_wall_s"] = 120.0
+        full["pass"] = full["wall_s"] < 120.0
+        result["full_200"] = full
+    runs = []
+    for _ in range(args.repeats):
+        for w in (1, 2):
+            runs.append(timed_sweep(SCALING_GRID, w))
+    one = [r["wall_s"] for r in runs if r["workers"] == 1]
+    two = [r["wall_s"] for r in runs if r["workers"] == 2]
+    ratio = statistics.median(two) / statistics.median(one)
+    result["scaling"] = {"runs": runs, "median_wall_1_s": statistics.median(one),
+                         "median_wall_2_s": statistics.median(two), "ratio_2_over_1": ratio,
+                         "target_ratio": 0.6, "pass": ratio <= 0.6}
+    text = json.dumps(result, indent=1)
+    if args.json:
+        args.json.write_text(text + "\n")
+    print(text)  # noqa: T201 - benchmark entry point
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
