@@ -25,6 +25,7 @@ import math
 import multiprocessing
 import os
 import re
+import signal
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
@@ -318,35 +319,64 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+# One case is one core's work: BLAS threads inside a worker only compete with the other
+# workers (and cost a factor ~3 in wall time on a busy machine, same numbers).
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+                     "MKL_NUM_THREADS": "1"}
+
+
+def _worker_init() -> None:
+    # Ctrl-C goes to the whole process group: the parent decides, the running cases finish
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run_local(cases: Sequence[SweepCase], workers: int, on_done: Done, on_failed: Failed) -> None:
-    """Run ``cases`` on a local process pool (in this process when ``workers`` is 1)."""
+    """Run ``cases`` on a pool of ``workers`` local processes (single-threaded BLAS).
+
+    On KeyboardInterrupt the cases not started are cancelled, the running ones finish
+    and are reported, then the interrupt propagates.
+    """
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
-    if workers == 1 or len(cases) <= 1:
-        for case in cases:
-            try:
-                doc = run_case(case)
-            except Exception as exc:  # a case that fails does not stop the others
-                on_failed(case, exc)
-            else:
-                on_done(case, doc)
+    if not cases:
         return
     # forkserver: workers fork from a clean server that imported this module once
-    # (fast start, and no fork of this process's threads, e.g. the progress bar's)
+    # (fast start, and no fork of this process's threads, e.g. the progress bar's);
+    # the server inherits the environment at its start
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["hil.sweep"])
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx)
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+    os.environ.update({k: os.environ.get(k) or v for k, v in SINGLE_THREAD_ENV.items()})
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx,
+                               initializer=_worker_init)
+    futures: dict[Future[dict[str, Any]], SweepCase] = {}
+    reported: set[Future[dict[str, Any]]] = set()
     try:
-        futures: dict[Future[dict[str, Any]], SweepCase] = {
-            pool.submit(run_case, c): c for c in cases}
-        _collect(futures, as_completed(futures), on_done, on_failed)
+        futures = {pool.submit(run_case, c): c for c in cases}
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    try:
+        _collect(futures, as_completed(futures), on_done, on_failed, reported)
+    except KeyboardInterrupt:
+        for f in futures:
+            f.cancel()
+        pool.shutdown(wait=True)
+        finished = [f for f in futures if f.done() and not f.cancelled() and f not in reported]
+        _collect(futures, finished, on_done, on_failed, reported)
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _collect(futures: dict[Any, SweepCase], completed: Iterable[Any], on_done: Done,
-             on_failed: Failed) -> None:
+             on_failed: Failed, reported: set[Any] | None = None) -> None:
     for fut in completed:
+        if reported is not None:
+            reported.add(fut)
         case = futures[fut]
         try:
             doc = fut.result()

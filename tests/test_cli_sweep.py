@@ -172,3 +172,13 @@ def test_dask_local_cluster_equals_the_local_pool(tmp_path: Path, capsys) -> Non
     assert rows(remote) == rows(local)
     assert len(rows(remote)) == 16
     assert json.loads((remote / "sweep.json").read_text())["engine"].startswith("dask tcp://")
+
+
+def test_a_calibration_for_another_vehicle_is_refused_up_front(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    params = tmp_path / "heavy.json"
+    params.write_text(json.dumps({"m_c_kg": 900.0}))
+    out = tmp_path / "never"
+    assert cli.main(["sweep", "--params", str(params), "--controllers", "passive,4wics",
+                     "--out", str(out)]) == 2
+    assert "designed for vehicle" in capsys.readouterr().err
+    assert not out.exists()

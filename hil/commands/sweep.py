@@ -18,6 +18,7 @@ here and on the workers; start workers with ``dask worker tcp://HOST:PORT --nthr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -26,7 +27,7 @@ from typing import Any
 
 from hil import offline
 from hil.cli import UserError
-from hil.offline import build_controller
+from hil.offline import run_offline
 from hil.report_sweep import sweep_markdown, write_csv, write_heatmaps
 from hil.sweep import (
     ROAD_HELP,
@@ -92,10 +93,10 @@ def grid_from_args(args: argparse.Namespace) -> SweepGrid:
         grid = SweepGrid(parse_roads(args.roads), parse_speeds(args.speeds),
                          parse_payloads(args.payload_kg), parse_seeds(args.seeds),
                          controllers, args.duration, load_params(args.params))
-        for name in grid.controllers:  # a calibration for another vehicle fails here
-            build_controller(name, grid.params, grid.speeds_kmh[0] / 3.6)
+        # one control period per controller: a calibration for another vehicle, or
+        # parameters the model cannot run, fail here instead of in every case
         for case in grid.cases()[: len(grid.controllers)]:
-            case.sim_config()
+            run_offline(dataclasses.replace(case, duration_s=0.02).sim_config())
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     return grid
