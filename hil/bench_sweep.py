@@ -6,8 +6,10 @@
 0/75/150/225/300 kg, 4WICS only) with the local process pool of ``--workers`` (default
 2) processes, through ``fourwics sweep`` itself into a fresh directory.
 
-(b) Scaling on a smaller grid (20 cases of 20 s): alternately 1 and 2 workers,
-``--repeats`` times each, fresh directories; the ratio of the median wall times.
+(b) Scaling on a smaller grid (8 cases of 20 s): pairs of runs with 1 then 2 workers
+(the same pool engine, warmed up), ``--repeats`` pairs, fresh directories; the ratio
+of the median wall times and the median of the per-pair ratios (a pair's two runs see
+about the same load from other users).
 Each run also reports its CPU time (this process and its reaped pool workers, user +
 system) and the 1-minute load average before it: on a machine shared with other
 users the wall-time ratio only means something next to the CPU time actually
@@ -29,8 +31,10 @@ from hil import cli
 
 FULL_GRID = ["--roads", "iso-C,iso-D", "--speeds", "40,60,80,100", "--seeds", "0-4",
              "--payload-kg", "0,75,150,225,300", "--controllers", "4wics", "--duration", "20"]
-SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-4",
+SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-1",
                 "--payload-kg", "0", "--controllers", "4wics", "--duration", "20"]
+WARM_UP_GRID = ["--roads", "iso-C", "--speeds", "60", "--controllers", "4wics",
+                "--duration", "1"]
 
 
 def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
@@ -47,7 +51,7 @@ def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
     # the pool's workers are forkserver children, not ours: their CPU time comes from
     # the cases themselves (``sweep_cpu_time_s``), this process's from os.times()
     parent_cpu = c1.user - c0.user + c1.system - c0.system
-    cpu = parent_cpu if workers == 1 else doc["cases_cpu_time_s"] + parent_cpu
+    cpu = doc["cases_cpu_time_s"] + parent_cpu
     wall = t1 - t0
     return {"workers": workers, "cases": len(doc["rows"]), "wall_s": wall,
             "cases_cpu_s": doc["cases_cpu_time_s"], "parent_cpu_s": parent_cpu,
@@ -59,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--workers", type=int, default=2, help="pool size for (a) (default 2)")
-    ap.add_argument("--repeats", type=int, default=2, help="runs per worker count in (b)")
+    ap.add_argument("--repeats", type=int, default=5, help="pairs of runs in (b)")
     ap.add_argument("--skip-full", action="store_true", help="only the scaling part (b)")
     args = ap.parse_args(argv)
     result: dict[str, Any] = {"cores": len(os.sched_getaffinity(0))}
@@ -68,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         full["target_wall_s"] = 120.0
         full["pass"] = full["wall_s"] < 120.0
         result["full_200"] = full
+    timed_sweep(WARM_UP_GRID, 2)  # starts the forkserver (imports) outside the timings
     runs = []
     for _ in range(args.repeats):
         for w in (1, 2):
@@ -75,8 +80,14 @@ def main(argv: list[str] | None = None) -> int:
     one = [r["wall_s"] for r in runs if r["workers"] == 1]
     two = [r["wall_s"] for r in runs if r["workers"] == 2]
     ratio = statistics.median(two) / statistics.median(one)
+    pair = statistics.median(b / a for a, b in zip(one, two, strict=True))
     result["scaling"] = {"runs": runs, "median_wall_1_s": statistics.median(one),
                          "median_wall_2_s": statistics.median(two), "ratio_2_over_1": ratio,
+                         "median_pair_ratio_2_over_1": pair,
+                         "median_parallelism_1": statistics.median(
+                             r["parallelism"] for r in runs if r["workers"] == 1),
+                         "median_parallelism_2": statistics.median(
+                             r["parallelism"] for r in runs if r["workers"] == 2),
                          "target_ratio": 0.6, "pass": ratio <= 0.6}
     text = json.dumps(result, indent=1)
     if args.json:
