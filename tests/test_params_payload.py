@@ -70,3 +70,19 @@ def test_runner_keeps_the_nominal_calibration_for_a_heavier_plant() -> None:
     assert m1["rms"]["driver"] != m0["rms"]["driver"]
     # the dynamic tire load ratio is taken against the heavier car's static loads
     assert r1.config.plant_params.m_c_kg == PAPER.m_c_kg + 200.0
+
+
+def test_sim_payload_option_is_validated_and_reported(tmp_path, capsys) -> None:  # noqa: ANN001
+    from hil import cli
+
+    assert cli.main(["sim", "--payload-kg", "-1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--payload-kg must be a finite number >= 0 kg" in err and "\n" not in err
+    out = tmp_path / "sim.json"
+    assert cli.main(["sim", "--scenario", "bump", "--payload-kg", "80", "--quiet",
+                     "--json", str(out)]) == 0
+    import json
+
+    cfg = json.loads(out.read_text())["config"]
+    assert cfg["payload_kg"] == 80.0
+    assert cfg["vehicle_fingerprint"] == fingerprint(PAPER)  # the nominal (calibration) car
