@@ -6,10 +6,11 @@
 0/75/150/225/300 kg, 4WICS only) with the local process pool of ``--workers`` (default
 2) processes, through ``fourwics sweep`` itself into a fresh directory.
 
-(b) Scaling on a smaller grid (8 cases of 20 s): pairs of runs with 1 then 2 workers
+(b) Scaling on a smaller grid (16 cases of 20 s): pairs of runs with 1 then 2 workers
 (the same pool engine, warmed up), ``--repeats`` pairs, fresh directories; the ratio
 of the median wall times and the median of the per-pair ratios (a pair's two runs see
-about the same load from other users).
+about the same load from other users), and the CPU-bound ratio (the busiest of the two
+workers' CPU time over the 1-worker run's CPU time: the ratio with a free core each).
 Each run also reports its CPU time (this process and its reaped pool workers, user +
 system) and the 1-minute load average before it: on a machine shared with other
 users the wall-time ratio only means something next to the CPU time actually
@@ -31,7 +32,7 @@ from hil import cli
 
 FULL_GRID = ["--roads", "iso-C,iso-D", "--speeds", "40,60,80,100", "--seeds", "0-4",
              "--payload-kg", "0,75,150,225,300", "--controllers", "4wics", "--duration", "20"]
-SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-1",
+SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-3",
                 "--payload-kg", "0", "--controllers", "4wics", "--duration", "20"]
 WARM_UP_GRID = ["--roads", "iso-C", "--speeds", "60", "--controllers", "4wics",
                 "--duration", "1"]
@@ -46,6 +47,11 @@ def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
                          "--quiet", "--no-figures"])
         t1, c1 = time.perf_counter(), os.times()
         doc = json.loads((Path(tmp) / "sweep.json").read_text())
+        per_worker: dict[str, float] = {}
+        for f in (Path(tmp) / "cases").glob("*.json"):
+            case = json.loads(f.read_text())
+            w = case["sweep_worker"]
+            per_worker[w] = per_worker.get(w, 0.0) + case["sweep_cpu_time_s"]
     if code != 0:
         raise RuntimeError(f"sweep failed with exit code {code}")
     # the pool's workers are forkserver children, not ours: their CPU time comes from
@@ -55,7 +61,8 @@ def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
     wall = t1 - t0
     return {"workers": workers, "cases": len(doc["rows"]), "wall_s": wall,
             "cases_cpu_s": doc["cases_cpu_time_s"], "parent_cpu_s": parent_cpu,
-            "cpu_s": cpu, "parallelism": cpu / wall, "load_avg_1min_before": load}
+            "cpu_s": cpu, "parallelism": cpu / wall, "load_avg_1min_before": load,
+            "busiest_worker_cpu_s": max(per_worker.values()), "n_workers_used": len(per_worker)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,6 +95,11 @@ def main(argv: list[str] | None = None) -> int:
                              r["parallelism"] for r in runs if r["workers"] == 1),
                          "median_parallelism_2": statistics.median(
                              r["parallelism"] for r in runs if r["workers"] == 2),
+                         # what the ratio would be with a free core per worker: the
+                         # busiest worker's CPU time against the whole serial CPU time
+                         "cpu_bound_ratio_2_over_1": statistics.median(
+                             b["busiest_worker_cpu_s"] / a["cpu_s"] for a, b in zip(
+                                 runs[0::2], runs[1::2], strict=True)),
                          "target_ratio": 0.6, "pass": ratio <= 0.6}
     text = json.dumps(result, indent=1)
     if args.json:

@@ -26,6 +26,7 @@ import multiprocessing
 import os
 import re
 import signal
+import socket
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
@@ -295,8 +296,9 @@ class CaseStore:
 def run_case(case: SweepCase) -> dict[str, Any]:
     """The ``fourwics sim`` JSON document of one case (what ``sim --json`` writes).
 
-    Adds ``sweep_cpu_time_s``: the CPU time (s) the worker spent on the case, so a
-    sweep can tell its computing time from waiting for a busy machine.
+    Adds ``sweep_cpu_time_s``, the CPU time (s) the worker spent on the case (a sweep
+    can tell its computing from waiting for a busy machine), and ``sweep_worker``
+    (``host:pid``).
     """
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
@@ -304,6 +306,7 @@ def run_case(case: SweepCase) -> dict[str, Any]:
         res = run_offline(case.sim_config())
     doc = sim_report(res, time.perf_counter() - t0)
     doc["sweep_cpu_time_s"] = time.process_time() - c0
+    doc["sweep_worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return doc
 
 
@@ -344,7 +347,7 @@ def run_local(cases: Sequence[SweepCase], workers: int, on_done: Done, on_failed
     # (fast start, and no fork of this process's threads, e.g. the progress bar's);
     # the server inherits the environment at its start
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["hil.sweep"])
+    ctx.set_forkserver_preload(["hil.sweep", "hil.analysis.ride"])  # what run_case imports
     saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
     os.environ.update({k: os.environ.get(k) or v for k, v in SINGLE_THREAD_ENV.items()})
     pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx,
