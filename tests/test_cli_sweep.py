@@ -182,3 +182,17 @@ def test_a_calibration_for_another_vehicle_is_refused_up_front(tmp_path: Path, c
                      "--out", str(out)]) == 2
     assert "designed for vehicle" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.process
+def test_a_failing_case_is_reported_and_the_others_complete() -> None:
+    from hil.sweep import SweepCase, run_local
+
+    good = SweepCase("iso-C", 60.0, 0.0, 0, "passive", 0.5)
+    bad = SweepCase("iso-Z", 60.0, 0.0, 0, "passive", 0.5)  # bypasses the grid's checks
+    done: list[SweepCase] = []
+    failed: list[tuple[SweepCase, str]] = []
+    run_local([good, bad], 2, lambda c, d: done.append(c),
+              lambda c, e: failed.append((c, str(e))))
+    assert done == [good]
+    assert failed and failed[0][0] == bad and "iso-Z" in failed[0][1]
