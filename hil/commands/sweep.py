@@ -28,6 +28,8 @@ from typing import Any
 from hil import offline
 from hil.cli import UserError
 from hil.offline import run_offline
+from hil.outputs import check_output
+from hil.progress import progress_bar
 from hil.report_sweep import sweep_markdown, write_csv, write_heatmaps
 from hil.sweep import (
     ROAD_HELP,
@@ -102,26 +104,6 @@ def grid_from_args(args: argparse.Namespace) -> SweepGrid:
     return grid
 
 
-class _Bar:
-    """tqdm on stderr when it is a terminal (cases done / total, ETA), else silent."""
-
-    def __init__(self, total: int, done: int, quiet: bool) -> None:
-        self.bar: Any = None
-        if not quiet and sys.stderr.isatty():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=done, desc="sweep", unit="case",
-                            file=sys.stderr, dynamic_ncols=True)
-
-    def update(self) -> None:
-        if self.bar is not None:
-            self.bar.update(1)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit code 0, or 1 when some cases failed (the others are kept)."""
     grid = grid_from_args(args)
@@ -131,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     workers = default_workers() if args.workers is None else args.workers
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
+    check_output(args.out, "--out", directory=True)  # before any case, leaves nothing
     client = None
     if args.scheduler:  # an unreachable scheduler is an error before anything is written
         try:
@@ -160,7 +143,8 @@ def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -
             docs[c] = doc
     todo = [c for c in cases if c not in docs]
     failed: list[tuple[SweepCase, str]] = []
-    bar = _Bar(len(cases), len(docs), args.quiet)
+    # cases done / total with an ETA on a terminal, silent otherwise
+    bar = progress_bar(len(cases), "sweep", "case", quiet=args.quiet, initial=len(docs))
 
     def done(case: SweepCase, doc: dict[str, Any]) -> None:
         store.save(case, keys[case], doc)
