@@ -12,7 +12,8 @@ payload: median and spread over seeds of the driver RMS ratios 4WICS/passive and
 
 Engines: a local process pool (``--workers``, default one per core), or a Dask
 cluster with ``--scheduler tcp://HOST:PORT`` (needs ``pip install 'fourwics[cluster]'``
-here and on the workers; start workers with ``dask worker tcp://HOST:PORT --nthreads 1``).
+here and on the workers; start one single-threaded worker per core with
+``OPENBLAS_NUM_THREADS=1 dask worker tcp://HOST:PORT --nthreads 1``).
 """
 
 from __future__ import annotations
