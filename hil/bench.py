@@ -19,7 +19,8 @@ instances and time each step with ``time.perf_counter_ns``:
   timed locals: the parallel time with one free core per wheel and no sync cost.
 * ``centralized_us``: one step of the centralized LQG (same measurements).
 * ``hierarchical_us``: one whole 4WICS cycle in one process
-  (:class:`HierarchicalController.update`, what the offline runner calls).
+  (:class:`HierarchicalController.update`: the control math of one cycle, without the
+  codec and the ECUs' gates that the offline runner adds).
 
 Medians (and p99) over the cycles, in microseconds. The ratios put
 ``center + locals`` over ``centralized`` next to the paper's 5.8 ms / 19.8 ms (a 70.6 %
@@ -41,13 +42,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_py.calibration import Calibration, ForceLimits, LocalCalibration
+from firmware_py.calibration import Calibration, LocalCalibration
 from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
 from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
-from hil.offline import SimConfig, build_controller, run_offline
+from hil.offline import SimConfig, load_controller_calibration, run_offline
 from plant_sim.params import PAPER, VehicleParams
 
 PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MATLAB)
@@ -88,8 +89,8 @@ def record_measurements(cycles: int, seed: int = 0, params: VehicleParams = PAPE
     rec: list[VehicleMeasurements] = []
     run_offline(cfg, on_cycle=lambda k, m, f: rec.append(m))
     speed = speed_kmh / 3.6
-    _, cal4 = build_controller("4wics", params, speed)
-    _, calc = build_controller("centralized", params, speed)
+    cal4 = load_controller_calibration("4wics", params)
+    calc = load_controller_calibration("centralized", params)
     assert cal4 is not None and calc is not None
     return Recording(tuple(rec[:cycles]), speed, cal4.control_period_ns, cal4, calc)
 
@@ -111,8 +112,8 @@ def time_layers(rec: Recording) -> LayerTimings:
     cal = rec.cal_4wics
     assert cal.center is not None and cal.locals is not None
     center = CenterLayer(cal.center, rec.speed_m_s, cal.control_period_s)
-    timed = [LocalLayer(lc, cal.limits) for lc in cal.locals]  # timed one by one
-    block = [LocalLayer(lc, cal.limits) for lc in cal.locals]  # timed as one sequence
+    timed = [LocalLayer(lc) for lc in cal.locals]  # timed one by one
+    block = [LocalLayer(lc) for lc in cal.locals]  # timed as one sequence
     central_lti = rec.cal_centralized.centralized
     assert central_lti is not None
     central = CentralizedController(central_lti, rec.cal_centralized.limits)
@@ -154,7 +155,7 @@ def time_layers(rec: Recording) -> LayerTimings:
     return out
 
 
-def _parallel_worker(index: int, cal: LocalCalibration, limits: ForceLimits,
+def _parallel_worker(index: int, cal: LocalCalibration,
                      inputs: list[LocalInputs], barrier: Any, results: Any, cpu: int) -> None:
     """One wheel's local layer in its own process, one step per barrier round."""
     try:
@@ -162,7 +163,7 @@ def _parallel_worker(index: int, cal: LocalCalibration, limits: ForceLimits,
             os.sched_setaffinity(0, {cpu})
     except OSError:
         pass  # pinning is best effort
-    loc = LocalLayer(cal, limits)
+    loc = LocalLayer(cal)
     clock = time.perf_counter_ns
     starts: list[int] = []
     ends: list[int] = []
@@ -196,7 +197,7 @@ def time_parallel_locals(rec: Recording, local_inputs: list[list[LocalInputs]]
     barrier = ctx.Barrier(5)
     results = ctx.Queue()
     procs = [ctx.Process(target=_parallel_worker,
-                         args=(i, cal.locals[i], cal.limits, local_inputs[i], barrier, results,
+                         args=(i, cal.locals[i], local_inputs[i], barrier, results,
                                i % ncpu), daemon=True)
              for i in range(4)]
     for p in procs:

@@ -1,57 +1,43 @@
-"""In-process co-simulation: the plant at 1 kHz, a controller at 50 Hz with zero-order hold.
+"""In-process co-simulation: the plant at 1 kHz and the very ECU applications of the HIL.
 
-At each control instant ``t_k = k T`` the controller sees the sensors as the wheel ECUs
-and the body ECU would sample them (the state at ``t_k``, accelerations under the force
-held during the previous period) and the road under the front wheels (the preview
-sensor); its forces act on the plant from ``t_k + transport_delay`` until the next
-command. Deterministic for a seed: nothing here reads a clock.
+At each control instant ``t_k = k T`` the simulated sensor ECUs send what they sample
+(the state at ``t_k``, accelerations under the force held during the previous period,
+and the road under the front wheels: the preview sensor). Every frame goes through the
+codec (encode, then decode: the same quantisation, counters and CRCs as on the bus) to
+the ECUs of :mod:`firmware_py.ecu` (center, locals, centralized, wheels), in send order
+with zero transport delay: exactly the lockstep HIL. The wheel ECUs' gated forces act on
+the plant from ``t_k + transport_delay`` until the next command. Deterministic for a
+seed: nothing here reads a clock unless ``clock_ns`` is given.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
-from firmware_py.controllers.centralized import CentralInputs, CentralizedController
-from firmware_py.controllers.hierarchical import HierarchicalController
-from firmware_py.controllers.passive import PassiveController
-from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from firmware_py.comm.codec import Decoded, Decoder, Encoder
+from firmware_py.ecu import CenterEcu, CentralizedEcu, Ecu, LocalEcu, WheelEcu
+from firmware_py.ecu.table import NODES
+from firmware_py.signals import WHEELS, VehicleMeasurements
+from plant_sim.loop import PlantLoop
 from plant_sim.params import PAPER, VehicleParams, fingerprint
 from plant_sim.roads import Road, make_road
-from plant_sim.vehicle import StepOutputs, VehicleModel
+from plant_sim.sensors import sensor_frames, wheel_events
 
 FloatArray = NDArray[np.float64]
 CONTROLLERS = ("passive", "centralized", "4wics")
 SCENARIOS = ("bump", "c-road")
 DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
-
-
-class Controller(Protocol):
-    def reset(self) -> None: ...
-
-    def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
-        ...
-
-
-class _CentralAdapter:
-    """Gives the centralized controller the common ``update(measurements)`` signature."""
-
-    def __init__(self, ctrl: CentralizedController) -> None:
-        self.ctrl = ctrl
-
-    def reset(self) -> None:
-        self.ctrl.reset()
-
-    def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
-        return self.ctrl.update(CentralInputs(meas.wheels, meas.body), now_ns)
+PASSIVE_PERIOD_S = 0.02  # control period without a calibration (passive), s
+FrameHook = Callable[[int, str, int, bytes], None]  # (time ns, sender DBC node, id, data)
 
 
 @dataclass(frozen=True)
@@ -91,38 +77,66 @@ class SimConfig:
         return DEFAULT_DURATION_S.get(self.scenario, 60.0)
 
 
-def build_controller(name: str, params: VehicleParams, speed_m_s: float,
-                     calibration_path: Path | None = None) -> tuple[Controller, Calibration | None]:
-    """The named controller with its calibration, checked against ``params``."""
+def load_controller_calibration(name: str, params: VehicleParams,
+                                 path: Path | None = None) -> Calibration | None:
+    """The calibration controller ``name`` needs (None for passive), checked against
+    ``params``."""
     if name == "passive":
-        return PassiveController(), None
+        return None
     kind = "4wics" if name == "4wics" else "centralized"
-    cal = load_calibration(calibration_path or default_calibration_path(kind),
+    cal = load_calibration(path or default_calibration_path(kind),
                            expected_fingerprint=fingerprint(params))
     if cal.kind != kind:
         raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
-    if name == "4wics":
-        return HierarchicalController(cal, speed_m_s), cal
-    assert cal.centralized is not None
-    return _CentralAdapter(CentralizedController(cal.centralized, cal.limits)), cal
+    return cal
 
 
-def measurements_at(out: StepOutputs, k: int, preview: FloatArray) -> VehicleMeasurements:
-    """Sensor values after step ``k`` of a block, as the ECUs sample them."""
-    wheels = tuple(
-        WheelSensors(float(out.corner_sprung_acc[k, i]), float(out.unsprung_acc[k, i]),
-                     float(out.travel_m[k, i]), float(out.travel_rate_m_s[k, i]),
-                     float(out.lateral[k]))
-        for i in range(4)
-    )
-    body = BodySensors(float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
-                       float(out.pitch[k]), float(out.roll[k]), float(out.yaw[k]))
-    pv = RoadPreview(float(preview[0]), float(preview[1]), float(preview[2]), float(preview[3]))
-    return VehicleMeasurements((wheels[0], wheels[1], wheels[2], wheels[3]), body, pv)
+def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
+                    ) -> list[Ecu]:
+    """The controller ECUs of a configuration, from the node table (locals wait for their
+    cycle's target as in lockstep)."""
+    ecus: list[Ecu] = []
+    for spec in NODES:
+        if spec.ecu is None or controller not in spec.controllers:
+            continue
+        assert cal is not None
+        if spec.ecu is LocalEcu:
+            assert spec.wheel is not None
+            ecus.append(LocalEcu(spec.wheel, cal, wait_ns=None))
+        elif spec.ecu is CenterEcu:
+            ecus.append(CenterEcu(cal, speed_m_s))
+        elif spec.ecu is CentralizedEcu:
+            ecus.append(CentralizedEcu(cal))
+    return ecus
 
 
-SERIES_FIELDS = ("heave", "pitch", "roll", "lateral", "yaw", "driver", "travel_m",
-                 "tire_deflection_m", "force_N", "tire_load_N", "corner_sprung_acc")
+class CodecBus:
+    """Zero-delay CAN in one process: frames encoded by their sender's codec, decoded
+    once, delivered to every ECU in send order (breadth first), like a lossless bus."""
+
+    def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None) -> None:
+        self.ecus = ecus
+        self.hook = hook
+        self.decoder = Decoder()
+        self._encoders: dict[str, Encoder] = {}
+        self._queue: deque[Decoded] = deque()
+
+    def send(self, sender: str, message: str, signals: dict[str, Any], now_ns: int) -> None:
+        enc = self._encoders.get(sender)
+        if enc is None:
+            enc = self._encoders[sender] = Encoder(sender)
+        fid, data = enc.encode(message, signals, strict=False)
+        if self.hook is not None:
+            self.hook(now_ns, sender, fid, data)
+        self._queue.append(self.decoder.decode(fid, data))
+
+    def deliver(self, now_ns: int) -> None:
+        """Deliver every queued frame, and what the ECUs send in answer, at ``now_ns``."""
+        while self._queue:
+            d = self._queue.popleft()
+            for ecu in self.ecus:
+                for name, signals in ecu.step([d], now_ns):
+                    self.send(ecu.dbc_node, name, signals, now_ns)
 
 
 @dataclass
@@ -143,59 +157,33 @@ class SimResult:
 CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
 
 
-@dataclass(frozen=True)
-class RoadInputs:
-    """The road as the plant and the preview sensor see it over a run of ``n`` steps.
-
-    One road sample per half step: odd samples are mid-step (held over the step), even
-    samples at the control instants are what the preview sensor sees.
-    """
-
-    z_m: FloatArray  # (n, 4) mid-step heights
-    zdot_m_s: FloatArray  # (n, 4) their rates
-    ydot_m_s: FloatArray  # (n, 4) lateral excitation rates
-    preview: FloatArray  # (n_cycles, 4): z FR, z FL, y FR, y FL at the control instants
-
-
-def sample_road(road: Road, plant_dt_s: float, n_cycles: int, steps_per_cycle: int
-                ) -> RoadInputs:
-    """Sample ``road`` for ``n_cycles`` control periods of ``steps_per_cycle`` plant steps."""
-    n = n_cycles * steps_per_cycle
-    half = road.sample(0.5 * plant_dt_s, 2 * n + 1)
-    at_ctrl = slice(0, 2 * n, 2 * steps_per_cycle)
-    return RoadInputs(half.z_m[1::2], half.zdot_m_s[1::2], half.ydot_m_s[1::2],
-                      np.hstack([half.z_m[at_ctrl, :2], half.y_m[at_ctrl, :2]]))
-
-
-def collect_series(outs: list[StepOutputs]) -> dict[str, FloatArray]:
-    """The plant-rate series of :data:`SERIES_FIELDS` over consecutive step blocks."""
-    return {f: np.concatenate([getattr(o, f) for o in outs]) for f in SERIES_FIELDS}
+def loop_result(cfg: SimConfig, loop: PlantLoop, compute_ns: list[int] | None = None,
+                calibration_version: str | None = None) -> SimResult:
+    """The :class:`SimResult` of everything ``loop`` integrated."""
+    ev = loop.vehicle.events
+    return SimResult(cfg, 1.0 / loop.dt_s, loop.t_s(), loop.series(),
+                     loop.road.z_m[:loop.tick], list(ev.bump_stop_steps),
+                     list(ev.lift_off_steps), compute_ns or [], calibration_version)
 
 
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
                 progress: Callable[[float], None] | None = None,
                 clock_ns: Callable[[], int] | None = None,
-                on_cycle: CycleHook | None = None) -> SimResult:
+                on_cycle: CycleHook | None = None,
+                on_frame: FrameHook | None = None) -> SimResult:
     """Run one scenario; ``clock_ns`` (e.g. ``time.perf_counter_ns``) times each control cycle.
 
-    ``on_cycle(k, measurements, forces)`` sees every control cycle's inputs and outputs
-    (used to record real measurement data for the compute-time benchmark). A vehicle
-    whose state becomes non-finite (parameters that make the model blow up) raises
-    ValueError with the simulated time, instead of letting NaN reach the metrics.
+    ``on_cycle(k, measurements, forces)`` sees every control cycle's sensor values and
+    the forces the wheel ECUs apply; ``on_frame(t_ns, sender, id, data)`` every frame
+    sent. A vehicle whose state becomes non-finite (parameters that make the model blow
+    up) raises ValueError with the simulated time, instead of letting NaN reach the
+    metrics.
     """
     duration = cfg.resolved_duration_s
     road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
                              seed=cfg.seed, params=cfg.params)
-    speed = road.speed_m_s
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        # absurd parameters make the matrix functions warn before the check below
-        warnings.simplefilter("ignore")
-        plant = VehicleModel(cfg.params, speed_m_s=speed, dt_s=cfg.plant_dt_s)
-    if not (np.all(np.isfinite(plant.Ad)) and np.all(np.isfinite(plant.static_q))):
-        raise ValueError(f"vehicle parameters {cfg.params.name!r} give a non-finite plant "
-                         "model (masses, inertias or rates out of range)")
-    controller, cal = build_controller(cfg.controller, cfg.params, speed, cfg.calibration_path)
-    period_s = cal.control_period_s if cal else 0.02
+    cal = load_controller_calibration(cfg.controller, cfg.params, cfg.calibration_path)
+    period_s = cal.control_period_s if cal else PASSIVE_PERIOD_S
     steps_per_cycle = round(period_s / cfg.plant_dt_s)
     if abs(steps_per_cycle * cfg.plant_dt_s - period_s) > 1e-9:
         raise ValueError("the control period must be a whole number of plant steps")
@@ -203,46 +191,36 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     if delay_steps > steps_per_cycle:
         raise ValueError("transport delay longer than one control period is not supported")
     n_cycles = int(round(duration / period_s))
-    n = n_cycles * steps_per_cycle
-    t_end = (np.arange(n) + 1) * cfg.plant_dt_s
-    ri = sample_road(road, cfg.plant_dt_s, n_cycles, steps_per_cycle)
-    z, zd, yd, preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
-    controller.reset()
-    outs: list[StepOutputs] = []
+    loop = PlantLoop(cfg.params, road, n_cycles, steps_per_cycle, cfg.plant_dt_s)
+    wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
+    ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
+    bus = CodecBus([*ecus, *wheels], on_frame)
     compute_ns: list[int] = []
-    last = plant.advance(np.zeros(4), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4)))
-    plant.reset()
-    u_prev = np.zeros(4)
     period_ns = round(period_s * 1e9)
     for k in range(n_cycles):
-        meas = measurements_at(last, -1, preview[k])
+        now = k * period_ns
+        meas = loop.sensors(k)
+        for i, wheel in enumerate(wheels):
+            wheel.event_faults = wheel_events(loop.last, i)
+        t0 = clock_ns() if clock_ns is not None else 0
+        for sender, name, signals in sensor_frames(meas, k):
+            bus.send(sender, name, signals, now)
+        bus.deliver(now)
+        for wheel in wheels:  # a command gone stale drops to zero force
+            wheel.step([], now)
         if clock_ns is not None:
-            t0 = clock_ns()
-            forces = controller.update(meas, k * period_ns)
             compute_ns.append(clock_ns() - t0)
-        else:
-            forces = controller.update(meas, k * period_ns)
+        forces = (wheels[0].force_N, wheels[1].force_N, wheels[2].force_N, wheels[3].force_N)
         if on_cycle is not None:
             on_cycle(k, meas, forces)
-        u = np.array(forces)
         s = k * steps_per_cycle
-        e = s + steps_per_cycle
         if delay_steps:
-            outs.append(plant.advance(u_prev, z[s:s + delay_steps], zd[s:s + delay_steps],
-                                      yd[s:s + delay_steps]))
-            s += delay_steps
-        last = plant.advance(u, z[s:e], zd[s:e], yd[s:e])
-        outs.append(last)
-        if not (np.all(np.isfinite(plant.x)) and math.isfinite(plant.lat[0] + plant.lat[1])):
-            raise ValueError(f"simulation diverged at t = {e * cfg.plant_dt_s:.3f} s "
-                             f"(non-finite vehicle state); check the vehicle parameters")
-        u_prev = u
+            loop.advance_to(s + delay_steps)
+        loop.set_forces(forces)
+        loop.advance_to(s + steps_per_cycle)
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
-    series = collect_series(outs)
-    return SimResult(cfg, 1.0 / cfg.plant_dt_s, np.asarray(t_end, dtype=np.float64), series, z,
-                     list(plant.events.bump_stop_steps), list(plant.events.lift_off_steps),
-                     compute_ns, cal.calibration_version if cal else None)
+    return loop_result(cfg, loop, compute_ns, cal.calibration_version if cal else None)
 
 
 def result_metrics(res: SimResult) -> dict[str, Any]:

@@ -42,6 +42,7 @@ Integration (``dt`` <= 1 ms, default 1 ms):
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -246,6 +247,17 @@ class VehicleModel:
         self.x = np.zeros(N_STATE)
         self.lat = [0.0, 0.0]
         self.events.reset()
+
+    def warm_modes(self) -> None:
+        """Discretise every lift-off and bump-stop mode now (cached), not at first use.
+
+        A mode met for the first time costs an ``expm`` (5-8 ms here), which would stall
+        a real-time 1 ms tick.
+        """
+        for lifted in itertools.product((0, 1), repeat=4):
+            self._mode((0, 0, 0, 0, *lifted))
+        for side in itertools.product((-1, 0, 1), repeat=4):
+            self._mode((*side, 0, 0, 0, 0))
 
     def _block_operators(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Block operators for up to ``n`` steps: ``vec(X) = P x0 + Hu u + Hw vec(w)``.

@@ -24,6 +24,10 @@ EXPECTED: dict[str, dict[str, tuple[float, float] | None]] = {
         "RoadY_FL": None,
     },
 }
+# Messages that carry the control cycle index (mod 16) for pairing across frames.
+CYCLE_INDEXED = ("CenterTargetsZ", "CenterTargetsY", "BodyImu1", "BodyImu2", "BodyPreview",
+                 *(f"{p}_{w}" for p in ("WheelSensor", "LocalCmd", "CentralCmd", "WheelStatus",
+                                        "LocalReport") for w in WHEELS))
 for w in WHEELS:
     EXPECTED[f"WheelSensor_{w}"] = {
         "SprungAcc": None,
@@ -57,6 +61,8 @@ SENDERS = [
     "BODY",
     "CENTRAL",
 ]
+for name in CYCLE_INDEXED:
+    EXPECTED[name]["CycleIndex"] = (0, 15)
 for node in SENDERS:
     EXPECTED[f"Status_{node}"] = {
         "State": None,

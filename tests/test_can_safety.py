@@ -107,7 +107,8 @@ def test_gate_rejects_bad_input() -> None:
 def _cmd(enc: Encoder, force: float, mode: Mode = Mode.ACTIVE) -> tuple[int, bytes]:
     return enc.encode(
         "LocalCmd_RR",
-        {"ForceCmd": force, "TargetCounter": 1, "SensorCounter": 2, "Mode": int(mode)},
+        {"ForceCmd": force, "TargetCounter": 1, "SensorCounter": 2, "Mode": int(mode),
+         "CycleIndex": 0},
     )
 
 

@@ -1,5 +1,6 @@
-"""Local layer (limits, error compensation, determinism), centralized and hierarchical
-controllers (zero in -> zero out, stability, reset)."""
+"""Local layer (error compensation, determinism), the force limiter, centralized and
+hierarchical controllers (zero in -> zero out, stability, reset). The local ECU's limits
+(the gate) are tested in test_ecu_apps.py."""
 
 from __future__ import annotations
 
@@ -12,13 +13,13 @@ import pytest
 
 from firmware_py.calibration import (
     Calibration,
-    ForceLimits,
     default_calibration_path,
     load_calibration,
 )
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
 from firmware_py.controllers.hierarchical import HierarchicalController
-from firmware_py.controllers.local_layer import LocalInputs, LocalLayer, limit_force
+from firmware_py.comm.safety import limit_force
+from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 
 DT = 0.02
@@ -35,11 +36,11 @@ def calc() -> Calibration:
     return load_calibration(default_calibration_path("centralized"))
 
 
-def local(wheel: int = 0, limits: ForceLimits | None = None, **changes: Any) -> LocalLayer:
+def local(wheel: int = 0, **changes: Any) -> LocalLayer:
     c = cal4()
     assert c.locals is not None
     lc = dataclasses.replace(c.locals[wheel], **changes) if changes else c.locals[wheel]
-    return LocalLayer(lc, limits or c.limits)
+    return LocalLayer(lc)
 
 
 def wheel_signal(k: int) -> WheelSensors:
@@ -48,27 +49,19 @@ def wheel_signal(k: int) -> WheelSensors:
 
 
 def test_limit_force_clips_magnitude_and_rate() -> None:
-    lim = ForceLimits(force_max_N=3000.0, force_rate_max_N_s=10000.0)  # 200 N per 20 ms
-    assert limit_force(150.0, 0.0, lim, DT) == (150.0, False)
-    assert limit_force(5000.0, 0.0, lim, DT) == (pytest.approx(200.0), True)
-    assert limit_force(-5000.0, 2900.0, lim, DT) == (pytest.approx(2700.0), True)
-    assert limit_force(9000.0, 2950.0, lim, DT) == (3000.0, True)
+    step = 10000.0 * DT  # 10 kN/s: 200 N per 20 ms
+    assert limit_force(150.0, 0.0, 3000.0, step) == (150.0, False)
+    assert limit_force(5000.0, 0.0, 3000.0, step) == (pytest.approx(200.0), True)
+    assert limit_force(-5000.0, 2900.0, 3000.0, step) == (pytest.approx(2700.0), True)
+    assert limit_force(9000.0, 2950.0, 3000.0, step) == (3000.0, True)
 
 
-@pytest.mark.parametrize("target", [1e4, -1e4])
-def test_local_force_respects_force_and_rate_limits(target: float) -> None:
-    lim = ForceLimits(force_max_N=1500.0, force_rate_max_N_s=25000.0)  # 500 N per cycle
-    loc = local(0, lim)
-    last = 0.0
-    forces = []
-    for k in range(30):
-        out = loc.update(LocalInputs(target, 0.0, ZERO_WHEEL), k * DT_NS)
-        assert abs(out.force_N) <= 1500.0 + 1e-9
-        assert abs(out.force_N - last) <= 500.0 + 1e-9
-        last = out.force_N
-        forces.append(out.force_N)
-    assert any(abs(f) == pytest.approx(1500.0) for f in forces)  # the limit is reached
-    assert loc.update(LocalInputs(target, 0.0, ZERO_WHEEL), 30 * DT_NS).saturated
+def test_local_layer_returns_the_unlimited_request() -> None:
+    """The local ECU's gate is the one limiter: the layer itself does not clip."""
+    loc = local(0)
+    forces = [loc.update(LocalInputs(1e4, 0.0, ZERO_WHEEL), k * DT_NS).force_N
+              for k in range(10)]
+    assert max(abs(f) for f in forces) > cal4().limits.force_max_N
 
 
 def test_persistent_positive_tracking_error_increases_the_force() -> None:

@@ -131,23 +131,27 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
                                   (0x1ABCDEF, b"\x00", True), (0x0A0, b"\x00" * 8, False)]:
             bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext))
         time.sleep(0.2)
+        while bus.recv(0.05) is not None:  # the PASSIVE answers to the garbage sensor frames
+            pass
         wheel.reset()
         answers = []
         for k in range(6):
             tc = center.counters.peek("CenterTargetsZ")
             tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
-                                                          "AccZ_RR": 0.0, "AccZ_RL": 0.0})
+                                                          "AccZ_RR": 0.0, "AccZ_RL": 0.0,
+                                                          "CycleIndex": k})
             bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False))
             time.sleep(0.005)
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
-                "SuspDeflRate": 0.05, "SprungAccY": 0.0})
+                "SuspDeflRate": 0.05, "SprungAccY": 0.0, "CycleIndex": k})
             bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False))
             got = _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
             assert "LocalCmd_FR" in got, f"no LocalCmd_FR for cycle {k}"
             cmd = got["LocalCmd_FR"].signals
             answers.append((cmd["SensorCounter"], cmd["TargetCounter"], cmd["Mode"]))
+            assert cmd["CycleIndex"] == k == got["LocalReport_FR"].signals["CycleIndex"]
             assert got["LocalReport_FR"].signals["TargetCounter"] == tc
             assert (cmd["SensorCounter"], cmd["TargetCounter"]) == (sc, tc)
             time.sleep(0.015)

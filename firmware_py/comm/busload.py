@@ -11,23 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from firmware_py.comm.codec import CanDatabase, MessageSpec, get_database
+from firmware_py.ecu.table import transmitting_dbc_nodes
 
-_WHEELS = ("FR", "FL", "RR", "RL")
-
-# Transmitting nodes of each system configuration.
+# Transmitting DBC nodes per controller configuration, from the node table; "all" is
+# every message of the DBC at once (not a real configuration; an upper bound).
 CONFIGURATIONS: dict[str, frozenset[str]] = {
-    # Hierarchical 4WICS: center + four local controllers + wheel ECUs + body ECU.
-    "4wics": frozenset(
-        {"CENTER", "BODY"} | {f"LOCAL_{w}" for w in _WHEELS} | {f"WHEEL_{w}" for w in _WHEELS}
-    ),
-    # Centralized baseline: one controller talks to the wheel ECUs directly.
-    "centralized": frozenset({"CENTRAL", "BODY"} | {f"WHEEL_{w}" for w in _WHEELS}),
-    # Every message of the DBC at once (not a real configuration; an upper bound).
-    "all": frozenset(
-        {"CENTER", "CENTRAL", "BODY"}
-        | {f"LOCAL_{w}" for w in _WHEELS}
-        | {f"WHEEL_{w}" for w in _WHEELS}
-    ),
+    "4wics": transmitting_dbc_nodes("4wics"),
+    "centralized": transmitting_dbc_nodes("centralized"),
+    "all": transmitting_dbc_nodes(None),
 }
 
 

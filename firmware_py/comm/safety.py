@@ -33,6 +33,18 @@ from firmware_py.comm.freshness import MessageHealth
 NS_PER_S = 1_000_000_000
 
 
+def limit_force(u: float, last: float, force_max_N: float, step_max_N: float  # noqa: N803
+                ) -> tuple[float, bool]:
+    """Clip ``u`` to ``last +/- step_max_N`` (rate) and ``+/- force_max_N``; flag saturation.
+
+    The one actuator force limiter: the local ECU's gate and the centralized controller
+    use it (N; ``step_max_N`` = rate limit (N/s) times the cycle time).
+    """
+    v = min(max(u, last - step_max_N), last + step_max_N)
+    v = min(max(v, -force_max_N), force_max_N)
+    return v, v != u
+
+
 class DecayShape(enum.Enum):
     """Shape of the DECAY envelope."""
 
@@ -136,9 +148,9 @@ class LocalSafetyGate:
         limited = not math.isfinite(force_request_N)
         clamped = min(max(request, -cfg.force_limit_N), cfg.force_limit_N)
         limited |= clamped != request
-        wanted = clamped * envelope
-        step = cfg.force_rate_limit_N_per_s * dt_ns / NS_PER_S
-        force = min(max(wanted, self.force_N - step), self.force_N + step)
+        wanted = clamped * envelope  # decay from the clamped request
+        force, _ = limit_force(wanted, self.force_N, cfg.force_limit_N,
+                               cfg.force_rate_limit_N_per_s * dt_ns / NS_PER_S)
         # Rate limiting of the decay itself is expected, not a fault.
         limited |= force != wanted and mode is Mode.ACTIVE
         self.mode = mode

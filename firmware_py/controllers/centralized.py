@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from firmware_py.calibration import ForceLimits
-from firmware_py.controllers.local_layer import limit_force
+from firmware_py.comm.safety import limit_force
 from firmware_py.linalg import Vector, is_finite
 from firmware_py.lti import DiscreteLTI
 from firmware_py.signals import BodySensors, WheelSensors
@@ -46,7 +46,9 @@ class CentralizedController:
             raise ValueError("centralized controller input is not finite")
         s = self.state
         s.x, u = self.controller.step(s.x, v)
-        dt = self.controller.dt_s
-        out = tuple(limit_force(u[i], s.last_force_N[i], self.limits, dt)[0] for i in range(4))
+        lim = self.limits
+        step = lim.force_rate_max_N_s * self.controller.dt_s
+        out = tuple(limit_force(u[i], s.last_force_N[i], lim.force_max_N, step)[0]
+                    for i in range(4))
         s.last_force_N = (out[0], out[1], out[2], out[3])
         return s.last_force_N

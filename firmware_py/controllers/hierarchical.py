@@ -1,9 +1,10 @@
 """The 4WICS controller in one process: center layer plus four independent local layers.
 
-Used by the offline runner and benchmarks. Over CAN each piece runs in its own node
-with the same classes; the wiring here mirrors the bus: the center uses the reports of
-the previous round (they arrive after its targets), and each local uses this round's
-target.
+The control math of one 4WICS cycle without the ECUs around it (no codec, gates or
+limits), for the compute-time benchmark; the offline runner and the HIL run the ECU
+applications of :mod:`firmware_py.ecu`, which wrap the same classes. The wiring here
+mirrors the bus: the center uses the reports of the previous round (they arrive after
+its targets), and each local uses this round's target.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ class HierarchicalController:
         if cal.kind != "4wics" or cal.center is None or cal.locals is None:
             raise ValueError(f"4WICS needs a '4wics' calibration, got {cal.kind!r}")
         self.center = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
-        self.locals = tuple(LocalLayer(lc, cal.limits) for lc in cal.locals)
+        self.locals = tuple(LocalLayer(lc) for lc in cal.locals)
         self.reports: tuple[LocalReport | None, ...] = (None,) * 4
         self.last_center: CenterOutputs | None = None
 

@@ -8,14 +8,16 @@
     sprung acceleration it produced feeds a leaky accumulator of force
     ``comp = leak * comp + gain * m_s * error`` (bounded), added to the command;
 (d) report the actual motion (measured corner accelerations and the tracking error).
-The force is limited in magnitude and rate from the calibration.
+The result is the force *request*: the local ECU's safety gate
+(:class:`~firmware_py.comm.safety.LocalSafetyGate`) is the one limiter of magnitude and
+rate (calibration limits), after its HOLD/DECAY/PASSIVE envelope.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from firmware_py.calibration import ForceLimits, LocalCalibration
+from firmware_py.calibration import LocalCalibration
 from firmware_py.linalg import Vector, is_finite
 from firmware_py.signals import LocalReport, WheelSensors
 
@@ -29,9 +31,8 @@ class LocalInputs:
 
 @dataclass(frozen=True, slots=True)
 class LocalOutputs:
-    force_N: float
+    force_N: float  # request, before the safety gate's limits
     report: LocalReport
-    saturated: bool
 
 
 @dataclass
@@ -39,24 +40,13 @@ class LocalState:
     x: Vector = ()
     compensation_N: float = 0.0
     last_target_m_s2: float | None = None
-    last_force_N: float = 0.0
-
-
-def limit_force(u: float, last: float, limits: ForceLimits, dt_s: float) -> tuple[float, bool]:
-    """Clip ``u`` to +/- the force limit and the rate limit from ``last``; flag saturation."""
-    step = limits.force_rate_max_N_s * dt_s
-    v = min(max(u, last - step), last + step)
-    v = min(max(v, -limits.force_max_N), limits.force_max_N)
-    return v, v != u
 
 
 class LocalLayer:
     """One wheel's local layer over explicit :class:`LocalState`."""
 
-    def __init__(self, cal: LocalCalibration, limits: ForceLimits) -> None:
+    def __init__(self, cal: LocalCalibration) -> None:
         self.cal = cal
-        self.limits = limits
-        self.dt_s = cal.controller.dt_s
         self.state = LocalState()
         self.reset()
 
@@ -77,10 +67,8 @@ class LocalLayer:
         s.compensation_N = min(max(comp, -c.comp_max_N), c.comp_max_N)
         # (b) quarter-car controller
         s.x, u = c.controller.step(s.x, meas + (inp.target_z_m_s2,))
-        force, saturated = limit_force(u[0] + s.compensation_N, s.last_force_N, self.limits,
-                                       self.dt_s)
-        s.last_force_N = force
+        force = u[0] + s.compensation_N
         s.last_target_m_s2 = inp.target_z_m_s2
         # (d) actual motion for the center's reverse process
         report = LocalReport(meas[0], inp.wheel.sprung_acc_y_m_s2, error)
-        return LocalOutputs(force, report, saturated)
+        return LocalOutputs(force, report)

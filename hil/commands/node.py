@@ -58,15 +58,9 @@ def build_node(name: str, cfg: RunConfig) -> Any:
     if name == "plant":
         from hil.nodes.plant import PlantNode
         return PlantNode(cfg)
-    if name == "center":
-        from hil.nodes.center import CenterNode
-        return CenterNode(cfg)
-    if name.startswith("local_"):
-        from hil.nodes.local import LocalNode
-        return LocalNode(cfg, name[len("local_"):])
-    if name == "centralized":
-        from hil.nodes.central import CentralNode
-        return CentralNode(cfg)
+    if name in NODE_NAMES and name not in ("plant", "logger"):
+        from hil.nodes.controller import ControllerNode
+        return ControllerNode(cfg, name)
     if name == "logger":
         from hil.nodes.logger import LoggerNode
         return LoggerNode(cfg)

@@ -1,27 +1,22 @@
-"""Plant node: the vehicle at 1 kHz, the four wheel ECUs and the body sensor ECU.
+"""Plant node: the plant loop (:mod:`plant_sim.loop`), four wheel ECUs and the sensor ECUs.
 
-Sampling and force timing are those of :func:`hil.offline.run_offline`: the road is
-sampled on the half-step grid (odd samples held over a step, even samples at the
-control instants are the preview), and at each control instant ``t_k = k T`` the
-sensors are the state after the last step (``measurements_at(last, -1, preview[k])``).
-Frames of cycle k: ``BodyPreview``, ``WheelSensor_FR..RL``, ``BodyImu1``, ``BodyImu2``.
-
-Commands (``LocalCmd_x`` or ``CentralCmd_x``, per the configured controller) go through
-:class:`~firmware_py.comm.safety.WheelSafetyGate` (stale/invalid or PASSIVE -> zero
-force) and are answered at once with ``WheelStatus_x`` (CmdCounter = the command's
-AliveCounter).
+At each control instant ``t_k = k T`` the simulated sensor ECUs send cycle k's frames
+(:func:`plant_sim.sensors.sensor_frames`: ``BodyPreview``, ``WheelSensor_FR..RL``,
+``BodyImu1``, ``BodyImu2``, CycleIndex ``k mod 16``). Commands (``LocalCmd_x`` or
+``CentralCmd_x``, per the configured controller) go to the wheel ECUs
+(:class:`~firmware_py.ecu.wheel.WheelEcu`: stale/invalid or PASSIVE -> zero force), which
+answer at once with ``WheelStatus_x``; their forces act on the plant loop.
 
 * lockstep: after sending cycle k the plant waits for the four commands answering it
-  (SensorCounter = this cycle's WheelSensor counter) or ``lockstep_timeout_ms`` of wall
-  time (counted), then integrates the whole period with them - exactly the offline
-  runner with zero transport delay.
+  (CycleIndex = this cycle's) or ``lockstep_timeout_ms`` of wall time (counted), then
+  integrates the whole period with them - exactly the offline runner, which drives
+  the same ECUs through the same codec with zero transport delay.
 * realtime: the control instants are absolute deadlines (:class:`~hil.runtime.rate.Rate`,
   never skipping: a late plant catches up). Between them the plant sleeps in the bus
   receive and integrates lazily: a command received during 1 ms tick ``j`` (wall time
   since the road start) is applied from tick ``j + 1``, so the plant first integrates up
-  to that tick with the old forces in one block. The physics are those of 1 ms ticks,
-  at a fraction of the wake-ups. A command that goes stale drops its wheel to zero force
-  at the exact tick its timeout expires.
+  to that tick with the old forces in one block. A command that goes stale drops its
+  wheel to zero force at the exact tick its timeout expires.
 
 The road starts once every expected controller node's ``Status`` (READY or RUNNING)
 was seen (``startup_timeout_s``). At the end ``OUT/plant_result.json`` holds the
@@ -31,7 +26,6 @@ plant-rate ride metrics, events, the 50 Hz body series sent and command counts.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import logging
 import time
 from pathlib import Path
@@ -39,30 +33,22 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.comm.codec import Decoded, NodeState, WheelFault
-from firmware_py.comm.freshness import MessageHealth
-from firmware_py.comm.safety import WheelSafetyGate
+from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.ecu import CYCLE_MOD, WheelEcu, cycle_index
 from firmware_py.signals import WHEELS, VehicleMeasurements
 from hil.nodes.common import duration_s, load_setup
-from hil.offline import (
-    SimConfig,
-    SimResult,
-    collect_series,
-    measurements_at,
-    result_metrics,
-    sample_road,
-)
+from hil.offline import SimConfig, loop_result, result_metrics
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase, percentile_us
 from hil.runtime.rate import Rate
-from plant_sim.vehicle import StepOutputs, VehicleModel
+from plant_sim.loop import PlantLoop
+from plant_sim.sensors import sensor_frames, wheel_events
 
 log = logging.getLogger("fourwics.plant")
 
 PLANT_DT_S = 0.001
 PLANT_DT_NS = 1_000_000
-COMMAND_PREFIX = {"4wics": "LocalCmd_", "centralized": "CentralCmd_"}
 BODY_FIELDS = ("heave", "lateral", "driver", "pitch", "roll", "yaw")
 RESULT_FILE = "plant_result.json"
 PROGRESS_FILE = "plant.progress"
@@ -91,38 +77,24 @@ class PlantNode(NodeBase):
         if self.spc * PLANT_DT_NS != self.period_ns:
             raise ValueError("the control period must be a whole number of 1 ms plant steps")
         self.n_cycles = int(round(duration_s(cfg) * 1e9 / self.period_ns))
-        n = self.n_cycles * self.spc
-        self.n_steps = n
-        road = setup.road
-        ri = sample_road(road, PLANT_DT_S, self.n_cycles, self.spc)
-        self.z, self.zd, self.yd, self.preview = ri.z_m, ri.zdot_m_s, ri.ydot_m_s, ri.preview
-        self.vehicle = VehicleModel(setup.params, speed_m_s=road.speed_m_s, dt_s=PLANT_DT_S)
-        prefix = COMMAND_PREFIX.get(cfg.controller)
-        self.cmd_msgs = tuple(f"{prefix}{w}" for w in WHEELS) if prefix else ()
+        self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S)
+        self.n_steps = self.loop_.n_steps
+        self.wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
+        self.cmd_msgs = tuple(w.cmd_msg for w in self.wheels if w.cmd_msg is not None)
+        self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
         self.expected = cfg.controller_nodes
-        self.gates = [WheelSafetyGate() for _ in WHEELS]
-        self.forces = [0.0] * 4  # applied from the next step on
-        self.faults = [WheelFault(0)] * 4
-        self.tick = 0  # plant step index; sim time = tick * 1 ms
         self.cycle = -1
-        self.sensor_counter = [-1] * 4  # WheelSensor_x counter sent this cycle
         self.answered = [True] * 4
-        self.applied = [0] * 4
         self.late = [0] * 4
         self.missing = [0] * 4
-        self.bad_commands = [0] * 4
         self.lockstep_timeouts = 0
         self.timeouts: list[dict[str, Any]] = []  # wheels dropped to zero force (stale)
         self.lockstep_wait_ns: list[int] = []
         self.body: dict[str, list[float]] = {k: [] for k in ("t_s", *BODY_FIELDS)}
         self.rate: Rate | None = None
         self.started = False
-        self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
-        self._last: StepOutputs | None = None
-        self.outs: list[StepOutputs] = []
-        # realtime: wall time of tick 0, ticks integrated so far, latest tick a frame may act at
+        # realtime: wall time of tick 0, latest tick a frame may act at
         self._t0_ns: int | None = None
-        self._integrated = 0
         self._cycle_end = 0
 
     # -- node hooks --------------------------------------------------------------------
@@ -132,17 +104,17 @@ class PlantNode(NodeBase):
     def now_ns(self) -> int:
         if self._t0_ns is not None:
             return self._wall_tick() * PLANT_DT_NS
-        return self.tick * PLANT_DT_NS
+        return self.loop_.tick * PLANT_DT_NS
 
     def _wall_tick(self) -> int:
         """Realtime: the tick a frame received now acts from (the next 1 ms boundary)."""
         assert self._t0_ns is not None
         j = -(-(time.monotonic_ns() - self._t0_ns) // PLANT_DT_NS)
-        return min(max(j, self._integrated), self._cycle_end)
+        return min(max(j, self.loop_.tick), self._cycle_end)
 
     def status_faults(self, dbc_node: str) -> int:
         if dbc_node.startswith("WHEEL_"):
-            return int(self.faults[WHEELS.index(dbc_node[len("WHEEL_"):])])
+            return self.wheels[WHEELS.index(dbc_node[len("WHEEL_"):])].faults(self.now_ns())
         return 0
 
     # -- frames ------------------------------------------------------------------------
@@ -150,36 +122,22 @@ class PlantNode(NodeBase):
         i = self._cmd_index.get(d.name)
         if i is None:
             return
-        if not d.ok:
-            self.bad_commands[i] += 1
-            return
         realtime = self._t0_ns is not None
-        arrival = self._wall_tick() if realtime else self.tick
-        g = self.gates[i].update(self.io.health[d.name], arrival * PLANT_DT_NS)
-        self.faults[i] = g.faults
-        self.applied[i] += 1
+        arrival = self._wall_tick() if realtime else self.loop_.tick
+        wheel = self.wheels[i]
+        wheel.event_faults = wheel_events(self.loop_.last, i)
         # answer first: the actuator has taken the command; the physics catch up after
-        self.io.send(f"WheelStatus_{WHEELS[i]}", {
-            "CmdCounter": d.counter or 0, "AppliedForce": g.force_N,
-            "Faults": int(g.faults | self._event_faults(i))})
+        for name, signals in wheel.step([d], arrival * PLANT_DT_NS):
+            self.io.send(name, signals)
+        if not d.ok:
+            return
         if realtime:
             self._integrate_to(arrival)  # up to the arrival tick with the old forces
-        self.forces[i] = g.force_N  # realtime: from the next tick on; lockstep: this period
-        if int(d.signals["SensorCounter"]) == self.sensor_counter[i] and not self.answered[i]:
+        self.loop_.set_force(i, wheel.force_N)  # realtime: from the next tick on
+        if cycle_index(d) == self.cycle % CYCLE_MOD and not self.answered[i]:
             self.answered[i] = True
         else:
             self.late[i] += 1
-
-    def _event_faults(self, i: int) -> WheelFault:
-        f = WheelFault(0)
-        last = self._last
-        if last is None:
-            return f
-        if bool(last.bump_stop[-1, i]):
-            f |= WheelFault.BUMP_STOP
-        if bool(last.lift_off[-1, i]):
-            f |= WheelFault.WHEEL_LIFT_OFF
-        return f
 
     def _pump(self, timeout_s: float) -> None:
         r = self.io.recv(timeout_s)
@@ -221,30 +179,16 @@ class PlantNode(NodeBase):
         return True
 
     # -- one control instant -------------------------------------------------------------
-    def _send_cycle(self, k: int, last: StepOutputs) -> None:
+    def _send_cycle(self, k: int) -> None:
         for i in range(4):
             if not self.answered[i]:
                 self.missing[i] += 1
         self.cycle = k
-        meas = measurements_at(last, -1, self.preview[k])
+        meas = self.loop_.sensors(k)
         self._record_body(k, meas)
-        send = self.io.send
-        pv = meas.preview
-        send("BodyPreview", {"RoadZ_FR": pv.z_fr_m, "RoadZ_FL": pv.z_fl_m,
-                             "RoadY_FR": pv.y_fr_m, "RoadY_FL": pv.y_fl_m})
-        for i, w in enumerate(WHEELS):
-            s = meas.wheels[i]
-            c = send(f"WheelSensor_{w}", {
-                "SprungAcc": s.sprung_acc_m_s2, "UnsprungAcc": s.unsprung_acc_m_s2,
-                "SuspDefl": s.susp_defl_m, "SuspDeflRate": s.susp_defl_rate_m_s,
-                "SprungAccY": s.sprung_acc_y_m_s2})
-            self.sensor_counter[i] = -1 if c is None else c
-            self.answered[i] = not self.cmd_msgs
-        b = meas.body
-        send("BodyImu1", {"AccZ": b.acc_z_m_s2, "AccY": b.acc_y_m_s2,
-                          "DriverAccZ": b.driver_acc_z_m_s2})
-        send("BodyImu2", {"PitchAcc": b.pitch_acc_rad_s2, "RollAcc": b.roll_acc_rad_s2,
-                          "YawAcc": b.yaw_acc_rad_s2})
+        for _sender, name, signals in sensor_frames(meas, k):
+            self.io.send(name, signals)
+        self.answered = [not self.cmd_msgs] * 4
         if k % 10 == 0:  # every 0.2 s of simulated time
             self._progress(k)
 
@@ -263,46 +207,36 @@ class PlantNode(NodeBase):
 
     def _gate_tick(self, now: int) -> None:
         """Staleness: a command that timed out drops its wheel to zero force."""
-        health = self.io.health
-        for i, name in enumerate(self.cmd_msgs):
-            h: MessageHealth = health[name]
-            if h.stale(now) and self.forces[i] != 0.0:
-                g = self.gates[i].update(h, now)
-                self.forces[i] = g.force_N
-                self.faults[i] = g.faults
+        for i, wheel in enumerate(self.wheels):
+            before = wheel.force_N
+            wheel.step([], now)
+            if before != 0.0 and wheel.force_N == 0.0:
+                self.loop_.set_force(i, 0.0)
+                h = wheel.health[self.cmd_msgs[i]]
                 last = h.last_good_ns
                 self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
                                       "last_command_t_s": None if last is None else last / 1e9})
 
     def _next_stale_tick(self) -> int | None:
         """The first tick at which a wheel still under force sees its command stale."""
-        ticks = []
-        for i, name in enumerate(self.cmd_msgs):
-            h: MessageHealth = self.io.health[name]
-            if self.forces[i] != 0.0 and h.last_good_ns is not None:
-                ticks.append((h.last_good_ns + h.timeout_ns) // PLANT_DT_NS + 1)
+        ticks = [(t - 1) // PLANT_DT_NS + 1 for w in self.wheels
+                 if (t := w.stale_at_ns()) is not None]
         return min(ticks) if ticks else None
 
-    def _advance(self, s: int, e: int) -> StepOutputs:
-        """Integrate steps ``s..e-1`` with the current forces (timed, recorded)."""
+    def _advance(self, e: int) -> None:
+        """Integrate up to tick ``e`` with the current forces (timed)."""
         t0 = time.perf_counter_ns()
-        last = self.vehicle.advance(np.array(self.forces), self.z[s:e], self.zd[s:e],
-                                    self.yd[s:e])
-        self.compute_ns.append(time.perf_counter_ns() - t0)
-        self._last = last
-        self.outs.append(last)
-        return last
+        if self.loop_.advance_to(e) is not None:
+            self.compute_ns.append(time.perf_counter_ns() - t0)
 
     def _integrate_to(self, target: int) -> None:
         """Realtime: integrate from the last integrated tick to ``target`` in blocks."""
-        while self._integrated < target:
-            s = self._integrated
+        while self.loop_.tick < target:
             e = target
             stale = self._next_stale_tick()
-            if stale is not None and s < stale < e:
+            if stale is not None and self.loop_.tick < stale < e:
                 e = stale
-            self._advance(s, e)
-            self._integrated = self.tick = e
+            self._advance(e)
             self._gate_tick(e * PLANT_DT_NS)
 
     # -- main loops --------------------------------------------------------------------
@@ -311,23 +245,16 @@ class PlantNode(NodeBase):
             return 0
         self.started = True
         self.state = NodeState.RUNNING
-        v = self.vehicle
-        last = v.advance(np.zeros(4), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4)))
-        v.reset()
-        self._last = last
-        done = self._run_lockstep(last) if self.lockstep else self._run_realtime(last)
+        done = self._run_lockstep() if self.lockstep else self._run_realtime()
         self.write_result(done)
         return 0
 
-    def _run_lockstep(self, last: StepOutputs) -> bool:
+    def _run_lockstep(self) -> bool:
         timeout_s = self.cfg.lockstep_timeout_ms / 1e3
         for k in range(self.n_cycles):
             if self.stop.requested:
                 return False
-            s = k * self.spc
-            e = s + self.spc
-            self.tick = s
-            self._send_cycle(k, last)
+            self._send_cycle(k)
             t_wait = time.monotonic_ns()
             deadline = t_wait + int(timeout_s * 1e9)
             while not all(self.answered):
@@ -340,28 +267,13 @@ class PlantNode(NodeBase):
                     return False
             self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
             self._gate_tick(self.now_ns())
-            last = self._advance(s, e)
+            self._advance((k + 1) * self.spc)
             if k % LOCKSTEP_STATUS_CYCLES == 0:
                 self.send_status()
-        self.tick = self.n_steps
         return True
 
-    def _warm_modes(self) -> None:
-        """Realtime: discretise the lift-off and bump-stop modes before the road starts.
-
-        A mode met for the first time costs an ``expm`` (5-8 ms here), which would stall
-        a 1 ms tick; the vehicle model caches them, so compute them up front.
-        """
-        mode = getattr(self.vehicle, "_mode", None)  # plant_sim has no public warm-up yet
-        if mode is None:
-            return
-        for lifted in itertools.product((0, 1), repeat=4):
-            mode((0, 0, 0, 0, *lifted))
-        for side in itertools.product((-1, 0, 1), repeat=4):
-            mode((*side, 0, 0, 0, 0))
-
-    def _run_realtime(self, last: StepOutputs) -> bool:
-        self._warm_modes()
+    def _run_realtime(self) -> bool:
+        self.loop_.warm_up()
         clock = MonotonicClock()
         start = clock.now_ns() + 2 * PLANT_DT_NS
         # never skip: every step is integrated; a late plant catches up
@@ -380,54 +292,50 @@ class PlantNode(NodeBase):
             self._integrate_to(tick)
             if k == self.n_cycles:
                 break
-            self._send_cycle(k, self._last if self._last is not None else last)
+            self._send_cycle(k)
             self.deadline_misses = rate.stats.late_cycles
             if self.status_wall_due():
                 self.send_status()
-        self.tick = self.n_steps
         return True
 
     # -- result ------------------------------------------------------------------------
     def result(self, completed: bool) -> dict[str, Any]:
+        loop = self.loop_
+        cfg = self.cfg
         out: dict[str, Any] = {
             "node": self.name,
             "completed": completed,
-            "clock": self.cfg.clock,
-            "scenario": self.cfg.scenario,
-            "controller": self.cfg.controller,
-            "seed": self.cfg.seed,
+            "clock": cfg.clock,
+            "scenario": cfg.scenario,
+            "controller": cfg.controller,
+            "seed": cfg.seed,
             "speed_m_s": self.setup.speed_m_s,
             "period_s": self.period_ns / 1e9,
             "plant_dt_s": PLANT_DT_S,
             "cycles": self.cycle + 1,
-            "steps": sum(o.heave.shape[0] for o in self.outs),
+            "steps": loop.tick,
             "calibration_version": (self.setup.calibration.calibration_version
                                     if self.setup.calibration else None),
             "body_series_50hz": self.body,
-            "commands": {"messages": list(self.cmd_msgs), "applied": self.applied,
+            "commands": {"messages": list(self.cmd_msgs),
+                         "applied": [w.applied for w in self.wheels],
                          "late": self.late, "missing": self.missing,
-                         "bad": self.bad_commands, "timeouts": self.timeouts},
+                         "bad": [w.bad_commands for w in self.wheels],
+                         "timeouts": self.timeouts},
             "lockstep": {"timeouts": self.lockstep_timeouts,
                          "wait_ms": {"p50": _ms(self.lockstep_wait_ns, 50),
                                      "p99": _ms(self.lockstep_wait_ns, 99),
                                      "max": _ms(self.lockstep_wait_ns, 100)}},
             "rate": self.rate.stats.as_dict() if self.rate else None,
         }
-        outs = self.outs
-        if outs:
-            series = collect_series(outs)
-            n = series["heave"].shape[0]
-            cfg = self.cfg
+        if loop.tick:
             sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller,
-                            speed_kmh=cfg.speed_kmh, duration_s=n * PLANT_DT_S, seed=cfg.seed,
-                            params=self.setup.params)
-            t_s = np.asarray((np.arange(n) + 1) * PLANT_DT_S, dtype=np.float64)
-            res = SimResult(sim, 1.0 / PLANT_DT_S, t_s, series,
-                            self.z[:n], list(self.vehicle.events.bump_stop_steps),
-                            list(self.vehicle.events.lift_off_steps))
+                            speed_kmh=cfg.speed_kmh, duration_s=loop.tick * PLANT_DT_S,
+                            seed=cfg.seed, params=self.setup.params)
+            res = loop_result(sim, loop)
             out["events"] = {"bump_stop_steps": res.bump_stop_steps,
                              "lift_off_steps": res.lift_off_steps}
-            out["metrics"] = result_metrics(res) if n >= 2 * self.spc else None
+            out["metrics"] = result_metrics(res) if loop.tick >= 2 * self.spc else None
         return out
 
     def write_result(self, completed: bool) -> None:
@@ -457,4 +365,3 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
-

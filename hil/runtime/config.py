@@ -12,33 +12,14 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from firmware_py.ecu.table import CONTROLLERS, NODE_NAMES, NODES, controller_nodes
+
 CLOCKS = ("realtime", "lockstep")
-CONTROLLERS = ("4wics", "centralized", "passive")
 SCENARIOS = ("bump", "c-road")
-WHEEL_NODES = ("local_fr", "local_fl", "local_rr", "local_rl")
-NODE_NAMES = ("plant", "center", *WHEEL_NODES, "centralized", "logger")
-# DBC node name of each process (the plant hosts the four wheel ECUs and the body ECU)
-DBC_NODES: dict[str, tuple[str, ...]] = {
-    "plant": ("WHEEL_FR", "WHEEL_FL", "WHEEL_RR", "WHEEL_RL", "BODY"),
-    "center": ("CENTER",),
-    "local_fr": ("LOCAL_FR",),
-    "local_fl": ("LOCAL_FL",),
-    "local_rr": ("LOCAL_RR",),
-    "local_rl": ("LOCAL_RL",),
-    "centralized": ("CENTRAL",),
-    "logger": ("LOGGER",),
-}
-
-
-def controller_nodes(controller: str) -> tuple[str, ...]:
-    """The controller processes a configuration runs (besides plant and logger)."""
-    if controller == "4wics":
-        return ("center", *WHEEL_NODES)
-    if controller == "centralized":
-        return ("centralized",)
-    if controller == "passive":
-        return ()
-    raise ValueError(f"unknown controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
+# DBC node names of each process (the plant hosts the four wheel ECUs and the body ECU)
+DBC_NODES: dict[str, tuple[str, ...]] = {n.name: n.dbc_nodes for n in NODES}
+__all__ = ["CLOCKS", "CONTROLLERS", "DBC_NODES", "NODE_NAMES", "SCENARIOS", "RunConfig",
+           "controller_nodes"]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,88 @@
+"""What every ECU application shares: receive health, the step contract, Status content."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+
+from firmware_py.comm.codec import Decoded, NodeState, SignalValue, get_database
+from firmware_py.comm.freshness import MessageHealth
+from firmware_py.signals import WheelSensors
+
+Tx = tuple[str, dict[str, SignalValue]]  # (message name, physical signal values)
+CYCLE_SIGNAL = "CycleIndex"
+CYCLE_MOD = 16  # CycleIndex is 4 bits: the control cycle number modulo 16
+
+
+def cycle_index(d: Decoded) -> int | None:
+    """The ``CycleIndex`` of a good frame (None for a frame without usable signals)."""
+    v = d.signals.get(CYCLE_SIGNAL) if d.ok else None
+    return None if v is None else int(v)
+
+
+def wheel_sensors(s: Mapping[str, SignalValue]) -> WheelSensors:
+    """``WheelSensor_x`` signals -> typed sensors (SI units)."""
+    return WheelSensors(float(s["SprungAcc"]), float(s["UnsprungAcc"]), float(s["SuspDefl"]),
+                        float(s["SuspDeflRate"]), float(s["SprungAccY"]))
+
+
+class Ecu:
+    """Base of the ECU applications: one :class:`MessageHealth` per received message.
+
+    ``dbc_node``: the DBC node this ECU is (its TX allowlist and Status message);
+    ``rx_messages``: the messages it monitors (default: the DBC's receive list).
+    """
+
+    def __init__(self, dbc_node: str, rx_messages: Iterable[str] | None = None) -> None:
+        self.dbc_node = dbc_node
+        names = get_database().rx_messages(dbc_node) if rx_messages is None else rx_messages
+        self.health = {n: MessageHealth.for_message(n) for n in sorted(set(names))}
+        self.state = NodeState.INIT
+        self.cycles = 0  # control cycles computed since reset
+
+    @property
+    def rx_messages(self) -> tuple[str, ...]:
+        return tuple(self.health)
+
+    def reset(self) -> None:
+        """Back to power-on: no frames seen, controller state cleared."""
+        for h in self.health.values():
+            h.reset()
+        self.state = NodeState.INIT
+        self.cycles = 0
+
+    def accept(self, d: Decoded, now_ns: int) -> bool:
+        """Account ``d`` in its message health; False for a message this ECU ignores."""
+        h = self.health.get(d.name)
+        if h is None:
+            return False
+        h.update(d, now_ns)
+        return True
+
+    def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
+        """Handle the frames received since the last step; the frames to send."""
+        raise NotImplementedError
+
+    @property
+    def waiting(self) -> bool:
+        """A received frame waits for its partner (see :meth:`flush`)."""
+        return False
+
+    def deadline_ns(self) -> int | None:
+        """ECU time at which a waiting frame is handled anyway (None: no timed wait)."""
+        return None
+
+    def flush(self, now_ns: int) -> list[Tx]:
+        """Stop waiting: handle the waiting frame now (the runner's wall-time timeout)."""
+        return []
+
+    def faults(self, now_ns: int) -> int:
+        """``Status_<NODE>.Faults`` bits at ``now_ns``."""
+        return 0
+
+    def status(self, now_ns: int) -> dict[str, int]:
+        """The ECU's part of ``Status_<NODE>``: ``State`` and ``Faults``."""
+        return {"State": int(self.state), "Faults": self.faults(now_ns) & 0xFF}
+
+    def counters(self) -> dict[str, int]:
+        """Event counts for the run statistics."""
+        return {"cycles": self.cycles}

@@ -1,0 +1,68 @@
+"""Center ECU: the 4WICS center layer between BodyPreview and the per-wheel targets.
+
+Trigger: every good ``BodyPreview`` frame (one per control cycle) -> center layer ->
+``CenterTargetsZ`` and ``CenterTargetsY`` with the preview's ``CycleIndex``. The latest
+valid ``LocalReport_x`` per wheel feeds the reverse process (the reports of the previous
+round, like the offline wiring); a stale one sets its bit in ``Status_CENTER.Faults``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from firmware_py.calibration import Calibration
+from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.comm.safety import center_report_faults
+from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
+from firmware_py.ecu.base import Ecu, Tx, cycle_index
+from firmware_py.signals import WHEELS, LocalReport, RoadPreview
+
+REPORTS = tuple(f"LocalReport_{w}" for w in WHEELS)
+
+
+class CenterEcu(Ecu):
+    """``cal``: a ``4wics`` calibration; ``speed_m_s``: vehicle speed (rear preview delay)."""
+
+    trigger = "BodyPreview"
+
+    def __init__(self, cal: Calibration, speed_m_s: float) -> None:
+        if cal.kind != "4wics" or cal.center is None:
+            raise ValueError(f"the center needs a '4wics' calibration, got {cal.kind!r}")
+        super().__init__("CENTER")
+        self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
+
+    def reset(self) -> None:
+        super().reset()
+        self.layer.reset()
+
+    def _report(self, name: str, now_ns: int) -> LocalReport | None:
+        h = self.health[name]
+        if not h.valid(now_ns):
+            return None
+        return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
+
+    def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
+        tx: list[Tx] = []
+        for d in rx:
+            if self.accept(d, now_ns) and d.name == self.trigger and d.ok:
+                tx += self._run(d, now_ns)
+        return tx
+
+    def _run(self, d: Decoded, now_ns: int) -> list[Tx]:
+        s = d.signals
+        preview = RoadPreview(float(s["RoadZ_FR"]), float(s["RoadZ_FL"]),
+                              float(s["RoadY_FR"]), float(s["RoadY_FL"]))
+        r = [self._report(n, now_ns) for n in REPORTS]
+        out = self.layer.update(CenterInputs(preview, (r[0], r[1], r[2], r[3])), now_ns)
+        self.cycles += 1
+        self.state = NodeState.RUNNING
+        cycle = cycle_index(d) or 0
+        tz: dict[str, float | int] = {f"AccZ_{w}": out.target_z_m_s2[i]
+                                      for i, w in enumerate(WHEELS)}
+        ty: dict[str, float | int] = {f"AccY_{w}": out.target_y_m_s2[i]
+                                      for i, w in enumerate(WHEELS)}
+        tz["CycleIndex"] = ty["CycleIndex"] = cycle
+        return [("CenterTargetsZ", tz), ("CenterTargetsY", ty)]
+
+    def faults(self, now_ns: int) -> int:
+        return center_report_faults([self.health[n] for n in REPORTS], now_ns)

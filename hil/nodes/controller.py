@@ -1,0 +1,114 @@
+"""The one controller node: an ECU application from :mod:`firmware_py.ecu` behind the runner.
+
+Per received frame: decode (:class:`~hil.runtime.node.NodeIO`) -> ``ecu.step([frame],
+now)`` -> encode and send what it returns; ``Status_<NODE>`` carries the ECU's state and
+faults with the runner's compute time and deadline misses. Which ECU, calibration and
+priority a node has comes from the node table (:mod:`firmware_py.ecu.table`).
+
+Time: realtime, the wall clock since start; lockstep, ``cycle * period`` where ``cycle``
+counts the ECU's trigger frames (deterministic). A frame waiting for its partner (a
+local's sensor frame for its cycle's target) is released by the ECU's own deadline in
+realtime, by half the lockstep timeout of wall time in lockstep (:meth:`Ecu.flush`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+from firmware_py.comm.codec import Decoded
+from firmware_py.ecu import CenterEcu, CentralizedEcu, Ecu, LocalEcu, Tx
+from firmware_py.ecu.table import NodeSpec, node
+from hil.nodes.common import NodeSetup, load_setup
+from hil.runtime.config import RunConfig
+from hil.runtime.node import EventNode
+
+
+def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
+    """The ECU application of table row ``spec`` for run ``cfg``."""
+    cal = setup.calibration
+    assert cal is not None
+    if spec.ecu is LocalEcu:
+        assert spec.wheel is not None
+        wait = None if cfg.clock == "lockstep" else round(cfg.target_wait_ms * 1e6)
+        return LocalEcu(spec.wheel, cal, wait_ns=wait)
+    if spec.ecu is CenterEcu:
+        return CenterEcu(cal, setup.speed_m_s)
+    if spec.ecu is CentralizedEcu:
+        return CentralizedEcu(cal)
+    raise ValueError(f"node {spec.name!r} runs no controller ECU")
+
+
+class ControllerNode(EventNode):
+    """Node ``name`` of the table (center, local_x, centralized) for run ``cfg``."""
+
+    def __init__(self, cfg: RunConfig, name: str, out_dir: Path | None = None) -> None:
+        spec = node(name)
+        if spec.ecu is None:
+            raise ValueError(f"node {name!r} is not a controller node")
+        setup = load_setup(cfg, spec.controllers[0])
+        super().__init__(cfg, setup.period_ns, out_dir)
+        self.name = name
+        self.priority_offset = spec.priority_offset
+        self.ecu = make_ecu(spec, cfg, setup)
+        self.trigger = getattr(self.ecu, "trigger", "")
+        self.wait_s = cfg.lockstep_timeout_ms / 2e3  # lockstep: wall time a frame may wait
+        self._wait_wall_ns: int | None = None
+
+    def rx_messages(self) -> tuple[str, ...]:
+        return self.ecu.rx_messages
+
+    def status_faults(self, dbc_node: str) -> int:
+        return self.ecu.faults(self.now_ns())
+
+    def on_frame(self, d: Decoded, msg: can.Message) -> None:
+        if d.name == self.trigger:
+            self.begin_cycle()
+        t0 = time.perf_counter_ns()
+        tx = self.ecu.step([d], self.now_ns())
+        self._sent(tx, t0)
+
+    def _sent(self, tx: list[Tx], t0: int) -> None:
+        if tx:
+            self.compute_ns.append(time.perf_counter_ns() - t0)
+            for name, signals in tx:
+                self.io.send(name, signals)
+            self.state = self.ecu.state
+            self.end_cycle()
+        if self.ecu.waiting:
+            if self._wait_wall_ns is None:
+                self._wait_wall_ns = time.monotonic_ns()
+        else:
+            self._wait_wall_ns = None
+
+    def _wait_left_s(self) -> float | None:
+        """Seconds until a waiting frame must be released (None: nothing waits)."""
+        if not self.ecu.waiting:
+            return None
+        if self.lockstep:
+            assert self._wait_wall_ns is not None
+            return self.wait_s - (time.monotonic_ns() - self._wait_wall_ns) / 1e9
+        deadline = self.ecu.deadline_ns()
+        return None if deadline is None else (deadline - self.now_ns()) / 1e9
+
+    def poll(self) -> None:
+        left = self._wait_left_s()
+        if left is None or left > 0:
+            return
+        t0 = time.perf_counter_ns()
+        now = self.now_ns()
+        tx = self.ecu.flush(now) if self.lockstep else self.ecu.step([], now)
+        self._sent(tx, t0)
+
+    def poll_timeout_s(self) -> float:
+        left = self._wait_left_s()
+        base = super().poll_timeout_s()
+        return base if left is None else max(0.0, min(left, base))
+
+    def stats(self) -> dict[str, Any]:
+        out = super().stats()
+        out.update(self.ecu.counters())
+        return out

@@ -1,0 +1,49 @@
+"""The simulated sensor ECUs of the plant: wheel sensors, body IMU and road preview frames.
+
+What the wheel ECUs and the body ECU send at a control instant, as DBC message name and
+signals (the codec encodes them); the wheel ECUs' sensed events (bump stop, lift-off)
+for their WheelStatus fault bits.
+"""
+
+from __future__ import annotations
+
+from firmware_py.comm.codec import SignalValue, WheelFault
+from firmware_py.ecu.base import CYCLE_MOD
+from firmware_py.signals import WHEELS, VehicleMeasurements
+from plant_sim.vehicle import StepOutputs
+
+SensorFrame = tuple[str, str, dict[str, SignalValue]]  # (DBC sender, message, signals)
+
+
+def sensor_frames(meas: VehicleMeasurements, cycle: int) -> list[SensorFrame]:
+    """The frames of control cycle ``cycle``: BodyPreview, WheelSensor_FR..RL, BodyImu1/2."""
+    ci = cycle % CYCLE_MOD
+    pv = meas.preview
+    out: list[SensorFrame] = [("BODY", "BodyPreview", {
+        "RoadZ_FR": pv.z_fr_m, "RoadZ_FL": pv.z_fl_m, "RoadY_FR": pv.y_fr_m,
+        "RoadY_FL": pv.y_fl_m, "CycleIndex": ci})]
+    for i, w in enumerate(WHEELS):
+        s = meas.wheels[i]
+        out.append((f"WHEEL_{w}", f"WheelSensor_{w}", {
+            "SprungAcc": s.sprung_acc_m_s2, "UnsprungAcc": s.unsprung_acc_m_s2,
+            "SuspDefl": s.susp_defl_m, "SuspDeflRate": s.susp_defl_rate_m_s,
+            "SprungAccY": s.sprung_acc_y_m_s2, "CycleIndex": ci}))
+    b = meas.body
+    out.append(("BODY", "BodyImu1", {"AccZ": b.acc_z_m_s2, "AccY": b.acc_y_m_s2,
+                                     "DriverAccZ": b.driver_acc_z_m_s2, "CycleIndex": ci}))
+    out.append(("BODY", "BodyImu2", {"PitchAcc": b.pitch_acc_rad_s2,
+                                     "RollAcc": b.roll_acc_rad_s2, "YawAcc": b.yaw_acc_rad_s2,
+                                     "CycleIndex": ci}))
+    return out
+
+
+def wheel_events(last: StepOutputs | None, wheel: int) -> WheelFault:
+    """Bump-stop and lift-off bits of ``wheel`` at the end of the last integrated block."""
+    f = WheelFault(0)
+    if last is None:
+        return f
+    if bool(last.bump_stop[-1, wheel]):
+        f |= WheelFault.BUMP_STOP
+    if bool(last.lift_off[-1, wheel]):
+        f |= WheelFault.WHEEL_LIFT_OFF
+    return f
