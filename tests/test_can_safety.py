@@ -1,4 +1,7 @@
-"""Safety gates: local HOLD/DECAY/PASSIVE and limits, wheel timeout, center faults."""
+"""Safety gate state machines in isolation: decay envelope, limits, bad input, wheel gate.
+
+The behaviour of the ECUs that use them (lost target, stale sensor, garbage, wheel
+timeout) is tested on the ECU classes in test_ecu_apps.py."""
 
 from __future__ import annotations
 
@@ -43,27 +46,6 @@ def test_rate_limit() -> None:
     assert out.force_N == 1000.0
     out = gate.update(True, True, 0.0, 6 * CYCLE + 10 * MS)
     assert out.force_N == pytest.approx(950.0) and out.limited
-
-
-def test_target_loss_hold_then_linear_decay_then_passive() -> None:
-    cfg = LocalGateConfig(hold_time_ns=100 * MS, decay_time_ns=200 * MS, **WIDE)
-    gate = LocalSafetyGate(cfg)
-    gate.update(True, True, 1000.0, 0)
-    t_lost = CYCLE
-    modes, forces = [], []
-    for k in range(20):
-        out = gate.update(False, True, 1000.0, t_lost + k * CYCLE)
-        modes.append(out.mode)
-        forces.append(out.force_N)
-    # 0..80 ms after loss: HOLD with full request; 100..280 ms DECAY; >= 300 ms PASSIVE.
-    assert modes[:5] == [Mode.HOLD] * 5 and forces[:5] == [1000.0] * 5
-    assert modes[5:15] == [Mode.DECAY] * 10
-    assert forces[5] == pytest.approx(1000.0) and forces[10] == pytest.approx(500.0)
-    assert all(a > b for a, b in zip(forces[5:15], forces[6:16], strict=False))
-    assert modes[15:] == [Mode.PASSIVE] * 5 and forces[15:] == [0.0] * 5
-    # Target back: ACTIVE again.
-    out = gate.update(True, True, 300.0, t_lost + 20 * CYCLE)
-    assert out.mode is Mode.ACTIVE and out.force_N == 300.0
 
 
 def test_exponential_decay() -> None:

@@ -18,8 +18,8 @@ from firmware_py.calibration import (
 )
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
 from firmware_py.controllers.hierarchical import HierarchicalController
-from firmware_py.comm.safety import limit_force
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
+from firmware_py.limits import limit_force
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 
 DT = 0.02

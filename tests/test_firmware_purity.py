@@ -122,3 +122,16 @@ def test_importing_the_controllers_loads_no_forbidden_package() -> None:
     # the AST check above covers ``import time`` in the source.
     bad = [m for m in new if m.split(".")[0] in FORBIDDEN_IMPORTS + ("cantools", "slycot")]
     assert bad == []
+
+
+def test_ecu_applications_are_parsed_and_use_no_dataclasses() -> None:
+    """The ECU applications are meant for MicroPython too: no dataclasses there."""
+    ecu = sorted((FIRMWARE / "ecu").glob("*.py"))
+    assert {p.name for p in ecu} >= {"center.py", "local.py", "wheel.py", "centralized.py"}
+    for path in ecu:
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module == "dataclasses":
+                raise AssertionError(f"{path.relative_to(ROOT)} imports dataclasses")
+            if isinstance(node, ast.Import):
+                assert "dataclasses" not in [a.name for a in node.names], path

@@ -63,8 +63,10 @@ elif name == "plant":
         if stop:
             break
         a = 0.5 * math.sin(2 * math.pi * k / 25)
-        for msg, sig in (("BodyImu1", {"AccZ": a, "AccY": 0.0, "DriverAccZ": a}),
-                         ("BodyImu2", {"PitchAcc": a, "RollAcc": 0.0, "YawAcc": 0.0})):
+        for msg, sig in (("BodyImu1", {"AccZ": a, "AccY": 0.0, "DriverAccZ": a,
+                                       "CycleIndex": k % 16}),
+                         ("BodyImu2", {"PitchAcc": a, "RollAcc": 0.0, "YawAcc": 0.0,
+                                       "CycleIndex": k % 16})):
             fid, data = enc.encode(msg, sig)
             bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
         (out / "plant.progress").write_text(f"{(k + 1) * 0.02:.3f} {n * 0.02:.3f}")

@@ -31,8 +31,9 @@ def _body(k: int) -> dict[str, dict[str, float]]:
     t = k * 0.02
     a = AMP * math.sin(2 * math.pi * F_HZ * t)
     return {
-        "BodyImu1": {"AccZ": a, "AccY": 0.1 * a, "DriverAccZ": 1.2 * a},
-        "BodyImu2": {"PitchAcc": 0.5 * a, "RollAcc": 0.25 * a, "YawAcc": 0.05 * a},
+        "BodyImu1": {"AccZ": a, "AccY": 0.1 * a, "DriverAccZ": 1.2 * a, "CycleIndex": k % 16},
+        "BodyImu2": {"PitchAcc": 0.5 * a, "RollAcc": 0.25 * a, "YawAcc": 0.05 * a,
+                     "CycleIndex": k % 16},
     }
 
 
@@ -49,7 +50,8 @@ def write_synthetic(path: Path, n: int, *, drop: set[int] = frozenset(),  # type
                 if k not in drop:
                     w.write_frame(fid, data, log_time_ns=t + 100_000)
             fid, data = enc["CENTER"].encode("CenterTargetsZ", {
-                "AccZ_FR": 0.0, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0})
+                "AccZ_FR": 0.0, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0,
+                "CycleIndex": k % 16})
             jit = int(rng.integers(0, target_jitter_ns + 1)) if target_jitter_ns else 0
             w.write_frame(fid, data, log_time_ns=t + 500_000 + jit)
 

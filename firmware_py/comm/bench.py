@@ -18,6 +18,7 @@ BENCH_SIGNALS: dict[str, Any] = {
     "TargetCounter": 3,
     "SensorCounter": 7,
     "Mode": 0,
+    "CycleIndex": 5,
 }
 
 

@@ -8,7 +8,8 @@ Sending::
 
     enc = Encoder(node="LOCAL_FR")           # own counters, TX allowlist of LOCAL_FR
     frame_id, data = enc.encode("LocalCmd_FR", {"ForceCmd": 120.0, "TargetCounter": 3,
-                                                "SensorCounter": 7, "Mode": 0})
+                                                "SensorCounter": 7, "Mode": 0,
+                                                "CycleIndex": 5})
 
 Receiving (never raises; look at ``Decoded.status``)::
 

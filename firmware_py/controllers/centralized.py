@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from firmware_py.calibration import ForceLimits
-from firmware_py.comm.safety import limit_force
+from firmware_py.limits import limit_force
 from firmware_py.linalg import Vector, is_finite
 from firmware_py.lti import DiscreteLTI
 from firmware_py.signals import BodySensors, WheelSensors
