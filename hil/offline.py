@@ -112,16 +112,26 @@ def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
 
 class CodecBus:
     """Zero-delay CAN in one process: frames encoded by their sender's codec, decoded
-    once, delivered to every ECU in send order (breadth first), like a lossless bus."""
+    once, delivered in send order (breadth first) to every ECU that monitors the
+    message, like a lossless bus. ``hook`` sees every frame sent."""
 
     def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None) -> None:
         self.ecus = ecus
         self.hook = hook
         self.decoder = Decoder()
         self._encoders: dict[str, Encoder] = {}
+        self._routes: dict[str, list[Ecu]] = {}
         self._queue: deque[Decoded] = deque()
 
+    def _receivers(self, message: str) -> list[Ecu]:
+        r = self._routes.get(message)
+        if r is None:
+            r = self._routes[message] = [e for e in self.ecus if message in e.health]
+        return r
+
     def send(self, sender: str, message: str, signals: dict[str, Any], now_ns: int) -> None:
+        if self.hook is None and not self._receivers(message):
+            return  # nobody would see it: skip the codec
         enc = self._encoders.get(sender)
         if enc is None:
             enc = self._encoders[sender] = Encoder(sender)
@@ -134,7 +144,7 @@ class CodecBus:
         """Deliver every queued frame, and what the ECUs send in answer, at ``now_ns``."""
         while self._queue:
             d = self._queue.popleft()
-            for ecu in self.ecus:
+            for ecu in self._receivers(d.name):
                 for name, signals in ecu.step([d], now_ns):
                     self.send(ecu.dbc_node, name, signals, now_ns)
 
@@ -221,6 +231,50 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
     return loop_result(cfg, loop, compute_ns, cal.calibration_version if cal else None)
+
+
+class FrameLog:
+    """An MCAP log of an offline run's frames (context manager; ``write`` is a FrameHook).
+
+    Log time = simulated send time plus 1 us per earlier frame of the same instant, so
+    the file order is the send order for any reader.
+    """
+
+    def __init__(self, writer: Any) -> None:
+        self.writer = writer
+        self._t = -1
+        self._i = 0
+
+    def write(self, t_ns: int, sender: str, frame_id: int, data: bytes) -> None:
+        self._i = self._i + 1 if t_ns == self._t else 0
+        self._t = t_ns
+        self.writer.write_frame(frame_id, data, log_time_ns=t_ns + 1000 * self._i)
+
+    def __enter__(self) -> FrameLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.writer.close()
+
+
+def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -> FrameLog:
+    """An MCAP frame log for run ``cfg``; its metadata holds the equivalent lockstep
+    :class:`~hil.runtime.config.RunConfig` (what ``fourwics replay`` rebuilds ECUs from)."""
+    from hil.mcap_log import CodecFrameDecoder, McapCanWriter
+    from hil.runtime.config import RunConfig
+
+    cal = None if cfg.calibration_path is None else str(cfg.calibration_path)
+    run = RunConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
+                    duration_s=cfg.resolved_duration_s, seed=cfg.seed, clock="lockstep",
+                    bus="offline", params_path=params_path,
+                    calibration_4wics=cal if cfg.controller == "4wics" else None,
+                    calibration_centralized=cal if cfg.controller == "centralized" else None)
+    meta = {"run_config": run.to_json(), "clock": "offline", "bus": "offline",
+            "scenario": cfg.scenario, "controller": cfg.controller, "seed": str(cfg.seed),
+            "params_name": cfg.params.name, "params_fingerprint": fingerprint(cfg.params),
+            "source": "fourwics sim"}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return FrameLog(McapCanWriter(path, metadata=meta, decoder=CodecFrameDecoder()))
 
 
 def result_metrics(res: SimResult) -> dict[str, Any]:

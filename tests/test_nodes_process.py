@@ -14,10 +14,10 @@ from typing import Any
 import can
 import pytest
 
-from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals
+from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, frame_id_of
 from hil.analysis.timing import analyze_file
 from hil.bus import open_bus, udp_spec
-from hil.mcap_log import read_metadata
+from hil.mcap_log import iter_frames, read_metadata
 from hil.offline import SimConfig, result_metrics, run_offline
 from hil.runtime.config import RunConfig
 from hil.runtime.launch import start_node, stderr_tail, stop_node, wait_ready
@@ -178,7 +178,26 @@ def test_lockstep_4wics_matches_offline(tmp_path: Path) -> None:
     assert res["completed"] and res["cycles"] == 250
     assert res["lockstep"]["timeouts"] == 0
     assert res["commands"]["applied"] == [250] * 4 and res["commands"]["missing"] == [0] * 4
-    _compare_with_offline(res, tol_pct=2.0)
+    diffs = _compare_with_offline(res, tol_pct=2.0)
+    assert max(diffs.values()) < 1e-6, diffs  # the same ECUs, codec and plant loop
+    # byte-identical LocalCmd frames, cycle by cycle, against the offline run
+    cmd_ids = {frame_id_of(f"LocalCmd_{w}"): w for w in ("FR", "FL", "RR", "RL")}
+    hil: dict[str, list[bytes]] = {w: [] for w in cmd_ids.values()}
+    for fr in iter_frames(tmp_path / "run.mcap"):
+        if fr.arbitration_id in cmd_ids:
+            hil[cmd_ids[fr.arbitration_id]].append(fr.data)
+    off: dict[str, list[bytes]] = {w: [] for w in cmd_ids.values()}
+
+    def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
+        if fid in cmd_ids:
+            off[cmd_ids[fid]].append(data)
+
+    run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=5.0),
+                on_frame=on_frame)
+    for w in hil:
+        assert len(hil[w]) == len(off[w]) == 250
+        first = next((k for k in range(250) if hil[w][k] != off[w][k]), None)
+        assert first is None, f"LocalCmd_{w} differs first at cycle {first}"
     report = analyze_file(tmp_path / "run.mcap").report
     assert report["log"]["closed_cleanly"]
     assert report["messages"]["LocalCmd_FR"]["count"] == 250
@@ -197,7 +216,8 @@ def test_lockstep_centralized_matches_offline(tmp_path: Path) -> None:
     res = _result(tmp_path)
     assert res["completed"] and res["lockstep"]["timeouts"] == 0
     assert res["commands"]["messages"][0] == "CentralCmd_FR"
-    _compare_with_offline(res, tol_pct=2.0)
+    diffs = _compare_with_offline(res, tol_pct=2.0)
+    assert max(diffs.values()) < 1e-6, diffs  # the same ECUs, codec and plant loop
 
 
 @pytest.mark.slow

@@ -1,7 +1,10 @@
 """``fourwics sim``: one offline co-simulation run, metrics as JSON and a short summary.
 
 The plant runs at 1 kHz and the chosen controller at 50 Hz in one process
-(:func:`hil.offline.run_offline`); nothing is sent over a bus. The JSON holds the
+(:func:`hil.offline.run_offline`: the HIL's ECU applications, every frame through the
+codec, no bus). ``--mcap FILE`` logs those frames like the HIL logger does (log time =
+the simulated send time; metadata ``fourwics.run`` with an equivalent lockstep run
+configuration, so ``fourwics replay`` and ``analyze`` read it). The JSON holds the
 ride metrics (:func:`hil.offline.result_metrics`), the run configuration, the
 calibration version and the event counts (bump-stop and tire lift-off steps).
 """
@@ -42,6 +45,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--transport-delay-ms", type=float, default=0.0, metavar="MS",
                    help="delay from the control instant until the force acts (default 0)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the metrics here")
+    p.add_argument("--mcap", type=Path, metavar="FILE",
+                   help="log every frame of the run to this MCAP file (like the HIL's run.mcap)")
     p.set_defaults(func=run)
 
 
@@ -211,7 +216,17 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"unknown controller {args.controller!r}; choose from "
                         f"{', '.join(CONTROLLERS)}")
     cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms)
-    res, wall = simulate(cfg, args.quiet)
+    if args.mcap:
+        from hil.offline import open_frame_log
+
+        try:
+            log = open_frame_log(args.mcap, cfg, params_path=args.params)
+        except OSError as exc:
+            raise UserError(f"cannot write {args.mcap}: {exc.strerror or exc}") from exc
+        with log:
+            res, wall = simulate(cfg, args.quiet, on_frame=log.write)
+    else:
+        res, wall = simulate(cfg, args.quiet)
     report = sim_report(res, wall)
     if args.json:
         write_json(args.json, report)
@@ -219,6 +234,8 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     if args.json:
         print(f"wrote {args.json}")
+    if args.mcap:
+        print(f"wrote {args.mcap}")
     return 0
 
 
