@@ -8,9 +8,9 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from firmware_py.comm.codec import Decoder, Encoder, example_signals
+from firmware_py.comm.codec import Decoder, Encoder, example_signals, get_database
 from hil.bus import open_bus
-from hil.runtime.node import NodeIO, filters_for, node_status_messages
+from hil.runtime.node import NodeIO, node_status_messages
 
 _chan = itertools.count()
 
@@ -18,9 +18,7 @@ _chan = itertools.count()
 @pytest.fixture
 def pair() -> Iterator[tuple[NodeIO, can.BusABC]]:
     name = f"fourwics_node_io_{next(_chan)}"
-    t = [0]
-    io = NodeIO.open("local_fr", f"virtual:{name}", ["WheelSensor_FR", "CenterTargetsZ"],
-                     lambda: t[0])
+    io = NodeIO.open("local_fr", f"virtual:{name}", ["WheelSensor_FR", "CenterTargetsZ"])
     peer = open_bus(f"virtual:{name}")
     yield io, peer
     io.shutdown()
@@ -38,7 +36,6 @@ def test_good_frames_update_health(pair: tuple[NodeIO, can.BusABC]) -> None:
     _send(peer, fid, data)
     got = io.recv(1.0)
     assert got is not None and got[0].ok and got[0].name == "WheelSensor_FR"
-    assert io.health["WheelSensor_FR"].good_frames == 1
     assert io.rx.good == 1
 
 
@@ -61,8 +58,7 @@ def test_malformed_and_foreign_frames_are_counted_never_raised(
     seen = [r for r in results if r is not None]
     assert all(not d.ok for d, _ in seen)
     assert io.rx.bad_crc == 1 and io.rx.bad_dlc == 1
-    assert io.health["WheelSensor_FR"].crc_failures == 1
-    assert io.health["WheelSensor_FR"].good_frames == 0
+    assert io.rx.good == 0
     _send(peer, fid, data)  # still working afterwards
     got = io.recv(1.0)
     assert got is not None and got[0].ok
@@ -70,7 +66,7 @@ def test_malformed_and_foreign_frames_are_counted_never_raised(
 
 def test_unfiltered_node_counts_foreign_frames() -> None:
     name = f"fourwics_node_io_{next(_chan)}"
-    io = NodeIO.open("logger", f"virtual:{name}", ["BodyImu1"], lambda: 0, filtered=False)
+    io = NodeIO.open("logger", f"virtual:{name}", ["BodyImu1"], filtered=False)
     peer = open_bus(f"virtual:{name}")
     try:
         _send(peer, 0x7FF, b"\x00" * 8)
@@ -112,6 +108,6 @@ def test_out_of_range_values_saturate_on_send(pair: tuple[NodeIO, can.BusABC]) -
 def test_status_and_filter_helpers() -> None:
     assert node_status_messages("plant") == ("Status_WHEEL_FR", "Status_WHEEL_FL",
                                              "Status_WHEEL_RR", "Status_WHEEL_RL", "Status_BODY")
-    f = filters_for(["CenterTargetsZ", "WheelSensor_FR"])
+    f = get_database().filters_for(["CenterTargetsZ", "WheelSensor_FR"])
     assert sorted(x["can_id"] for x in f) == [0x090, 0x0A0]
     assert all(x["can_mask"] == 0x7FF and not x["extended"] for x in f)

@@ -27,7 +27,6 @@ from hil.analysis.timing import analyze_file
 from hil.mcap_log import iter_frames
 from hil.offline import SimConfig, result_metrics, run_offline
 from hil.runtime.config import DBC_NODES
-from hil.runtime.node import filters_for
 from hil.vm import probe
 from hil.vm.pytest_support import require_vcan
 
@@ -137,7 +136,7 @@ def test_node_kernel_filter_passes_only_its_messages(channel: str) -> None:
     """A local node's receive filter, installed in the kernel, drops the other wheels."""
     db = get_database()
     rx = db.rx_messages(DBC_NODES["local_fr"][0])
-    bus = can.Bus(interface="socketcan", channel=channel, can_filters=filters_for(rx))
+    bus = can.Bus(interface="socketcan", channel=channel, can_filters=db.filters_for(rx))
     tx = can.Bus(interface="socketcan", channel=channel)
     try:
         sock = socket.socket(fileno=__import__("os").dup(bus.fileno()))

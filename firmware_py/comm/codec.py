@@ -230,10 +230,13 @@ class CanDatabase:
 
     def can_filters(self, node: str) -> list[dict[str, int]]:
         """python-can ``can_filters`` accepting exactly the frames ``node`` receives."""
-        return [
-            {"can_id": self.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False}
-            for n in sorted(self.rx_messages(node))
-        ]
+        return self.filters_for(self.rx_messages(node))
+
+    def filters_for(self, messages: Iterable[str]) -> list[dict[str, int]]:
+        """python-can ``can_filters`` accepting exactly ``messages`` (standard 11-bit ids);
+        the one receive-filter builder (kernel-side on socketcan)."""
+        return [{"can_id": self.spec(n).frame_id, "can_mask": 0x7FF, "extended": False}
+                for n in sorted(set(messages))]
 
     def _check_node(self, node: str) -> None:
         if node not in self.nodes:

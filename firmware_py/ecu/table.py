@@ -45,7 +45,9 @@ NODES: tuple[NodeSpec, ...] = (
     *(NodeSpec(f"local_{w.lower()}", (f"LOCAL_{w}",), LocalEcu, ("4wics",), 0, w)
       for w in WHEELS),
     NodeSpec("centralized", ("CENTRAL",), CentralizedEcu, ("centralized",), 0),
-    NodeSpec("logger", ("LOGGER",), None, CONTROLLERS, None),
+    # below the controllers (on no event chain; kernel receive stamps keep its log times
+    # exact when it lags) but above normal tasks, so its socket never overflows
+    NodeSpec("logger", ("LOGGER",), None, CONTROLLERS, -1),
 )
 NODE_BY_NAME = {n.name: n for n in NODES}
 NODE_NAMES = tuple(n.name for n in NODES)

@@ -26,6 +26,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.utils import unpack_message
 
 from firmware_py.comm.codec import NodeState
+from firmware_py.ecu.table import node
 from hil.bus import open_bus, resolve_bus_spec, set_receive_buffer
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
@@ -99,9 +100,7 @@ def run_metadata(cfg: RunConfig) -> dict[str, str]:
 
 class LoggerNode(NodeBase):
     name = "logger"
-    # below the controllers (it is on no event chain; kernel receive stamps keep its log
-    # times exact when it lags) but above normal tasks, so its socket never overflows
-    priority_offset = -1
+    priority_offset = node("logger").priority_offset  # the node table's
 
     def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
         super().__init__(cfg, out_dir)
@@ -114,7 +113,7 @@ class LoggerNode(NodeBase):
         bus = open_bus(spec or self.cfg.bus)
         # the logger must not drop bursts: a saturated bus is ~9,000 frames/s
         self.extra_stats["receive_buffer_bytes"] = set_receive_buffer(bus, LOGGER_RCVBUF_BYTES)
-        self.io = NodeIO(self.name, bus, (), self.now_ns)
+        self.io = NodeIO(self.name, bus, ())
         self.source = FrameSource(bus)
         meta = run_metadata(self.cfg)
         meta["bus_resolved"] = str(resolved)

@@ -35,6 +35,7 @@ import numpy as np
 
 from firmware_py.comm.codec import Decoded, NodeState
 from firmware_py.ecu import CYCLE_MOD, WheelEcu, cycle_index
+from firmware_py.ecu.table import node
 from firmware_py.signals import WHEELS, VehicleMeasurements
 from hil.nodes.common import duration_s, load_setup
 from hil.offline import SimConfig, loop_result, result_metrics
@@ -66,7 +67,7 @@ def node_status_message(node: str) -> str:
 
 class PlantNode(NodeBase):
     name = "plant"
-    priority_offset = 2  # the simulated hardware preempts the controllers it serves
+    priority_offset = node("plant").priority_offset  # the node table's
 
     def __init__(self, cfg: RunConfig, out_dir: Path | None = None) -> None:
         super().__init__(cfg, out_dir)

@@ -21,7 +21,7 @@ import logging
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import FrameType
@@ -39,7 +39,6 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
-from firmware_py.comm.freshness import MessageHealth
 from hil.bus import open_bus
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
@@ -61,13 +60,6 @@ def status_message(dbc_node: str) -> str:
 def node_status_messages(node: str) -> tuple[str, ...]:
     """Status messages a process sends (the plant sends five)."""
     return tuple(status_message(n) for n in DBC_NODES[node])
-
-
-def filters_for(messages: Iterable[str]) -> list[dict[str, Any]]:
-    """python-can ``can_filters`` accepting exactly ``messages`` (standard 11-bit ids)."""
-    db = get_database()
-    return [{"can_id": db.spec(n).frame_id, "can_mask": 0x7FF, "extended": False}
-            for n in sorted(set(messages))]
 
 
 @dataclass
@@ -102,22 +94,19 @@ _STATUS_FIELD = {
 
 
 class NodeIO:
-    """Bus, codec and message health of one node process.
+    """Bus and codec of one node process (message health is the ECU's job).
 
-    ``rx_messages``: the DBC messages the node listens to (bus filter and health);
-    ``now_ns``: the node's time base for health (wall or virtual lockstep time).
+    ``rx_messages``: the DBC messages the node listens to (bus filter; others are counted
+    as foreign and dropped).
     """
 
-    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str],
-                 now_ns: Callable[[], int]) -> None:
+    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str]) -> None:
         if node not in DBC_NODES:
             raise ValueError(f"unknown node {node!r}; nodes: {', '.join(DBC_NODES)}")
         self.node = node
         self.bus = bus
-        self.now_ns = now_ns
         self.decoder = Decoder()
-        self.health: dict[str, MessageHealth] = {
-            n: MessageHealth.for_message(n) for n in sorted(set(rx_messages))}
+        self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
         db = get_database()
         for dbc_node in DBC_NODES[node]:
@@ -129,12 +118,13 @@ class NodeIO:
         self._bad_logged: dict[str, int] = {}
 
     @classmethod
-    def open(cls, node: str, spec: str, rx_messages: Iterable[str],
-             now_ns: Callable[[], int], *, filtered: bool = True) -> NodeIO:
+    def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
+             filtered: bool = True) -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything)."""
         names = sorted(set(rx_messages))
-        bus = open_bus(spec, can_filters=filters_for(names) if filtered and names else None)
-        return cls(node, bus, names, now_ns)
+        filters = get_database().filters_for(names) if filtered and names else None
+        bus = open_bus(spec, can_filters=filters)
+        return cls(node, bus, names)
 
     def _note_bad(self, kind: str, msg: can.Message, detail: str = "") -> None:
         n = self._bad_logged.get(kind, 0) + 1
@@ -170,12 +160,10 @@ class NodeIO:
             self.rx.bad_dlc += 1
             self._note_bad("undecodable", msg, str(exc))
             return None
-        h = self.health.get(d.name)
-        if d.status is DecodeStatus.UNKNOWN_ID or h is None:
+        if d.status is DecodeStatus.UNKNOWN_ID or d.name not in self.monitored:
             self.rx.foreign += 1
             self._note_bad("foreign", msg)
             return None
-        h.update(d, self.now_ns())
         if d.ok:
             self.rx.good += 1
             if d.status is DecodeStatus.SKIPPED:
@@ -361,7 +349,7 @@ class NodeBase:
         }
 
     def open(self, spec: str | None = None) -> None:
-        self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(), self.now_ns,
+        self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
                               filtered=self.filtered)
 
     def run(self) -> int:
