@@ -17,7 +17,7 @@ from collections.abc import Sequence
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "bench", "design",  # offline
     "dbc",  # the CAN contract
-    "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
+    "hil", "node", "analyze", "replay", "loadgen",  # HIL runtime and log analysis
 )
 
 

@@ -19,6 +19,7 @@ from hil.analysis.timing import analyze_file
 from hil.bus import open_bus, udp_spec
 from hil.mcap_log import iter_frames, read_metadata
 from hil.offline import SimConfig, result_metrics, run_offline
+from hil.replay import replay
 from hil.runtime.config import RunConfig
 from hil.runtime.launch import start_node, stderr_tail, stop_node, wait_ready
 
@@ -198,6 +199,9 @@ def test_lockstep_4wics_matches_offline(tmp_path: Path) -> None:
         assert len(hil[w]) == len(off[w]) == 250
         first = next((k for k in range(250) if hil[w][k] != off[w][k]), None)
         assert first is None, f"LocalCmd_{w} differs first at cycle {first}"
+    for node in ("center", "local_fr", "local_rl"):  # process replay of the log: exact
+        rep = replay(tmp_path / "run.mcap", node)
+        assert rep.ok and rep.compared == 500, rep.as_dict()
     report = analyze_file(tmp_path / "run.mcap").report
     assert report["log"]["closed_cleanly"]
     assert report["messages"]["LocalCmd_FR"]["count"] == 250
@@ -281,5 +285,8 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
         "command_to_applied_p99_us": report["chains"]["command_to_applied"]["FR"]["p99_us"],
         "cpu_percent": {n: json.loads((tmp_path / f"{n}.stats.json").read_text())[
             "loop_cpu_percent"] for n in codes},
+        "replay_match_rate": {n: replay(tmp_path / "run.mcap", n).match_rate
+                              for n in ("center", "local_fr")},
     }
+    assert summary["replay_match_rate"]["center"] is not None
     print(json.dumps(summary, indent=1))

@@ -1,0 +1,166 @@
+"""Process replay: feed one node's received frames from a log into its ECU, compare sends.
+
+Reads the run configuration from the log's ``fourwics.run`` metadata (a HIL
+``run.mcap`` or a ``fourwics sim --mcap`` log), builds that node's ECU application
+(:mod:`firmware_py.ecu`, optionally with another calibration), feeds it every frame the
+node receives, in log order, through a fresh decoder (as the node's own), and encodes
+what it sends with a fresh encoder. The k-th frame it sends of each message is compared
+byte for byte with the k-th frame of that message in the log (``Status_*`` frames carry
+run-time timing and are not compared).
+
+Time: lockstep logs use the runner's virtual time (trigger frames times the control
+period), so the replay is exact; realtime logs use the log time since the first frame
+(an approximation of the node's clock), so waits and timeouts may differ: the result is
+a match rate.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py.comm.codec import Decoder, Encoder, get_database
+from firmware_py.ecu.table import node as node_spec
+from hil.mcap_log import iter_frames, read_metadata
+from hil.nodes.common import load_setup
+from hil.nodes.controller import make_ecu
+from hil.runtime.config import RunConfig
+
+MAX_DIFFERENCES = 10  # first differences kept in the result
+
+
+@dataclass
+class MessageMatch:
+    """Per sent message: frames compared and matched, frames only in the log or replay."""
+
+    compared: int = 0
+    matched: int = 0
+    only_in_log: int = 0
+    only_in_replay: int = 0
+
+
+@dataclass
+class ReplayResult:
+    node: str
+    clock: str
+    frames_fed: int
+    messages: dict[str, MessageMatch]
+    differences: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def compared(self) -> int:
+        return sum(m.compared for m in self.messages.values())
+
+    @property
+    def matched(self) -> int:
+        return sum(m.matched for m in self.messages.values())
+
+    @property
+    def match_rate(self) -> float | None:
+        return self.matched / self.compared if self.compared else None
+
+    @property
+    def ok(self) -> bool:
+        """Every frame matched and both sides sent the same number of frames."""
+        return self.compared > 0 and all(
+            m.matched == m.compared and not m.only_in_log and not m.only_in_replay
+            for m in self.messages.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"node": self.node, "clock": self.clock, "frames_fed": self.frames_fed,
+                "ok": self.ok, "compared": self.compared, "matched": self.matched,
+                "match_rate": self.match_rate,
+                "messages": {k: vars(v) for k, v in sorted(self.messages.items())},
+                "differences": self.differences}
+
+
+def run_config_of(path: Path) -> RunConfig:
+    """The run configuration stored in log ``path`` (ValueError when there is none)."""
+    meta = read_metadata(path).get("fourwics.run", {})
+    text = meta.get("run_config")
+    if not text:
+        raise ValueError(f"{path}: no fourwics.run metadata with a run configuration")
+    return RunConfig.from_dict(json.loads(text))
+
+
+def _frames(path: Path) -> Iterator[tuple[int, int, bytes]]:
+    for f in iter_frames(path):
+        if not (f.is_extended or f.is_error_frame or f.is_remote_frame):
+            yield f.log_time_ns, f.arbitration_id, f.data
+
+
+def replay(path: str | Path, node: str, calibration: str | Path | None = None
+           ) -> ReplayResult:
+    """Replay controller node ``node`` (center, local_x, centralized) of log ``path``."""
+    path = Path(path)
+    spec = node_spec(node)
+    if spec.ecu is None:
+        raise ValueError(f"node {node!r} has no ECU application to replay; choose a "
+                         "controller node (center, local_fr..local_rl, centralized)")
+    cfg = run_config_of(path)
+    kind = spec.controllers[0]
+    if kind != cfg.controller:
+        raise ValueError(f"{path} is a {cfg.controller!r} run; node {node!r} runs in "
+                         f"{kind!r} runs")
+    if calibration is not None:
+        key = "calibration_4wics" if kind == "4wics" else "calibration_centralized"
+        cfg = replace(cfg, **{key: str(calibration)})
+    setup = load_setup(cfg, kind)
+    ecu = make_ecu(spec, cfg, setup)
+    db = get_database()
+    dbc_node = spec.dbc_nodes[0]
+    rx_ids = {db.spec(n).frame_id for n in ecu.rx_messages}
+    tx_names = {n for n in db.tx_allowlist(dbc_node) if not n.startswith("Status_")}
+    tx_ids = {db.spec(n).frame_id: n for n in tx_names}
+    decoder, encoder = Decoder(), Encoder(dbc_node)
+    logged: dict[str, list[bytes]] = {n: [] for n in tx_names}
+    sent: dict[str, list[bytes]] = {n: [] for n in tx_names}
+    lockstep = cfg.clock == "lockstep"
+    trigger = getattr(ecu, "trigger", "")
+    cycle = -1
+    t0: int | None = None
+    fed = 0
+    for log_ns, fid, data in _frames(path):
+        if fid in tx_ids:
+            logged[tx_ids[fid]].append(data)
+            continue
+        if fid not in rx_ids:
+            continue
+        d = decoder.decode(fid, data)
+        if t0 is None:
+            t0 = log_ns
+        if d.name == trigger:
+            cycle += 1
+        now = max(cycle, 0) * setup.period_ns if lockstep else log_ns - t0
+        fed += 1
+        for name, signals in ecu.step([d], now):
+            sent[name].append(encoder.encode(name, signals, strict=False)[1])
+    for name, signals in ecu.flush(max(cycle, 0) * setup.period_ns):
+        sent[name].append(encoder.encode(name, signals, strict=False)[1])
+    return _compare(node, cfg.clock, fed, logged, sent)
+
+
+def _compare(node: str, clock: str, fed: int, logged: dict[str, list[bytes]],
+             sent: dict[str, list[bytes]]) -> ReplayResult:
+    dec_log, dec_rep = Decoder(), Decoder()
+    res = ReplayResult(node, clock, fed, {})
+    for name in sorted(logged):
+        a, b = logged[name], sent[name]
+        if not a and not b:
+            continue
+        m = res.messages[name] = MessageMatch(compared=min(len(a), len(b)))
+        m.only_in_log = max(len(a) - len(b), 0)
+        m.only_in_replay = max(len(b) - len(a), 0)
+        fid = get_database().spec(name).frame_id
+        for k in range(m.compared):
+            if a[k] == b[k]:
+                m.matched += 1
+            elif len(res.differences) < MAX_DIFFERENCES:
+                res.differences.append({
+                    "message": name, "index": k, "logged": a[k].hex(), "replayed": b[k].hex(),
+                    "logged_signals": dict(dec_log.decode(fid, a[k]).signals),
+                    "replayed_signals": dict(dec_rep.decode(fid, b[k]).signals)})
+    return res
