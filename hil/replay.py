@@ -106,8 +106,10 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
         raise ValueError(f"{path} is a {cfg.controller!r} run; node {node!r} runs in "
                          f"{kind!r} runs")
     if calibration is not None:
-        key = "calibration_4wics" if kind == "4wics" else "calibration_centralized"
-        cfg = replace(cfg, **{key: str(calibration)})
+        if kind == "4wics":
+            cfg = replace(cfg, calibration_4wics=str(calibration))
+        else:
+            cfg = replace(cfg, calibration_centralized=str(calibration))
     setup = load_setup(cfg, kind)
     ecu = make_ecu(spec, cfg, setup)
     db = get_database()
