@@ -9,6 +9,7 @@ and raises ``ValueError`` with a one-line reason.
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,7 +22,8 @@ from firmware_py.signals import WHEELS
 
 FORMAT = "fourwics-calibration"
 SCHEMA_VERSION = 1
-CALIBRATION_DIR = Path(__file__).resolve().parent / "calibration"
+# package data of firmware_py (versioned JSON files shipped in the wheel)
+CALIBRATION_DIR = Path(str(importlib.resources.files("firmware_py") / "calibration"))
 KINDS = ("4wics", "centralized")
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import importlib.resources
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -35,7 +36,8 @@ from cantools.database.can import Database, Message
 
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc, next_counter
 
-DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "fourwics.dbc"
+# package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
+DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 DATA_ID_ATTRIBUTE = "E2EDataID"
