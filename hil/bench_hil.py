@@ -1,6 +1,6 @@
 """HIL benchmarks: logger throughput under a saturated bus, and analysis of a one-hour log.
 
-``python -m hil.bench_hil [--json OUT] [--rate 9000] [--seconds 10] [--analyze-frames 3000000]``
+``fourwics bench-hil [--json OUT] [--rate 9000] [--seconds 10] [--analyze-frames 3000000]``
 
 (a) Logger throughput: the logger (the real ``logger`` node process, or with
 ``--logger inprocess`` an in-process :class:`~hil.mcap_log.McapCanWriter` fed by a bus
@@ -16,7 +16,6 @@ udp_multicast is lossy by design: the numbers say how lossy here.
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -160,35 +159,3 @@ def analyze_big_log(n_frames: int = 3_000_000, directory: Path | None = None) ->
             "under_60_s": wall < 60.0,
             "frames_analysed": report["frames_total"],
         }
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, metavar="OUT", help="write the numbers here")
-    parser.add_argument("--rate", type=float, default=9000.0)
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--logger", choices=("node", "inprocess", "both"), default="both")
-    parser.add_argument("--rcvbuf", type=int, default=4 << 20,
-                        help="receive buffer bytes tried with the in-process logger")
-    parser.add_argument("--analyze-frames", type=int, default=3_000_000,
-                        help="frames of the synthetic log (0: skip benchmark b)")
-    args = parser.parse_args(argv)
-    numbers: dict[str, Any] = {"logger_throughput": []}
-    if args.logger in ("node", "both"):
-        numbers["logger_throughput"].append(logger_throughput(args.rate, args.seconds))
-    if args.logger in ("inprocess", "both"):
-        for buf in (None, args.rcvbuf):
-            numbers["logger_throughput"].append(
-                logger_throughput(args.rate, args.seconds, logger="inprocess", rcvbuf=buf))
-    if args.analyze_frames > 0:
-        numbers["analyze"] = analyze_big_log(args.analyze_frames)
-    text = json.dumps(numbers, indent=1)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
-    print(text)  # noqa: T201 - benchmark entry point
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

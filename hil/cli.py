@@ -17,7 +17,7 @@ from collections.abc import Sequence
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "bench", "design",  # offline
     "dbc",  # the CAN contract
-    "hil", "node", "analyze", "replay", "loadgen",  # HIL runtime and log analysis
+    "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
 )
 
 
@@ -50,4 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m hil.cli`` (how nodes are launched): run the importable module's main,
+    # so that UserError raised by hil.commands is the class main() catches
+    from hil.cli import main as _main
+
+    sys.exit(_main())

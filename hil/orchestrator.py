@@ -21,7 +21,6 @@ and its first appearance marks the start of the run window for the CPU figures.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import random
 import signal
@@ -48,7 +47,6 @@ STALE_OUTPUTS = (
 )
 UDP_PORT_RANGE = (20000, 60999)
 STDERR_TAIL_LINES = 20
-_PR_SET_PDEATHSIG = 1
 
 
 class OrchestratorError(ValueError):
@@ -64,7 +62,7 @@ class OrchestratorOptions:
     :param tail_grace_s: wall time the logger keeps running after the plant exits.
     :param poll_s: child-status poll interval.
     :param node_command: argv prefix of a node (``NAME --config FILE`` appended);
-        None runs ``python -m hil.node`` (:func:`hil.runtime.launch.node_command`).
+        None runs ``fourwics node`` (:func:`hil.runtime.launch.node_command`).
     :param extra_env: environment additions for every child.
     """
 
@@ -302,14 +300,6 @@ def stderr_tail(path: Path, lines: int = STDERR_TAIL_LINES) -> str:
     return "\n".join(text.splitlines()[-lines:])
 
 
-def _child_setup() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
 def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> list[str]:
     """Command line of node ``name`` reading ``config_path``."""
     if options.node_command is None:
@@ -320,20 +310,14 @@ def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> lis
 def start_child(name: str, cfg: RunConfig, options: OrchestratorOptions) -> ChildInfo:
     """Start node ``name`` in its own session; stdout/stderr go to ``OUT/logs/NAME.*.log``.
 
-    Like :func:`hil.runtime.launch.start_node` plus ``PR_SET_PDEATHSIG`` (the child gets
-    SIGTERM if the orchestrator dies, even by SIGKILL) and a :class:`ChildInfo`.
+    :func:`hil.runtime.launch.spawn` (the one launcher: the child gets SIGTERM if the
+    orchestrator dies, even by SIGKILL) plus a :class:`ChildInfo`.
     """
     out = Path(cfg.out_dir)
     argv = node_argv(name, out / RUN_CONFIG_NAME, options)
-    # same file names as hil.runtime.launch.start_node
-    err_path = out / LOG_DIR_NAME / f"{name}.stderr.log"
-    out_path = out / LOG_DIR_NAME / f"{name}.stdout.log"
-    env = {**os.environ, **dict(options.extra_env), "PYTHONUNBUFFERED": "1"}
-    with err_path.open("wb") as err, out_path.open("wb") as sout:
-        popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
-            argv, stdin=subprocess.DEVNULL, stdout=sout, stderr=err, env=env,
-            start_new_session=True, preexec_fn=_child_setup, close_fds=True,
-        )
+    log_dir = out / LOG_DIR_NAME
+    popen = launch.spawn(name, argv, log_dir, dict(options.extra_env))
+    out_path, err_path = launch.log_paths(name, log_dir)
     return ChildInfo(name, popen.pid, argv, err_path, out_path, popen, time.monotonic())
 
 

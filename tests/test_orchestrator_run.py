@@ -109,7 +109,7 @@ def test_external_node_started_separately(tmp_path: Path) -> None:
     bus = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)
     ext_log = tmp_path / "ext"
     ext_log.mkdir()
-    ext = subprocess.Popen([sys.executable, "-m", "hil.node", "local_fr", "--bus", bus,
+    ext = subprocess.Popen([sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", bus,
                             "--clock", "lockstep"], cwd=ext_log,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                            start_new_session=True)

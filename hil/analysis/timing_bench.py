@@ -1,6 +1,6 @@
 """Benchmark of the MCAP writer and the timing analysis on a synthetic one-hour-class log.
 
-``python -m hil.analysis.timing_bench [--frames 3000000] [--dir /tmp]`` writes a
+``fourwics bench-hil --writer-frames 3000000`` (:func:`run`) writes a
 synthetic log of the 4WICS configuration (every 20 ms message of the centre, local,
 wheel and body nodes plus the 500 ms Status_ frames, counters rolling, chain counters
 consistent, CRCs valid, small jitter) and reports frames/s of writing and analysing.
@@ -11,9 +11,6 @@ message), then replayed: encoding every frame would dominate the benchmark.
 
 from __future__ import annotations
 
-import argparse
-import json
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,22 +151,3 @@ def run(n_frames: int, directory: Path, decoded_frames: int = 100_000) -> dict[s
     big.unlink()
     small.unlink()
     return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=3_000_000)
-    parser.add_argument("--decoded-frames", type=int, default=100_000)
-    parser.add_argument("--dir", type=Path, default=None)
-    args = parser.parse_args(argv)
-    if args.dir is None:
-        with tempfile.TemporaryDirectory() as tmp:
-            numbers = run(args.frames, Path(tmp), args.decoded_frames)
-    else:
-        numbers = run(args.frames, args.dir, args.decoded_frames)
-    print(json.dumps(numbers, indent=2))  # noqa: T201 - benchmark entry point
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -14,6 +14,7 @@ pipes: a chatty node can never block on a full pipe).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import subprocess
@@ -22,6 +23,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+_PR_SET_PDEATHSIG = 1  # prctl option: signal to the child when its parent dies
+
 
 class NodeStartError(RuntimeError):
     """A node exited or did not become ready in time; the message has its stderr tail."""
@@ -29,33 +32,53 @@ class NodeStartError(RuntimeError):
 
 def node_command(name: str, config_path: str | Path | None,
                  extra_args: Sequence[str] = ()) -> list[str]:
-    """The command line of a node: ``python -m hil.node NAME [--config FILE] ...``."""
-    cmd = [sys.executable, "-m", "hil.node", name]
+    """The command line of a node: ``fourwics node NAME [--config FILE] ...`` (run as
+    ``python -m hil.cli``: this interpreter, also without the console script)."""
+    cmd = [sys.executable, "-m", "hil.cli", "node", name]
     if config_path is not None:
         cmd += ["--config", str(config_path)]
     return cmd + list(extra_args)
 
 
+def log_paths(name: str, log_dir: str | Path) -> tuple[Path, Path]:
+    """``(stdout, stderr)`` log files of process ``name`` in ``log_dir``."""
+    d = Path(log_dir)
+    return d / f"{name}.stdout.log", d / f"{name}.stderr.log"
+
+
+def _child_setup() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def spawn(name: str, argv: Sequence[str], log_dir: str | Path,
+          env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+    """The one process launcher: ``argv`` in its own session (Ctrl-C reaches only the
+    parent, which stops the children with SIGTERM), SIGTERM to the child if the parent
+    dies (``PR_SET_PDEATHSIG``, Linux), no stdin, stdout/stderr to :func:`log_paths`."""
+    out_path, err_path = log_paths(name, log_dir)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+    with out_path.open("wb") as out, err_path.open("wb") as err:
+        proc = subprocess.Popen(  # noqa: S603 - our own interpreter and module
+            list(argv), stdin=subprocess.DEVNULL, stdout=out, stderr=err, env=full_env,
+            start_new_session=True, preexec_fn=_child_setup, close_fds=True)
+    proc.node_name = name  # type: ignore[attr-defined]
+    proc.stderr_path = err_path  # type: ignore[attr-defined]
+    return proc
+
+
 def start_node(name: str, config_path: str | Path | None, extra_args: Sequence[str] = (),
                *, log_dir: str | Path | None = None,
                env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-    """Start node ``name`` as its own process (own process group, so Ctrl-C reaches only
-    the parent, which then stops the nodes with SIGTERM)."""
+    """Start node ``name`` as its own process (:func:`spawn`); logs go to ``log_dir``
+    (default: the configuration's directory)."""
     logs = Path(log_dir) if log_dir is not None else (
         Path(config_path).parent if config_path is not None else Path("."))
-    logs.mkdir(parents=True, exist_ok=True)
-    out = (logs / f"{name}.stdout.log").open("wb")
-    err = (logs / f"{name}.stderr.log").open("wb")
-    try:
-        proc = subprocess.Popen(node_command(name, config_path, extra_args), stdout=out,
-                                stderr=err, env={**os.environ, **(env or {})},
-                                start_new_session=True)
-    finally:
-        out.close()
-        err.close()
-    proc.node_name = name  # type: ignore[attr-defined]
-    proc.stderr_path = logs / f"{name}.stderr.log"  # type: ignore[attr-defined]
-    return proc
+    return spawn(name, node_command(name, config_path, extra_args), logs, env)
 
 
 def stderr_tail(proc: subprocess.Popen[bytes], lines: int = 15) -> str:
