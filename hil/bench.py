@@ -48,6 +48,7 @@ from firmware_py.controllers.centralized import CentralInputs, CentralizedContro
 from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
+from hil.analysis.stats import percentile
 from hil.offline import SimConfig, load_controller_calibration, run_offline
 from plant_sim.params import PAPER, VehicleParams
 
@@ -60,11 +61,11 @@ BARRIER_TIMEOUT_S = 30.0
 
 
 def _median_p99(ns: Sequence[int | float]) -> tuple[float, float]:
-    if not ns:
+    """Median and p99 (us) of per-cycle times in ns."""
+    p50, p99 = percentile(ns, 50, 1e-3), percentile(ns, 99, 1e-3)
+    if p50 is None or p99 is None:
         raise ValueError("no timing samples")
-    s = sorted(ns)
-    p99 = s[min(len(s) - 1, int(0.99 * len(s)))]
-    return statistics.median(s) / 1e3, p99 / 1e3
+    return p50, p99
 
 
 @dataclass(frozen=True)

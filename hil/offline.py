@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
-from firmware_py.comm.codec import Decoded, Decoder, Encoder
+from firmware_py.comm.codec import Decoded, Decoder, Encoder, get_database
 from firmware_py.ecu import CenterEcu, CentralizedEcu, Ecu, LocalEcu, WheelEcu
 from firmware_py.ecu.table import NODES
 from firmware_py.signals import WHEELS, VehicleMeasurements
@@ -36,7 +36,6 @@ FloatArray = NDArray[np.float64]
 CONTROLLERS = ("passive", "centralized", "4wics")
 SCENARIOS = ("bump", "c-road")
 DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
-PASSIVE_PERIOD_S = 0.02  # control period without a calibration (passive), s
 FrameHook = Callable[[int, str, int, bytes], None]  # (time ns, sender DBC node, id, data)
 
 
@@ -89,6 +88,14 @@ def load_controller_calibration(name: str, params: VehicleParams,
     if cal.kind != kind:
         raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
     return cal
+
+
+def control_period_ns(cal: Calibration | None) -> int:
+    """The control period: the calibration's; without one (passive) the sensor frames'
+    DBC cycle time."""
+    if cal is not None:
+        return cal.control_period_ns
+    return get_database().spec("WheelSensor_FR").cycle_time_ns
 
 
 def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
@@ -193,7 +200,7 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
                              seed=cfg.seed, params=cfg.params)
     cal = load_controller_calibration(cfg.controller, cfg.params, cfg.calibration_path)
-    period_s = cal.control_period_s if cal else PASSIVE_PERIOD_S
+    period_s = control_period_ns(cal) / 1e9
     steps_per_cycle = round(period_s / cfg.plant_dt_s)
     if abs(steps_per_cycle * cfg.plant_dt_s - period_s) > 1e-9:
         raise ValueError("the control period must be a whole number of plant steps")

@@ -19,6 +19,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hil.analysis.stats import percentile
+
 WHEELS: tuple[str, ...] = ("FR", "FL", "RR", "RL")
 COUNTER_MODULO = 16
 
@@ -148,8 +150,8 @@ def latency_summary(result: ChainResult) -> dict[str, Any]:
     }
     if lat_us.size:
         out.update(
-            p50_us=float(np.percentile(lat_us, 50)),
-            p99_us=float(np.percentile(lat_us, 99)),
+            p50_us=percentile(lat_us, 50),
+            p99_us=percentile(lat_us, 99),
             max_us=float(lat_us.max()),
             min_us=float(lat_us.min()),
             mean_us=float(lat_us.mean()),

@@ -27,6 +27,7 @@ from firmware_py.comm import codec, e2e
 from firmware_py.comm.busload import worst_case_frame_bits
 from firmware_py.comm.codec import CanDatabase, MessageSpec
 from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
+from hil.analysis.stats import p50_p99_max
 from hil.mcap_log.reader import FrameArrays, RawFrame, read_frame_arrays
 
 STATUS_PREFIX = "Status_"
@@ -166,16 +167,6 @@ class Track:
         return self.raw(signal) * float(sig.scale) + float(sig.offset)
 
 
-def _percentiles(values: np.ndarray) -> dict[str, float | None]:
-    if values.size == 0:
-        return {"p50": None, "p99": None, "max": None}
-    return {
-        "p50": float(np.percentile(values, 50)),
-        "p99": float(np.percentile(values, 99)),
-        "max": float(values.max()),
-    }
-
-
 def _counter_steps(counters: np.ndarray, dt_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
     """Counter steps between consecutive frames, unwrapping whole 16-frame turns by time.
 
@@ -222,10 +213,10 @@ def _message_stats(
     else:
         stats["period_ms"] = {"mean": None, "std": None, "min": None, "max": None}
     if nominal_ms is not None:
-        stats["jitter_ms"] = _percentiles(np.abs(dt_ms - nominal_ms))
+        stats["jitter_ms"] = p50_p99_max(np.abs(dt_ms - nominal_ms))
         stats["deadline_misses"] = int(np.count_nonzero(dt_ms > cfg.deadline_factor * nominal_ms))
     else:
-        stats["jitter_ms"] = _percentiles(np.empty(0))
+        stats["jitter_ms"] = p50_p99_max(np.empty(0))
         stats["deadline_misses"] = None
 
     length_ok = lengths == spec.dlc
@@ -331,7 +322,7 @@ def _node_stats(track: Track) -> dict[str, Any]:
     out: dict[str, Any] = {"count": int(track.times_ns.size)}
     names = {s.name for s in msg.signals}
     if "ComputeTimeUs" in names:
-        out["compute_time_us"] = _percentiles(track.physical("ComputeTimeUs"))
+        out["compute_time_us"] = p50_p99_max(track.physical("ComputeTimeUs"))
     if "DeadlineMisses" in names:
         misses = track.raw("DeadlineMisses")
         out["deadline_misses_last"] = int(misses[-1]) if misses.size else None

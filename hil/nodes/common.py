@@ -6,12 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
-from hil.offline import DEFAULT_DURATION_S
+from hil.offline import DEFAULT_DURATION_S, control_period_ns
 from hil.runtime.config import RunConfig
 from plant_sim.params import VehicleParams, fingerprint, load_params
 from plant_sim.roads import Road, make_road
-
-DEFAULT_PERIOD_NS = 20_000_000  # control period without a calibration (passive), ns
 
 
 @dataclass(frozen=True)
@@ -51,5 +49,5 @@ def load_setup(cfg: RunConfig, kind: str | None = None) -> NodeSetup:
                      seed=cfg.seed, params=params)
     want = kind if kind is not None else (None if cfg.controller == "passive" else cfg.controller)
     cal = calibration_for(cfg, want, params) if want else None
-    period = cal.control_period_ns if cal else DEFAULT_PERIOD_NS
+    period = control_period_ns(cal)
     return NodeSetup(params, road, cal, period)

@@ -37,11 +37,12 @@ from firmware_py.comm.codec import Decoded, NodeState
 from firmware_py.ecu import CYCLE_MOD, WheelEcu, cycle_index
 from firmware_py.ecu.table import node
 from firmware_py.signals import WHEELS, VehicleMeasurements
+from hil.analysis.stats import p50_p99_max
 from hil.nodes.common import duration_s, load_setup
 from hil.offline import SimConfig, loop_result, result_metrics
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
-from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase, percentile_us
+from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase
 from hil.runtime.rate import Rate
 from plant_sim.loop import PlantLoop
 from plant_sim.sensors import sensor_frames, wheel_events
@@ -324,9 +325,7 @@ class PlantNode(NodeBase):
                          "bad": [w.bad_commands for w in self.wheels],
                          "timeouts": self.timeouts},
             "lockstep": {"timeouts": self.lockstep_timeouts,
-                         "wait_ms": {"p50": _ms(self.lockstep_wait_ns, 50),
-                                     "p99": _ms(self.lockstep_wait_ns, 99),
-                                     "max": _ms(self.lockstep_wait_ns, 100)}},
+                         "wait_ms": p50_p99_max(self.lockstep_wait_ns, 1e-6)},
             "rate": self.rate.stats.as_dict() if self.rate else None,
         }
         if loop.tick:
@@ -349,11 +348,6 @@ class PlantNode(NodeBase):
         out["lockstep_timeouts"] = self.lockstep_timeouts
         out["rate"] = self.rate.stats.as_dict() if self.rate else None
         return out
-
-
-def _ms(values_ns: list[int], q: float) -> float | None:
-    v = percentile_us(values_ns, q)
-    return None if v is None else v / 1e3
 
 
 def _jsonable(obj: Any) -> Any:

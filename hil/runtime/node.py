@@ -39,14 +39,17 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
+from hil.analysis.stats import p50_p99_max
 from hil.bus import open_bus
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
 
 log = logging.getLogger("fourwics.node")
 
-STATUS_PERIOD_NS = 500_000_000  # Status_<NODE> cycle (DBC GenMsgCycleTime 500 ms)
-LOCKSTEP_STATUS_CYCLES = 25  # in lockstep: a status frame every 25 control cycles
+# Status_<NODE> cycle: the DBC's GenMsgCycleTime (500 ms)
+STATUS_PERIOD_NS = get_database().spec("Status_CENTER").cycle_time_ns
+# in lockstep: a status frame every this many control cycles (500 ms of 20 ms cycles)
+LOCKSTEP_STATUS_CYCLES = STATUS_PERIOD_NS // get_database().spec("BodyPreview").cycle_time_ns
 POLL_S = 0.05  # longest blocking receive, so a stop request is seen within 50 ms
 _LOG_FIRST = 5  # log this many bad frames of each kind, then every _LOG_EVERY-th
 _LOG_EVERY = 100
@@ -240,13 +243,6 @@ class StopFlag:
         self.signal = signum
 
 
-def percentile_us(values_ns: list[int], q: float) -> float | None:
-    if not values_ns:
-        return None
-    s = sorted(values_ns)
-    return s[min(len(s) - 1, int(round(q / 100.0 * (len(s) - 1))))] / 1e3
-
-
 class NodeBase:
     """Process life cycle shared by all nodes; subclasses implement :meth:`loop`.
 
@@ -338,9 +334,7 @@ class NodeBase:
             "loop_cpu_s": loop_cpu,
             "loop_cpu_percent": 100.0 * loop_cpu / loop_wall if loop_wall > 0 else 0.0,
             "cycles": len(self.compute_ns),
-            "compute_us": {"p50": percentile_us(self.compute_ns, 50),
-                           "p99": percentile_us(self.compute_ns, 99),
-                           "max": percentile_us(self.compute_ns, 100)},
+            "compute_us": p50_p99_max(self.compute_ns, 1e-3),
             "deadline_misses": self.deadline_misses,
             "realtime": self.realtime.as_dict() if self.realtime else None,
             "rx": asdict(self.io.rx) if hasattr(self, "io") else {},

@@ -1,0 +1,22 @@
+"""The one percentile helper (numpy's linear interpolation) for timing numbers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def percentile(values: Sequence[float] | NDArray[np.floating] | NDArray[np.integer],
+               q: float, scale: float = 1.0) -> float | None:
+    """The ``q``-th percentile (0..100) of ``values`` times ``scale``; None when empty."""
+    a = np.asarray(values, dtype=np.float64)
+    return None if a.size == 0 else float(np.percentile(a, q)) * scale
+
+
+def p50_p99_max(values: Sequence[float] | NDArray[np.floating] | NDArray[np.integer],
+                scale: float = 1.0) -> dict[str, float | None]:
+    """``{"p50", "p99", "max"}`` of ``values`` times ``scale`` (None when empty)."""
+    return {"p50": percentile(values, 50, scale), "p99": percentile(values, 99, scale),
+            "max": percentile(values, 100, scale)}
