@@ -106,7 +106,7 @@ def test_bad_frames_go_raw_only_and_are_counted(tmp_path: Path) -> None:
     with path.open("rb") as f:
         bodies = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages()
                   if ch.topic != "/can/raw"]
-    assert [b["e2e_status"] for b in bodies] == ["first", "crc_error"]
+    assert [b["e2e_status"] for b in bodies] == ["first", "bad_crc"]
 
 
 def test_metadata_and_dbc_hash(tmp_path: Path) -> None:

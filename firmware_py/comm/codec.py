@@ -313,6 +313,16 @@ def get_database(path: str | Path | None = None) -> CanDatabase:
     return _load(Path(path).resolve() if path is not None else DBC_PATH)
 
 
+def counter_status(delta: int | None) -> str:
+    """The E2E counter vocabulary (:class:`DecodeStatus` values) for a counter increment:
+    None (first frame) ``"first"``, 0 ``"repeated"``, 1 ``"ok"``, more ``"skipped"``."""
+    if delta is None:
+        return "first"
+    if delta == 0:
+        return DecodeStatus.REPEATED.value
+    return DecodeStatus.OK.value if delta == 1 else DecodeStatus.SKIPPED.value
+
+
 class TxCounters:
     """Alive counter state of one sender: the next counter value per message name."""
 
@@ -447,14 +457,8 @@ def decode(
         if not lo - tol <= signals[sig] <= hi + tol:
             bad.append(sig)
     delta = rx.check(frame_id, counter) if rx is not None else None
-    lost = 0
-    status = DecodeStatus.OK
-    if delta is not None and delta != 1:
-        if delta == 0:
-            status = DecodeStatus.REPEATED
-        else:
-            status = DecodeStatus.SKIPPED
-            lost = delta - 1
+    status = DecodeStatus.OK if delta is None else DecodeStatus(counter_status(delta))
+    lost = delta - 1 if delta is not None and status is DecodeStatus.SKIPPED else 0
     if bad:
         status = DecodeStatus.OUT_OF_RANGE
     return Decoded(spec.name, frame_id, status, signals, counter, lost, tuple(bad))

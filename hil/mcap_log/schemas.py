@@ -31,7 +31,7 @@ E2E_FIELDS: dict[str, dict[str, Any]] = {
     },
     "e2e_status": {
         "type": "string",
-        "enum": ["ok", "first", "crc_error", "out_of_range", "repeated", "lost", "no_e2e"],
+        "enum": ["ok", "first", "bad_crc", "out_of_range", "repeated", "skipped", "no_e2e"],
         "description": "Summary of the end-to-end checks of this frame.",
     },
 }

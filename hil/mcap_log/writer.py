@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from mcap.writer import CompressionType, Writer
 
+from firmware_py.comm.codec import DecodeStatus, RxCounters, counter_status
 from hil.mcap_log.decoding import FrameDecoder, file_sha256, project_dbc_path
 from hil.mcap_log.schemas import (
     DECODED_TOPIC_PREFIX,
@@ -31,6 +32,7 @@ from hil.mcap_log.schemas import (
 )
 
 RUN_METADATA_NAME = "fourwics.run"
+NO_E2E = "no_e2e"  # e2e_status of a message without CRC and AliveCounter signals
 PROFILE = ""  # no standard MCAP profile for CAN
 LIBRARY = "fourwics hil.mcap_log"
 
@@ -179,7 +181,7 @@ class McapCanWriter:
         self._raw_seq = 0
         self._topic_channels: dict[str, int] = {}  # message name -> mcap channel id
         self._topic_seq: dict[int, int] = {}
-        self._last_counter: dict[tuple[str, str | int | None], int] = {}
+        self._rx_counters: dict[str | int | None, RxCounters] = {}
         self._channel_json: dict[str | int | None, str] = {}
         self._messages_by_name = (
             {s.name: s.message for s in decoder.database.messages} if decoder is not None else {}
@@ -269,27 +271,21 @@ class McapCanWriter:
         record: dict[str, Any] = dict(decoded.signals)
         delta: int | None = None
         if decoded.alive_counter is not None and decoded.crc_ok is not False:
-            # Like a receiver, trust a counter only from a frame whose CRC is good.
-            key = (decoded.name, channel)
-            last = self._last_counter.get(key)
-            if last is not None:
-                delta = (decoded.alive_counter - last) % 16
-            self._last_counter[key] = decoded.alive_counter
+            # Like a receiver (the codec's RxCounters), trust a counter only from a frame
+            # whose CRC is good; one counter state per channel
+            rx = self._rx_counters.get(channel)
+            if rx is None:
+                rx = self._rx_counters[channel] = RxCounters()
+            delta = rx.check(arbitration_id, decoded.alive_counter)
         if decoded.crc_ok is False:
             self.stats.crc_errors += 1
-            status = "crc_error"
+            status = DecodeStatus.BAD_CRC.value
         elif decoded.out_of_range:
-            status = "out_of_range"
+            status = DecodeStatus.OUT_OF_RANGE.value
         elif decoded.crc_ok is None and decoded.alive_counter is None:
-            status = "no_e2e"
-        elif delta is None:
-            status = "first"
-        elif delta == 0:
-            status = "repeated"
-        elif delta > 1:
-            status = "lost"
+            status = NO_E2E
         else:
-            status = "ok"
+            status = counter_status(delta)
         record["e2e_crc_ok"] = decoded.crc_ok
         record["e2e_counter_delta"] = delta
         record["e2e_status"] = status
