@@ -1,0 +1,205 @@
+"""Text, Markdown and PNG forms of a timing report (:mod:`hil.analysis.timing`).
+
+Used by ``fourwics analyze`` and the HIL report (:mod:`hil.report_hil`); library code
+below the CLI.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.analysis.timing import TimingResult
+
+# -- text ----------------------------------------------------------------------------
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _problem_messages(report: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    return [
+        (name, m)
+        for name, m in sorted(report["messages"].items())
+        if (m["deadline_misses"] or 0) or m["lost_frames"] or m["crc_errors"] or m["dlc_errors"]
+    ]
+
+
+def summary_text(report: dict[str, Any], path: Path) -> str:
+    """The short console summary."""
+    lines = [
+        f"{path}: {report['frames_total']} frames over {report['duration_s']:.1f} s, "
+        f"{len(report['messages'])} messages, {report['unknown_frames']} unknown frames"
+    ]
+    log = report["log"]
+    if not log["closed_cleanly"]:
+        lines.append(f"  log was not closed cleanly: read {log['chunks']} complete chunks")
+    problems = _problem_messages(report)
+    if problems:
+        lines.append("  messages with deadline misses / lost frames / CRC errors:")
+        for name, m in problems:
+            lines.append(
+                f"    {name:<18} misses {m['deadline_misses']:>5}  lost {m['lost_frames']:>5}"
+                f"  gaps {m['counter_gaps']:>4}  crc {m['crc_errors']:>4}"
+                f"  jitter p99 {_fmt(m['jitter_ms']['p99'])} ms"
+            )
+    else:
+        lines.append("  no deadline misses, lost frames or CRC errors")
+    for chain, wheels in report["chains"].items():
+        p99 = "  ".join(f"{w} {_fmt(r['p99_us'], 0)}" for w, r in wheels.items())
+        unmatched = sum(r["unmatched"] for r in wheels.values())
+        lines.append(f"  {chain:<26} p99 us: {p99}  (unmatched {unmatched})")
+    bl = report["bus_load"]
+    if bl.get("busiest_channel") is not None:
+        lines.append(
+            f"  bus load ({bl['busiest_channel']}, worst-case stuffing): mean "
+            f"{bl['mean_percent']:.1f} %, max {bl['max_percent']:.1f} % "
+            f"of {bl['bitrate_bps'] // 1000} kbit/s"
+        )
+    for node, n in report["nodes"].items():
+        ct = n.get("compute_time_us", {})
+        lines.append(
+            f"  node {node:<10} compute p99 {_fmt(ct.get('p99'), 0)} us, deadline misses "
+            f"{_fmt(n.get('deadline_misses_last'))}, states {n.get('states_seen')}, "
+            f"faults {n.get('faults_seen')}"
+        )
+    return "\n".join(lines)
+
+
+def markdown_report(report: dict[str, Any], *, title: str) -> str:
+    """The report as Markdown tables."""
+    out = [
+        f"# Timing report: {title}",
+        "",
+        f"- frames: {report['frames_total']} (unknown {report['unknown_frames']}, "
+        f"error frames {report['error_frames']})",
+        f"- duration: {report['duration_s']:.3f} s",
+        f"- log closed cleanly: {report['log']['closed_cleanly']}",
+        "",
+        "## Messages",
+        "",
+        "| message | count | nominal ms | period mean ms | std ms | jitter p50 ms "
+        "| jitter p99 ms | jitter max ms | deadline misses | lost | gaps | CRC err |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, m in sorted(report["messages"].items()):
+        pm, jm = m["period_ms"], m["jitter_ms"]
+        out.append(
+            f"| {name} | {m['count']} | {_fmt(m['nominal_period_ms'], 0)} | "
+            f"{_fmt(pm['mean'], 3)} | {_fmt(pm['std'], 3)} | {_fmt(jm['p50'], 3)} | "
+            f"{_fmt(jm['p99'], 3)} | {_fmt(jm['max'], 3)} | {_fmt(m['deadline_misses'])} | "
+            f"{m['lost_frames']} | {m['counter_gaps']} | {m['crc_errors']} |"
+        )
+    out += [
+        "",
+        "## Event chains (latency, us)",
+        "",
+        "| chain | wheel | count | unmatched | p50 | p99 | max |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for chain, wheels in report["chains"].items():
+        for w, r in wheels.items():
+            out.append(
+                f"| {chain} | {w} | {r['count']} | {r['unmatched']} | {_fmt(r['p50_us'], 0)} "
+                f"| {_fmt(r['p99_us'], 0)} | {_fmt(r['max_us'], 0)} |"
+            )
+    bl = report["bus_load"]
+    out += ["", "## Bus load", ""]
+    for ch, c in bl.get("channels", {}).items():
+        out.append(
+            f"- {ch}: mean {c['mean_percent']:.2f} %, max {c['max_percent']:.2f} % "
+            f"(unstuffed mean {c['mean_percent_unstuffed']:.2f} %), "
+            f"{c['frames_per_s']:.0f} frames/s"
+        )
+    if report["nodes"]:
+        out += [
+            "",
+            "## Nodes",
+            "",
+            "| node | compute p50 us | p99 us | max us | deadline misses | states | faults |",
+            "|---|---:|---:|---:|---:|---|---|",
+        ]
+        for node, n in report["nodes"].items():
+            ct = n.get("compute_time_us", {})
+            out.append(
+                f"| {node} | {_fmt(ct.get('p50'), 0)} | {_fmt(ct.get('p99'), 0)} | "
+                f"{_fmt(ct.get('max'), 0)} | {_fmt(n.get('deadline_misses_last'))} | "
+                f"{', '.join(map(str, n.get('states_seen', [])))} | "
+                f"{', '.join(map(str, n.get('faults_seen', [])))} |"
+            )
+    return "\n".join(out) + "\n"
+
+
+# -- plots ---------------------------------------------------------------------------
+
+
+def _group_of(message: str) -> str:
+    """Plot group of a message: its name without the wheel / node suffix."""
+    base = message.split("@", 1)[0]
+    return re.sub(r"(_(FR|FL|RR|RL|CENTER|CENTRAL|BODY|LOCAL_\w+|WHEEL_\w+))$", "", base)
+
+
+def write_plots(result: TimingResult, directory: Path) -> list[Path]:
+    """Write the PNG plots; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    groups: dict[str, list[str]] = {}
+    for name in sorted(result.inter_arrival_ms):
+        groups.setdefault(_group_of(name), []).append(name)
+    for group, names in groups.items():
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for name in names:
+            dt = result.inter_arrival_ms[name]
+            if dt.size:
+                ax.hist(dt, bins=100, histtype="step", label=name)
+        ax.set_xlabel("inter-arrival time [ms]")
+        ax.set_ylabel("frames")
+        ax.set_yscale("log")
+        ax.set_title(f"Period jitter: {group}")
+        if ax.has_data():
+            ax.legend(fontsize="small")
+        written.append(save_figure(fig, directory / f"period_{group}.png"))
+    for chain, wheels in result.chain_latency_us.items():
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for wheel, lat in wheels.items():
+            if lat.size:
+                ax.hist(lat, bins=100, histtype="step", label=wheel)
+        ax.set_xlabel("latency [us]")
+        ax.set_ylabel("events")
+        ax.set_title(f"Latency: {chain}")
+        if ax.has_data():
+            ax.legend(fontsize="small")
+        written.append(save_figure(fig, directory / f"latency_{chain}.png"))
+    if result.bus_load_series:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        window = result.report["bus_load"]["window_s"]
+        for ch, series in result.bus_load_series.items():
+            ax.plot(np.arange(series.size) * window, series, label=str(ch))
+        ax.set_xlabel("time from log start [s]")
+        ax.set_ylabel(f"bus load [% of {result.report['bus_load']['bitrate_bps'] // 1000} kbit/s]")
+        ax.set_title("Bus load (worst-case bit stuffing)")
+        ax.legend(fontsize="small")
+        written.append(save_figure(fig, directory / "bus_load.png"))
+    return written
+
+
+def save_figure(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
