@@ -5,9 +5,10 @@ interface gives one (udp_multicast: SO_TIMESTAMPNS; socketcan), else the wall cl
 at receipt. ``publish_time`` is the sender's timestamp where the bus carries it:
 python-can's udp_multicast packs the sender's ``Message.timestamp`` (our nodes stamp
 ``time.time()`` at send) into every datagram but its ``recv`` replaces it with the
-receive time, so on udp_multicast the logger reads the datagrams through the bus's
-own multicast socket and unpacks them itself, keeping both. Other interfaces carry no
-send time: ``publish_time = log_time``. Both are wall-clock (epoch) ns on one host.
+receive time, so on udp_multicast the logger listens with
+:class:`~hil.udp_stamped.UdpStampedBus` (python-can interface ``fourwics_udp``, same
+wire format), which keeps both. Other interfaces carry no send time:
+``publish_time = log_time``. Both are wall-clock (epoch) ns on one host.
 
 Readiness: ``OUT/logger.ready`` once the bus is open. SIGTERM/SIGINT close the MCAP
 file cleanly (summary and footer).
@@ -22,8 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-from can.interfaces.udp_multicast import UdpMulticastBus
-from can.interfaces.udp_multicast.utils import unpack_message
 
 from firmware_py.comm.codec import NodeState
 from firmware_py.ecu.table import node
@@ -31,6 +30,7 @@ from hil.bus import open_bus, resolve_bus_spec, set_receive_buffer
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
 from hil.runtime.node import POLL_S, NodeBase, NodeIO
+from hil.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from plant_sim.params import fingerprint, load_params
 
 log = logging.getLogger("fourwics.logger")
@@ -47,9 +47,7 @@ class FrameSource:
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
-        mc = getattr(bus, "_multicast", None)
-        # python-can's private socket wrapper: only used when it has the expected shape
-        self._udp = mc if isinstance(bus, UdpMulticastBus) and hasattr(mc, "recv") else None
+        self._udp = bus if isinstance(bus, UdpStampedBus) else None
         self._kernel_stamp = type(bus).__name__ == "SocketcanBus"  # kernel receive stamps
         self.bad_datagrams = 0
 
@@ -59,17 +57,15 @@ class FrameSource:
 
     def recv(self, timeout_s: float) -> tuple[can.Message, int, int | None] | None:
         if self._udp is not None:
-            got = self._udp.recv(timeout_s)
-            if got is None:
-                return None
-            data, _, rx_s = got
             try:
-                msg = unpack_message(data, check=True)
+                got = self._udp.recv_stamped(timeout_s)
             except Exception:  # a foreign datagram on the group must not stop the log
                 self.bad_datagrams += 1
                 return None
-            sent = seconds_to_ns(msg.timestamp) if msg.timestamp > 0 else None
-            return msg, seconds_to_ns(rx_s), sent
+            if got is None:
+                return None
+            msg, rx_s, sent_s = got
+            return msg, seconds_to_ns(rx_s), None if sent_s is None else seconds_to_ns(sent_s)
         frame = self.bus.recv(timeout_s)
         if frame is None:
             return None
@@ -110,7 +106,10 @@ class LoggerNode(NodeBase):
 
     def open(self, spec: str | None = None) -> None:
         resolved = resolve_bus_spec(spec or self.cfg.bus)
-        bus = open_bus(spec or self.cfg.bus)
+        if resolved.interface == "udp_multicast":  # the same bus, keeping send times
+            bus = open_bus(f"{STAMPED_INTERFACE}:{resolved.channel}", **resolved.kwargs)
+        else:
+            bus = open_bus(spec or self.cfg.bus)
         # the logger must not drop bursts: a saturated bus is ~9,000 frames/s
         self.extra_stats["receive_buffer_bytes"] = set_receive_buffer(bus, LOGGER_RCVBUF_BYTES)
         self.io = NodeIO(self.name, bus, ())
