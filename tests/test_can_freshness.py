@@ -6,7 +6,7 @@ import pytest
 
 from firmware_py.comm import codec
 from firmware_py.comm.codec import Decoder, DecodeStatus, Encoder
-from firmware_py.comm.freshness import FreshnessConfig, HealthMonitor, MessageHealth
+from firmware_py.comm.freshness import FreshnessConfig, MessageHealth
 
 MS = 1_000_000
 
@@ -61,18 +61,6 @@ def test_error_counts_and_consecutive_bad() -> None:
     assert h.last_good_ns == 22 * MS
     h.update(dec.decode(*frames[5]), 60 * MS)  # 3 lost
     assert h.counter_jumps == 2 and h.lost_frames == 3 and h.last_good_ns == 60 * MS
-
-
-def test_monitor_dispatches_by_name() -> None:
-    mon = HealthMonitor(["CenterTargetsZ", "WheelSensor_FL"])
-    dec = Decoder()
-    f = _frames("CenterTargetsZ", "CENTER", 1)[0]
-    assert mon.update(dec.decode(*f), 0)
-    other = _frames("WheelSensor_FR", "WHEEL_FR", 1)[0]
-    assert not mon.update(dec.decode(*other), 0)
-    assert mon.validity(1 * MS) == {"CenterTargetsZ": True, "WheelSensor_FL": False}
-    mon.reset()
-    assert not mon.valid("CenterTargetsZ", 1 * MS)
 
 
 def test_config_validation() -> None:

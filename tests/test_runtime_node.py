@@ -10,7 +10,7 @@ import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, example_signals, get_database
 from hil.bus import open_bus
-from hil.runtime.node import NodeIO, node_status_messages
+from hil.runtime.node import NodeIO
 
 _chan = itertools.count()
 
@@ -105,9 +105,7 @@ def test_out_of_range_values_saturate_on_send(pair: tuple[NodeIO, can.BusABC]) -
     assert Decoder().decode(msg.arbitration_id, msg.data).signals["ForceCmd"] == pytest.approx(6000)
 
 
-def test_status_and_filter_helpers() -> None:
-    assert node_status_messages("plant") == ("Status_WHEEL_FR", "Status_WHEEL_FL",
-                                             "Status_WHEEL_RR", "Status_WHEEL_RL", "Status_BODY")
+def test_filter_helper() -> None:
     f = get_database().filters_for(["CenterTargetsZ", "WheelSensor_FR"])
     assert sorted(x["can_id"] for x in f) == [0x090, 0x0A0]
     assert all(x["can_mask"] == 0x7FF and not x["extended"] for x in f)

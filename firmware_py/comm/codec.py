@@ -557,9 +557,3 @@ def example_signals(message: str | int, fraction: float = 0.5) -> dict[str, Any]
             value = s.minimum + fraction * (s.maximum - s.minimum)
             out[s.name] = round(value) if s.scale == 1 else value
     return out
-
-
-def iter_specs(names: Iterable[str] | None = None) -> Iterable[MessageSpec]:
-    """Specs of the given message names (all messages when None)."""
-    db = get_database()
-    return db.messages if names is None else tuple(db.spec(n) for n in names)

@@ -12,7 +12,6 @@ and does not refresh it.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from firmware_py.comm.codec import CanDatabase, Decoded, DecodeStatus, get_database
@@ -120,42 +119,3 @@ class MessageHealth:
         if self.last_good is None:
             return default
         return float(self.last_good.signals[signal])
-
-
-class HealthMonitor:
-    """Health of a set of messages, updated from any decoded frame (others are ignored)."""
-
-    def __init__(
-        self,
-        names: Iterable[str],
-        config: FreshnessConfig | None = None,
-        db: CanDatabase | None = None,
-    ) -> None:
-        cfg = config or FreshnessConfig()
-        self.health: dict[str, MessageHealth] = {
-            n: MessageHealth.for_message(n, cfg, db) for n in names
-        }
-
-    def reset(self) -> None:
-        """Reset every monitored message."""
-        for h in self.health.values():
-            h.reset()
-
-    def update(self, decoded: Decoded, now_ns: int) -> bool:
-        """Account ``decoded`` if its message is monitored; returns whether it was."""
-        h = self.health.get(decoded.name)
-        if h is None:
-            return False
-        h.update(decoded, now_ns)
-        return True
-
-    def __getitem__(self, name: str) -> MessageHealth:
-        return self.health[name]
-
-    def valid(self, name: str, now_ns: int) -> bool:
-        """Whether message ``name`` is valid at ``now_ns``."""
-        return self.health[name].valid(now_ns)
-
-    def validity(self, now_ns: int) -> Mapping[str, bool]:
-        """Valid flag of every monitored message."""
-        return {n: h.valid(now_ns) for n, h in self.health.items()}

@@ -60,11 +60,6 @@ def status_message(dbc_node: str) -> str:
     return f"Status_{dbc_node}"
 
 
-def node_status_messages(node: str) -> tuple[str, ...]:
-    """Status messages a process sends (the plant sends five)."""
-    return tuple(status_message(n) for n in DBC_NODES[node])
-
-
 @dataclass
 class RxCounts:
     """What a node received, by outcome (frames the bus filter dropped are not seen)."""
@@ -178,10 +173,6 @@ class NodeIO:
             if d.status is not DecodeStatus.REPEATED:
                 self._note_bad(field, msg, d.name)
         return d, msg
-
-    def next_counter(self, message: str) -> int:
-        """AliveCounter the next frame of ``message`` will carry."""
-        return self._owner[message].counters.peek(message)
 
     def send(self, message: str, signals: dict[str, SignalValue]) -> int | None:
         """Encode (saturating out-of-range values) and send; returns the AliveCounter used.
