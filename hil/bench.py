@@ -49,7 +49,7 @@ from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import percentile
-from hil.offline import SimConfig, load_controller_calibration, run_offline
+from hil.offline import SimConfig, control_period_ns, load_controller_calibration, run_offline
 from plant_sim.params import PAPER, VehicleParams
 
 PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MATLAB)
@@ -85,8 +85,9 @@ def record_measurements(cycles: int, seed: int = 0, params: VehicleParams = PAPE
     if cycles < 1:
         raise ValueError(f"cycles must be >= 1, got {cycles}")
     speed_kmh = 60.0
+    period_s = control_period_ns(load_controller_calibration("4wics", params)) / 1e9
     cfg = SimConfig(scenario=scenario, controller="4wics", speed_kmh=speed_kmh,
-                    duration_s=cycles * 0.02, seed=seed, params=params)
+                    duration_s=cycles * period_s, seed=seed, params=params)
     rec: list[VehicleMeasurements] = []
     run_offline(cfg, on_cycle=lambda k, m, f: rec.append(m))
     speed = speed_kmh / 3.6

@@ -32,8 +32,9 @@ from hil.analysis.timing import TimingResult, analyze_arrays, crc_ok, extract_ra
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.runtime.config import DBC_NODES, RunConfig
 
-BODY_FS_HZ = 50.0
-CONTROL_PERIOD_S = 0.02
+# the body IMU frames' DBC cycle time (20 ms: 50 Hz)
+CONTROL_PERIOD_S = codec.get_database().spec("BodyImu1").cycle_time_ns / 1e9
+BODY_FS_HZ = 1.0 / CONTROL_PERIOD_S
 # body signal name -> (message, DBC signal)
 BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
     "heave": ("BodyImu1", "AccZ"),

@@ -213,6 +213,10 @@ def test_wheel_applies_commands_and_drops_to_zero_when_stale() -> None:
     ecu.step([_cmd(f, 9, 300.0, Mode.PASSIVE)], 9 * CYCLE)
     assert ecu.force_N == 0.0
     assert WheelEcu("RR", "passive").step([_cmd(f, 10, 300.0)], 0) == []
+    # the command message comes from the node table: who transmits in that configuration
+    assert WheelEcu("FL", "centralized").cmd_msg == "CentralCmd_FL"
+    with pytest.raises(ValueError, match="unknown controller"):
+        WheelEcu("FL", "lqr")
 
 
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:

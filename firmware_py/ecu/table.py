@@ -71,6 +71,9 @@ def controller_nodes(controller: str) -> tuple[str, ...]:
 
 def transmitting_dbc_nodes(controller: str | None) -> frozenset[str]:
     """DBC nodes that send in ``controller``'s configuration (None: every node)."""
+    if controller is not None and controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; choose from "
+                         f"{', '.join(CONTROLLERS)}")
     return frozenset(d for n in NODES if n.name != "logger"
                      and (controller is None or controller in n.controllers)
                      for d in n.dbc_nodes)

@@ -13,12 +13,25 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from firmware_py.comm.codec import Decoded, NodeState, WheelFault
+from firmware_py.comm.codec import Decoded, NodeState, WheelFault, get_database
 from firmware_py.comm.safety import WheelSafetyGate
 from firmware_py.ecu.base import Ecu, Tx, cycle_index
+from firmware_py.ecu.table import transmitting_dbc_nodes
 from firmware_py.signals import WHEELS
 
-COMMAND_MESSAGE = {"4wics": "LocalCmd_", "centralized": "CentralCmd_"}
+
+def command_message(wheel: str, controller: str) -> str | None:
+    """The command frame wheel ``wheel`` obeys in ``controller``'s configuration: the
+    (non-Status) message it receives from a DBC node that transmits in that
+    configuration (node table); None for passive."""
+    db = get_database()
+    own = f"WHEEL_{wheel}"
+    senders = transmitting_dbc_nodes(controller) - {own}
+    found = sorted(n for n in db.rx_messages(own) if not n.startswith("Status_")
+                   and set(db.spec(n).senders) & senders)
+    if len(found) > 1:
+        raise ValueError(f"{own} receives several commands in {controller!r}: {found}")
+    return found[0] if found else None
 
 
 class WheelEcu(Ecu):
@@ -29,10 +42,7 @@ class WheelEcu(Ecu):
         w = wheel.upper()
         if w not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels: {', '.join(WHEELS)}")
-        if controller not in (*COMMAND_MESSAGE, "passive"):
-            raise ValueError(f"unknown controller {controller!r}")
-        prefix = COMMAND_MESSAGE.get(controller)
-        self.cmd_msg = f"{prefix}{w}" if prefix else None
+        self.cmd_msg = command_message(w, controller)
         super().__init__(f"WHEEL_{w}", (self.cmd_msg,) if self.cmd_msg else ())
         self.wheel = w
         self.gate = WheelSafetyGate()
