@@ -82,16 +82,3 @@ def test_bad_rate_is_refused() -> None:
     finally:
         tx.shutdown()
         rx.shutdown()
-
-
-@pytest.mark.process
-def test_bench_harness_smoke(tmp_path) -> None:  # noqa: ANN001 - pytest fixture
-    """Tiny sizes: the harness runs and its frame accounting adds up (no speed target)."""
-    from hil.bench_hil import analyze_big_log, logger_throughput
-
-    r = logger_throughput(400.0, 0.5, logger="inprocess", rcvbuf=1 << 20)
-    assert r["frames_sent"] == 200
-    assert 0 <= r["frames_logged"] <= r["frames_sent"]
-    assert r["lost"] == r["frames_sent"] - r["frames_logged"]
-    a = analyze_big_log(2000, directory=tmp_path)
-    assert a["frames_analysed"] == 2000

@@ -92,7 +92,7 @@ BAD = {
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_sim_bad_input_exits_2_with_one_line(fourwics, case: str, capsys, monkeypatch,
                                              ) -> None:  # noqa: ANN001
-    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])
     args, message = BAD[case]
     code = fourwics(["sim", "--scenario", "bump", "--duration", "0.5", *args])
     err = capsys.readouterr().err
@@ -188,8 +188,9 @@ def test_bench_json_keys(fourwics, tmp_path: Path, capsys) -> None:  # noqa: ANN
 
 def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monkeypatch
                                           ) -> None:  # noqa: ANN001
-    """The real design runs in tests/test_design_calibration.py; here the shipped files stand in
-    for its output so the command's own work (paths, summary) is tested quickly."""
+    """The real design runs in tests/unit/test_design_calibration.py; here the shipped
+    files stand in for its output so the command's own work (paths, summary) is tested
+    quickly."""
     import design.calibrate
     from firmware_py.calibration import CALIBRATION_DIR
 

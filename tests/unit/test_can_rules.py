@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SCANNED = ("firmware_py", "plant_sim", "hil")
 ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py")}
 # Reviewed exemptions: files that pack bytes that are not CAN frames (reason required).

@@ -1,7 +1,7 @@
 """Plant speed: 60 s of road at 1 kHz in blocks of 20 steps (the 50 Hz control cycle).
 
 A benchmark, not a pass/fail timing test: run with
-``.venv/bin/pytest tests/test_vehicle_benchmark.py --benchmark-enable`` to get timings.
+``.venv/bin/pytest tests/unit/test_vehicle_benchmark.py --benchmark-enable`` to get timings.
 The offline 60 s run including controllers must stay under 2 s; the plant's share is
 reported here.
 """

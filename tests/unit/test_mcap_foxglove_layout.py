@@ -8,7 +8,7 @@ from typing import Any
 
 from firmware_py.comm import codec
 
-LAYOUT = Path(__file__).resolve().parents[1] / "hil" / "foxglove_layout.json"
+LAYOUT = Path(__file__).resolve().parents[2] / "hil" / "foxglove_layout.json"
 
 
 def _leaves(node: Any) -> list[str]:

@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware_py"
 FORBIDDEN_IMPORTS = ("plant_sim", "hil", "design", "scipy", "control", "matplotlib", "numpy",
                      "time", "socket", "can")

@@ -4,7 +4,7 @@ The stand-in speaks the node command line (``NAME --config FILE``): the logger w
 real MCAP with the project writer and creates logger.ready, the plant sends BodyImu
 frames for a number of cycles and exits 0, every other node idles until SIGTERM. This
 tests start order, progress counting, clean stop, crash reporting and interruption
-independently of the real nodes (tests/test_orchestrator_run.py runs those).
+independently of the real nodes (tests/process/test_orchestrator_run.py runs those).
 """
 
 from __future__ import annotations
