@@ -24,8 +24,8 @@ from numpy.typing import NDArray
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder, get_database
-from firmware_py.ecu import CenterEcu, CentralizedEcu, Ecu, LocalEcu, WheelEcu
-from firmware_py.ecu.table import NODES
+from firmware_py.ecu import Ecu, WheelEcu
+from firmware_py.ecu.table import NODES, build_ecu
 from firmware_py.signals import WHEELS, VehicleMeasurements
 from plant_sim.loop import PlantLoop
 from plant_sim.params import PAPER, VehicleParams, fingerprint
@@ -102,19 +102,12 @@ def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
                     ) -> list[Ecu]:
     """The controller ECUs of a configuration, from the node table (locals wait for their
     cycle's target as in lockstep)."""
-    ecus: list[Ecu] = []
-    for spec in NODES:
-        if spec.ecu is None or controller not in spec.controllers:
-            continue
-        assert cal is not None
-        if spec.ecu is LocalEcu:
-            assert spec.wheel is not None
-            ecus.append(LocalEcu(spec.wheel, cal, wait_ns=None))
-        elif spec.ecu is CenterEcu:
-            ecus.append(CenterEcu(cal, speed_m_s))
-        elif spec.ecu is CentralizedEcu:
-            ecus.append(CentralizedEcu(cal))
-    return ecus
+    if controller == "passive":
+        return []
+    if cal is None:
+        raise ValueError(f"controller {controller!r} needs a calibration")
+    return [build_ecu(spec, cal, speed_m_s, wait_ns=None) for spec in NODES
+            if spec.ecu is not None and controller in spec.controllers]
 
 
 class CodecBus:

@@ -10,6 +10,7 @@ body sensors; the logger only listens); ``wheel``: the corner of a local ECU.
 
 from __future__ import annotations
 
+from firmware_py.calibration import Calibration
 from firmware_py.ecu.center import CenterEcu
 from firmware_py.ecu.centralized import CentralizedEcu
 from firmware_py.ecu.local import LocalEcu
@@ -59,6 +60,19 @@ def node(name: str) -> NodeSpec:
     if spec is None:
         raise ValueError(f"unknown node {name!r}; nodes: {', '.join(NODE_NAMES)}")
     return spec
+
+
+def build_ecu(spec: NodeSpec, cal: Calibration, speed_m_s: float,
+              wait_ns: int | None = None) -> CenterEcu | LocalEcu | CentralizedEcu:
+    """The ECU application of row ``spec`` with calibration ``cal``; ``speed_m_s`` for the
+    center's rear preview delay, ``wait_ns`` a local's target wait (see LocalEcu)."""
+    if spec.ecu is LocalEcu and spec.wheel is not None:
+        return LocalEcu(spec.wheel, cal, wait_ns=wait_ns)
+    if spec.ecu is CenterEcu:
+        return CenterEcu(cal, speed_m_s)
+    if spec.ecu is CentralizedEcu:
+        return CentralizedEcu(cal)
+    raise ValueError(f"node {spec.name!r} runs no controller ECU")
 
 
 def controller_nodes(controller: str) -> tuple[str, ...]:

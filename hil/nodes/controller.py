@@ -20,26 +20,20 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import Decoded
-from firmware_py.ecu import CenterEcu, CentralizedEcu, Ecu, LocalEcu, Tx
-from firmware_py.ecu.table import NodeSpec, node
+from firmware_py.ecu import Ecu, Tx
+from firmware_py.ecu.table import NodeSpec, build_ecu, node
 from hil.nodes.common import NodeSetup, load_setup
 from hil.runtime.config import RunConfig
 from hil.runtime.node import EventNode
 
 
 def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
-    """The ECU application of table row ``spec`` for run ``cfg``."""
-    cal = setup.calibration
-    assert cal is not None
-    if spec.ecu is LocalEcu:
-        assert spec.wheel is not None
-        wait = None if cfg.clock == "lockstep" else round(cfg.target_wait_ms * 1e6)
-        return LocalEcu(spec.wheel, cal, wait_ns=wait)
-    if spec.ecu is CenterEcu:
-        return CenterEcu(cal, setup.speed_m_s)
-    if spec.ecu is CentralizedEcu:
-        return CentralizedEcu(cal)
-    raise ValueError(f"node {spec.name!r} runs no controller ECU")
+    """The ECU application of table row ``spec`` for run ``cfg`` (lockstep: a local waits
+    for its target until released; realtime: ``target_wait_ms``)."""
+    if setup.calibration is None:
+        raise ValueError(f"node {spec.name!r} needs a calibration")
+    wait = None if cfg.clock == "lockstep" else round(cfg.target_wait_ms * 1e6)
+    return build_ecu(spec, setup.calibration, setup.speed_m_s, wait)
 
 
 class ControllerNode(EventNode):
