@@ -1,10 +1,10 @@
-"""The thin runner every node process is built on: bus, codec, health, status, stop.
+"""The thin runner every node process is built on: bus, codec, status, stop.
 
 :class:`NodeIO` owns the bus side of one process: it opens the bus with receive
 filters for the node's RX messages (kernel-side on socketcan, in Python on
-udp_multicast), decodes every frame with the project codec and updates a
-:class:`~firmware_py.comm.freshness.MessageHealth` per RX message, never raising into
-the loop (malformed frames are counted and logged, a few at a time); it encodes with
+udp_multicast) and decodes every frame with the project codec, never raising into
+the loop (malformed frames are counted and logged, a few at a time; message health is
+the ECU application's, :mod:`firmware_py.ecu`); it encodes with
 one :class:`~firmware_py.comm.codec.Encoder` per DBC node it hosts (their TX
 allowlists) and sends, stamping ``Message.timestamp`` with the wall clock (what
 udp_multicast carries to the logger as the send time).
