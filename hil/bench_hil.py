@@ -1,6 +1,6 @@
 """HIL benchmarks: logger throughput under a saturated bus, and analysis of a one-hour log.
 
-``python -m hil.bench_hil [--json OUT] [--rate 9000] [--seconds 10] [--analyze-frames 3000000]``
+``fourwics bench-hil [--json OUT] [--rate 9000] [--seconds 10] [--analyze-frames 3000000]``
 
 (a) Logger throughput: the logger (the real ``logger`` node process, or with
 ``--logger inprocess`` an in-process :class:`~hil.mcap_log.McapCanWriter` fed by a bus
@@ -16,7 +16,6 @@ udp_multicast is lossy by design: the numbers say how lossy here.
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -38,14 +37,12 @@ from hil.orchestrator import (
     start_child,
     stop_children,
 )
-from hil.outputs import check_output
-from hil.progress import progress_bar
 from hil.runtime.config import RunConfig
 
 
 def _loadgen(bus: str, rate: float, seconds: float, stats_path: Path) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.commands.loadgen", "--bus", bus, "--rate", str(rate),
+        [sys.executable, "-m", "hil.cli", "loadgen", "--bus", bus, "--rate", str(rate),
          "--duration", str(seconds), "--json", str(stats_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )
@@ -162,64 +159,3 @@ def analyze_big_log(n_frames: int = 3_000_000, directory: Path | None = None) ->
             "under_60_s": wall < 60.0,
             "frames_analysed": report["frames_total"],
         }
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m hil.bench_hil", description=__doc__.splitlines()[0],
-        epilog="Benchmark (a) runs for --seconds per logger variant (3 with 'both'); (b) "
-               "writes and analyses the synthetic log in a temporary folder.")
-    parser.add_argument("--json", type=Path, metavar="OUT",
-                        help="write the numbers here (checked before the benchmarks run)")
-    parser.add_argument("--rate", type=float, default=9000.0, metavar="FPS",
-                        help="(a) frames/s of the load generator (default %(default)g, about "
-                             "a saturated 1 Mbit/s bus)")
-    parser.add_argument("--seconds", type=float, default=10.0, metavar="S",
-                        help="(a) seconds of load per logger variant (default %(default)g)")
-    parser.add_argument("--logger", choices=("node", "inprocess", "both"), default="both",
-                        help="(a) the logger node process, an in-process writer (default "
-                             "and larger receive buffer), or both (default %(default)s)")
-    parser.add_argument("--rcvbuf", type=int, default=4 << 20, metavar="BYTES",
-                        help="(a) socket receive buffer tried with the in-process logger "
-                             "(default %(default)s)")
-    parser.add_argument("--analyze-frames", type=int, default=3_000_000, metavar="N",
-                        help="(b) frames of the synthetic log, 3 M ~ one hour of 4WICS "
-                             "traffic (default %(default)s; 0: skip benchmark b)")
-    args = parser.parse_args(argv)
-    try:
-        if not args.rate > 0 or not args.seconds > 0 or args.analyze_frames < 0:
-            raise ValueError("--rate and --seconds must be > 0, --analyze-frames >= 0")
-        if args.json:
-            check_output(args.json, "--json")
-    except ValueError as exc:
-        print(f"bench_hil: error: {exc}", file=sys.stderr)  # noqa: T201 - entry point
-        return 2
-    numbers: dict[str, Any] = {"logger_throughput": []}
-    variants: list[tuple[str, int | None]] = []
-    if args.logger in ("node", "both"):
-        variants.append(("node", None))
-    if args.logger in ("inprocess", "both"):
-        variants += [("inprocess", None), ("inprocess", args.rcvbuf)]
-    steps = [*(f"logger {k}" + (f" rcvbuf {b}" if b else "") for k, b in variants)]
-    if args.analyze_frames > 0:
-        steps.append(f"analyze {args.analyze_frames} frames")
-    with progress_bar(total=len(steps), desc="bench_hil", unit="step") as bar:
-        for (kind, buf), label in zip(variants, steps, strict=False):
-            bar.set_postfix_str(label)
-            numbers["logger_throughput"].append(
-                logger_throughput(args.rate, args.seconds, logger=kind, rcvbuf=buf))
-            bar.update(1)
-        if args.analyze_frames > 0:
-            bar.set_postfix_str(steps[-1])
-            numbers["analyze"] = analyze_big_log(args.analyze_frames)
-            bar.update(1)
-    text = json.dumps(numbers, indent=1)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
-    print(text)  # noqa: T201 - benchmark entry point
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -18,7 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "tradeoff", "bench", "design",  # offline
     "sweep",  # offline runs over a grid of conditions
     "dbc",  # the CAN contract
-    "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
+    "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
 )
 
 
@@ -91,8 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # ``python -m hil.cli``: run the imported module's main, so that the UserError the
-    # commands raise (hil.cli.UserError) is the class caught there, not __main__'s twin
+    # ``python -m hil.cli`` (how nodes are launched): run the importable module's main,
+    # so that UserError raised by hil.commands is the class main() catches
     from hil.cli import main as _main
 
     sys.exit(_main())

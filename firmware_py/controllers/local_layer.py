@@ -8,7 +8,9 @@
     sprung acceleration it produced feeds a leaky accumulator of force
     ``comp = leak * comp + gain * m_s * error`` (bounded), added to the command;
 (d) report the actual motion (measured corner accelerations and the tracking error).
-The force is limited in magnitude and rate from the calibration.
+The result is the force *request*: the local ECU's safety gate
+(:class:`~firmware_py.comm.safety.LocalSafetyGate`) is the one limiter of magnitude and
+rate (calibration limits), after its HOLD/DECAY/PASSIVE envelope.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 from math import isfinite
 from operator import mul
 
-from firmware_py.calibration import ForceLimits, LocalCalibration
+from firmware_py.calibration import LocalCalibration
 from firmware_py.linalg import Vector
 from firmware_py.signals import LocalReport, WheelSensors
 
@@ -31,9 +33,8 @@ class LocalInputs:
 
 @dataclass(slots=True)  # a fresh object per round (not frozen: 5x cheaper to build)
 class LocalOutputs:
-    force_N: float
+    force_N: float  # request, before the safety gate's limits
     report: LocalReport
-    saturated: bool
 
 
 @dataclass
@@ -41,23 +42,13 @@ class LocalState:
     x: Vector = ()
     compensation_N: float = 0.0
     last_target_m_s2: float | None = None
-    last_force_N: float = 0.0
-
-
-def limit_force(u: float, last: float, limits: ForceLimits, dt_s: float) -> tuple[float, bool]:
-    """Clip ``u`` to +/- the force limit and the rate limit from ``last``; flag saturation."""
-    step = limits.force_rate_max_N_s * dt_s
-    v = min(max(u, last - step), last + step)
-    v = min(max(v, -limits.force_max_N), limits.force_max_N)
-    return v, v != u
 
 
 class LocalLayer:
     """One wheel's local layer over explicit :class:`LocalState`."""
 
-    def __init__(self, cal: LocalCalibration, limits: ForceLimits) -> None:
+    def __init__(self, cal: LocalCalibration) -> None:
         self.cal = cal
-        self.limits = limits
         self.dt_s = cal.controller.dt_s
         ctrl = cal.controller
         self._AB = tuple(a + b for a, b in zip(ctrl.A, ctrl.B, strict=True))
@@ -90,9 +81,7 @@ class LocalLayer:
         # (b) quarter-car controller: one product over [x, v] per output (no shape checks:
         # the calibration loader checked them)
         s.x = tuple([sum(map(mul, row, z)) for row in self._AB])
-        u = sum(map(mul, self._CD0, z)) + comp
-        force, saturated = limit_force(u, s.last_force_N, self.limits, self.dt_s)
-        s.last_force_N = force
+        force = sum(map(mul, self._CD0, z)) + comp
         s.last_target_m_s2 = target
         # (d) actual motion for the center's reverse process
-        return LocalOutputs(force, LocalReport(acc, w.sprung_acc_y_m_s2, error), saturated)
+        return LocalOutputs(force, LocalReport(acc, w.sprung_acc_y_m_s2, error))

@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from firmware_py.ecu.table import calibration_kind
 from hil.cli import UserError
 from hil.commands.sim import SCENARIO_HELP
 from hil.orchestrator import (
@@ -102,8 +103,9 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         scenario=args.scenario, controller=args.controller, speed_kmh=args.speed,
         duration_s=duration, seed=args.seed, clock=args.clock, bus=args.bus,
         out_dir=str(args.out), params_path=args.params,
-        calibration_4wics=cal if args.controller == "4wics" else None,
-        calibration_centralized=cal if args.controller == "centralized" else None,
+        calibration_4wics=cal if calibration_kind(args.controller) == "4wics" else None,
+        calibration_centralized=cal if calibration_kind(args.controller) == "centralized"
+        else None,
         external=tuple(dict.fromkeys(args.external)),
         lockstep_timeout_ms=args.lockstep_timeout_ms,
         startup_timeout_s=args.startup_timeout,

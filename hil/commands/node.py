@@ -20,6 +20,7 @@ from dataclasses import replace
 from typing import Any
 
 from hil.cli import UserError
+from hil.nodes.build import build_node
 from hil.progress import StatusLine, on_tty
 from hil.runtime.config import CLOCKS, NODE_NAMES, RunConfig
 
@@ -59,26 +60,6 @@ def load_config(args: argparse.Namespace) -> RunConfig:
         return replace(cfg, **over) if over else cfg
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from exc
-
-
-def build_node(name: str, cfg: RunConfig) -> Any:
-    """The node object for ``name`` (configuration errors raise ValueError)."""
-    if name == "plant":
-        from hil.nodes.plant import PlantNode
-        return PlantNode(cfg)
-    if name == "center":
-        from hil.nodes.center import CenterNode
-        return CenterNode(cfg)
-    if name.startswith("local_"):
-        from hil.nodes.local import LocalNode
-        return LocalNode(cfg, name[len("local_"):])
-    if name == "centralized":
-        from hil.nodes.central import CentralNode
-        return CentralNode(cfg)
-    if name == "logger":
-        from hil.nodes.logger import LoggerNode
-        return LoggerNode(cfg)
-    raise UserError(f"unknown node {name!r}; nodes: {', '.join(NODE_NAMES)}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,13 +7,14 @@
 
 Each node writes ``OUT/<name>.ready`` once its bus is open (the logger's is
 ``OUT/logger.ready``) and ``OUT/<name>.stats.json`` (CPU time, counts) when it exits.
-stdout/stderr go to ``LOG_DIR/<name>.stdout.log`` / ``<name>.stderr.log`` (files, not
-pipes: a chatty node can never block on a full pipe).
+stdout and stderr both go to ``LOG_DIR/<name>.log`` (a file, not a pipe: a chatty node
+can never block on a full pipe).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import subprocess
@@ -22,6 +23,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+_PR_SET_PDEATHSIG = 1  # prctl option: signal to the child when its parent dies
+
 
 class NodeStartError(RuntimeError):
     """A node exited or did not become ready in time; the message has its stderr tail."""
@@ -29,37 +32,56 @@ class NodeStartError(RuntimeError):
 
 def node_command(name: str, config_path: str | Path | None,
                  extra_args: Sequence[str] = ()) -> list[str]:
-    """The command line of a node: ``python -m hil.node NAME [--config FILE] ...``."""
-    cmd = [sys.executable, "-m", "hil.node", name]
+    """The command line of a node: ``fourwics node NAME [--config FILE] ...`` (run as
+    ``python -m hil.cli``: this interpreter, also without the console script)."""
+    cmd = [sys.executable, "-m", "hil.cli", "node", name]
     if config_path is not None:
         cmd += ["--config", str(config_path)]
     return cmd + list(extra_args)
 
 
-def start_node(name: str, config_path: str | Path | None, extra_args: Sequence[str] = (),
-               *, log_dir: str | Path | None = None,
-               env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-    """Start node ``name`` as its own process (own process group, so Ctrl-C reaches only
-    the parent, which then stops the nodes with SIGTERM)."""
-    logs = Path(log_dir) if log_dir is not None else (
-        Path(config_path).parent if config_path is not None else Path("."))
-    logs.mkdir(parents=True, exist_ok=True)
-    out = (logs / f"{name}.stdout.log").open("wb")
-    err = (logs / f"{name}.stderr.log").open("wb")
+def log_path(name: str, log_dir: str | Path) -> Path:
+    """The log file of process ``name`` in ``log_dir`` (stdout and stderr)."""
+    return Path(log_dir) / f"{name}.log"
+
+
+def _child_setup() -> None:  # runs in the child between fork and exec
     try:
-        proc = subprocess.Popen(node_command(name, config_path, extra_args), stdout=out,
-                                stderr=err, env={**os.environ, **(env or {})},
-                                start_new_session=True)
-    finally:
-        out.close()
-        err.close()
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def spawn(name: str, argv: Sequence[str], log_dir: str | Path,
+          env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+    """The one process launcher: ``argv`` in its own session (Ctrl-C reaches only the
+    parent, which stops the children with SIGTERM), SIGTERM to the child if the parent
+    dies (``PR_SET_PDEATHSIG``, Linux), no stdin, stdout and stderr to :func:`log_path`."""
+    path = log_path(name, log_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+    with path.open("wb") as log:
+        proc = subprocess.Popen(  # noqa: S603 - our own interpreter and module
+            list(argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+            env=full_env, start_new_session=True, preexec_fn=_child_setup, close_fds=True)
     proc.node_name = name  # type: ignore[attr-defined]
-    proc.stderr_path = logs / f"{name}.stderr.log"  # type: ignore[attr-defined]
+    proc.stderr_path = path  # type: ignore[attr-defined]
     return proc
 
 
+def start_node(name: str, config_path: str | Path | None, extra_args: Sequence[str] = (),
+               *, log_dir: str | Path | None = None,
+               env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+    """Start node ``name`` as its own process (:func:`spawn`); logs go to ``log_dir``
+    (default: the configuration's directory)."""
+    logs = Path(log_dir) if log_dir is not None else (
+        Path(config_path).parent if config_path is not None else Path("."))
+    return spawn(name, node_command(name, config_path, extra_args), logs, env)
+
+
 def stderr_tail(proc: subprocess.Popen[bytes], lines: int = 15) -> str:
-    """The last ``lines`` of a node's stderr log ('' if none)."""
+    """The last ``lines`` of a node's log ('' if none)."""
     path = getattr(proc, "stderr_path", None)
     if path is None or not Path(path).exists():
         return ""

@@ -1,10 +1,10 @@
-"""The thin runner every node process is built on: bus, codec, health, status, stop.
+"""The thin runner every node process is built on: bus, codec, status, stop.
 
 :class:`NodeIO` owns the bus side of one process: it opens the bus with receive
 filters for the node's RX messages (kernel-side on socketcan, in Python on
-udp_multicast), decodes every frame with the project codec and updates a
-:class:`~firmware_py.comm.freshness.MessageHealth` per RX message, never raising into
-the loop (malformed frames are counted and logged, a few at a time); it encodes with
+udp_multicast) and decodes every frame with the project codec, never raising into
+the loop (malformed frames are counted and logged, a few at a time; message health is
+the ECU application's, :mod:`firmware_py.ecu`); it encodes with
 one :class:`~firmware_py.comm.codec.Encoder` per DBC node it hosts (their TX
 allowlists) and sends, stamping ``Message.timestamp`` with the wall clock (what
 udp_multicast carries to the logger as the send time).
@@ -21,7 +21,7 @@ import logging
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import FrameType
@@ -39,15 +39,17 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
-from firmware_py.comm.freshness import MessageHealth
+from hil.analysis.stats import p50_p99_max
 from hil.bus import open_bus
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
 
 log = logging.getLogger("fourwics.node")
 
-STATUS_PERIOD_NS = 500_000_000  # Status_<NODE> cycle (DBC GenMsgCycleTime 500 ms)
-LOCKSTEP_STATUS_CYCLES = 25  # in lockstep: a status frame every 25 control cycles
+# Status_<NODE> cycle: the DBC's GenMsgCycleTime (500 ms)
+STATUS_PERIOD_NS = get_database().spec("Status_CENTER").cycle_time_ns
+# in lockstep: a status frame every this many control cycles (500 ms of 20 ms cycles)
+LOCKSTEP_STATUS_CYCLES = STATUS_PERIOD_NS // get_database().spec("BodyPreview").cycle_time_ns
 POLL_S = 0.05  # longest blocking receive, so a stop request is seen within 50 ms
 _LOG_FIRST = 5  # log this many bad frames of each kind, then every _LOG_EVERY-th
 _LOG_EVERY = 100
@@ -56,18 +58,6 @@ _LOG_EVERY = 100
 def status_message(dbc_node: str) -> str:
     """The status message a DBC node sends (``Status_CENTER``, ``Status_WHEEL_FR``...)."""
     return f"Status_{dbc_node}"
-
-
-def node_status_messages(node: str) -> tuple[str, ...]:
-    """Status messages a process sends (the plant sends five)."""
-    return tuple(status_message(n) for n in DBC_NODES[node])
-
-
-def filters_for(messages: Iterable[str]) -> list[dict[str, Any]]:
-    """python-can ``can_filters`` accepting exactly ``messages`` (standard 11-bit ids)."""
-    db = get_database()
-    return [{"can_id": db.spec(n).frame_id, "can_mask": 0x7FF, "extended": False}
-            for n in sorted(set(messages))]
 
 
 @dataclass
@@ -103,22 +93,19 @@ _STATUS_FIELD = {
 
 
 class NodeIO:
-    """Bus, codec and message health of one node process.
+    """Bus and codec of one node process (message health is the ECU's job).
 
-    ``rx_messages``: the DBC messages the node listens to (bus filter and health);
-    ``now_ns``: the node's time base for health (wall or virtual lockstep time).
+    ``rx_messages``: the DBC messages the node listens to (bus filter; others are counted
+    as foreign and dropped).
     """
 
-    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str],
-                 now_ns: Callable[[], int]) -> None:
+    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str]) -> None:
         if node not in DBC_NODES:
             raise ValueError(f"unknown node {node!r}; nodes: {', '.join(DBC_NODES)}")
         self.node = node
         self.bus = bus
-        self.now_ns = now_ns
         self.decoder = Decoder()
-        self.health: dict[str, MessageHealth] = {
-            n: MessageHealth.for_message(n) for n in sorted(set(rx_messages))}
+        self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
         db = get_database()
         for dbc_node in DBC_NODES[node]:
@@ -126,18 +113,19 @@ class NodeIO:
             for name in db.tx_allowlist(dbc_node):
                 self._owner[name] = enc
         self._own_ids = frozenset(db.spec(n).frame_id for n in self._owner)
-        self._rx_ids = frozenset(db.spec(n).frame_id for n in self.health)
+        self._rx_ids = frozenset(db.spec(n).frame_id for n in self.monitored)
         self.rx = RxCounts()
         self.tx = TxCounts()
         self._bad_logged: dict[str, int] = {}
 
     @classmethod
-    def open(cls, node: str, spec: str, rx_messages: Iterable[str],
-             now_ns: Callable[[], int], *, filtered: bool = True) -> NodeIO:
+    def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
+             filtered: bool = True) -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything)."""
         names = sorted(set(rx_messages))
-        bus = open_bus(spec, can_filters=filters_for(names) if filtered and names else None)
-        return cls(node, bus, names, now_ns)
+        filters = get_database().filters_for(names) if filtered and names else None
+        bus = open_bus(spec, can_filters=filters)
+        return cls(node, bus, names)
 
     def _note_bad(self, kind: str, msg: can.Message, detail: str = "") -> None:
         n = self._bad_logged.get(kind, 0) + 1
@@ -176,12 +164,10 @@ class NodeIO:
             self.rx.bad_dlc += 1
             self._note_bad("undecodable", msg, str(exc))
             return None
-        h = self.health.get(d.name)
-        if d.status is DecodeStatus.UNKNOWN_ID or h is None:
+        if d.status is DecodeStatus.UNKNOWN_ID or d.name not in self.monitored:
             self.rx.foreign += 1
             self._note_bad("foreign", msg)
             return None
-        h.update(d, self.now_ns())
         if d.ok:
             self.rx.good += 1
             if d.status is DecodeStatus.SKIPPED:
@@ -193,10 +179,6 @@ class NodeIO:
             if d.status is not DecodeStatus.REPEATED:
                 self._note_bad(field, msg, d.name)
         return d, msg
-
-    def next_counter(self, message: str) -> int:
-        """AliveCounter the next frame of ``message`` will carry."""
-        return self._owner[message].counters.peek(message)
 
     def send(self, message: str, signals: dict[str, SignalValue]) -> int | None:
         """Encode (saturating out-of-range values) and send; returns the AliveCounter used.
@@ -256,13 +238,6 @@ class StopFlag:
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.requested = True
         self.signal = signum
-
-
-def percentile_us(values_ns: list[int], q: float) -> float | None:
-    if not values_ns:
-        return None
-    s = sorted(values_ns)
-    return s[min(len(s) - 1, int(round(q / 100.0 * (len(s) - 1))))] / 1e3
 
 
 class NodeBase:
@@ -359,9 +334,7 @@ class NodeBase:
             "loop_cpu_s": loop_cpu,
             "loop_cpu_percent": 100.0 * loop_cpu / loop_wall if loop_wall > 0 else 0.0,
             "cycles": len(self.compute_ns),
-            "compute_us": {"p50": percentile_us(self.compute_ns, 50),
-                           "p99": percentile_us(self.compute_ns, 99),
-                           "max": percentile_us(self.compute_ns, 100)},
+            "compute_us": p50_p99_max(self.compute_ns, 1e-3),
             "deadline_misses": self.deadline_misses,
             "realtime": self.realtime.as_dict() if self.realtime else None,
             "rx": asdict(self.io.rx) if hasattr(self, "io") else {},
@@ -370,7 +343,7 @@ class NodeBase:
         }
 
     def open(self, spec: str | None = None) -> None:
-        self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(), self.now_ns,
+        self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
                               filtered=self.filtered)
 
     def run(self) -> int:
