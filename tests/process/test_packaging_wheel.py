@@ -43,10 +43,10 @@ def test_wheel_runs_dbc_sim_and_hil_from_another_directory(tmp_path: Path) -> No
     _run([fourwics, "sim", "--scenario", "bump", "--duration", "0.5", "--quiet",
           "--json", "sim.json"], work)
     sim = json.loads((work / "sim.json").read_text())
-    assert sim["calibration_version"] == "4wics-paper-1.0.0"
+    assert sim["calibration_version"] == "4wics-paper-2.0.0"
     port = 30000 + (os.getpid() * 7) % 20000
     _run([fourwics, "hil", "--scenario", "bump", "--duration", "1", "--clock", "lockstep",
           "--bus", f"udp_multicast:239.74.163.2@{port}", "--out", "hil"], work, timeout=300)
-    res = json.loads((work / "hil" / "plant_result.json").read_text())
+    res = json.loads((work / "hil" / "nodes" / "plant_result.json").read_text())
     assert res["completed"] and res["cycles"] == 50
     assert (work / "hil" / "run.mcap").stat().st_size > 0
