@@ -33,6 +33,7 @@ DEFAULT_UDP_PORT: int = 43113  # python-can udp_multicast default port
 AUTO_SOCKETCAN_CHANNEL = "vcan0"
 _FALLBACK_HINT = "use --bus auto (falls back to udp_multicast when vcan0 is absent)"
 _SYS_NET = Path("/sys/class/net")
+FAULTS_ENV = "FOURWICS_FAULTS"  # see hil.faults.injector: wraps the bus with a fault injector
 
 
 class BusUnavailableError(ValueError):
@@ -150,7 +151,7 @@ def open_bus(
             )
     args = {**resolved.kwargs, **kwargs}
     try:
-        return can.Bus(
+        bus = can.Bus(
             interface=resolved.interface,
             channel=resolved.channel,
             receive_own_messages=receive_own_messages,
@@ -159,6 +160,11 @@ def open_bus(
         )
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailableError(f"cannot open bus {resolved}: {exc}; {_FALLBACK_HINT}") from exc
+    if os.environ.get(FAULTS_ENV):  # fault campaign: this process's bus carries faults
+        from hil.faults.injector import wrap_from_env
+
+        return wrap_from_env(bus)
+    return bus
 
 
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # linux/socket.h

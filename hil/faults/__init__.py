@@ -1,0 +1,1 @@
+"""Fault injection for HIL runs: spec grammar, pure fault engine, bus wrapper, rogue nodes."""
