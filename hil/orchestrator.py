@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from hil.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
 from hil.runtime import launch
@@ -66,6 +66,9 @@ class OrchestratorOptions:
     :param node_command: argv prefix of a node (``NAME --config FILE`` appended);
         None runs ``python -m hil.node`` (:func:`hil.runtime.launch.node_command`).
     :param extra_env: environment additions for every child.
+    :param node_env: environment additions per node name (fault injection).
+    :param schedule: timed actions during the run (fault campaign: kill, restart, rogue
+        processes); see :class:`RunSchedule`.
     """
 
     logger_ready_timeout_s: float = 30.0
@@ -75,6 +78,8 @@ class OrchestratorOptions:
     node_command: tuple[str, ...] | None = None
     extra_env: tuple[tuple[str, str], ...] = ()
     progress_interval_s: float = 1.0
+    node_env: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
+    schedule: RunSchedule | None = None
 
 
 @dataclass
@@ -328,7 +333,8 @@ def start_child(name: str, cfg: RunConfig, options: OrchestratorOptions) -> Chil
     # same file names as hil.runtime.launch.start_node
     err_path = out / LOG_DIR_NAME / f"{name}.stderr.log"
     out_path = out / LOG_DIR_NAME / f"{name}.stdout.log"
-    env = {**os.environ, **dict(options.extra_env), "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, **dict(options.extra_env), "PYTHONUNBUFFERED": "1",
+           **dict(dict(options.node_env).get(name, ()))}
     with err_path.open("wb") as err, out_path.open("wb") as sout:
         popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
             argv, stdin=subprocess.DEVNULL, stdout=sout, stderr=err, env=env,
@@ -388,6 +394,85 @@ def stop_children(children: Sequence[ChildInfo], timeout_s: float) -> None:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(c.pid, signal.SIGKILL)  # its own session: the group is its pid
             reap(c, block=True)
+
+
+# -- timed actions (fault campaign) ---------------------------------------------------
+
+
+class RunSchedule(Protocol):
+    """Timed actions of a run: ``tick`` is called every poll after the road start with
+    the run time (s since the road start); ``finish`` once when the run ends."""
+
+    def tick(self, run_s: float, control: RunControl) -> None: ...
+
+    def finish(self, control: RunControl) -> None: ...
+
+
+class RunControl:
+    """What a :class:`RunSchedule` may do to a running session: kill and restart nodes,
+    start and stop extra processes. Killed nodes and extra processes do not fail the run."""
+
+    def __init__(self, cfg: RunConfig, options: OrchestratorOptions,
+                 children: dict[str, ChildInfo], on_event: Callable[[str], None]) -> None:
+        self.cfg = cfg
+        self.options = options
+        self.children = children
+        self.on_event = on_event
+        self.expected_exit: set[str] = set()
+        self.events: list[dict[str, Any]] = []  # what was done, wall time in ns (log clock)
+
+    def _note(self, action: str, name: str) -> None:
+        self.events.append({"action": action, "node": name, "wall_ns": time.time_ns()})
+        self.on_event(f"{action} {name}")
+
+    def kill(self, name: str) -> None:
+        """SIGKILL node or extra process ``name`` (no clean-up: a crash)."""
+        c = self.children.get(name)
+        if c is None or reap(c):
+            return
+        self.expected_exit.add(name)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(c.pid, signal.SIGKILL)
+        reap(c, block=True)
+        c.killed = True
+        self._note("killed", name)
+
+    def restart(self, name: str) -> None:
+        """Start node ``name`` again (its old process info is kept as ``NAME@PID``)."""
+        old = self.children.get(name)
+        if old is not None:
+            if not reap(old):
+                self.kill(name)
+            old.name = f"{name}@{old.pid}"
+            self.children[old.name] = self.children.pop(name)
+            self.expected_exit.add(old.name)
+        self.children[name] = start_child(name, self.cfg, self.options)
+        self.expected_exit.discard(name)
+        self._note("restarted", name)
+
+    def spawn(self, name: str, argv: Sequence[str]) -> None:
+        """Start an extra process ``name`` (stdout/stderr in ``OUT/logs/NAME.*.log``)."""
+        out = Path(self.cfg.out_dir)
+        err_path = out / LOG_DIR_NAME / f"{name}.stderr.log"
+        out_path = out / LOG_DIR_NAME / f"{name}.stdout.log"
+        env = {**os.environ, **dict(self.options.extra_env), "PYTHONUNBUFFERED": "1"}
+        with err_path.open("wb") as err, out_path.open("wb") as sout:
+            popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
+                list(argv), stdin=subprocess.DEVNULL, stdout=sout, stderr=err, env=env,
+                start_new_session=True, preexec_fn=_child_setup, close_fds=True)
+        self.expected_exit.add(name)
+        self.children[name] = ChildInfo(name, popen.pid, list(argv), err_path, out_path,
+                                        popen, time.monotonic())
+        self._note("spawned", name)
+
+    def stop(self, name: str) -> None:
+        """SIGTERM (then SIGKILL) extra process or node ``name``."""
+        c = self.children.get(name)
+        if c is None or reap(c):
+            return
+        self.expected_exit.add(name)
+        stop_children([c], self.options.stop_timeout_s)
+        self._note("stopped", name)
 
 
 # -- progress ------------------------------------------------------------------------
@@ -467,6 +552,7 @@ def run_hil(
     plant_exit: float | None = None
     progress_path = out / PROGRESS_NAME
     sim_s = 0.0
+    control = RunControl(cfg, opts, children, on_event)
     try:
         controllers = [n for n in cfg.controller_nodes if n not in cfg.external]
         ready_path = out / LOGGER_READY_NAME
@@ -501,6 +587,8 @@ def run_hil(
                 for c in children.values():
                     if c.returncode is None:
                         c.cpu_at_road_start_s = proc_cpu_s(c.pid)
+            if opts.schedule is not None and road_start is not None:
+                opts.schedule.tick(now - road_start, control)
             if reap(plant):
                 plant_exit = plant.end_wall_s
                 for c in children.values():
@@ -510,7 +598,7 @@ def run_hil(
                     raise _NodeFailedError("plant", f"plant exited with code {plant.returncode}")
                 break
             for c in children.values():
-                if c is not plant and reap(c):
+                if c is not plant and reap(c) and c.name not in control.expected_exit:
                     raise _NodeFailedError(c.name, f"{c.name} exited with code {c.returncode} "
                                       "while the run was going")
             if now >= next_progress:
@@ -531,6 +619,8 @@ def run_hil(
     except (_InterruptedError, KeyboardInterrupt):
         status, message = "interrupted", "interrupted by signal; stopped all nodes"
     finally:
+        if opts.schedule is not None:
+            opts.schedule.finish(control)
         try:
             # A second signal while stopping SIGKILLs the children (see handler).
             others = [c for n, c in children.items() if n != "logger"]

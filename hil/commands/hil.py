@@ -21,7 +21,6 @@ from hil.cli import UserError
 from hil.orchestrator import (
     PROCESSES_NAME,
     OrchestratorError,
-    OrchestratorOptions,
     prepare_run,
     run_hil,
 )
@@ -73,6 +72,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="do not run: rebuild the report of an earlier run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault, e.g. drop:ids=LocalCmd_FR,pct=50,start=5,dur=2 "
+                        "(repeatable; grammar: python -c 'import hil.faults.spec as s; "
+                        "help(s)')")
+    p.add_argument("--fault-file", action="append", default=[], metavar="FILE",
+                   help="fault scenario: one SPEC a line, or JSON {\"faults\": [SPEC, ...]}")
     p.set_defaults(func=run)
 
 
@@ -141,17 +146,22 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(summary_lines(report)))
         return 0
     cfg = build_config(args)
+    from hil.faults import run as faults_run
+
+    specs = faults_run.collect_specs(args.fault, args.fault_file)  # ValueError: exit 2
     try:
         cfg = prepare_run(cfg)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
     progress = _Progress(args.quiet)
+    options = faults_run.fault_options(specs, cfg)
     try:
-        outcome = run_hil(cfg, OrchestratorOptions(), on_progress=progress,
-                          on_event=progress.event)
+        outcome = run_hil(cfg, options, on_progress=progress, on_event=progress.event)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
     progress.done()
+    if specs:
+        print("\n".join(faults_run.summary_lines(faults_run.fault_summary(out, specs, options))))
     (out / PROCESSES_NAME).write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
     if outcome.status == "interrupted":
         print(f"fourwics hil: {outcome.message}; log in {out / 'run.mcap'} "

@@ -205,6 +205,12 @@ def parse_spec(text: str) -> FaultSpec:
                              f"(nodes: {', '.join(NODE_NAMES)})")
     if kind == "kill" and not node:
         raise FaultSpecError(f"bad fault spec {spec!r}: kill needs node=NAME")
+    if kind == "kill" and node == "plant":
+        raise FaultSpecError(f"bad fault spec {spec!r}: the plant cannot be killed (it is the "
+                             "vehicle; the run ends with it)")
+    if kind == "kill" and node == "logger" and "dur" in values:
+        raise FaultSpecError(f"bad fault spec {spec!r}: a killed logger is not restarted "
+                             "(it would overwrite run.mcap); drop dur=")
     if not node and kind in FRAME_KINDS:
         node = sender_node(out["ids"][0]) if out.get("ids") else "plant"
         if not node:
