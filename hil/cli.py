@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "bench", "design",  # offline
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "loadgen",  # HIL runtime and log analysis
+    "faults",  # fault campaign and fuzzing
 )
 
 
