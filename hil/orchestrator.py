@@ -437,8 +437,9 @@ class RunControl:
         c.killed = True
         self._note("killed", name)
 
-    def restart(self, name: str) -> None:
-        """Start node ``name`` again (its old process info is kept as ``NAME@PID``)."""
+    def restart(self, name: str, extra_env: dict[str, str] | None = None) -> None:
+        """Start node ``name`` again (its old process info is kept as ``NAME@PID``);
+        ``extra_env``: environment additions for the new process."""
         old = self.children.get(name)
         if old is not None:
             if not reap(old):
@@ -446,7 +447,10 @@ class RunControl:
             old.name = f"{name}@{old.pid}"
             self.children[old.name] = self.children.pop(name)
             self.expected_exit.add(old.name)
-        self.children[name] = start_child(name, self.cfg, self.options)
+        opts = self.options
+        if extra_env:
+            opts = replace(opts, extra_env=(*opts.extra_env, *extra_env.items()))
+        self.children[name] = start_child(name, self.cfg, opts)
         self.expected_exit.discard(name)
         self._note("restarted", name)
 

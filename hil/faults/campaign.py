@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, get_database
+from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_database
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.faults.run import fault_options, fault_summary
 from hil.faults.spec import FaultSpec, parse_spec
@@ -45,9 +45,11 @@ from hil.runtime.config import RunConfig
 
 SAFE_LIMIT_MS = 60.0  # 3 control cycles
 TRAVEL_LIMIT_M = 0.1
-RECOVER_LIMIT_MS = 2500.0  # after the fault ends (a restarted Python node needs ~1.5 s)
+RECOVER_LIMIT_MS = 200.0  # frame faults: back to control within 10 cycles of the end
+RESTART_RECOVER_LIMIT_MS = 5000.0  # a restarted Python node: start-up (1.5-4 s loaded here)
 CYCLE_S = 0.02
 WHEELS = ("FR", "FL", "RR", "RL")
+_COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR)
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,10 @@ class FaultCase:
     needs_rejects: bool = False  # bad frames must be rejected
     restarts: bool = True  # the fault ends (recovery is checked)
     on_wheel: bool = True  # aimed at ``wheel`` (else every wheel must keep controlling)
+
+    @property
+    def recover_limit_ms(self) -> float:
+        return RESTART_RECOVER_LIMIT_MS if self.spec.startswith("kill") else RECOVER_LIMIT_MS
     gap_s: float = 1.0  # quiet time after the fault before the next one
 
 
@@ -81,9 +87,9 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("spoof", "spoof:ids=LocalCmd_FR", "realtime", needs_rejects=True),
     FaultCase("babble", "babble:hz=2000", "realtime", needs_rejects=True, on_wheel=False),
     FaultCase("cpu_hog", "cpuhog:procs=2", "realtime", on_wheel=False),
-    FaultCase("kill_local", "kill:node=local_fr", "realtime", needs_safe=True, gap_s=2.5),
+    FaultCase("kill_local", "kill:node=local_fr", "realtime", needs_safe=True, gap_s=5.0),
     FaultCase("kill_center", "kill:node=center", "realtime", needs_safe=True,
-              all_wheels=True, gap_s=2.5),
+              all_wheels=True, gap_s=5.0),
     FaultCase("kill_logger", "kill:node=logger", "realtime", restarts=False, on_wheel=False),
 )
 
@@ -124,7 +130,7 @@ def plan(cases: Sequence[FaultCase], *, quick: bool) -> list[PlannedRun]:
             runs.append(run)
         return runs
     for c in cases:
-        run = PlannedRun(c.name, c.clock, 6.0 if c.gap_s > 1.0 else 5.0)
+        run = PlannedRun(c.name, c.clock, 8.5 if c.gap_s > 1.0 else 5.0)
         run.faults.append(_planned(c, 2.0, 1.0))
         runs.append(run)
     return runs
@@ -150,7 +156,7 @@ class LogView:
     frame_id: list[int]
     log_ns: list[int]
     t0_ns: int
-    lost_by_name: dict[str, int]
+    lost: list[int]  # frames missing before each frame (alive counter gap)
 
     def series(self, name: str, signal: str) -> tuple[list[float], list[float]]:
         ts, vs = [], []
@@ -166,7 +172,7 @@ def read_log(path: Path, clock: str) -> LogView:
     db = get_database()
     control_ids = {s.frame_id for s in db.messages if s.cycle_time_ms <= 20}
     dec = Decoder()
-    view = LogView([], [], [], [], [], [], 0, {})
+    view = LogView([], [], [], [], [], [], 0, [])
     t0: int | None = None
     ref_id: int | None = None
     cycles = 0
@@ -185,8 +191,7 @@ def read_log(path: Path, clock: str) -> LogView:
         view.signals.append(dict(d.signals))
         view.frame_id.append(f.arbitration_id)
         view.log_ns.append(f.log_time_ns)
-        if d.status is DecodeStatus.SKIPPED:
-            view.lost_by_name[d.name] = view.lost_by_name.get(d.name, 0) + d.lost
+        view.lost.append(d.lost if d.status is DecodeStatus.SKIPPED else 0)
     view.t0_ns = t0 or 0
     return view
 
@@ -240,11 +245,25 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         injected = spec.procs
     affected = _affected_messages(case, spec)
     rejected = 0
+    flagged = 0  # accepted but counted as a counter jump (SKIPPED)
+    status_faults = 0  # WheelStatus/Status frames reporting a communication fault
     spoof_frames = 0
-    for t, n, st, sig, fid in zip(view.t, view.name, view.status, view.signals,
-                                  view.frame_id, strict=True):
+    lost = 0
+    for t, n, st, sig, fid, gap in zip(view.t, view.name, view.status, view.signals,
+                                       view.frame_id, view.lost, strict=True):
         if not start <= t < win_end:
             continue
+        if st in (DecodeStatus.OK, DecodeStatus.SKIPPED) and "Faults" in sig and (
+                (n.startswith("WheelStatus_") and int(sig["Faults"]) & _COMM_FAULTS)
+                or (n.startswith("Status_") and not n.startswith("Status_WHEEL")
+                    and int(sig["Faults"]))):
+            status_faults += 1
+        if n not in affected:
+            # counter gaps of messages the fault itself breaks (dropped, replayed,
+            # restarted senders) are the fault; any other gap is a frame the log lost
+            lost += gap
+        elif st is DecodeStatus.SKIPPED:
+            flagged += 1
         if st is DecodeStatus.UNKNOWN_ID:
             rejected += 1
             if spec.kind == "babble" and fid == spec.frame_id:
@@ -286,7 +305,7 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         checks["safe_within_60ms"] = time_to_safe is not None and time_to_safe <= SAFE_LIMIT_MS
         if case.restarts:
             checks["recovered"] = (time_to_recover is not None
-                                   and time_to_recover <= RECOVER_LIMIT_MS)
+                                   and time_to_recover <= case.recover_limit_ms)
     if case.needs_rejects:
         checks["rejected_counted"] = rejected > 0
     # other wheels keep controlling: ACTIVE commands applied with force through the fault
@@ -306,9 +325,6 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         travel = max([travel, *map(abs, d)])
     checks["travel_within_0.1m"] = travel <= TRAVEL_LIMIT_M
     # frames lost in the log
-    # counter gaps of the messages the fault itself breaks (dropped, replayed, restarted
-    # senders' counters) are the fault, not log losses
-    lost = sum(v for k, v in view.lost_by_name.items() if k not in affected)
     if spec.kind == "kill" and spec.node == "logger":
         last = (view.log_ns[-1] - view.t0_ns) / 1e9 if view.log_ns else 0.0
         tail_s = max(start - last, 0.0)
@@ -324,7 +340,8 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         "fault": case.name, "spec": spec.text, "clock": case.clock, "wheel": w,
         "run": run_dir.name, "start_s": round(start, 3),
         "end_s": None if not math.isfinite(end) else round(end, 3),
-        "injected": injected, "rejected": rejected,
+        "injected": injected, "rejected": rejected, "flagged": flagged,
+        "status_faults": status_faults,
         "time_to_safe_ms": time_to_safe if case.needs_safe or time_to_safe is not None
         else None,
         "time_to_recover_ms": time_to_recover,
@@ -416,13 +433,14 @@ def markdown(data: dict[str, Any]) -> str:
              f"{SAFE_LIMIT_MS:g} ms (3 cycles), recovery within {RECOVER_LIMIT_MS:g} ms of "
              f"the fault's end, travel within +/-{TRAVEL_LIMIT_M} m. Freshness timeout "
              f"{data['freshness_timeout_ms']:g} ms after the last good frame.", "",
-             "| fault | clock | injected | rejected | time to safe (ms) | time to recover (ms) "
+             "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) | time to recover (ms) "
              "| max travel (m) | frames lost | crashed | pass | failed checks |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["faults"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
         lines.append(
             f"| {r['fault']} | {r['clock']} | {r['injected']} | {r['rejected']} | "
+            f"{r['flagged']} | {r['status_faults']} | "
             f"{_fmt(r['time_to_safe_ms'])} | {_fmt(r['time_to_recover_ms'])} | "
             f"{r['max_travel_m']:.3f} | {r['frames_lost']} | "
             f"{', '.join(r['crashed_nodes']) or '-'} | {'PASS' if r['pass'] else 'FAIL'} | "

@@ -53,7 +53,8 @@ class RunClock:
         """Account one frame; returns the run time in s."""
         if self._ref_id is None and frame_id in self._control_ids:
             self._ref_id = frame_id
-            self.t0_ns = now_ns
+            if self.t0_ns is None:  # not preset (a restarted node gets the run's t0)
+                self.t0_ns = now_ns
         if frame_id == self._ref_id:
             self._ref_count += 1
         return self.now_s(now_ns)

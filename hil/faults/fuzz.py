@@ -71,7 +71,7 @@ class WheelEcuTarget:
         db = get_database()
         self.name = f"wheel_{wheel.lower()}"
         self.msg = f"{command}{wheel}"
-        self.rx_ids = (db.spec(self.msg).frame_id,)
+        self.rx_ids: tuple[int, ...] = (db.spec(self.msg).frame_id,)
         self.decoder = Decoder()
         self.health = MessageHealth.for_message(self.msg)
         self.gate = WheelSafetyGate()

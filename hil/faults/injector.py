@@ -9,8 +9,10 @@ Hook: :func:`hil.bus.open_bus` calls :func:`wrap_from_env`, which wraps the bus 
 environment names faults for this process: ``FOURWICS_FAULTS`` (JSON list of
 :class:`~hil.faults.spec.FaultSpec` dicts, as written by :func:`fault_env`),
 ``FOURWICS_NODE`` (this process's node name), ``FOURWICS_FAULT_CLOCK``
-(``realtime``/``lockstep``) and ``FOURWICS_FAULT_STATS`` (a directory: the wrapper
-writes ``faults_<node>.json`` with its counts there at shutdown).
+(``realtime``/``lockstep``), ``FOURWICS_FAULT_STATS`` (a directory: the wrapper
+writes ``faults_<node>.json`` with its counts there at shutdown) and, for a node
+restarted mid-run, ``FOURWICS_FAULT_T0_NS`` (the road start on CLOCK_MONOTONIC, so that
+its faults keep the run's time axis; the restarted node's counts overwrite the file).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ FAULTS_ENV = "FOURWICS_FAULTS"
 NODE_ENV = "FOURWICS_NODE"
 CLOCK_ENV = "FOURWICS_FAULT_CLOCK"
 STATS_ENV = "FOURWICS_FAULT_STATS"
+T0_ENV = "FOURWICS_FAULT_T0_NS"  # a restarted node: the road start (CLOCK_MONOTONIC ns)
 
 
 class FaultInjectorBus(can.BusABC):
@@ -170,6 +173,8 @@ def wrap_from_env(bus: can.BusABC, environ: dict[str, str] | None = None) -> can
     node = env.get(NODE_ENV, "node")
     stats_dir = env.get(STATS_ENV)
     engine = FaultEngine(specs, lockstep=env.get(CLOCK_ENV) == "lockstep")
+    if env.get(T0_ENV) and not engine.clock.lockstep:
+        engine.clock.t0_ns = int(env[T0_ENV])  # keep the run's time axis across a restart
     path = Path(stats_dir) / f"faults_{node}.json" if stats_dir else None
     log.warning("%s: fault injector on: %s", node, "; ".join(s.text or s.kind for s in specs))
     return FaultInjectorBus(bus, engine, stats_path=path)

@@ -78,9 +78,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="frames (spoof: per message) per s (default: spoof 50, babble 2000)")
     p.add_argument("--force", type=float, default=4321.0, help="spoof: ForceCmd, N")
     p.add_argument("--duration", type=float, default=None, help="s (default: until SIGTERM)")
+    p.add_argument("--begin-at", type=float, default=None, metavar="EPOCH_S",
+                   help="wall time (time.time()) to start at (start up early, act on time)")
     args = p.parse_args(argv)
     signal.signal(signal.SIGTERM, _handle)
     signal.signal(signal.SIGINT, _handle)
+    bus = None if args.kind == "cpuhog" else open_bus(args.bus)
+    if args.begin_at is not None:
+        while not _stop and time.time() < args.begin_at:
+            time.sleep(min(0.01, max(args.begin_at - time.time(), 0.0)))
     if args.kind == "cpuhog":
         t0 = time.monotonic()
         n = 0
@@ -88,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n += 1
         print(f"cpuhog: {time.monotonic() - t0:.1f} s busy")  # noqa: T201 - CLI entry point
         return 0
-    bus = open_bus(args.bus)
+    assert bus is not None
     try:
         if args.kind == "spoof":
             db = get_database()

@@ -10,19 +10,27 @@ stays dead); rogue processes run from ``start`` for ``dur``.
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
 from firmware_py.comm.codec import name_of
-from hil.faults.injector import fault_env
+from hil.faults.injector import T0_ENV, fault_env
 from hil.faults.spec import FaultSpec
 from hil.orchestrator import RunControl
 from hil.runtime.config import NODE_NAMES
 
+ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time
 
-def rogue_argv(spec: FaultSpec, bus: str) -> list[str]:
-    """Command line of the rogue process of a spoof or babble spec."""
+
+def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list[str]:
+    """Command line of the rogue process of a spoof, babble or cpuhog spec; ``begin_at``:
+    wall time (``time.time()``) at which it starts acting."""
     base = [sys.executable, "-m", "hil.faults.rogue", spec.kind, "--bus", bus]
+    if begin_at is not None:
+        base += ["--begin-at", f"{begin_at:.3f}"]
+        if spec.dur_s is not None:
+            base += ["--duration", f"{spec.dur_s:g}"]
     if spec.kind == "spoof":
         return [*base, "--ids", "+".join(name_of(i) for i in spec.ids),
                 "--hz", f"{spec.rate_hz if spec.rate_hz != 100.0 else 50.0:g}",
@@ -30,7 +38,7 @@ def rogue_argv(spec: FaultSpec, bus: str) -> list[str]:
     if spec.kind == "babble":
         return [*base, "--id", hex(spec.frame_id),
                 "--hz", f"{spec.rate_hz if spec.rate_hz != 100.0 else 2000.0:g}"]
-    return [sys.executable, "-m", "hil.faults.rogue", "cpuhog"]
+    return base
 
 
 class FaultSchedule:
@@ -40,6 +48,8 @@ class FaultSchedule:
         self.specs = [s for s in specs if not s.is_frame_fault]
         self.bus = bus
         self._started: set[int] = set()
+        self._spawned: set[int] = set()
+        self.road_start_ns: int | None = None  # CLOCK_MONOTONIC estimate
         self._ended: set[int] = set()
         self.events: list[dict[str, Any]] = []
 
@@ -51,29 +61,38 @@ class FaultSchedule:
     def _start(self, i: int, s: FaultSpec, control: RunControl) -> None:
         if s.kind == "kill":
             control.kill(s.node)
-            return
+
+    def _spawn(self, i: int, s: FaultSpec, run_s: float, control: RunControl) -> None:
+        begin_at = time.time() + max(s.start_s - run_s, 0.0)
         for name in self._names(i, s):
-            control.spawn(name, rogue_argv(s, self.bus))
+            control.spawn(name, rogue_argv(s, self.bus, begin_at))
 
     def _end(self, i: int, s: FaultSpec, control: RunControl) -> None:
         if s.kind == "kill":
-            control.restart(s.node)
+            env = {T0_ENV: str(self.road_start_ns)} if self.road_start_ns else None
+            control.restart(s.node, env)
             return
         for name in self._names(i, s):
             control.stop(name)
 
     def tick(self, run_s: float, control: RunControl) -> None:
+        if self.road_start_ns is None:
+            self.road_start_ns = time.monotonic_ns() - int(run_s * 1e9)
         for i, s in enumerate(self.specs):
+            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - ROGUE_LEAD_S:
+                self._spawned.add(i)
+                self._spawn(i, s, run_s, control)
             if i not in self._started and run_s >= s.start_s:
                 self._started.add(i)
                 self._start(i, s, control)
-            if i in self._started and i not in self._ended and run_s >= s.end_s:
+            grace = 0.0 if s.kind == "kill" else 0.5  # rogues stop themselves at the end
+            if i in self._started and i not in self._ended and run_s >= s.end_s + grace:
                 self._ended.add(i)
                 self._end(i, s, control)
 
     def finish(self, control: RunControl) -> None:
         for i, s in enumerate(self.specs):
-            if i in self._started and i not in self._ended and s.kind != "kill":
+            if i in self._spawned and i not in self._ended and s.kind != "kill":
                 self._ended.add(i)
                 self._end(i, s, control)
         self.events = list(control.events)
