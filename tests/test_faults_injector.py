@@ -193,4 +193,4 @@ def test_wrap_from_env_only_for_the_named_node(tmp_path) -> None:
     finally:
         bus.shutdown()
         peer.shutdown()
-    assert (tmp_path / "faults_local_fr.json").is_file()
+    assert len(list(tmp_path.glob("faults_local_fr.*.json"))) == 1

@@ -35,6 +35,8 @@ def register(subparsers: Any) -> None:
                    help="run only this fault case (repeatable), e.g. bitflip, kill_local")
     p.add_argument("--bus", default="auto", metavar="SPEC", help="bus spec (default auto)")
     p.add_argument("--seed", type=int, default=0, help="road and fault seed (default 0)")
+    p.add_argument("--report-only", action="store_true",
+                   help="do not run: judge the runs already in --out again")
     p.add_argument("--fuzz", type=int, metavar="N", help="fuzz benchmark with N frames in all")
     p.add_argument("--json", type=Path, metavar="OUT", help="--fuzz: write the results here")
     p.set_defaults(func=run)
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         data = run_campaign(args.out, quick=args.quick, bus=args.bus, seed=args.seed,
-                            only=args.only,
+                            only=args.only, report_only=args.report_only,
                             on_event=lambda s: print(f"fourwics faults: {s}", file=sys.stderr))
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc

@@ -210,6 +210,33 @@ def _affected_messages(case: FaultCase, spec: FaultSpec) -> set[str]:
     return names
 
 
+def fault_onset(view: LogView, case: FaultCase, start: float, end: float) -> float:
+    """Realtime: when the fault first hit the wheel's loop message on the bus: its first
+    bad frame, or the instant its next frame was due before the first gap (> 1.5 cycles)
+    from one cycle before the nominal start (the injector's clock is a few ms off the
+    log's)."""
+    loop = _loop_messages(case)
+    prev: float | None = None
+    for t, n, st in zip(view.t, view.name, view.status, strict=True):
+        if n not in loop or t < start - CYCLE_S:
+            continue
+        if t >= end:
+            break
+        if st not in (DecodeStatus.OK, DecodeStatus.SKIPPED):
+            return t if prev is None or t - prev <= 1.5 * CYCLE_S else prev + CYCLE_S
+        if prev is not None and t - prev > 1.5 * CYCLE_S:
+            return prev + CYCLE_S
+        prev = t
+    return start
+
+
+def _loop_messages(case: FaultCase) -> set[str]:
+    """The messages whose loss starts the affected wheel's safe reaction."""
+    if case.name == "kill_center":
+        return {"CenterTargetsZ"}
+    return {f"LocalCmd_{case.wheel}"}
+
+
 def _first(ts: list[float], vs: list[Any], after: float, pred: Callable[[Any], bool],
            before: float = math.inf) -> float | None:
     for t, v in zip(ts, vs, strict=True):
@@ -284,7 +311,9 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
                             if start <= t < win_end and abs(f - spec.force_N) < 0.5)
         rejected += max(spoof_frames - spoof_applied, 0)
         checks["no_spoofed_command_applied"] = spoof_applied == 0
-    # safe state
+    # safe state, timed from the fault's onset on the bus: the first affected frame that
+    # did not arrive intact (the one due a cycle after the last good one before the fault)
+    onset = start if case.clock == "lockstep" else fault_onset(view, case, start, win_end)
     safe_t: float | None = None
     for cand in (
         _first(tm, mode, start, lambda m: int(m) != Mode.ACTIVE, win_end),
@@ -294,7 +323,7 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     ):
         if cand is not None and (safe_t is None or cand < safe_t):
             safe_t = cand
-    time_to_safe = None if safe_t is None else round((safe_t - start) * 1e3, 1)
+    time_to_safe = None if safe_t is None else round((safe_t - onset) * 1e3, 1)
     recover_t = None
     if safe_t is not None and math.isfinite(end):
         active_t = _first(tm, mode, max(end, safe_t), lambda m: int(m) == Mode.ACTIVE)
@@ -318,11 +347,12 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             need = 0.8 * (min(win_end, max(view.t, default=0)) - start) / CYCLE_S
             ok &= len(in_win) >= need and sum(m == Mode.ACTIVE for m in in_win) >= need
         checks["other_wheels_control"] = ok
-    # travel
+    # travel, from the fault's start to 1 s after its window
     travel = 0.0
     for x in WHEELS:
-        _, d = view.series(f"WheelSensor_{x}", "SuspDefl")
-        travel = max([travel, *map(abs, d)])
+        t3, d = view.series(f"WheelSensor_{x}", "SuspDefl")
+        travel = max([travel, *(abs(v) for t, v in zip(t3, d, strict=True)
+                                if start <= t < win_end + 1.0)])
     checks["travel_within_0.1m"] = travel <= TRAVEL_LIMIT_M
     # frames lost in the log
     if spec.kind == "kill" and spec.node == "logger":
@@ -342,8 +372,8 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         "end_s": None if not math.isfinite(end) else round(end, 3),
         "injected": injected, "rejected": rejected, "flagged": flagged,
         "status_faults": status_faults,
-        "time_to_safe_ms": time_to_safe if case.needs_safe or time_to_safe is not None
-        else None,
+        "time_to_safe_ms": time_to_safe if case.needs_safe else None,
+        "onset_s": round(onset, 3),
         "time_to_recover_ms": time_to_recover,
         "max_travel_m": round(travel, 4), "frames_lost": lost, "crashed_nodes": crashed,
         "spoofed_applied": spoof_applied, "checks": checks, "pass": all(checks.values()),
@@ -379,8 +409,19 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
              f"{', '.join(pf.case.name for pf in run.faults)}")
     outcome = run_hil(cfg, options, on_event=lambda s: on_event(f"  {s}"),
                       install_signal_handlers=False)
-    summary = fault_summary(run_dir, specs, options)
+    fault_summary(run_dir, specs, options)
     (run_dir / "processes.json").write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
+    return analyze_run(run, out_dir)
+
+
+def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
+    """Judge the faults of a finished run from its directory (log, results, processes)."""
+    run_dir = out_dir / "runs" / run.name
+    try:
+        summary = json.loads((run_dir / "faults_run.json").read_text())
+        outcome = json.loads((run_dir / "processes.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"run {run.name} has no results in {run_dir}: {exc}") from exc
     try:
         plant = json.loads((run_dir / "plant_result.json").read_text())
     except (OSError, ValueError):
@@ -393,9 +434,10 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                             str(run_dir / "analyze.json")], capture_output=True, check=False)
         analyze_ok = r.returncode == 0 and (run_dir / "analyze.json").is_file()
     killed = {pf.spec.node for pf in run.faults if pf.spec.kind == "kill"}
-    crashed = _crashed(outcome.processes(), killed)
-    if outcome.status == "crashed" and outcome.failed_node and outcome.failed_node not in crashed:
-        crashed.append(outcome.failed_node)
+    crashed = _crashed(outcome["processes"], killed)
+    failed = outcome.get("failed_node")
+    if outcome["status"] == "crashed" and failed and failed not in crashed:
+        crashed.append(failed)
     rows = [judge(pf, view, plant, summary["injectors"], summary["events"], crashed, run_dir,
                   analyze_ok) for pf in run.faults]
     for pf, row in zip(run.faults, rows, strict=True):
@@ -404,9 +446,10 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
 
 
 def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0,
-                 only: Sequence[str] = (),
+                 only: Sequence[str] = (), report_only: bool = False,
                  on_event: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
-    """Run the campaign; writes ``OUT/faults.json`` and ``OUT/faults.md``; returns the data."""
+    """Run the campaign (``report_only``: judge the runs already in ``out_dir``); writes
+    ``OUT/faults.json`` and ``OUT/faults.md``; returns the data."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cases = [c for c in CASES if not only or c.name in only]
     unknown = sorted(set(only) - {c.name for c in CASES})
@@ -415,7 +458,8 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
                          f"{', '.join(c.name for c in CASES)}")
     rows: list[dict[str, Any]] = []
     for run in plan(cases, quick=quick):
-        rows.extend(run_planned(run, out_dir, bus, seed, on_event))
+        rows.extend(analyze_run(run, out_dir) if report_only
+                    else run_planned(run, out_dir, bus, seed, on_event))
     data = {"quick": quick, "limits": {"time_to_safe_ms": SAFE_LIMIT_MS,
                                        "time_to_recover_ms": RECOVER_LIMIT_MS,
                                        "travel_m": TRAVEL_LIMIT_M},
@@ -433,8 +477,9 @@ def markdown(data: dict[str, Any]) -> str:
              f"{SAFE_LIMIT_MS:g} ms (3 cycles), recovery within {RECOVER_LIMIT_MS:g} ms of "
              f"the fault's end, travel within +/-{TRAVEL_LIMIT_M} m. Freshness timeout "
              f"{data['freshness_timeout_ms']:g} ms after the last good frame.", "",
-             "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) | time to recover (ms) "
-             "| max travel (m) | frames lost | crashed | pass | failed checks |",
+             "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) "
+             "| time to recover (ms) | max travel (m) | frames lost | crashed | pass "
+             "| failed checks |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["faults"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"

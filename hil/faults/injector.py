@@ -10,9 +10,9 @@ environment names faults for this process: ``FOURWICS_FAULTS`` (JSON list of
 :class:`~hil.faults.spec.FaultSpec` dicts, as written by :func:`fault_env`),
 ``FOURWICS_NODE`` (this process's node name), ``FOURWICS_FAULT_CLOCK``
 (``realtime``/``lockstep``), ``FOURWICS_FAULT_STATS`` (a directory: the wrapper
-writes ``faults_<node>.json`` with its counts there at shutdown) and, for a node
+writes ``faults_<node>.<pid>.json`` with its counts there at shutdown) and, for a node
 restarted mid-run, ``FOURWICS_FAULT_T0_NS`` (the road start on CLOCK_MONOTONIC, so that
-its faults keep the run's time axis; the restarted node's counts overwrite the file).
+its faults keep the run's time axis).
 """
 
 from __future__ import annotations
@@ -175,6 +175,7 @@ def wrap_from_env(bus: can.BusABC, environ: dict[str, str] | None = None) -> can
     engine = FaultEngine(specs, lockstep=env.get(CLOCK_ENV) == "lockstep")
     if env.get(T0_ENV) and not engine.clock.lockstep:
         engine.clock.t0_ns = int(env[T0_ENV])  # keep the run's time axis across a restart
-    path = Path(stats_dir) / f"faults_{node}.json" if stats_dir else None
+    # one file per process: a restarted node must not overwrite its predecessor's counts
+    path = Path(stats_dir) / f"faults_{node}.{os.getpid()}.json" if stats_dir else None
     log.warning("%s: fault injector on: %s", node, "; ".join(s.text or s.kind for s in specs))
     return FaultInjectorBus(bus, engine, stats_path=path)

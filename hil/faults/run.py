@@ -45,10 +45,11 @@ def fault_summary(out_dir: Path, specs: Sequence[FaultSpec],
     for path in sorted(Path(out_dir).glob("faults_*.json")):
         if path.name == FAULTS_RUN_NAME:
             continue
+        key = path.stem[len("faults_"):]  # NODE.PID
         try:
-            injectors[path.stem[len("faults_"):]] = json.loads(path.read_text())
+            injectors[key] = json.loads(path.read_text())
         except (OSError, ValueError):
-            injectors[path.stem[len("faults_"):]] = None
+            injectors[key] = None
     sched = options.schedule
     events = sched.events if isinstance(sched, FaultSchedule) else []
     data = {"specs": [s.to_dict() for s in specs], "injectors": injectors, "events": events}
