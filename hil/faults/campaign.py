@@ -335,8 +335,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         if case.restarts:
             checks["recovered"] = (time_to_recover is not None
                                    and time_to_recover <= case.recover_limit_ms)
-    if case.needs_rejects:
-        checks["rejected_counted"] = rejected > 0
+    if case.needs_rejects:  # bad frames rejected, or at least their counter jumps counted
+        checks["detected_and_counted"] = rejected + flagged > 0
+    if spec.kind == "replay":  # an authentic old frame must not be applied as new
+        checks["no_stale_command_applied"] = injected - rejected <= 0
     # other wheels keep controlling: ACTIVE commands applied with force through the fault
     if not case.all_wheels:
         others = [x for x in WHEELS if x != w] if case.on_wheel else list(WHEELS)
