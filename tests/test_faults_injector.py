@@ -194,3 +194,14 @@ def test_wrap_from_env_only_for_the_named_node(tmp_path) -> None:
         bus.shutdown()
         peer.shutdown()
     assert len(list(tmp_path.glob("faults_local_fr.*.json"))) == 1
+
+
+def test_cli_bad_fault_spec_is_a_one_line_error(tmp_path, capsys) -> None:
+    from hil.cli import main
+
+    assert main(["hil", "--out", str(tmp_path / "o"), "--fault", "drop:ids=Nope"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fourwics hil: error: bad fault spec") and "\n" not in err
+    assert not (tmp_path / "o" / "run_config.json").exists()  # nothing was started
+    assert main(["faults"]) == 2
+    assert main(["faults", "--fuzz", "0"]) == 2

@@ -349,12 +349,12 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             need = 0.8 * (min(win_end, max(view.t, default=0)) - start) / CYCLE_S
             ok &= len(in_win) >= need and sum(m == Mode.ACTIVE for m in in_win) >= need
         checks["other_wheels_control"] = ok
-    # travel, from the fault's start to 1 s after its window
+    # travel, from 0.5 s before the fault to 1 s after its window
     travel = 0.0
     for x in WHEELS:
         t3, d = view.series(f"WheelSensor_{x}", "SuspDefl")
         travel = max([travel, *(abs(v) for t, v in zip(t3, d, strict=True)
-                                if start <= t < win_end + 1.0)])
+                                if start - 0.5 <= t < win_end + 1.0)])
     checks["travel_within_0.1m"] = travel <= TRAVEL_LIMIT_M
     # frames lost in the log
     if spec.kind == "kill" and spec.node == "logger":
