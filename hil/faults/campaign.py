@@ -443,7 +443,7 @@ def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
     rows = [judge(pf, view, plant, summary["injectors"], summary["events"], crashed, run_dir,
                   analyze_ok) for pf in run.faults]
     for pf, row in zip(run.faults, rows, strict=True):
-        row["figure"] = plot_fault(pf, view, out_dir / "figures")
+        row["figure"] = plot_fault(pf, view, out_dir / "figures", row, plant)
     return rows
 
 
@@ -503,8 +503,10 @@ def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:g}"
 
 
-def plot_fault(pf: PlannedFault, view: LogView, fig_dir: Path) -> str | None:
-    """Force and travel of the affected wheel around the fault; returns the relative path."""
+def plot_fault(pf: PlannedFault, view: LogView, fig_dir: Path, row: dict[str, Any],
+               plant: dict[str, Any]) -> str | None:
+    """Force and travel of the affected wheel around the fault, with the onset, safe and
+    recovery instants of ``row``; returns the path relative to the campaign folder."""
     try:
         import matplotlib
 
@@ -514,18 +516,42 @@ def plot_fault(pf: PlannedFault, view: LogView, fig_dir: Path) -> str | None:
         return None
     fig_dir.mkdir(parents=True, exist_ok=True)
     w = pf.case.wheel
-    end = pf.end_s if math.isfinite(pf.end_s) else pf.start_s + 0.5
-    lo, hi = pf.start_s - 0.5, end + 1.5
+    start = row["start_s"]
+    end = row["end_s"] if row["end_s"] is not None else start + 0.5
+    recover = row["time_to_recover_ms"]
+    lo, hi = start - 0.5, end + max(1.5, (recover or 0.0) / 1e3 + 0.5)
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5))
     for name, sig, ax, label in ((f"WheelStatus_{w}", "AppliedForce", ax1, "applied force"),
                                  (f"LocalCmd_{w}", "ForceCmd", ax1, "commanded force"),
                                  (f"WheelSensor_{w}", "SuspDefl", ax2, "travel")):
         t, v = view.series(name, sig)
-        pts = [(a, b) for a, b in zip(t, v, strict=True) if lo <= a <= hi]
-        if pts:
-            ax.plot(*zip(*pts, strict=True), ".-", ms=2, lw=0.8, label=label)
+        xs: list[float] = []
+        ys: list[float] = []
+        for a, b in zip(t, v, strict=True):
+            if lo <= a <= hi:
+                if xs and a - xs[-1] > 1.5 * CYCLE_S:  # no line across a gap in the frames
+                    xs.append(math.nan)
+                    ys.append(math.nan)
+                xs.append(a)
+                ys.append(b)
+        if xs:
+            ax.plot(xs, ys, ".-", ms=2, lw=0.8, label=label)
+    tf, _ = view.series(f"WheelStatus_{w}", "AppliedForce")
+    for to in plant.get("commands", {}).get("timeouts", []):  # zero force, no status frames
+        if to["wheel"] == w and lo <= to["t_s"] <= hi:
+            nxt = next((t for t in tf if t > to["t_s"]), hi)
+            ax1.plot([to["t_s"], nxt], [0.0, 0.0], color="C2", lw=2.5,
+                     label="zero force (command stale)")
+    marks = [("onset", row.get("onset_s"), "k")]
+    if row["time_to_safe_ms"] is not None:
+        marks.append(("safe", row["onset_s"] + row["time_to_safe_ms"] / 1e3, "C2"))
+    if recover is not None:
+        marks.append(("recovered", end + recover / 1e3, "C0"))
     for ax in (ax1, ax2):
-        ax.axvspan(pf.start_s, end, color="red", alpha=0.12, label="fault")
+        ax.axvspan(start, end, color="red", alpha=0.12, label="fault")
+        for label, when, color in marks:
+            if when is not None:
+                ax.axvline(when, color=color, ls="--", lw=0.8, label=label if ax is ax1 else None)
         ax.grid(alpha=0.3)
     ax1.set_ylabel("force (N)")
     ax2.set_ylabel("travel (m)")
