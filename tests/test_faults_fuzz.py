@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from firmware_py.comm.codec import Decoder, get_database
 from firmware_py.comm.e2e import e2e_crc
 from hil.faults.fuzz import (
+    CenterEcuTarget,
     CodecTarget,
     FrameSource,
     LocalEcuTarget,
@@ -53,7 +54,8 @@ frame_lists = st.lists(st.tuples(frame_ids, payloads, st.booleans(), st.integers
 @settings(max_examples=150, deadline=None)
 @given(frames=frame_lists)
 def test_ecu_input_paths_keep_actuator_commands_finite_and_limited(frames: list) -> None:
-    targets = [CodecTarget(), WheelEcuTarget("FR"), LocalEcuTarget("FR"), LocalEcuTarget("RL")]
+    targets = [CodecTarget(), WheelEcuTarget("FR"), LocalEcuTarget("FR"), LocalEcuTarget("RL"),
+               CenterEcuTarget()]
     now = 0
     for fid, data, fix, dt in frames:
         now += dt
@@ -89,7 +91,7 @@ def test_harness_counts_escapes_and_violations() -> None:
 
 def test_short_campaign_over_all_targets_is_clean() -> None:
     results = fuzz_all(3000, seed=7)
-    assert {r.target for r in results} >= {"codec", "wheel_fr", "local_rl"}
+    assert {r.target for r in results} >= {"codec", "wheel_fr", "local_rl", "center"}
     assert all(r.escapes == 0 and r.violations == 0 for r in results)
     assert all(r.outputs > 0 for r in results)  # the paths were actually exercised
     assert FrameSource(3).frame() == FrameSource(3).frame()  # reproducible

@@ -78,7 +78,7 @@ def _fuzz(args: argparse.Namespace) -> int:
         r = fuzz_target(t, per, args.seed + k)
         results.append(r)
         print(f"  {r.target:<9} {r.frames:>9} frames  {r.frames_per_s:>8.0f} frames/s  "
-              f"{r.outputs:>8} actuator values  escapes {r.escapes}  violations "
+              f"{r.outputs:>8} outputs checked  escapes {r.escapes}  violations "
               f"{r.violations}" + (f"  first: {r.first_problem}" if r.first_problem else ""))
     total = sum(r.frames for r in results)
     secs = sum(r.seconds for r in results)

@@ -24,12 +24,13 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from firmware_py.calibration import default_calibration_path, load_calibration
-from firmware_py.comm.codec import CanDatabase, Decoder, DecodeStatus, get_database
+from firmware_py.comm.codec import CanDatabase, Decoder, DecodeStatus, Encoder, get_database
 from firmware_py.comm.e2e import e2e_crc
 from firmware_py.comm.freshness import MessageHealth
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate, WheelSafetyGate
+from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
-from firmware_py.signals import WHEELS, WheelSensors
+from firmware_py.signals import WHEELS, LocalReport, RoadPreview, WheelSensors
 
 DBC_FORCE_LIMIT_N = 6000.0  # ForceCmd / AppliedForce range in the DBC
 
@@ -136,11 +137,54 @@ class LocalEcuTarget:
         return [("ForceCmd", g.force_N, self.limit_N)]
 
 
+class CenterEcuTarget:
+    """The center input path: preview and report health, :class:`CenterLayer` -> the
+    targets it sends (finite; the encoder saturates them to the DBC range)."""
+
+    name = "center"
+
+    def __init__(self, speed_m_s: float = 60 / 3.6) -> None:
+        db = get_database()
+        cal = load_calibration(default_calibration_path("4wics"))
+        assert cal.center is not None
+        self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
+        self.reports = tuple(f"LocalReport_{w}" for w in WHEELS)
+        names = ("BodyPreview", *self.reports)
+        self.health = {n: MessageHealth.for_message(n) for n in names}
+        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in names)
+        self.decoder = Decoder()
+        self.encoder = Encoder("CENTER")
+
+    def _report(self, name: str, now_ns: int) -> LocalReport | None:
+        h = self.health[name]
+        if not h.valid(now_ns):
+            return None
+        return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
+
+    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
+        d = self.decoder.decode(frame_id, data)
+        h = self.health.get(d.name)
+        if h is None:
+            return []
+        h.update(d, now_ns)
+        if d.name != "BodyPreview" or not d.ok:
+            return []
+        s = d.signals
+        preview = RoadPreview(float(s["RoadZ_FR"]), float(s["RoadZ_FL"]),
+                              float(s["RoadY_FR"]), float(s["RoadY_FL"]))
+        r = tuple(self._report(n, now_ns) for n in self.reports)
+        out = self.layer.update(CenterInputs(preview, (r[0], r[1], r[2], r[3])), now_ns)
+        sent = {f"AccZ_{w}": out.target_z_m_s2[i] for i, w in enumerate(WHEELS)}
+        self.encoder.encode("CenterTargetsZ", sent, strict=False)  # NaN would raise here
+        return [(k, float(v), math.inf) for k, v in sent.items()]
+
+
 def default_targets() -> list[FuzzTarget]:
-    """Codec, the four wheel ECUs (4WICS commands) and the four local controllers."""
+    """Codec, the four wheel ECUs (4WICS commands), the four locals and the center."""
     out: list[FuzzTarget] = [CodecTarget()]
     out += [WheelEcuTarget(w) for w in WHEELS]
     out += [LocalEcuTarget(w) for w in WHEELS]
+    out.append(CenterEcuTarget())
     return out
 
 
