@@ -24,7 +24,14 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from firmware_py.calibration import default_calibration_path, load_calibration
-from firmware_py.comm.codec import CanDatabase, Decoder, DecodeStatus, Encoder, get_database
+from firmware_py.comm.codec import (
+    CanDatabase,
+    Decoded,
+    Decoder,
+    DecodeStatus,
+    Encoder,
+    get_database,
+)
 from firmware_py.comm.e2e import e2e_crc
 from firmware_py.comm.freshness import MessageHealth
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate, WheelSafetyGate
@@ -86,12 +93,30 @@ class WheelEcuTarget:
         return [("AppliedForce", g.force_N, DBC_FORCE_LIMIT_N)]
 
 
-class LocalEcuTarget:
+class _Monitored:
+    """Decoder plus one :class:`MessageHealth` per RX message, as a node runner keeps."""
+
+    def _monitor(self, names: Sequence[str]) -> None:
+        db = get_database()
+        self.health = {n: MessageHealth.for_message(n) for n in names}
+        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in names)
+        self.decoder = Decoder()
+
+    def _account(self, frame_id: int, data: bytes, now_ns: int) -> Decoded | None:
+        """Decode and account one frame; None unless it is a monitored message."""
+        d = self.decoder.decode(frame_id, data)
+        h = self.health.get(d.name)
+        if h is None:
+            return None
+        h.update(d, now_ns)
+        return d
+
+
+class LocalEcuTarget(_Monitored):
     """The local controller input path: target/sensor health, :class:`LocalLayer` and
     :class:`LocalSafetyGate` (as the local node wires them) -> ForceCmd."""
 
     def __init__(self, wheel: str = "FR") -> None:
-        db = get_database()
         self.wheel = wheel
         self.name = f"local_{wheel.lower()}"
         cal = load_calibration(default_calibration_path("4wics"))
@@ -104,20 +129,14 @@ class LocalEcuTarget:
             force_rate_limit_N_per_s=cal.limits.force_rate_max_N_s,
             nominal_cycle_ns=cal.control_period_ns))
         self.sensor = f"WheelSensor_{wheel}"
-        names = ("CenterTargetsZ", "CenterTargetsY", self.sensor)
-        self.health = {n: MessageHealth.for_message(n) for n in names}
-        self.rx_ids = tuple(db.spec(n).frame_id for n in names)
-        self.decoder = Decoder()
+        self._monitor(("CenterTargetsZ", "CenterTargetsY", self.sensor))
         self.last_ns = -1
 
     def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
-        d = self.decoder.decode(frame_id, data)
-        h = self.health.get(d.name)
-        if h is None:
+        d = self._account(frame_id, data, now_ns)
+        if d is None or d.name != self.sensor or now_ns <= self.last_ns:
             return []
-        h.update(d, now_ns)
-        if d.name != self.sensor or now_ns <= self.last_ns:
-            return []
+        h = self.health[self.sensor]
         self.last_ns = now_ns
         if not d.ok:
             if h.valid(now_ns):
@@ -137,22 +156,18 @@ class LocalEcuTarget:
         return [("ForceCmd", g.force_N, self.limit_N)]
 
 
-class CenterEcuTarget:
+class CenterEcuTarget(_Monitored):
     """The center input path: preview and report health, :class:`CenterLayer` -> the
     targets it sends (finite; the encoder saturates them to the DBC range)."""
 
     name = "center"
 
     def __init__(self, speed_m_s: float = 60 / 3.6) -> None:
-        db = get_database()
         cal = load_calibration(default_calibration_path("4wics"))
         assert cal.center is not None
         self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
         self.reports = tuple(f"LocalReport_{w}" for w in WHEELS)
-        names = ("BodyPreview", *self.reports)
-        self.health = {n: MessageHealth.for_message(n) for n in names}
-        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in names)
-        self.decoder = Decoder()
+        self._monitor(("BodyPreview", *self.reports))
         self.encoder = Encoder("CENTER")
 
     def _report(self, name: str, now_ns: int) -> LocalReport | None:
@@ -162,12 +177,8 @@ class CenterEcuTarget:
         return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
 
     def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
-        d = self.decoder.decode(frame_id, data)
-        h = self.health.get(d.name)
-        if h is None:
-            return []
-        h.update(d, now_ns)
-        if d.name != "BodyPreview" or not d.ok:
+        d = self._account(frame_id, data, now_ns)
+        if d is None or d.name != "BodyPreview" or not d.ok:
             return []
         s = d.signals
         preview = RoadPreview(float(s["RoadZ_FR"]), float(s["RoadZ_FL"]),
