@@ -30,9 +30,8 @@ def _authentic(fid: int, data: bytes) -> bytes:
     spec = DB.by_id.get(fid)
     if spec is None or len(data) != spec.dlc:
         return data
-    buf = bytearray(data)
-    buf[spec.crc_byte_index] = e2e_crc(spec.data_id, data, spec.crc_byte_index)
-    return bytes(buf)
+    i = spec.crc_byte_index
+    return data[:i] + bytes((e2e_crc(spec.data_id, data, i),)) + data[i + 1:]
 
 
 @settings(max_examples=400, deadline=None)

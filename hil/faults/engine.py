@@ -83,7 +83,7 @@ def flip_bits(data: bytes, n: int, rng: random.Random) -> bytes:
     nbits = 8 * len(data)
     if nbits == 0:
         return data
-    out = bytearray(data)
+    out = list(data)  # byte values: corrupting a payload, not packing signals
     for bit in rng.sample(range(nbits), min(n, nbits)):
         out[bit // 8] ^= 1 << (bit % 8)
     return bytes(out)

@@ -214,16 +214,16 @@ class FrameSource:
         kind = r.random()
         if kind < 1 / 3:
             n = r.randint(0, 8)
-            return r.getrandbits(11), r.getrandbits(8 * n).to_bytes(n, "little") if n else b""
+            return r.getrandbits(11), r.randbytes(n)
         spec = r.choice(self.aim) if r.random() < 0.5 else r.choice(self.specs)
-        data = bytearray(r.getrandbits(64).to_bytes(8, "little"))
+        data = r.randbytes(8)
         if kind < 0.4:  # wrong length
             n = r.choice([k for k in range(9) if k != spec.dlc])
-            return spec.frame_id, bytes(data[:n])
+            return spec.frame_id, data[:n]
         if kind >= 2 / 3:  # authentic-looking: valid E2E CRC over random signals
             i = spec.crc_byte_index
-            data[i] = e2e_crc(spec.data_id, bytes(data), i)
-        return spec.frame_id, bytes(data[: spec.dlc])
+            data = data[:i] + bytes((e2e_crc(spec.data_id, data, i),)) + data[i + 1:]
+        return spec.frame_id, data[: spec.dlc]
 
 
 @dataclass
