@@ -39,6 +39,7 @@ FAULTS_ENV = "FOURWICS_FAULTS"
 NODE_ENV = "FOURWICS_NODE"
 CLOCK_ENV = "FOURWICS_FAULT_CLOCK"
 STATS_ENV = "FOURWICS_FAULT_STATS"
+STATS_EVERY_S = 0.5  # the counts file is refreshed this often (s)
 T0_ENV = "FOURWICS_FAULT_T0_NS"  # a restarted node: the road start (CLOCK_MONOTONIC ns)
 
 
@@ -86,12 +87,17 @@ class FaultInjectorBus(can.BusABC):
                 self._inner.send(m, timeout)  # errors surface to the node as without faults
 
     def _pump(self) -> None:
-        """Timer thread: release held sends and emit generated frames when due."""
+        """Timer thread: release held sends and emit generated frames when due; save the
+        counts every ``STATS_EVERY_S`` (a SIGKILLed node never reaches ``shutdown``)."""
+        next_save = 0
         while True:
             with self._lock:
                 if self._closed:
                     return
                 now = self._clock()
+                if now >= next_save:
+                    next_save = now + int(STATS_EVERY_S * 1e9)
+                    self._save_stats()
                 due: list[can.Message] = []
                 while self._tx and self._tx[0][0] <= now:
                     due.append(heapq.heappop(self._tx)[2])
@@ -131,6 +137,17 @@ class FaultInjectorBus(can.BusABC):
                     heapq.heappush(self._rx, (r, next(self._seq), m))
 
     # -- plumbing ------------------------------------------------------------------------
+    def _save_stats(self) -> None:
+        if self._stats_path is None:
+            return
+        tmp = self._stats_path.with_suffix(".tmp")
+        try:
+            tmp.write_text(json.dumps({"faults": self.engine.report(),
+                                       "tx_errors": self.tx_errors}, indent=1))
+            os.replace(tmp, self._stats_path)
+        except OSError as exc:
+            log.warning("fault injector: cannot write %s: %s", self._stats_path, exc)
+
     def fileno(self) -> int:
         return self._inner.fileno()
 
@@ -139,12 +156,7 @@ class FaultInjectorBus(can.BusABC):
             self._closed = True
             self._lock.notify()
         self._thread.join(timeout=1.0)
-        if self._stats_path is not None:
-            try:
-                self._stats_path.write_text(json.dumps(
-                    {"faults": self.engine.report(), "tx_errors": self.tx_errors}, indent=1))
-            except OSError as exc:
-                log.warning("fault injector: cannot write %s: %s", self._stats_path, exc)
+        self._save_stats()
         try:
             self._inner.shutdown()
         finally:
