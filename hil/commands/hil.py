@@ -73,9 +73,10 @@ def register(subparsers: Any) -> None:
                    help="do not run: rebuild the report of an earlier run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault, e.g. drop:ids=LocalCmd_FR,pct=50,start=5,dur=2 "
-                        "(repeatable; grammar: python -c 'import hil.faults.spec as s; "
-                        "help(s)')")
+                   help="inject a fault (repeatable): KIND[:key=value,...], e.g. "
+                        "drop:ids=LocalCmd_FR,pct=50,start=5,dur=2; kinds: drop, delay, "
+                        "duplicate, reorder, bitflip, replay, unknown, dlc, kill, spoof, "
+                        "babble, cpuhog (keys: README 'Fault injection', hil/faults/spec.py)")
     p.add_argument("--fault-file", action="append", default=[], metavar="FILE",
                    help="fault scenario: one SPEC a line, or JSON {\"faults\": [SPEC, ...]}")
     p.set_defaults(func=run)

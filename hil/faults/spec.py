@@ -15,8 +15,11 @@ dlc        send frames of ``ids`` with ``len`` data bytes instead of the DBC len
 
 Process faults (run by the orchestrator, see :mod:`hil.faults.schedule`): ``kill``
 (``node``; restarted after ``dur`` unless ``dur`` is absent), ``spoof`` (a rogue
-process sending ``ids`` it is not a DBC sender of), ``babble`` (a rogue flooding the
-bus with id ``id`` at ``hz``), ``cpuhog`` (``procs`` busy-looping processes).
+process sending ``ids`` it is not a DBC sender of, ``force`` N, ``hz``, default 50),
+``babble`` (a rogue flooding the bus with id ``id``, default 0x000, at ``hz``, default
+2000), ``cpuhog`` (``procs`` busy-looping processes). Frame faults count time in
+control cycles in lockstep runs; process faults always count wall time since the road
+start (the simulated time of a real-time run).
 
 Common keys: ``ids`` (DBC names or hex ids joined by ``+``), ``pct`` (0..100, default
 100), ``start`` (s after the road start, default 0), ``dur`` (s, default: to the end),
