@@ -28,7 +28,9 @@ def test_fault_campaign_on_vcan(tmp_path: Path) -> None:
                  "realtime_priority": 0 if IN_VM else 50}
     data = run_campaign(tmp_path, quick=False, bus=f"socketcan:{channel}",
                         only=("bitflip", "unknown_ids", "spoof", "kill_local"),
-                        run_overrides=overrides)
+                        run_overrides=overrides, on_event=print)
+    for r in data["faults"]:
+        assert r["error"] is None, r
     rows = {r["fault"]: r for r in data["faults"]}
     assert set(rows) == {"bitflip", "unknown_ids", "spoof", "kill_local"}
     for r in rows.values():

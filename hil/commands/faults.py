@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         failed = ", ".join(k for k, v in r["checks"].items() if not v)
         print(f"  {'PASS' if r['pass'] else 'FAIL'} {r['fault']:<12} injected {r['injected']:>5}"
               f"  rejected {r['rejected']:>5}  safe {r['time_to_safe_ms']} ms"
-              f"  recover {r['time_to_recover_ms']} ms  travel {r['max_travel_m']:.3f} m"
+              f"  recover {r['time_to_recover_ms']} ms  travel {r['max_travel_m']} m"
               f"  lost {r['frames_lost']}" + (f"  ({failed})" if failed else ""))
     print(f"{data['passed']} of {data['total']} faults pass; report: {args.out / 'faults.md'}")
     return 0 if data["passed"] == data["total"] else 1

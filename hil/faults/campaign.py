@@ -417,7 +417,19 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                       install_signal_handlers=False)
     fault_summary(run_dir, specs, options)
     (run_dir / "processes.json").write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
+    if outcome.status != "ok":
+        on_event(f"run {run.name}: {outcome.status}: {outcome.message}")
     return analyze_run(run, out_dir)
+
+
+def _failed_row(pf: PlannedFault, run_dir: Path, why: str) -> dict[str, Any]:
+    return {"fault": pf.case.name, "spec": pf.spec.text, "clock": pf.case.clock,
+            "wheel": pf.case.wheel, "run": run_dir.name, "start_s": pf.start_s,
+            "end_s": None, "injected": 0, "rejected": 0, "flagged": 0, "status_faults": 0,
+            "time_to_safe_ms": None, "time_to_recover_ms": None, "onset_s": None,
+            "max_travel_m": None, "frames_lost": 0, "crashed_nodes": [],
+            "spoofed_applied": 0, "checks": {"run_completed": False}, "pass": False,
+            "error": why}
 
 
 def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
@@ -433,6 +445,9 @@ def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
     except (OSError, ValueError):
         plant = {}
     mcap = run_dir / "run.mcap"
+    if not mcap.is_file():  # the run never got going: every fault of it fails, with why
+        why = f"no run.mcap: run {outcome['status']}: {outcome['message']}".splitlines()[0]
+        return [_failed_row(pf, run_dir, why) for pf in run.faults]
     view = read_log(mcap, run.clock)
     analyze_ok = None
     if any(pf.spec.node == "logger" for pf in run.faults):
@@ -447,6 +462,7 @@ def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
     rows = [judge(pf, view, plant, summary["injectors"], summary["events"], crashed, run_dir,
                   analyze_ok) for pf in run.faults]
     for pf, row in zip(run.faults, rows, strict=True):
+        row["error"] = None
         row["figure"] = plot_fault(pf, view, out_dir / "figures", row, plant)
     return rows
 
@@ -494,7 +510,7 @@ def markdown(data: dict[str, Any]) -> str:
             f"| {r['fault']} | {r['clock']} | {r['injected']} | {r['rejected']} | "
             f"{r['flagged']} | {r['status_faults']} | "
             f"{_fmt(r['time_to_safe_ms'])} | {_fmt(r['time_to_recover_ms'])} | "
-            f"{r['max_travel_m']:.3f} | {r['frames_lost']} | "
+            f"{_fmt(r['max_travel_m'])} | {r['frames_lost']} | "
             f"{', '.join(r['crashed_nodes']) or '-'} | {'PASS' if r['pass'] else 'FAIL'} | "
             f"{failed} |")
     lines += ["", "Specs: " + "; ".join(f"`{r['spec']}`" for r in data["faults"]), ""]
