@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from hil.faults.campaign import run_campaign
+from hil.orchestrator import OrchestratorOptions
 from hil.vm import probe
 from hil.vm.pytest_support import require_vcan
 
@@ -28,7 +29,10 @@ def test_fault_campaign_on_vcan(tmp_path: Path) -> None:
                  "realtime_priority": 0 if IN_VM else 50}
     data = run_campaign(tmp_path, quick=False, bus=f"socketcan:{channel}",
                         only=("bitflip", "unknown_ids", "spoof", "kill_local"),
-                        run_overrides=overrides, on_event=print)
+                        run_overrides=overrides, on_event=print,
+                        base_options=OrchestratorOptions(
+                            logger_ready_timeout_s=300.0 if IN_VM else 30.0,
+                            stop_timeout_s=30.0 if IN_VM else 5.0))
     for r in data["faults"]:
         assert r["error"] is None, r
     rows = {r["fault"]: r for r in data["faults"]}

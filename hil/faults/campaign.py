@@ -401,7 +401,8 @@ def _crashed(processes: dict[str, Any], killed: set[str]) -> list[str]:
 
 def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                 on_event: Callable[[str], None],
-                run_overrides: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+                run_overrides: Mapping[str, Any] | None = None,
+                base_options: OrchestratorOptions | None = None) -> list[dict[str, Any]]:
     """One HIL session with its faults; returns its rows. ``run_overrides``: RunConfig
     fields (e.g. longer start-up and lockstep timeouts in an emulated VM)."""
     run_dir = out_dir / "runs" / run.name
@@ -410,7 +411,7 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                     seed=seed, clock=run.clock, bus=bus, out_dir=str(run_dir),
                     lockstep_timeout_ms=60.0)
     cfg = prepare_run(replace(cfg, **dict(run_overrides or {})))
-    options = fault_options(specs, cfg, OrchestratorOptions())
+    options = fault_options(specs, cfg, base_options or OrchestratorOptions())
     on_event(f"run {run.name}: {run.clock}, {run.duration_s:g} s, "
              f"{', '.join(pf.case.name for pf in run.faults)}")
     outcome = run_hil(cfg, options, on_event=lambda s: on_event(f"  {s}"),
@@ -470,7 +471,8 @@ def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
 def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0,
                  only: Sequence[str] = (), report_only: bool = False,
                  on_event: Callable[[str], None] = lambda s: None,
-                 run_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                 run_overrides: Mapping[str, Any] | None = None,
+                 base_options: OrchestratorOptions | None = None) -> dict[str, Any]:
     """Run the campaign (``report_only``: judge the runs already in ``out_dir``); writes
     ``OUT/faults.json`` and ``OUT/faults.md``; returns the data."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -482,7 +484,8 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
     rows: list[dict[str, Any]] = []
     for run in plan(cases, quick=quick):
         rows.extend(analyze_run(run, out_dir) if report_only
-                    else run_planned(run, out_dir, bus, seed, on_event, run_overrides))
+                    else run_planned(run, out_dir, bus, seed, on_event, run_overrides,
+                                     base_options))
     data = {"quick": quick, "limits": {"time_to_safe_ms": SAFE_LIMIT_MS,
                                        "time_to_recover_ms": RECOVER_LIMIT_MS,
                                        "travel_m": TRAVEL_LIMIT_M},
