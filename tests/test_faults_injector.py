@@ -202,6 +202,6 @@ def test_cli_bad_fault_spec_is_a_one_line_error(tmp_path, capsys) -> None:
     assert main(["hil", "--out", str(tmp_path / "o"), "--fault", "drop:ids=Nope"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("fourwics hil: error: bad fault spec") and "\n" not in err
-    assert not (tmp_path / "o" / "run_config.json").exists()  # nothing was started
+    assert not (tmp_path / "o").exists()  # nothing was started or written
     assert main(["faults"]) == 2
     assert main(["faults", "--fuzz", "0"]) == 2

@@ -37,10 +37,11 @@ from typing import Any
 
 from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_database
 from firmware_py.comm.freshness import FreshnessConfig
-from hil.faults.run import fault_options, fault_summary
+from hil.faults.run import FAULTS_RUN_NAME, fault_options, fault_summary
 from hil.faults.spec import FaultSpec, parse_spec
 from hil.mcap_log.reader import iter_frames
 from hil.orchestrator import OrchestratorOptions, prepare_run, run_hil
+from hil.run_folder import MCAP_NAME, PROCESSES_NAME, node_dir
 from hil.runtime.config import RunConfig
 
 SAFE_LIMIT_MS = 60.0  # 3 control cycles
@@ -416,9 +417,10 @@ def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
              f"{', '.join(pf.case.name for pf in run.faults)}")
     outcome = run_hil(cfg, options, on_event=lambda s: on_event(f"  {s}"),
                       install_signal_handlers=False)
-    fault_summary(run_dir, specs, options)
-    (run_dir / "processes.json").write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
-    if outcome.status != "ok":
+    nodes = Path(cfg.out_dir)  # RUN/nodes: the node internals
+    fault_summary(nodes, specs, options)
+    (nodes / PROCESSES_NAME).write_text(json.dumps(outcome.to_dict(), indent=1) + "\n")
+    if not outcome.ok:
         on_event(f"run {run.name}: {outcome.status}: {outcome.message}")
     return analyze_run(run, out_dir)
 
@@ -436,16 +438,17 @@ def _failed_row(pf: PlannedFault, run_dir: Path, why: str) -> dict[str, Any]:
 def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
     """Judge the faults of a finished run from its directory (log, results, processes)."""
     run_dir = out_dir / "runs" / run.name
+    nodes = node_dir(run_dir)
     try:
-        summary = json.loads((run_dir / "faults_run.json").read_text())
-        outcome = json.loads((run_dir / "processes.json").read_text())
+        summary = json.loads((nodes / FAULTS_RUN_NAME).read_text())
+        outcome = json.loads((nodes / PROCESSES_NAME).read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"run {run.name} has no results in {run_dir}: {exc}") from exc
     try:
-        plant = json.loads((run_dir / "plant_result.json").read_text())
+        plant = json.loads((nodes / "plant_result.json").read_text())
     except (OSError, ValueError):
         plant = {}
-    mcap = run_dir / "run.mcap"
+    mcap = run_dir / MCAP_NAME
     if not mcap.is_file():  # the run never got going: every fault of it fails, with why
         why = f"no run.mcap: run {outcome['status']}: {outcome['message']}".splitlines()[0]
         return [_failed_row(pf, run_dir, why) for pf in run.faults]
@@ -453,8 +456,8 @@ def analyze_run(run: PlannedRun, out_dir: Path) -> list[dict[str, Any]]:
     analyze_ok = None
     if any(pf.spec.node == "logger" for pf in run.faults):
         r = subprocess.run([sys.executable, "-m", "hil.cli", "analyze", str(mcap), "--json",
-                            str(run_dir / "analyze.json")], capture_output=True, check=False)
-        analyze_ok = r.returncode == 0 and (run_dir / "analyze.json").is_file()
+                            str(nodes / "analyze.json")], capture_output=True, check=False)
+        analyze_ok = r.returncode == 0 and (nodes / "analyze.json").is_file()
     killed = {pf.spec.node for pf in run.faults if pf.spec.kind == "kill"}
     crashed = _crashed(outcome["processes"], killed)
     failed = outcome.get("failed_node")
