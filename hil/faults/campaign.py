@@ -503,9 +503,11 @@ def markdown(data: dict[str, Any]) -> str:
     """``faults.md``: the table, the failed checks and the figures."""
     lines = [f"# Fault campaign ({'quick' if data['quick'] else 'full'})", "",
              f"{data['passed']} of {data['total']} faults pass. Limits: safe state within "
-             f"{SAFE_LIMIT_MS:g} ms (3 cycles), recovery within {RECOVER_LIMIT_MS:g} ms of "
-             f"the fault's end, travel within +/-{TRAVEL_LIMIT_M} m. Freshness timeout "
-             f"{data['freshness_timeout_ms']:g} ms after the last good frame.", "",
+             f"{SAFE_LIMIT_MS:g} ms (3 cycles) of the fault's onset, recovery within "
+             f"{RECOVER_LIMIT_MS:g} ms of its end ({RESTART_RECOVER_LIMIT_MS / 1e3:g} s after a "
+             f"restart: a Python node's start-up), travel within +/-{TRAVEL_LIMIT_M} m. "
+             f"Freshness timeout {data['freshness_timeout_ms']:g} ms after the last good "
+             "frame.", "",
              "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) "
              "| time to recover (ms) | max travel (m) | frames lost | crashed | pass "
              "| failed checks |",
