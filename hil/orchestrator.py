@@ -471,11 +471,11 @@ class RunControl:
         if c is None or reap(c):
             return
         self.expected_exit.add(name)
+        self._note("killed", name)  # the instant of the signal, not of the reaping
         with contextlib.suppress(ProcessLookupError):
             os.killpg(c.pid, signal.SIGKILL)
         reap(c, block=True)
         c.killed = True
-        self._note("killed", name)
 
     def restart(self, name: str, extra_env: dict[str, str] | None = None) -> None:
         """Start node ``name`` again (its old process info is kept as ``NAME@PID``);

@@ -47,6 +47,9 @@ def test_onset_is_the_first_frame_the_fault_touched() -> None:
     bad = [(0.983, "LocalCmd_FR", ok), (1.004, "LocalCmd_FR", DecodeStatus.BAD_CRC)]
     assert fault_onset(_view(bad), case, 1.0, 1.5) == pytest.approx(1.004)
     assert fault_onset(_view([]), case, 1.0, 1.5) == 1.0
+    # a killed sender: its last frame came before the nominal start, nothing after
+    dead = [(0.95, "LocalCmd_FR", ok), (0.966, "LocalCmd_FR", ok)]
+    assert fault_onset(_view(dead), case, 1.029, 1.5) == pytest.approx(0.986)
 
 
 def test_markdown_lists_failed_checks() -> None:

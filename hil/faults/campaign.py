@@ -219,9 +219,13 @@ def fault_onset(view: LogView, case: FaultCase, start: float, end: float) -> flo
     from one cycle before the nominal start (the injector's clock is a few ms off the
     log's)."""
     loop = _loop_messages(case)
-    prev: float | None = None
+    prev: float | None = None  # the last good loop frame so far
     for t, n, st in zip(view.t, view.name, view.status, strict=True):
-        if n not in loop or t < start - CYCLE_S:
+        if n not in loop:
+            continue
+        if t < start - CYCLE_S:
+            if st in (DecodeStatus.OK, DecodeStatus.SKIPPED):
+                prev = t
             continue
         if t >= end:
             break
@@ -230,6 +234,8 @@ def fault_onset(view: LogView, case: FaultCase, start: float, end: float) -> flo
         if prev is not None and t - prev > 1.5 * CYCLE_S:
             return prev + CYCLE_S
         prev = t
+    if prev is not None:  # nothing intact after it until the window's end
+        return prev + CYCLE_S
     return start
 
 
