@@ -23,7 +23,6 @@ and its first appearance marks the start of the run window for the CPU figures.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import random
 import signal
@@ -53,7 +52,6 @@ LOGGER_READY_NAME = "logger.ready"
 PROGRESS_NAME = "plant.progress"
 UDP_PORT_RANGE = (20000, 60999)
 STDERR_TAIL_LINES = 20
-_PR_SET_PDEATHSIG = 1
 
 
 class OrchestratorError(ValueError):
@@ -69,7 +67,7 @@ class OrchestratorOptions:
     :param tail_grace_s: wall time the logger keeps running after the plant exits.
     :param poll_s: child-status poll interval.
     :param node_command: argv prefix of a node (``NAME --config FILE`` appended);
-        None runs ``python -m hil.node`` (:func:`hil.runtime.launch.node_command`).
+        None runs ``fourwics node`` (:func:`hil.runtime.launch.node_command`).
     :param extra_env: environment additions for every child.
     :param node_env: environment additions per node name (fault injection).
     :param schedule: timed actions during the run (fault campaign: kill, restart, rogue
@@ -276,7 +274,7 @@ def preflight_nodes(cfg: RunConfig) -> None:
     a node object opens nothing and writes nothing (about 0.2 s for the plant).
     """
     from firmware_py.calibration import load_calibration
-    from hil.commands.node import build_node
+    from hil.nodes.build import build_node
 
     for cal in (cfg.calibration_4wics, cfg.calibration_centralized):
         if cal is not None:  # first alone, so that the message names the file
@@ -339,14 +337,6 @@ def stderr_tail(path: Path, lines: int = STDERR_TAIL_LINES) -> str:
     return "\n".join(text.splitlines()[-lines:])
 
 
-def _child_setup() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
 def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> list[str]:
     """Command line of node ``name`` reading ``config_path``."""
     if options.node_command is None:
@@ -357,20 +347,15 @@ def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> lis
 def start_child(name: str, cfg: RunConfig, options: OrchestratorOptions) -> ChildInfo:
     """Start node ``name`` in its own session; stdout and stderr go to ``NODES/NAME.log``.
 
-    Like :func:`hil.runtime.launch.start_node` plus ``PR_SET_PDEATHSIG`` (the child gets
-    SIGTERM if the orchestrator dies, even by SIGKILL) and a :class:`ChildInfo`.
+    :func:`hil.runtime.launch.spawn` (the one launcher: the child gets SIGTERM if the
+    orchestrator dies, even by SIGKILL) plus a :class:`ChildInfo`.
     """
     out = Path(cfg.out_dir)
     argv = node_argv(name, out / RUN_CONFIG_NAME, options)
     # one log per node, both streams (a node prints little; empty logs are dropped)
-    log_path = out / f"{name}.log"
-    env = {**os.environ, **dict(options.extra_env), "PYTHONUNBUFFERED": "1",
-           **dict(dict(options.node_env).get(name, ()))}
-    with log_path.open("wb") as log:
-        popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
-            argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
-            start_new_session=True, preexec_fn=_child_setup, close_fds=True,
-        )
+    popen = launch.spawn(name, argv, out, {**dict(options.extra_env),
+                                           **dict(dict(options.node_env).get(name, ()))})
+    log_path = launch.log_path(name, out)
     return ChildInfo(name, popen.pid, argv, log_path, log_path, popen, time.monotonic())
 
 
@@ -496,12 +481,9 @@ class RunControl:
 
     def spawn(self, name: str, argv: Sequence[str]) -> None:
         """Start an extra process ``name`` (both streams in ``NODES/NAME.log``)."""
-        log_path = Path(self.cfg.out_dir) / f"{name}.log"
-        env = {**os.environ, **dict(self.options.extra_env), "PYTHONUNBUFFERED": "1"}
-        with log_path.open("wb") as log:
-            popen = subprocess.Popen(  # noqa: S603 - our own interpreter and module
-                list(argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                env=env, start_new_session=True, preexec_fn=_child_setup, close_fds=True)
+        out = Path(self.cfg.out_dir)
+        popen = launch.spawn(name, argv, out, dict(self.options.extra_env))
+        log_path = launch.log_path(name, out)
         self.expected_exit.add(name)
         self.children[name] = ChildInfo(name, popen.pid, list(argv), log_path, log_path,
                                         popen, time.monotonic())

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm import codec
+from firmware_py.ecu.table import calibration_kind
 from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
 from hil.analysis.timing import (
     TimingConfig,
@@ -40,8 +41,9 @@ from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig
 
-BODY_FS_HZ = 50.0
-CONTROL_PERIOD_S = 0.02
+# the body IMU frames' DBC cycle time (20 ms: 50 Hz)
+CONTROL_PERIOD_S = codec.get_database().spec("BodyImu1").cycle_time_ns / 1e9
+BODY_FS_HZ = 1.0 / CONTROL_PERIOD_S
 # body signal name -> (message, DBC signal)
 BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
     "heave": ("BodyImu1", "AccZ"),
@@ -188,7 +190,8 @@ def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
     from hil.offline import SimConfig, result_metrics, run_offline
     from plant_sim.params import load_params
 
-    cal = cfg.calibration_4wics if cfg.controller == "4wics" else cfg.calibration_centralized
+    cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"
+           else cfg.calibration_centralized)
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
                     calibration_path=Path(cal) if cal else None,
@@ -294,7 +297,8 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     msgs = report.get("messages", {})
     out: dict[str, Any] = {}
     # center target jitter: the controller's top-level periodic output
-    top = {"4wics": "CenterTargetsZ", "centralized": "CentralCmd_FR"}.get(cfg.controller)
+    top = {"4wics": "CenterTargetsZ", "centralized": "CentralCmd_FR"}.get(
+        calibration_kind(cfg.controller) or "")
     jit = msgs.get(top, {}).get("jitter_ms", {}) if top else {}
     p99, mx = jit.get("p99"), jit.get("max")
     na = not realtime or top is None
@@ -616,7 +620,7 @@ def summary_lines(report: Mapping[str, Any]) -> list[str]:
 
 def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     """report.md: targets, processes, ride vs offline, then the timing tables."""
-    from hil.commands.analyze import markdown_report as timing_markdown
+    from hil.analysis.timing_report import markdown_report as timing_markdown
 
     cfg = report["config"]
     out = [
@@ -707,8 +711,8 @@ def write_plots(directory: Path, timing: TimingResult, hil: BodySeries,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hil.commands.analyze import _save
-    from hil.commands.analyze import write_plots as timing_plots
+    from hil.analysis.timing_report import save_figure as _save
+    from hil.analysis.timing_report import write_plots as timing_plots
 
     directory.mkdir(parents=True, exist_ok=True)
     written = [p for p in timing_plots(timing, directory)

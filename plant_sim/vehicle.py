@@ -42,6 +42,7 @@ Integration (``dt`` <= 1 ms, default 1 ms):
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -186,6 +187,9 @@ class StepOutputs:
     force_N: FloatArray  # noqa: N815 (n, 4) actuator force applied during the step
     bump_stop: NDArray[np.bool_]  # (n, 4)
     lift_off: NDArray[np.bool_]  # (n, 4)
+    # (n, 4) lateral acceleration at each body corner: ``lateral + X_i yaw`` (m/s^2, the
+    # yaw term at the corner's longitudinal position X_i), what a corner sensor measures
+    corner_lateral: FloatArray
 
 
 MAX_DT_S = 0.001  # 1 ms or finer: the wheel hop near 11-12 Hz needs it (design notes)
@@ -246,6 +250,17 @@ class VehicleModel:
         self.x = np.zeros(N_STATE)
         self.lat = [0.0, 0.0]
         self.events.reset()
+
+    def warm_modes(self) -> None:
+        """Discretise every lift-off and bump-stop mode now (cached), not at first use.
+
+        A mode met for the first time costs an ``expm`` (5-8 ms here), which would stall
+        a real-time 1 ms tick.
+        """
+        for lifted in itertools.product((0, 1), repeat=4):
+            self._mode((0, 0, 0, 0, *lifted))
+        for side in itertools.product((-1, 0, 1), repeat=4):
+            self._mode((*side, 0, 0, 0, 0))
 
     def _block_operators(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Block operators for up to ``n`` steps: ``vec(X) = P x0 + Hu u + Hw vec(w)``.
@@ -400,6 +415,8 @@ class VehicleModel:
             force_N=np.broadcast_to(force, (n, 4)).copy(),
             bump_stop=bump,
             lift_off=lifted,
+            corner_lateral=lateral[:, None] + yaw[:, None] * np.asarray(
+                self.params.corner_long_m)[None, :],
         )
 
     def _tire_load(self, X: FloatArray, z: FloatArray, zdot: FloatArray) -> FloatArray:

@@ -8,7 +8,8 @@ Sending::
 
     enc = Encoder(node="LOCAL_FR")           # own counters, TX allowlist of LOCAL_FR
     frame_id, data = enc.encode("LocalCmd_FR", {"ForceCmd": 120.0, "TargetCounter": 3,
-                                                "SensorCounter": 7, "Mode": 0})
+                                                "SensorCounter": 7, "Mode": 0,
+                                                "CycleIndex": 5})
 
 Receiving (never raises; look at ``Decoded.status``)::
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import importlib.resources
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -34,7 +36,8 @@ from cantools.database.can import Database, Message
 
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc, next_counter
 
-DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "fourwics.dbc"
+# package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
+DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 DATA_ID_ATTRIBUTE = "E2EDataID"
@@ -229,10 +232,13 @@ class CanDatabase:
 
     def can_filters(self, node: str) -> list[dict[str, int]]:
         """python-can ``can_filters`` accepting exactly the frames ``node`` receives."""
-        return [
-            {"can_id": self.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False}
-            for n in sorted(self.rx_messages(node))
-        ]
+        return self.filters_for(self.rx_messages(node))
+
+    def filters_for(self, messages: Iterable[str]) -> list[dict[str, int]]:
+        """python-can ``can_filters`` accepting exactly ``messages`` (standard 11-bit ids);
+        the one receive-filter builder (kernel-side on socketcan)."""
+        return [{"can_id": self.spec(n).frame_id, "can_mask": 0x7FF, "extended": False}
+                for n in sorted(set(messages))]
 
     def _check_node(self, node: str) -> None:
         if node not in self.nodes:
@@ -305,6 +311,16 @@ def _load(path: Path) -> CanDatabase:
 def get_database(path: str | Path | None = None) -> CanDatabase:
     """The compiled DBC (``dbc/fourwics.dbc`` by default), loaded once per path."""
     return _load(Path(path).resolve() if path is not None else DBC_PATH)
+
+
+def counter_status(delta: int | None) -> str:
+    """The E2E counter vocabulary (:class:`DecodeStatus` values) for a counter increment:
+    None (first frame) ``"first"``, 0 ``"repeated"``, 1 ``"ok"``, more ``"skipped"``."""
+    if delta is None:
+        return "first"
+    if delta == 0:
+        return DecodeStatus.REPEATED.value
+    return DecodeStatus.OK.value if delta == 1 else DecodeStatus.SKIPPED.value
 
 
 class TxCounters:
@@ -441,14 +457,8 @@ def decode(
         if not lo - tol <= signals[sig] <= hi + tol:
             bad.append(sig)
     delta = rx.check(frame_id, counter) if rx is not None else None
-    lost = 0
-    status = DecodeStatus.OK
-    if delta is not None and delta != 1:
-        if delta == 0:
-            status = DecodeStatus.REPEATED
-        else:
-            status = DecodeStatus.SKIPPED
-            lost = delta - 1
+    status = DecodeStatus.OK if delta is None else DecodeStatus(counter_status(delta))
+    lost = delta - 1 if delta is not None and status is DecodeStatus.SKIPPED else 0
     if bad:
         status = DecodeStatus.OUT_OF_RANGE
     return Decoded(spec.name, frame_id, status, signals, counter, lost, tuple(bad))
@@ -547,9 +557,3 @@ def example_signals(message: str | int, fraction: float = 0.5) -> dict[str, Any]
             value = s.minimum + fraction * (s.maximum - s.minimum)
             out[s.name] = round(value) if s.scale == 1 else value
     return out
-
-
-def iter_specs(names: Iterable[str] | None = None) -> Iterable[MessageSpec]:
-    """Specs of the given message names (all messages when None)."""
-    db = get_database()
-    return db.messages if names is None else tuple(db.spec(n) for n in names)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from firmware_py.comm.codec import DecodeStatus, Mode, WheelFault
 from firmware_py.comm.freshness import MessageHealth
+from firmware_py.limits import limit_force
 
 NS_PER_S = 1_000_000_000
 
@@ -136,9 +137,9 @@ class LocalSafetyGate:
         limited = not math.isfinite(force_request_N)
         clamped = min(max(request, -cfg.force_limit_N), cfg.force_limit_N)
         limited |= clamped != request
-        wanted = clamped * envelope
-        step = cfg.force_rate_limit_N_per_s * dt_ns / NS_PER_S
-        force = min(max(wanted, self.force_N - step), self.force_N + step)
+        wanted = clamped * envelope  # decay from the clamped request
+        force, _ = limit_force(wanted, self.force_N, cfg.force_limit_N,
+                               cfg.force_rate_limit_N_per_s * dt_ns / NS_PER_S)
         # Rate limiting of the decay itself is expected, not a fault.
         limited |= force != wanted and mode is Mode.ACTIVE
         self.mode = mode

@@ -1,9 +1,10 @@
 """The 4WICS controller in one process: center layer plus four independent local layers.
 
-Used by the offline runner and benchmarks. Over CAN each piece runs in its own node
-with the same classes; the wiring here mirrors the bus: the center uses the reports of
-the previous round (they arrive after its targets), and each local uses this round's
-target.
+The control math of one 4WICS cycle without the ECUs around it (no codec, gates or
+limits), for the compute-time benchmark; the offline runner and the HIL run the ECU
+applications of :mod:`firmware_py.ecu`, which wrap the same classes. The wiring here
+mirrors the bus: the center uses the reports of the previous round (they arrive after
+its targets), and each local uses this round's target.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ class HierarchicalController:
         if cal.kind != "4wics" or cal.center is None or cal.locals is None:
             raise ValueError(f"4WICS needs a '4wics' calibration, got {cal.kind!r}")
         self.center = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
-        self.locals = tuple(LocalLayer(lc, cal.limits) for lc in cal.locals)
+        self.locals = tuple(LocalLayer(lc) for lc in cal.locals)
         self.reports: tuple[LocalReport | None, ...] = (None,) * 4
         self.last_center: CenterOutputs | None = None
 
@@ -34,11 +35,11 @@ class HierarchicalController:
         r = self.reports
         out = self.center.update(CenterInputs(meas.preview, (r[0], r[1], r[2], r[3])), now_ns)
         self.last_center = out
+        tz, ty = out.target_z_m_s2, out.target_y_m_s2
         forces = []
         reports = []
         for i, loc in enumerate(self.locals):
-            lo = loc.update(LocalInputs(out.target_z_m_s2[i], out.target_y_m_s2[i],
-                                        meas.wheels[i]), now_ns)
+            lo = loc.update(LocalInputs(tz[i], ty[i], meas.wheels[i]), now_ns)
             forces.append(lo.force_N)
             reports.append(lo.report)
         self.reports = tuple(reports)

@@ -8,15 +8,19 @@
     sprung acceleration it produced feeds a leaky accumulator of force
     ``comp = leak * comp + gain * m_s * error`` (bounded), added to the command;
 (d) report the actual motion (measured corner accelerations and the tracking error).
-The force is limited in magnitude and rate from the calibration.
+The result is the force *request*: the local ECU's safety gate
+(:class:`~firmware_py.comm.safety.LocalSafetyGate`) is the one limiter of magnitude and
+rate (calibration limits), after its HOLD/DECAY/PASSIVE envelope.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import isfinite
+from operator import mul
 
-from firmware_py.calibration import ForceLimits, LocalCalibration
-from firmware_py.linalg import Vector, is_finite
+from firmware_py.calibration import LocalCalibration
+from firmware_py.linalg import Vector
 from firmware_py.signals import LocalReport, WheelSensors
 
 
@@ -27,11 +31,10 @@ class LocalInputs:
     wheel: WheelSensors
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a fresh object per round (not frozen: 5x cheaper to build)
 class LocalOutputs:
-    force_N: float
+    force_N: float  # request, before the safety gate's limits
     report: LocalReport
-    saturated: bool
 
 
 @dataclass
@@ -39,24 +42,18 @@ class LocalState:
     x: Vector = ()
     compensation_N: float = 0.0
     last_target_m_s2: float | None = None
-    last_force_N: float = 0.0
-
-
-def limit_force(u: float, last: float, limits: ForceLimits, dt_s: float) -> tuple[float, bool]:
-    """Clip ``u`` to +/- the force limit and the rate limit from ``last``; flag saturation."""
-    step = limits.force_rate_max_N_s * dt_s
-    v = min(max(u, last - step), last + step)
-    v = min(max(v, -limits.force_max_N), limits.force_max_N)
-    return v, v != u
 
 
 class LocalLayer:
     """One wheel's local layer over explicit :class:`LocalState`."""
 
-    def __init__(self, cal: LocalCalibration, limits: ForceLimits) -> None:
+    def __init__(self, cal: LocalCalibration) -> None:
         self.cal = cal
-        self.limits = limits
         self.dt_s = cal.controller.dt_s
+        ctrl = cal.controller
+        self._AB = tuple(a + b for a, b in zip(ctrl.A, ctrl.B, strict=True))
+        self._CD0 = ctrl.C[0] + ctrl.D[0]
+        self._comp_k = cal.comp_gain * cal.sprung_mass_kg
         self.state = LocalState()
         self.reset()
 
@@ -68,19 +65,23 @@ class LocalLayer:
         common firmware signature."""
         s = self.state
         c = self.cal
-        meas = inp.wheel.as_vector()
-        if not is_finite(meas + (inp.target_z_m_s2,)):
+        w = inp.wheel
+        target = inp.target_z_m_s2
+        acc = w.sprung_acc_m_s2
+        z = (*s.x, acc, w.unsprung_acc_m_s2, w.susp_defl_m, w.susp_defl_rate_m_s, target)
+        if not isfinite(acc + z[-4] + z[-3] + z[-2] + target):
             raise ValueError("local layer input is not finite")
         # (c) error of the last round: its target against the acceleration it produced
-        error = 0.0 if s.last_target_m_s2 is None else s.last_target_m_s2 - meas[0]
-        comp = c.comp_leak * s.compensation_N + c.comp_gain * c.sprung_mass_kg * error
-        s.compensation_N = min(max(comp, -c.comp_max_N), c.comp_max_N)
-        # (b) quarter-car controller
-        s.x, u = c.controller.step(s.x, meas + (inp.target_z_m_s2,))
-        force, saturated = limit_force(u[0] + s.compensation_N, s.last_force_N, self.limits,
-                                       self.dt_s)
-        s.last_force_N = force
-        s.last_target_m_s2 = inp.target_z_m_s2
+        last = s.last_target_m_s2
+        error = 0.0 if last is None else last - acc
+        comp = c.comp_leak * s.compensation_N + self._comp_k * error
+        lim = c.comp_max_N
+        comp = lim if comp > lim else (-lim if comp < -lim else comp)
+        s.compensation_N = comp
+        # (b) quarter-car controller: one product over [x, v] per output (no shape checks:
+        # the calibration loader checked them)
+        s.x = tuple([sum(map(mul, row, z)) for row in self._AB])
+        force = sum(map(mul, self._CD0, z)) + comp
+        s.last_target_m_s2 = target
         # (d) actual motion for the center's reverse process
-        report = LocalReport(meas[0], inp.wheel.sprung_acc_y_m_s2, error)
-        return LocalOutputs(force, report, saturated)
+        return LocalOutputs(force, LocalReport(acc, w.sprung_acc_y_m_s2, error))

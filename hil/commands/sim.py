@@ -1,7 +1,10 @@
 """``fourwics sim``: one offline co-simulation run, metrics as JSON and a short summary.
 
 The plant runs at 1 kHz and the chosen controller at 50 Hz in one process
-(:func:`hil.offline.run_offline`); nothing is sent over a bus. The JSON holds the
+(:func:`hil.offline.run_offline`: the HIL's ECU applications, every frame through the
+codec, no bus). ``--mcap FILE`` logs those frames like the HIL logger does (log time =
+the simulated send time; metadata ``fourwics.run`` with an equivalent lockstep run
+configuration, so ``fourwics replay`` and ``analyze`` read it). The JSON holds the
 ride metrics (:func:`hil.offline.result_metrics`), the run configuration, the
 calibration version and the event counts (bump-stop and tire lift-off steps).
 """
@@ -18,10 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
+from hil.offline import CONTROLLERS, SimConfig, SimResult, run_offline
 from hil.outputs import check_output
-from plant_sim.params import fingerprint, load_params
-from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
+from hil.sim_report import sim_report
+from plant_sim.params import load_params
 
 SCENARIO_HELP = "bump, c-road, iso-A..iso-H or csv:PATH (a measured profile)"
 PROGRESS_MIN_S = 10.0  # simulated seconds above which a run shows progress on stderr
@@ -42,7 +45,12 @@ def register(subparsers: Any) -> None:
                    help="calibration JSON (default: the shipped one for the controller)")
     p.add_argument("--transport-delay-ms", type=float, default=0.0, metavar="MS",
                    help="delay from the control instant until the force acts (default 0)")
+    p.add_argument("--payload-kg", type=float, default=0.0, metavar="KG",
+                   help="mass added to the simulated body at the seat position; the "
+                        "controllers keep the nominal calibration (default 0)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the metrics here")
+    p.add_argument("--mcap", type=Path, metavar="FILE",
+                   help="log every frame of the run to this MCAP file (like the HIL's run.mcap)")
     p.set_defaults(func=run)
 
 
@@ -56,7 +64,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated time in s (default: 3 for bump, 60 for roads)")
     p.add_argument("--seed", type=int, default=0, help="road random seed (default 0)")
     p.add_argument("--params", metavar="FILE",
-                   help="vehicle parameter JSON of overrides (default: the paper's Table 1)")
+                   help="paper (Table 1, default), paper-loaded (Table 1 + four 75 kg "
+                        "occupants) or a JSON file of overrides")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -72,12 +81,13 @@ def _finite_option(value: float | None, name: str, unit: str, allow_zero: bool =
 
 
 def config_from_args(args: argparse.Namespace, controller: str,
-                     calibration: Path | None = None, transport_delay_ms: float = 0.0
-                     ) -> SimConfig:
+                     calibration: Path | None = None, transport_delay_ms: float = 0.0,
+                     payload_kg: float = 0.0) -> SimConfig:
     """Validated :class:`SimConfig` from the command line (UserError on bad input)."""
     speed = _finite_option(args.speed, "speed", "km/h")
     duration = _finite_option(args.duration, "duration", "s")
     delay = _finite_option(transport_delay_ms, "transport-delay-ms", "ms", allow_zero=True)
+    payload = _finite_option(payload_kg, "payload-kg", "kg", allow_zero=True)
     if calibration is not None and not calibration.is_file():
         raise UserError(f"calibration file not found: {calibration}")
     if calibration is not None and controller == "passive":
@@ -85,7 +95,8 @@ def config_from_args(args: argparse.Namespace, controller: str,
     params = load_params(args.params)
     return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
                      duration_s=duration, seed=args.seed, params=params,
-                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3)
+                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3,
+                     payload_kg=payload or 0.0)
 
 
 class Progress:
@@ -133,50 +144,6 @@ def simulate(cfg: SimConfig, quiet: bool = False, label: str | None = None,
     return res, wall
 
 
-def config_dict(cfg: SimConfig) -> dict[str, Any]:
-    """The run configuration as JSON data (resolved defaults, vehicle fingerprint)."""
-    return {
-        "scenario": cfg.scenario,
-        "controller": cfg.controller,
-        "speed_kmh": speed_kmh(cfg),
-        "duration_s": cfg.resolved_duration_s,
-        "seed": cfg.seed,
-        "plant_dt_s": cfg.plant_dt_s,
-        "transport_delay_s": cfg.transport_delay_s,
-        "vehicle_name": cfg.params.name,
-        "vehicle_fingerprint": fingerprint(cfg.params),
-        "calibration_path": None if cfg.calibration_path is None else str(cfg.calibration_path),
-    }
-
-
-def events_dict(res: SimResult) -> dict[str, Any]:
-    """Bump-stop and lift-off step counts per wheel (plant steps of ``plant_dt_s``)."""
-    dt = res.config.plant_dt_s
-    return {
-        "wheels": ["FR", "FL", "RR", "RL"],
-        "bump_stop_steps": list(res.bump_stop_steps),
-        "lift_off_steps": list(res.lift_off_steps),
-        "bump_stop_s": [n * dt for n in res.bump_stop_steps],
-        "lift_off_s": [n * dt for n in res.lift_off_steps],
-        "bump_stop_total_steps": int(sum(res.bump_stop_steps)),
-        "lift_off_total_steps": int(sum(res.lift_off_steps)),
-        "min_tire_load_N": float(res.series["tire_load_N"].min()),
-    }
-
-
-def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
-    """The ``fourwics sim`` JSON document."""
-    cfg = config_dict(res.config)
-    return {
-        "format": "fourwics-sim",
-        "config": cfg,
-        "calibration_version": res.calibration_version,
-        "metrics": result_metrics(res),
-        "events": events_dict(res),
-        "wall_time_s": wall_s,
-    }
-
-
 def summary_lines(report: dict[str, Any]) -> list[str]:
     c, m, e = report["config"], report["metrics"], report["events"]
     rms = m["rms"]
@@ -219,10 +186,22 @@ def run(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise UserError(f"unknown controller {args.controller!r}; choose from "
                         f"{', '.join(CONTROLLERS)}")
-    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms)
+    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms,
+                           args.payload_kg)
     if args.json:
         check_output(args.json, "--json")
-    res, wall = simulate(cfg, args.quiet)
+    if args.mcap:
+        from hil.offline import open_frame_log
+
+        check_output(args.mcap, "--mcap")
+        try:
+            log = open_frame_log(args.mcap, cfg, params_path=args.params)
+        except OSError as exc:
+            raise UserError(f"cannot write {args.mcap}: {exc.strerror or exc}") from exc
+        with log:
+            res, wall = simulate(cfg, args.quiet, on_frame=log.write)
+    else:
+        res, wall = simulate(cfg, args.quiet)
     report = sim_report(res, wall)
     if args.json:
         write_json(args.json, report)
@@ -230,11 +209,6 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     if args.json:
         print(f"wrote {args.json}")
+    if args.mcap:
+        print(f"wrote {args.mcap}")
     return 0
-
-
-def speed_kmh(cfg: SimConfig) -> float:
-    """The speed a run uses (the scenario default when ``--speed`` was not given)."""
-    if cfg.speed_kmh is not None:
-        return float(cfg.speed_kmh)
-    return BUMP_SPEED_KMH if cfg.scenario == "bump" else C_ROAD_SPEED_KMH

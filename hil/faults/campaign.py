@@ -239,6 +239,25 @@ def fault_onset(view: LogView, case: FaultCase, start: float, end: float) -> flo
     return start
 
 
+def _stale_instant(view: LogView, case: FaultCase, onset: float, end: float) -> float | None:
+    """When the wheel ECU's command goes stale by the freshness rule (last intact frame
+    before the onset + the DBC timeout; lockstep: the next cycle boundary), if no intact
+    frame arrived before then. Used when neither the log nor the plant shows the zero
+    force (a wheel ECU that answers a bad frame with silence)."""
+    loop = _loop_messages(case)
+    good = [t for t, n, st in zip(view.t, view.name, view.status, strict=True)
+            if n in loop and st in (DecodeStatus.OK, DecodeStatus.SKIPPED)]
+    before = [t for t in good if t < onset - 1e-9]
+    if not before:
+        return None
+    stale = before[-1] + FreshnessConfig().timeout_ns(int(CYCLE_S * 1e9)) / 1e9
+    if case.clock == "lockstep":
+        stale = math.ceil(round(stale / CYCLE_S, 6)) * CYCLE_S
+    if any(before[-1] < t <= stale for t in good) or stale >= end:
+        return None
+    return stale
+
+
 def _loop_messages(case: FaultCase) -> set[str]:
     """The messages whose loss starts the affected wheel's safe reaction."""
     if case.name == "kill_center":
@@ -332,6 +351,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     ):
         if cand is not None and (safe_t is None or cand < safe_t):
             safe_t = cand
+    evidence = "log or plant" if safe_t is not None else None
+    if safe_t is None and case.needs_safe:
+        safe_t = _stale_instant(view, case, onset, win_end)
+        evidence = "freshness rule" if safe_t is not None else None
     time_to_safe = None if safe_t is None else round((safe_t - onset) * 1e3, 1)
     recover_t = None
     if safe_t is not None and math.isfinite(end):
@@ -384,7 +407,7 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         "injected": injected, "rejected": rejected, "flagged": flagged,
         "status_faults": status_faults,
         "time_to_safe_ms": time_to_safe if case.needs_safe else None,
-        "onset_s": round(onset, 3),
+        "onset_s": round(onset, 3), "safe_evidence": evidence,
         "time_to_recover_ms": time_to_recover,
         "max_travel_m": round(travel, 4), "frames_lost": lost, "crashed_nodes": crashed,
         "spoofed_applied": spoof_applied, "checks": checks, "pass": all(checks.values()),

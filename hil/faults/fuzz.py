@@ -2,10 +2,9 @@
 
 Each :class:`FuzzTarget` is one receiver: it takes raw frames (``feed``) and returns
 what it would put on an actuator (or a downstream command); the harness checks that no
-exception escapes and that every output is finite and within its limit. Targets use
-only the stable firmware entry points (codec decode, :mod:`firmware_py.comm.freshness`
-health, :mod:`firmware_py.comm.safety` gates, the controller layers); pointing the
-harness at other ECU classes means adding a target with the same two methods.
+exception escapes and that every output is finite and within its limit. The targets
+are the codec and the ECU applications of :mod:`firmware_py.ecu` through their
+``step`` contract (:class:`EcuTarget` wraps any of them).
 
 Frames: a third random ids and lengths, a third DBC ids with random payloads (mostly
 bad CRC), a third DBC ids with random payloads and a *valid* E2E CRC (stamped with the
@@ -26,18 +25,13 @@ from typing import Protocol
 from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import (
     CanDatabase,
-    Decoded,
     Decoder,
     DecodeStatus,
-    Encoder,
     get_database,
 )
 from firmware_py.comm.e2e import e2e_crc
-from firmware_py.comm.freshness import MessageHealth
-from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate, WheelSafetyGate
-from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
-from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
-from firmware_py.signals import WHEELS, LocalReport, RoadPreview, WheelSensors
+from firmware_py.ecu.base import Ecu
+from firmware_py.signals import WHEELS
 
 DBC_FORCE_LIMIT_N = 6000.0  # ForceCmd / AppliedForce range in the DBC
 
@@ -72,130 +66,65 @@ class CodecTarget:
                 for sig, lo, hi, tol in self._ranges[frame_id]]
 
 
-class WheelEcuTarget:
-    """The wheel ECU input path: command health + :class:`WheelSafetyGate` -> applied force."""
+class EcuTarget:
+    """Any ECU application (:class:`firmware_py.ecu.base.Ecu`): each frame is decoded,
+    accepted and stepped like the node runner does; every signal it sends must be finite,
+    and ``ForceCmd``/``AppliedForce`` within ``force_limit_N``."""
 
-    def __init__(self, wheel: str = "FR", command: str = "LocalCmd_") -> None:
+    def __init__(self, name: str, ecu: Ecu, force_limit_N: float) -> None:
+        self.name = name
+        self.ecu = ecu
         db = get_database()
-        self.name = f"wheel_{wheel.lower()}"
-        self.msg = f"{command}{wheel}"
-        self.rx_ids: tuple[int, ...] = (db.spec(self.msg).frame_id,)
+        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in ecu.rx_messages)
         self.decoder = Decoder()
-        self.health = MessageHealth.for_message(self.msg)
-        self.gate = WheelSafetyGate()
-
-    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
-        d = self.decoder.decode(frame_id, data)
-        if d.name != self.msg:
-            return []
-        self.health.update(d, now_ns)
-        g = self.gate.update(self.health, now_ns)
-        return [("AppliedForce", g.force_N, DBC_FORCE_LIMIT_N)]
-
-
-class _Monitored:
-    """Decoder plus one :class:`MessageHealth` per RX message, as a node runner keeps."""
-
-    def _monitor(self, names: Sequence[str]) -> None:
-        db = get_database()
-        self.health = {n: MessageHealth.for_message(n) for n in names}
-        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in names)
-        self.decoder = Decoder()
-
-    def _account(self, frame_id: int, data: bytes, now_ns: int) -> Decoded | None:
-        """Decode and account one frame; None unless it is a monitored message."""
-        d = self.decoder.decode(frame_id, data)
-        h = self.health.get(d.name)
-        if h is None:
-            return None
-        h.update(d, now_ns)
-        return d
-
-
-class LocalEcuTarget(_Monitored):
-    """The local controller input path: target/sensor health, :class:`LocalLayer` and
-    :class:`LocalSafetyGate` (as the local node wires them) -> ForceCmd."""
-
-    def __init__(self, wheel: str = "FR") -> None:
-        self.wheel = wheel
-        self.name = f"local_{wheel.lower()}"
-        cal = load_calibration(default_calibration_path("4wics"))
-        assert cal.locals is not None
-        i = WHEELS.index(wheel)
-        self.limit_N = cal.limits.force_max_N
-        self.layer = LocalLayer(cal.locals[i], cal.limits)
-        self.gate = LocalSafetyGate(LocalGateConfig(
-            force_limit_N=cal.limits.force_max_N,
-            force_rate_limit_N_per_s=cal.limits.force_rate_max_N_s,
-            nominal_cycle_ns=cal.control_period_ns))
-        self.sensor = f"WheelSensor_{wheel}"
-        self._monitor(("CenterTargetsZ", "CenterTargetsY", self.sensor))
+        self.limit_N = force_limit_N
         self.last_ns = -1
 
     def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
-        d = self._account(frame_id, data, now_ns)
-        if d is None or d.name != self.sensor or now_ns <= self.last_ns:
-            return []
-        h = self.health[self.sensor]
+        d = self.decoder.decode(frame_id, data)
+        now_ns = max(now_ns, self.last_ns)  # ECU time never goes back
         self.last_ns = now_ns
-        if not d.ok:
-            if h.valid(now_ns):
-                return []
-            g = self.gate.update(False, False, 0.0, now_ns)
-            return [("ForceCmd", g.force_N, self.limit_N)]
-        s = d.signals
-        wheel = WheelSensors(float(s["SprungAcc"]), float(s["UnsprungAcc"]),
-                             float(s["SuspDefl"]), float(s["SuspDeflRate"]),
-                             float(s["SprungAccY"]))
-        tz = self.health["CenterTargetsZ"]
-        w = self.wheel
-        out = self.layer.update(LocalInputs(tz.value(f"AccZ_{w}"),
-                                            self.health["CenterTargetsY"].value(f"AccY_{w}"),
-                                            wheel), now_ns)
-        g = self.gate.update(tz.valid(now_ns), True, out.force_N, now_ns)
-        return [("ForceCmd", g.force_N, self.limit_N)]
+        tx = self.ecu.step([d], now_ns)
+        if self.ecu.waiting:  # the runner's wait timeout: handle the waiting frame now
+            tx += self.ecu.flush(now_ns)
+        out: list[tuple[str, float, float]] = []
+        for _msg, sig in tx:
+            for k, v in sig.items():
+                limit = self.limit_N if k in ("ForceCmd", "AppliedForce") else math.inf
+                out.append((k, float(v), limit))
+        return out
 
 
-class CenterEcuTarget(_Monitored):
-    """The center input path: preview and report health, :class:`CenterLayer` -> the
-    targets it sends (finite; the encoder saturates them to the DBC range)."""
+def wheel_target(wheel: str) -> EcuTarget:
+    """The wheel ECU of ``wheel`` under 4WICS commands."""
+    from firmware_py.ecu.wheel import WheelEcu
 
-    name = "center"
+    return EcuTarget(f"wheel_{wheel.lower()}", WheelEcu(wheel, "4wics"), DBC_FORCE_LIMIT_N)
 
-    def __init__(self, speed_m_s: float = 60 / 3.6) -> None:
-        cal = load_calibration(default_calibration_path("4wics"))
-        assert cal.center is not None
-        self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
-        self.reports = tuple(f"LocalReport_{w}" for w in WHEELS)
-        self._monitor(("BodyPreview", *self.reports))
-        self.encoder = Encoder("CENTER")
 
-    def _report(self, name: str, now_ns: int) -> LocalReport | None:
-        h = self.health[name]
-        if not h.valid(now_ns):
-            return None
-        return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
+def local_target(wheel: str) -> EcuTarget:
+    """The local controller ECU of ``wheel`` (shipped 4WICS calibration)."""
+    from firmware_py.ecu.local import LocalEcu
 
-    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
-        d = self._account(frame_id, data, now_ns)
-        if d is None or d.name != "BodyPreview" or not d.ok:
-            return []
-        s = d.signals
-        preview = RoadPreview(float(s["RoadZ_FR"]), float(s["RoadZ_FL"]),
-                              float(s["RoadY_FR"]), float(s["RoadY_FL"]))
-        r = tuple(self._report(n, now_ns) for n in self.reports)
-        out = self.layer.update(CenterInputs(preview, (r[0], r[1], r[2], r[3])), now_ns)
-        sent = {f"AccZ_{w}": out.target_z_m_s2[i] for i, w in enumerate(WHEELS)}
-        self.encoder.encode("CenterTargetsZ", sent, strict=False)  # NaN would raise here
-        return [(k, float(v), math.inf) for k, v in sent.items()]
+    cal = load_calibration(default_calibration_path("4wics"))
+    return EcuTarget(f"local_{wheel.lower()}", LocalEcu(wheel, cal, wait_ns=0),
+                     cal.limits.force_max_N)
+
+
+def center_target(speed_m_s: float = 60 / 3.6) -> EcuTarget:
+    """The center ECU (its targets must be finite; the encoder saturates their range)."""
+    from firmware_py.ecu.center import CenterEcu
+
+    cal = load_calibration(default_calibration_path("4wics"))
+    return EcuTarget("center", CenterEcu(cal, speed_m_s), math.inf)
 
 
 def default_targets() -> list[FuzzTarget]:
     """Codec, the four wheel ECUs (4WICS commands), the four locals and the center."""
     out: list[FuzzTarget] = [CodecTarget()]
-    out += [WheelEcuTarget(w) for w in WHEELS]
-    out += [LocalEcuTarget(w) for w in WHEELS]
-    out.append(CenterEcuTarget())
+    out += [wheel_target(w) for w in WHEELS]
+    out += [local_target(w) for w in WHEELS]
+    out.append(center_target())
     return out
 
 
