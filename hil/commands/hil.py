@@ -84,6 +84,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="do not run: rebuild the report of an earlier run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault (repeatable): KIND[:key=value,...], e.g. "
+                        "drop:ids=LocalCmd_FR,pct=50,start=5,dur=2; kinds: drop, delay, "
+                        "duplicate, reorder, bitflip, replay, unknown, dlc, kill, spoof, "
+                        "babble, cpuhog (keys: README 'Fault injection', hil/faults/spec.py)")
+    p.add_argument("--fault-file", action="append", default=[], metavar="FILE",
+                   help="fault scenario: one SPEC a line, or JSON {\"faults\": [SPEC, ...]}")
     p.set_defaults(func=run)
 
 
@@ -154,18 +161,24 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(summary_lines(report)))
         return 0 if report["run"]["status"] == "completed" else 1
     cfg = build_config(args)
+    from hil.faults import run as faults_run
+
+    specs = faults_run.collect_specs(args.fault, args.fault_file)  # ValueError: exit 2
     try:
         cfg = prepare_run(cfg)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
     progress = _Progress(args.quiet, cfg.duration_s)
+    options = faults_run.fault_options(specs, cfg, OrchestratorOptions(progress_interval_s=0.5))
     try:
-        outcome = run_hil(cfg, OrchestratorOptions(progress_interval_s=0.5),
-                          on_progress=progress, on_event=progress.event)
+        outcome = run_hil(cfg, options, on_progress=progress, on_event=progress.event)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
     finally:
         progress.done()
+    if specs:
+        summary = faults_run.fault_summary(Path(cfg.out_dir), specs, options)
+        print("\n".join(faults_run.summary_lines(summary)))
     facts = outcome.to_dict()
     (Path(cfg.out_dir) / PROCESSES_NAME).write_text(json.dumps(facts, indent=1) + "\n")
     run_info = {k: v for k, v in facts.items() if k != "processes"}

@@ -1,0 +1,220 @@
+"""Fuzzing of the codec and of the ECU input paths with random CAN frames.
+
+Each :class:`FuzzTarget` is one receiver: it takes raw frames (``feed``) and returns
+what it would put on an actuator (or a downstream command); the harness checks that no
+exception escapes and that every output is finite and within its limit. The targets
+are the codec and the ECU applications of :mod:`firmware_py.ecu` through their
+``step`` contract (:class:`EcuTarget` wraps any of them).
+
+Frames: a third random ids and lengths, a third DBC ids with random payloads (mostly
+bad CRC), a third DBC ids with random payloads and a *valid* E2E CRC (stamped with the
+codec's own :func:`~firmware_py.comm.e2e.e2e_crc`), so that the range checks, the
+counters and the control laws see arbitrary authentic-looking data. Time advances
+0..30 ms per frame, so freshness timeouts come and go.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from firmware_py.calibration import default_calibration_path, load_calibration
+from firmware_py.comm.codec import (
+    CanDatabase,
+    Decoder,
+    DecodeStatus,
+    get_database,
+)
+from firmware_py.comm.e2e import e2e_crc
+from firmware_py.ecu.base import Ecu
+from firmware_py.signals import WHEELS
+
+DBC_FORCE_LIMIT_N = 6000.0  # ForceCmd / AppliedForce range in the DBC
+
+
+class FuzzTarget(Protocol):
+    """One receiver under fuzz. ``feed`` returns ``(output name, value, limit)`` triples
+    for what reached an actuator (or an outgoing command) because of this frame."""
+
+    name: str
+    rx_ids: tuple[int, ...]
+
+    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
+        ...
+
+
+class CodecTarget:
+    """The decoder alone: a good frame must carry finite in-range signals."""
+
+    name = "codec"
+
+    def __init__(self, db: CanDatabase | None = None) -> None:
+        self.db = db or get_database()
+        self.rx_ids = tuple(s.frame_id for s in self.db.messages)
+        self.decoder = Decoder(db=self.db)
+        self._ranges = {s.frame_id: self.db.ranges(s.name) for s in self.db.messages}
+
+    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
+        d = self.decoder.decode(frame_id, data)
+        if not d.ok:
+            return []
+        return [(sig, float(d.signals[sig]), max(abs(lo), abs(hi)) + tol)
+                for sig, lo, hi, tol in self._ranges[frame_id]]
+
+
+class EcuTarget:
+    """Any ECU application (:class:`firmware_py.ecu.base.Ecu`): each frame is decoded,
+    accepted and stepped like the node runner does; every signal it sends must be finite,
+    and ``ForceCmd``/``AppliedForce`` within ``force_limit_N``."""
+
+    def __init__(self, name: str, ecu: Ecu, force_limit_N: float) -> None:
+        self.name = name
+        self.ecu = ecu
+        db = get_database()
+        self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in ecu.rx_messages)
+        self.decoder = Decoder()
+        self.limit_N = force_limit_N
+        self.last_ns = -1
+
+    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
+        d = self.decoder.decode(frame_id, data)
+        now_ns = max(now_ns, self.last_ns)  # ECU time never goes back
+        self.last_ns = now_ns
+        tx = self.ecu.step([d], now_ns)
+        if self.ecu.waiting:  # the runner's wait timeout: handle the waiting frame now
+            tx += self.ecu.flush(now_ns)
+        out: list[tuple[str, float, float]] = []
+        for _msg, sig in tx:
+            for k, v in sig.items():
+                limit = self.limit_N if k in ("ForceCmd", "AppliedForce") else math.inf
+                out.append((k, float(v), limit))
+        return out
+
+
+def wheel_target(wheel: str) -> EcuTarget:
+    """The wheel ECU of ``wheel`` under 4WICS commands."""
+    from firmware_py.ecu.wheel import WheelEcu
+
+    return EcuTarget(f"wheel_{wheel.lower()}", WheelEcu(wheel, "4wics"), DBC_FORCE_LIMIT_N)
+
+
+def local_target(wheel: str) -> EcuTarget:
+    """The local controller ECU of ``wheel`` (shipped 4WICS calibration)."""
+    from firmware_py.ecu.local import LocalEcu
+
+    cal = load_calibration(default_calibration_path("4wics"))
+    return EcuTarget(f"local_{wheel.lower()}", LocalEcu(wheel, cal, wait_ns=0),
+                     cal.limits.force_max_N)
+
+
+def center_target(speed_m_s: float = 60 / 3.6) -> EcuTarget:
+    """The center ECU (its targets must be finite; the encoder saturates their range)."""
+    from firmware_py.ecu.center import CenterEcu
+
+    cal = load_calibration(default_calibration_path("4wics"))
+    return EcuTarget("center", CenterEcu(cal, speed_m_s), math.inf)
+
+
+def default_targets() -> list[FuzzTarget]:
+    """Codec, the four wheel ECUs (4WICS commands), the four locals and the center."""
+    out: list[FuzzTarget] = [CodecTarget()]
+    out += [wheel_target(w) for w in WHEELS]
+    out += [local_target(w) for w in WHEELS]
+    out.append(center_target())
+    return out
+
+
+class FrameSource:
+    """Random frames (see the module doc), aimed at ``ids`` half of the time."""
+
+    def __init__(self, seed: int = 0, ids: Sequence[int] = ()) -> None:
+        self.rng = random.Random(seed)
+        db = get_database()
+        self.specs = list(db.messages)
+        self.by_id = {s.frame_id: s for s in self.specs}
+        self.aim = [self.by_id[i] for i in ids if i in self.by_id] or self.specs
+
+    def frame(self) -> tuple[int, bytes]:
+        r = self.rng
+        kind = r.random()
+        if kind < 1 / 3:
+            n = r.randint(0, 8)
+            return r.getrandbits(11), r.randbytes(n)
+        spec = r.choice(self.aim) if r.random() < 0.5 else r.choice(self.specs)
+        data = r.randbytes(8)
+        if kind < 0.4:  # wrong length
+            n = r.choice([k for k in range(9) if k != spec.dlc])
+            return spec.frame_id, data[:n]
+        if kind >= 2 / 3:  # authentic-looking: valid E2E CRC over random signals
+            i = spec.crc_byte_index
+            data = data[:i] + bytes((e2e_crc(spec.data_id, data, i),)) + data[i + 1:]
+        return spec.frame_id, data[: spec.dlc]
+
+
+@dataclass
+class FuzzResult:
+    target: str
+    frames: int = 0
+    outputs: int = 0  # actuator values checked
+    escapes: int = 0  # exceptions out of feed
+    violations: int = 0  # NaN/inf or beyond the limit
+    statuses: dict[str, int] = field(default_factory=dict)
+    first_problem: str = ""
+    seconds: float = 0.0
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        return {"target": self.target, "frames": self.frames, "outputs": self.outputs,
+                "escapes": self.escapes, "violations": self.violations,
+                "frames_per_s": round(self.frames_per_s), "seconds": round(self.seconds, 3),
+                "first_problem": self.first_problem}
+
+
+def fuzz_target(target: FuzzTarget, frames: int, seed: int = 0) -> FuzzResult:
+    """Feed ``frames`` random frames to ``target``; count escapes and limit violations."""
+    src = FrameSource(seed, target.rx_ids)
+    res = FuzzResult(target.name)
+    now = 0
+    rng = random.Random(seed + 1)
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        fid, data = src.frame()
+        now += rng.randrange(0, 30_000_000)
+        res.frames += 1
+        try:
+            outs = target.feed(fid, data, now)
+        except Exception as exc:  # the property under test: nothing escapes
+            res.escapes += 1
+            res.first_problem = res.first_problem or f"0x{fid:X} {data.hex()}: {exc!r}"
+            continue
+        for name, value, limit in outs:
+            res.outputs += 1
+            if not math.isfinite(value) or abs(value) > limit:
+                res.violations += 1
+                res.first_problem = res.first_problem or (
+                    f"0x{fid:X} {data.hex()}: {name} = {value} beyond {limit}")
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def fuzz_all(frames: int, seed: int = 0,
+             targets: Callable[[], list[FuzzTarget]] = default_targets) -> list[FuzzResult]:
+    """``frames`` frames per target, all targets of ``targets()``."""
+    return [fuzz_target(t, frames, seed + k) for k, t in enumerate(targets())]
+
+
+def decode_status_histogram(frames: int, seed: int = 0) -> dict[str, int]:
+    """How the codec classified ``frames`` random frames (shows the generator's mix)."""
+    src = FrameSource(seed)
+    dec = Decoder()
+    out: dict[str, int] = {s.value: 0 for s in DecodeStatus}
+    for _ in range(frames):
+        out[dec.decode(*src.frame()).status.value] += 1
+    return out

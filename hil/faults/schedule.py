@@ -1,0 +1,110 @@
+"""Process faults of a run (kill/restart, spoof, babble, CPU hog) as a run schedule.
+
+:class:`FaultSchedule` implements :class:`hil.orchestrator.RunSchedule`: the
+orchestrator calls :meth:`tick` with the run time and a
+:class:`~hil.orchestrator.RunControl`, which kills, restarts and spawns processes.
+``kill:node=X,start=T,dur=D`` kills X at T and restarts it at T + D (no ``dur``: it
+stays dead); rogue processes run from ``start`` for ``dur``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from firmware_py.comm.codec import name_of
+from hil.faults.injector import T0_ENV, fault_env
+from hil.faults.spec import FaultSpec
+from hil.orchestrator import RunControl
+from hil.runtime.config import NODE_NAMES
+
+ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time
+
+
+def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list[str]:
+    """Command line of the rogue process of a spoof, babble or cpuhog spec; ``begin_at``:
+    wall time (``time.time()``) at which it starts acting."""
+    base = [sys.executable, "-m", "hil.faults.rogue", spec.kind, "--bus", bus]
+    if begin_at is not None:
+        base += ["--begin-at", f"{begin_at:.3f}"]
+        if spec.dur_s is not None:
+            base += ["--duration", f"{spec.dur_s:g}"]
+    if spec.kind == "spoof":
+        return [*base, "--ids", "+".join(name_of(i) for i in spec.ids),
+                "--hz", f"{spec.rate_hz if spec.rate_hz != 100.0 else 50.0:g}",
+                "--force", f"{spec.force_N:g}"]
+    if spec.kind == "babble":
+        return [*base, "--id", hex(spec.frame_id),
+                "--hz", f"{spec.rate_hz if spec.rate_hz != 100.0 else 2000.0:g}"]
+    return base
+
+
+class FaultSchedule:
+    """Start and end the process faults of ``specs`` at their run times."""
+
+    def __init__(self, specs: Sequence[FaultSpec], bus: str) -> None:
+        self.specs = [s for s in specs if not s.is_frame_fault]
+        self.bus = bus
+        self._started: set[int] = set()
+        self._spawned: set[int] = set()
+        self.road_start_ns: int | None = None  # CLOCK_MONOTONIC estimate
+        self._ended: set[int] = set()
+        self.events: list[dict[str, Any]] = []
+
+    def _names(self, i: int, s: FaultSpec) -> list[str]:
+        if s.kind == "cpuhog":
+            return [f"cpuhog{i}.{k}" for k in range(s.procs)]
+        return [f"{s.kind}{i}"]
+
+    def _start(self, i: int, s: FaultSpec, control: RunControl) -> None:
+        if s.kind == "kill":
+            control.kill(s.node)
+
+    def _spawn(self, i: int, s: FaultSpec, run_s: float, control: RunControl) -> None:
+        begin_at = time.time() + max(s.start_s - run_s, 0.0)
+        for name in self._names(i, s):
+            control.spawn(name, rogue_argv(s, self.bus, begin_at))
+
+    def _end(self, i: int, s: FaultSpec, control: RunControl) -> None:
+        if s.kind == "kill":
+            env = {T0_ENV: str(self.road_start_ns)} if self.road_start_ns else None
+            control.restart(s.node, env)
+            return
+        for name in self._names(i, s):
+            control.stop(name)
+
+    def tick(self, run_s: float, control: RunControl) -> None:
+        if self.road_start_ns is None:
+            self.road_start_ns = time.monotonic_ns() - int(run_s * 1e9)
+        for i, s in enumerate(self.specs):
+            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - ROGUE_LEAD_S:
+                self._spawned.add(i)
+                self._spawn(i, s, run_s, control)
+            if i not in self._started and run_s >= s.start_s:
+                self._started.add(i)
+                self._start(i, s, control)
+            grace = 0.0 if s.kind == "kill" else 0.5  # rogues stop themselves at the end
+            if i in self._started and i not in self._ended and run_s >= s.end_s + grace:
+                self._ended.add(i)
+                self._end(i, s, control)
+
+    def finish(self, control: RunControl) -> None:
+        for i, s in enumerate(self.specs):
+            if i in self._spawned and i not in self._ended and s.kind != "kill":
+                self._ended.add(i)
+                self._end(i, s, control)
+        self.events = list(control.events)
+
+
+def node_env_for(specs: Sequence[FaultSpec], clock: str,
+                 stats_dir: str) -> tuple[tuple[str, tuple[tuple[str, str], ...]], ...]:
+    """``OrchestratorOptions.node_env``: each node's share of the frame faults."""
+    from pathlib import Path
+
+    out = []
+    for node in NODE_NAMES:
+        env = fault_env(specs, node, clock, Path(stats_dir))
+        out.append((node, tuple(sorted(env.items()))))
+    return tuple(out)
