@@ -66,21 +66,35 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or with ``only`` (a module of :data:`COMMAND_MODULES`) just
+    that subcommand: a node process then imports only what it runs (seconds under
+    emulation), not every command's dependencies."""
     parser = argparse.ArgumentParser(
         prog="fourwics",
         description="4WICS active suspension: offline simulation, CAN contract and HIL runs.",
     )
     parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         importlib.import_module(f"hil.commands.{name}").register(sub)
     return parser
 
 
+def _command_module(argv: Sequence[str]) -> str | None:
+    """The command module the first argument names (subcommand ``bench-hil`` is module
+    ``bench_hil``), None for options, help or an unknown command (the full parser then
+    lists the choices)."""
+    if not argv or argv[0].startswith("-"):
+        return None
+    name = argv[0].replace("-", "_")
+    return name if name in COMMAND_MODULES else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_module(args_in))
+    args = parser.parse_args(args_in)
     try:
         return int(args.func(args))
     except (UserError, ValueError) as exc:
