@@ -1,6 +1,6 @@
 """Sweep benchmarks (not tests): the issue's 200-case grid, and scaling with workers.
 
-``python -m hil.bench_sweep [--json OUT] [--skip-full] [--repeats 2]``
+``fourwics bench-sweep [--json OUT] [--skip-full] [--repeats 2]``
 
 (a) 200 cases of 20 s simulated (ISO C and D, 40/60/80/100 km/h, seeds 0-4, payloads
 0/75/150/225/300 kg, 4WICS only) with the local process pool of ``--workers`` (default
@@ -19,7 +19,6 @@ obtained (``cpu / wall`` is the parallelism the run got).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -65,23 +64,20 @@ def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
             "busiest_worker_cpu_s": max(per_worker.values()), "n_workers_used": len(per_worker)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--json", type=Path, help="write the results here")
-    ap.add_argument("--workers", type=int, default=2, help="pool size for (a) (default 2)")
-    ap.add_argument("--repeats", type=int, default=5, help="pairs of runs in (b)")
-    ap.add_argument("--skip-full", action="store_true", help="only the scaling part (b)")
-    args = ap.parse_args(argv)
+def run_benchmark(workers: int = 2, repeats: int = 5, skip_full: bool = False
+                  ) -> dict[str, Any]:
+    """(a) unless ``skip_full``, then (b) with ``repeats`` pairs; the numbers as a dict."""
+    if workers < 1 or repeats < 1:
+        raise ValueError("--workers and --repeats must be >= 1")
     result: dict[str, Any] = {"cores": len(os.sched_getaffinity(0))}
-    if not args.skip_full:
-        full = timed_sweep(FULL_GRID, args.workers)
+    if not skip_full:
+        full = timed_sweep(FULL_GRID, workers)
         full["target_wall_s"] = 120.0
         full["pass"] = full["wall_s"] < 120.0
         result["full_200"] = full
     timed_sweep(WARM_UP_GRID, 2)  # starts the forkserver (imports) outside the timings
     runs = []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         for w in (1, 2):
             runs.append(timed_sweep(SCALING_GRID, w))
     one = [r["wall_s"] for r in runs if r["workers"] == 1]
@@ -101,12 +97,4 @@ def main(argv: list[str] | None = None) -> int:
                              b["busiest_worker_cpu_s"] / a["cpu_s"] for a, b in zip(
                                  runs[0::2], runs[1::2], strict=True)),
                          "target_ratio": 0.6, "pass": ratio <= 0.6}
-    text = json.dumps(result, indent=1)
-    if args.json:
-        args.json.write_text(text + "\n")
-    print(text)  # noqa: T201 - benchmark entry point
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return result

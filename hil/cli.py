@@ -16,7 +16,7 @@ from collections.abc import Sequence
 # Modules under hil.commands, in the order they appear in --help.
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "tradeoff", "bench", "design",  # offline
-    "sweep",  # offline runs over a grid of conditions
+    "sweep", "bench_sweep",  # offline runs over a grid of conditions
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
     "faults",  # fault campaign and fuzzing
