@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "sweep",  # offline runs over a grid of conditions
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
+    "firmware",  # deployable bundles of a controller node
 )
 
 

@@ -302,7 +302,12 @@ def _build_spec(m: Message) -> MessageSpec:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: Path) -> CanDatabase:
-    db = cantools.database.load_file(str(path), strict=True)
+    if path == DBC_PATH and not path.is_file():
+        # the package data is inside a zip archive (a firmware bundle): read it from there
+        text = (importlib.resources.files("dbc") / DBC_PATH.name).read_text()
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    else:
+        db = cantools.database.load_file(str(path), strict=True)
     if not isinstance(db, Database):
         raise ValueError(f"{path} is not a CAN database")
     return CanDatabase(db, path)

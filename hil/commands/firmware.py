@@ -1,0 +1,91 @@
+"""``fourwics firmware build|bench --node NODE``: deployable bundles of a controller node.
+
+``build --out DIR`` writes ``DIR/NODE.pyz``: one runnable zipapp with the ECU application
+(firmware_py), the lean runner, the DBC, the node's frozen calibration and a manifest
+(versions, SHA-256 of every part, calibration id, DBC hash, git commit). Run it on a
+target that has only python-can, msgpack and cantools: ``python3 NODE.pyz --bus
+socketcan:can0``; ``python3 NODE.pyz --manifest`` checks every part and prints the
+manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` and
+``DIR/golden/NODE.jsonl`` instead (see README, "Deploy to a target").
+
+``bench``: worst-case and p99 ECU step time over random-input steps, peak memory
+(tracemalloc) and bundle size; for local nodes also the MicroPython run when Node and
+the npm package are available.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from hil.cli import UserError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``firmware`` subcommand."""
+    from hil.target.build import bundle_nodes
+
+    nodes = bundle_nodes()
+    p = subparsers.add_parser(
+        "firmware", help="build and bench deployable firmware bundles of a controller node",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = sub.add_parser("build", help="write DIR/NODE.pyz (or the MicroPython files)")
+    b.add_argument("--node", required=True, choices=nodes, metavar="NODE",
+                   help=f"controller node: {', '.join(nodes)}")
+    b.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    b.add_argument("--calibration", type=Path, metavar="FILE",
+                   help="calibration JSON to freeze in (default: the shipped one)")
+    b.add_argument("--params", metavar="FILE",
+                   help="vehicle parameters the calibration must be for (default: the paper set)")
+    b.add_argument("--micropython", action="store_true",
+                   help="local nodes: write DIR/NODE_mpy/ and DIR/golden/NODE.jsonl")
+    b.add_argument("--golden-steps", type=int, default=2000, metavar="N",
+                   help="--micropython: steps in the golden file (default 2000, at least 1000)")
+    b.set_defaults(func=run_build)
+    c = sub.add_parser("bench", help="step time, peak memory and bundle size of a node")
+    c.add_argument("--node", required=True, choices=nodes, metavar="NODE",
+                   help=f"controller node: {', '.join(nodes)}")
+    c.add_argument("--steps", type=int, default=100_000, metavar="N",
+                   help="random-input steps (default 100000)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    c.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON")
+    c.set_defaults(func=run_bench)
+
+
+def run_build(args: argparse.Namespace) -> int:
+    if args.calibration is not None and not args.calibration.is_file():
+        raise UserError(f"no such calibration: {args.calibration}")
+    if args.micropython:
+        from hil.target.micropython import build_micropython
+
+        if args.golden_steps < 1000:
+            raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
+        res = build_micropython(args.node, args.out, args.calibration, args.params,
+                                args.golden_steps)
+        print(f"wrote {res.package_dir} ({res.files} files) and {res.golden} "
+              f"({res.steps} steps)")
+        return 0
+    from hil.target.build import build_bundle
+
+    res = build_bundle(args.node, args.out, args.calibration, args.params)
+    m = res.manifest
+    print(f"wrote {res.path} ({res.size_bytes / 1024:.1f} KiB): calibration "
+          f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
+          f"commit {m['git_commit'][:12]}")
+    return 0
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from hil.target.bench import bench_node
+
+    if args.steps < 1:
+        raise UserError(f"--steps must be >= 1, got {args.steps}")
+    res = bench_node(args.node, args.steps, args.seed)
+    for key, value in res.items():
+        print(f"{key}: {value}")
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=1))
+    return 0

@@ -1,0 +1,128 @@
+"""Entry point of a firmware bundle: ``python NODE.pyz --bus SPEC [--clock ...]``.
+
+Checks the bundle against its manifest (every part's SHA-256), the calibration's vehicle
+against the bundle's (and ``--vehicle`` when given), opens the bus and listens for a
+node already sending this node's IDs; any of these failing is one line on stderr and
+exit code 2. Then runs :class:`~hil.target.runner.EcuRunner` until SIGTERM/SIGINT (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import zipfile
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from hil.target.manifest import CALIBRATION_NAME, BundleError, verify
+
+CLOCKS = ("realtime", "lockstep")
+
+
+def build_parser(manifest: dict[str, Any]) -> argparse.ArgumentParser:
+    node = manifest.get("node", "?")
+    p = argparse.ArgumentParser(
+        prog=f"{node}.pyz",
+        description=f"fourwics firmware bundle of node {node} (ECU {manifest.get('dbc_node')}, "
+                    f"calibration {manifest.get('calibration', {}).get('id')}): receives its "
+                    "frames, runs the ECU step and sends its commands and status. Exit codes: "
+                    "0 stopped by SIGTERM/SIGINT, 2 refused to start.")
+    p.add_argument("--bus", default="socketcan:can0", metavar="SPEC",
+                   help="python-can bus: socketcan:can0 (default), udp_multicast:GROUP@PORT, "
+                        "pcan:PCAN_USBBUS1@500000, ... (any INTERFACE:CHANNEL)")
+    p.add_argument("--clock", choices=CLOCKS, default="realtime",
+                   help="realtime: ECU time is the wall clock (default); lockstep: it is "
+                        "cycle x period, counted from trigger frames (HIL lockstep runs)")
+    p.add_argument("--target-wait-ms", type=float, default=4.0, metavar="MS",
+                   help="realtime, local nodes: wait this long for the cycle's center target "
+                        "(default 4)")
+    p.add_argument("--lockstep-timeout-ms", type=float, default=200.0, metavar="MS",
+                   help="lockstep: a waiting frame is released after half this wall time "
+                        "(default 200, as fourwics hil)")
+    p.add_argument("--speed", type=float, metavar="KMH",
+                   help="center: vehicle speed for the rear preview delay (default: the "
+                        "calibration's design speed)")
+    p.add_argument("--vehicle", metavar="FINGERPRINT",
+                   help="refuse to start unless the calibration is for this vehicle "
+                        "(its SHA-256 fingerprint, `fourwics --version`-style hex)")
+    p.add_argument("--listen-s", type=float, metavar="S",
+                   help="startup listen for another sender of this node's IDs (default: "
+                        "2 x its slowest DBC cycle time, 1 s)")
+    p.add_argument("--manifest", action="store_true",
+                   help="print the manifest after checking every part against it, and exit")
+    p.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
+    return p
+
+
+def _fail(node: str, text: str) -> int:
+    sys.stderr.write(f"{node}: refused to start: {text}\n")
+    return 2
+
+
+def main(archive: str, argv: Sequence[str] | None = None) -> int:
+    """Run the bundle at ``archive`` (its path, the zipapp itself)."""
+    try:
+        from hil.target.manifest import read_manifest
+
+        manifest_guess = read_manifest(archive)
+    except BundleError as exc:
+        return _fail(Path(archive).stem, str(exc))
+    node = str(manifest_guess.get("node"))
+    args = build_parser(manifest_guess).parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
+                        stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        manifest = verify(archive)
+    except BundleError as exc:
+        return _fail(node, str(exc))
+    if args.manifest:
+        sys.stdout.write(json.dumps(manifest, indent=1) + "\n")
+        return 0
+    # the heavy imports only now: a bad bundle is refused before cantools loads
+    from firmware_py.calibration import calibration_from_dict
+    from firmware_py.ecu.table import build_ecu
+    from firmware_py.ecu.table import node as table_node
+    from hil.bus import open_bus
+    from hil.target.runner import EcuRunner, StartupRefused, bus_owner_check, listen_time_s
+
+    vehicle = str(manifest.get("vehicle_fingerprint", ""))
+    try:
+        with zipfile.ZipFile(archive) as z:
+            cal_data = json.loads(z.read(CALIBRATION_NAME))
+        if args.vehicle and args.vehicle != vehicle:
+            raise ValueError(f"this bundle is for vehicle {vehicle[:12]}, not "
+                             f"{args.vehicle[:12]}; build one for it")
+        cal = calibration_from_dict(cal_data, expected_fingerprint=vehicle)
+        spec = table_node(node)
+        speed = args.speed / 3.6 if args.speed else cal.design_speed_m_s
+        wait = None if args.clock == "lockstep" else round(args.target_wait_ms * 1e6)
+        ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
+    except (ValueError, KeyError) as exc:
+        return _fail(node, f"calibration: {exc}")
+    filters = EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
+    try:
+        bus = open_bus(args.bus, can_filters=filters)
+    except ValueError as exc:
+        return _fail(node, str(exc))
+    try:
+        listen = args.listen_s if args.listen_s is not None else listen_time_s(ecu.dbc_node)
+        bus_owner_check(bus, ecu.dbc_node, listen)
+        bus.set_filters(EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
+        runner = EcuRunner(ecu, bus, cal.control_period_ns, lockstep=args.clock == "lockstep",
+                           lockstep_wait_s=args.lockstep_timeout_ms / 2e3)
+
+        def _stop(signum: int, frame: FrameType | None) -> None:
+            runner.stop_requested = True
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, _stop)
+        return runner.run()
+    except StartupRefused as exc:
+        return _fail(node, str(exc))
+    finally:
+        bus.shutdown()
