@@ -88,7 +88,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     from firmware_py.ecu.table import build_ecu
     from firmware_py.ecu.table import node as table_node
     from hil.bus import open_bus
-    from hil.target.runner import EcuRunner, StartupRefused, bus_owner_check, listen_time_s
+    from hil.target.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
 
     vehicle = str(manifest.get("vehicle_fingerprint", ""))
     try:
@@ -122,7 +122,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _stop)
         return runner.run()
-    except StartupRefused as exc:
+    except StartupRefusedError as exc:
         return _fail(node, str(exc))
     finally:
         bus.shutdown()

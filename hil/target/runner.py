@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterable
+from typing import Any
 
 import can
 
@@ -40,7 +41,7 @@ POLL_S = 0.05  # longest blocking receive: a stop request is seen within 50 ms
 LISTEN_CYCLES = 2  # startup listen: this many cycle times of the node's slowest TX message
 
 
-class StartupRefused(Exception):
+class StartupRefusedError(Exception):
     """The runner must not start (the message is one line for the user)."""
 
 
@@ -57,7 +58,7 @@ def listen_time_s(dbc_node: str) -> float:
 
 def bus_owner_check(bus: can.BusABC, dbc_node: str, listen_s: float,
                     clock: Callable[[], float] = time.monotonic) -> None:
-    """Listen ``listen_s`` s for frames with ``dbc_node``'s TX IDs; StartupRefused if one is heard.
+    """Listen ``listen_s`` s for frames with ``dbc_node``'s TX IDs; refuse if one is heard.
 
     The bus must pass those IDs (the runner opens it with its RX and TX filters).
     """
@@ -67,7 +68,7 @@ def bus_owner_check(bus: can.BusABC, dbc_node: str, listen_s: float,
     while (left := end - clock()) > 0:
         msg = bus.recv(min(left, POLL_S))
         if msg is not None and not msg.is_extended_id and msg.arbitration_id in own:
-            raise StartupRefused(
+            raise StartupRefusedError(
                 f"another node already sends {own[msg.arbitration_id]} "
                 f"(0x{msg.arbitration_id:03X}) on this bus; stop it before starting "
                 f"{dbc_node}")
@@ -109,7 +110,7 @@ class EcuRunner:
         self.status_rate = Rate(self.status_period_ns, self.clock, start_ns=self.t0_ns)
 
     @staticmethod
-    def filters(dbc_node: str, rx: Iterable[str], with_own: bool) -> list[dict[str, int]]:
+    def filters(dbc_node: str, rx: Iterable[str], with_own: bool) -> list[Any]:
         """Receive filters: the RX messages (``with_own``: and the node's TX IDs, to listen)."""
         db = get_database()
         names = set(rx) | (set(db.tx_allowlist(dbc_node)) if with_own else set())
