@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -105,18 +106,12 @@ def test_a_bus_already_carrying_its_ids_is_refused(bundle: Path, tmp_path: Path)
     proc = subprocess.Popen([sys.executable, str(bundle), "--bus", spec, "--listen-s", "3"],
                             stderr=subprocess.PIPE, text=True)
     with open_bus(spec) as bus:
-        try:
-            proc.wait(1.0)
-        except subprocess.TimeoutExpired:
-            pass
+        time.sleep(1.0)  # the bundle is listening by now (3 s window)
         for _ in range(40):
             if proc.poll() is not None:
                 break
             bus.send(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
-            try:
-                proc.wait(0.1)
-            except subprocess.TimeoutExpired:
-                pass
+            time.sleep(0.1)
     _, err = proc.communicate(timeout=10)
     _refused(subprocess.CompletedProcess(proc.args, proc.returncode, "", err),
              "another node already sends Status_LOCAL_FR")
