@@ -505,7 +505,8 @@ def run_hil(
                                   "before it was ready")
             if time.monotonic() > deadline:
                 raise _NodeFailedError("logger", f"logger not ready after "
-                                  f"{opts.logger_ready_timeout_s:.0f} s (no {ready_path})")
+                                  f"{opts.logger_ready_timeout_s:g} s (no {ready_path}; "
+                                  "--logger-timeout S gives it longer)")
             time.sleep(opts.poll_s)
         for name in controllers:
             check_interrupt()

@@ -68,8 +68,13 @@ def register(subparsers: Any) -> None:
                    help="a controller node run outside this command (repeatable)")
     p.add_argument("--params", metavar="FILE", help="vehicle parameter overrides (JSON)")
     p.add_argument("--calibration", metavar="FILE", help="controller calibration JSON")
-    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S",
-                   help="time the plant waits for every controller's status (default 30)")
+    p.add_argument("--startup-timeout", type=float, default=RunConfig.startup_timeout_s,
+                   metavar="S", help="seconds the plant waits for every controller's (and "
+                   "--external node's) first status frame (default %(default)g)")
+    p.add_argument("--logger-timeout", type=float,
+                   default=OrchestratorOptions.logger_ready_timeout_s, metavar="S",
+                   help="seconds to wait for the logger to open the bus and its log before "
+                        "anything else starts (default %(default)g; a slow board needs more)")
     p.add_argument("--lockstep-timeout-ms", type=float, default=200.0, metavar="MS",
                    help="lockstep: wall time the plant waits for a cycle's commands")
     p.add_argument("--rt-priority", type=int, default=RunConfig.realtime_priority, metavar="N",
@@ -93,6 +98,10 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         if name not in NODE_NAMES:
             raise UserError(f"unknown node {name!r} for --external; nodes: "
                             f"{', '.join(NODE_NAMES)}")
+    for opt, value in (("--startup-timeout", args.startup_timeout),
+                       ("--logger-timeout", args.logger_timeout)):
+        if not value > 0:
+            raise UserError(f"{opt} must be > 0 s, got {value:g}")
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0 s, got {args.duration:g}")
     duration = args.duration or DEFAULT_DURATION_S.get(args.scenario, 60.0)
@@ -160,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from exc
     progress = _Progress(args.quiet, cfg.duration_s)
     try:
-        outcome = run_hil(cfg, OrchestratorOptions(progress_interval_s=0.5),
+        outcome = run_hil(cfg, OrchestratorOptions(progress_interval_s=0.5,
+                                                logger_ready_timeout_s=args.logger_timeout),
                           on_progress=progress, on_event=progress.event)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc

@@ -43,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR",
                    help="folder for the node's internals (default: the config's; alone: a "
                         "temporary folder removed at exit)")
+    p.add_argument("--startup-timeout", type=float, metavar="S",
+                   help="plant: seconds to wait for every controller's first status frame "
+                        f"(default: the config's, {RunConfig.startup_timeout_s:g})")
     p.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
 
 
@@ -57,6 +60,10 @@ def load_config(args: argparse.Namespace) -> RunConfig:
             over["clock"] = args.clock
         if args.out:
             over["out_dir"] = args.out
+        if args.startup_timeout is not None:
+            if not args.startup_timeout > 0:
+                raise ValueError(f"--startup-timeout must be > 0 s, got {args.startup_timeout:g}")
+            over["startup_timeout_s"] = args.startup_timeout
         return replace(cfg, **over) if over else cfg
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from exc

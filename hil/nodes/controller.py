@@ -25,6 +25,7 @@ from firmware_py.ecu.table import NodeSpec, build_ecu, node
 from hil.nodes.common import NodeSetup, load_setup
 from hil.runtime.config import RunConfig
 from hil.runtime.node import EventNode
+from hil.target.runner import WaitRelease
 
 
 def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
@@ -49,8 +50,8 @@ class ControllerNode(EventNode):
         self.priority_offset = spec.priority_offset
         self.ecu = make_ecu(spec, cfg, setup)
         self.trigger = getattr(self.ecu, "trigger", "")
-        self.wait_s = cfg.lockstep_timeout_ms / 2e3  # lockstep: wall time a frame may wait
-        self._wait_wall_ns: int | None = None
+        # lockstep: a frame may wait half the plant's timeout of wall time
+        self.waits = WaitRelease(self.ecu, self.lockstep, cfg.lockstep_timeout_ms / 2e3)
 
     def rx_messages(self) -> tuple[str, ...]:
         return self.ecu.rx_messages
@@ -72,33 +73,17 @@ class ControllerNode(EventNode):
                 self.io.send(name, signals)
             self.state = self.ecu.state
             self.end_cycle()
-        if self.ecu.waiting:
-            if self._wait_wall_ns is None:
-                self._wait_wall_ns = time.monotonic_ns()
-        else:
-            self._wait_wall_ns = None
-
-    def _wait_left_s(self) -> float | None:
-        """Seconds until a waiting frame must be released (None: nothing waits)."""
-        if not self.ecu.waiting:
-            return None
-        if self.lockstep:
-            assert self._wait_wall_ns is not None
-            return self.wait_s - (time.monotonic_ns() - self._wait_wall_ns) / 1e9
-        deadline = self.ecu.deadline_ns()
-        return None if deadline is None else (deadline - self.now_ns()) / 1e9
+        self.waits.note()
 
     def poll(self) -> None:
-        left = self._wait_left_s()
+        left = self.waits.left_s(self.now_ns())
         if left is None or left > 0:
             return
         t0 = time.perf_counter_ns()
-        now = self.now_ns()
-        tx = self.ecu.flush(now) if self.lockstep else self.ecu.step([], now)
-        self._sent(tx, t0)
+        self._sent(self.waits.release(self.now_ns()), t0)
 
     def poll_timeout_s(self) -> float:
-        left = self._wait_left_s()
+        left = self.waits.left_s(self.now_ns())
         base = super().poll_timeout_s()
         return base if left is None else max(0.0, min(left, base))
 

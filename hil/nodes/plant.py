@@ -171,7 +171,8 @@ class PlantNode(NodeBase):
                 missing = sorted(n for m, n in want.items() if m not in seen)
                 raise StartupTimeoutError(
                     f"plant: no READY/RUNNING status from {', '.join(missing)} within "
-                    f"{self.cfg.startup_timeout_s:g} s")
+                    f"{self.cfg.startup_timeout_s:g} s (--startup-timeout S gives them "
+                    "longer)")
             r = self.io.recv(min(POLL_S, self.status_wall_timeout_s()))
             if r is not None:
                 d = r[0]

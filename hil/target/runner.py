@@ -74,6 +74,39 @@ def bus_owner_check(bus: can.BusABC, dbc_node: str, listen_s: float,
                 f"{dbc_node}")
 
 
+class WaitRelease:
+    """When a frame the ECU holds for its partner is released (shared with the HIL
+    controller node): realtime, at the ECU's own deadline; lockstep, after
+    ``lockstep_wait_s`` of wall time (ECU time does not move while it waits)."""
+
+    def __init__(self, ecu: Ecu, lockstep: bool, lockstep_wait_s: float) -> None:
+        self.ecu = ecu
+        self.lockstep = lockstep
+        self.lockstep_wait_s = lockstep_wait_s
+        self._wall_ns: int | None = None
+
+    def note(self) -> None:
+        """After every step: start (or stop) the lockstep wall timer."""
+        if not self.ecu.waiting:
+            self._wall_ns = None
+        elif self._wall_ns is None:
+            self._wall_ns = time.monotonic_ns()
+
+    def left_s(self, now_ns: int) -> float | None:
+        """Seconds until a waiting frame must be released (None: nothing waits)."""
+        if not self.ecu.waiting:
+            return None
+        if self.lockstep:
+            assert self._wall_ns is not None
+            return self.lockstep_wait_s - (time.monotonic_ns() - self._wall_ns) / 1e9
+        deadline = self.ecu.deadline_ns()
+        return None if deadline is None else (deadline - now_ns) / 1e9
+
+    def release(self, now_ns: int) -> list[Tx]:
+        """Handle the waiting frame now (lockstep: flush; realtime: the ECU's deadline)."""
+        return self.ecu.flush(now_ns) if self.lockstep else self.ecu.step([], now_ns)
+
+
 class EcuRunner:
     """One ECU application on one bus (``lockstep``: ECU time from trigger frames)."""
 
@@ -83,7 +116,7 @@ class EcuRunner:
         self.bus = bus
         self.period_ns = period_ns
         self.lockstep = lockstep
-        self.lockstep_wait_s = lockstep_wait_s
+        self.waits = WaitRelease(ecu, lockstep, lockstep_wait_s)
         self.clock = clock or MonotonicClock()
         self.trigger = getattr(ecu, "trigger", "")
         db = get_database()
@@ -105,7 +138,6 @@ class EcuRunner:
         self.rx_bad = 0
         self.encode_errors = 0
         self._last_trigger_ns: int | None = None
-        self._wait_wall_ns: int | None = None
         self._status_due = False
         self.status_rate = Rate(self.status_period_ns, self.clock, start_ns=self.t0_ns)
 
@@ -179,11 +211,7 @@ class EcuRunner:
             if self._status_due:
                 self._status_due = False
                 self.send_status()
-        if self.ecu.waiting:
-            if self._wait_wall_ns is None:
-                self._wait_wall_ns = time.monotonic_ns()
-        else:
-            self._wait_wall_ns = None
+        self.waits.note()
 
     # -- one event ---------------------------------------------------------------------
     def on_frame(self, d: Decoded) -> None:
@@ -205,27 +233,16 @@ class EcuRunner:
             self.deadline_misses += 1
         self._last_trigger_ns = wall
 
-    def wait_left_s(self) -> float | None:
-        """Seconds until a waiting frame must be released (None: nothing waits)."""
-        if not self.ecu.waiting:
-            return None
-        if self.lockstep:
-            assert self._wait_wall_ns is not None
-            return self.lockstep_wait_s - (time.monotonic_ns() - self._wait_wall_ns) / 1e9
-        deadline = self.ecu.deadline_ns()
-        return None if deadline is None else (deadline - self.now_ns()) / 1e9
-
     def poll(self) -> None:
         """Release a frame that waited long enough."""
-        left = self.wait_left_s()
+        left = self.waits.left_s(self.now_ns())
         if left is None or left > 0:
             return
         t0 = time.perf_counter_ns()
-        now = self.now_ns()
-        self._sent(self.ecu.flush(now) if self.lockstep else self.ecu.step([], now), t0)
+        self._sent(self.waits.release(self.now_ns()), t0)
 
     def timeout_s(self) -> float:
-        left = self.wait_left_s()
+        left = self.waits.left_s(self.now_ns())
         status = self.status_rate.remaining_ns() / 1e9
         return max(0.0, min(POLL_S, status, POLL_S if left is None else left))
 

@@ -44,6 +44,8 @@ CASES = [
     (["--out", "{file}/sub"], "not writable"),
     (["--external", "centralized"], "not a controller node"),
     (["--duration", "-1"], "--duration must be > 0"),
+    (["--logger-timeout", "0"], "--logger-timeout must be > 0 s"),
+    (["--startup-timeout", "-5"], "--startup-timeout must be > 0 s"),
     (["--scenario", "moon"], "unknown scenario"),
     (["--bus", "nosuchiface:x"], "unknown python-can interface"),
     (["--bus", "socketcan:can0@500000"], "ip link set can0 type can bitrate 500000"),
