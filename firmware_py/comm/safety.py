@@ -23,13 +23,12 @@
 from __future__ import annotations
 
 import enum
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_py.comm.codec import DecodeStatus, Mode, WheelFault
 from firmware_py.comm.freshness import MessageHealth
-from firmware_py.limits import limit_force
+from firmware_py.local_core import GateCore
 
 NS_PER_S = 1_000_000_000
 
@@ -71,80 +70,43 @@ class GateOutput:
 
 
 class LocalSafetyGate:
-    """HOLD / DECAY / PASSIVE state machine plus force and rate limits of one corner."""
+    """HOLD / DECAY / PASSIVE state machine plus force and rate limits of one corner
+    (the portable :class:`~firmware_py.local_core.GateCore`, which the MicroPython build
+    runs too, with typed config and output)."""
 
     def __init__(self, config: LocalGateConfig | None = None) -> None:
-        self.config = config or LocalGateConfig()
-        self.reset()
+        self.config = cfg = config or LocalGateConfig()
+        self.core = GateCore(cfg.hold_time_ns, cfg.decay_time_ns,
+                             cfg.decay_shape is DecayShape.EXPONENTIAL, cfg.force_limit_N,
+                             cfg.force_rate_limit_N_per_s, cfg.nominal_cycle_ns)
 
     def reset(self) -> None:
         """Back to ACTIVE with zero force and no history."""
-        self.mode = Mode.ACTIVE
-        self.force_N = 0.0
-        self._last_ns: int | None = None
-        self._target_lost_ns: int | None = None  # when the target became invalid
+        self.core.reset()
 
-    def _envelope(self, since_lost_ns: int) -> float:
-        """Force factor (0..1) after the target has been invalid ``since_lost_ns``."""
-        cfg = self.config
-        t = since_lost_ns - cfg.hold_time_ns
-        if t <= 0:
-            return 1.0
-        if t >= cfg.decay_time_ns:
-            return 0.0
-        if cfg.decay_shape is DecayShape.LINEAR:
-            return 1.0 - t / cfg.decay_time_ns
-        return math.exp(-5.0 * t / cfg.decay_time_ns)
+    @property
+    def mode(self) -> Mode:
+        return Mode(self.core.mode)
+
+    @property
+    def force_N(self) -> float:  # noqa: N802 - N, as the signal
+        """The last commanded force (N): where the next rate limit starts."""
+        return float(self.core.force_N)
+
+    @force_N.setter
+    def force_N(self, value: float) -> None:  # noqa: N802
+        self.core.force_N = float(value)
 
     def update(
         self, target_valid: bool, sensor_valid: bool, force_request_N: float, now_ns: int
     ) -> GateOutput:
         """One control cycle at ``now_ns``; returns mode and gated force."""
-        cfg = self.config
-        if self._last_ns is not None and now_ns < self._last_ns:
-            raise ValueError(f"time went backwards: {now_ns} < {self._last_ns} ns")
-        dt_ns = cfg.nominal_cycle_ns if self._last_ns is None else now_ns - self._last_ns
-        self._last_ns = now_ns
-
-        if target_valid:
-            self._target_lost_ns = None
-        elif self._target_lost_ns is None:
-            self._target_lost_ns = now_ns
-
-        if not sensor_valid:
-            self.mode = Mode.PASSIVE
-            self.force_N = 0.0
-            return GateOutput(Mode.PASSIVE, 0.0, False)
-
-        envelope = 1.0
-        if self._target_lost_ns is None:
-            mode = Mode.ACTIVE
-        else:
-            since = now_ns - self._target_lost_ns
-            envelope = self._envelope(since)
-            if since < cfg.hold_time_ns:
-                mode = Mode.HOLD
-            elif since < cfg.hold_time_ns + cfg.decay_time_ns:
-                mode = Mode.DECAY
-            else:
-                mode = Mode.PASSIVE
-        if mode is Mode.PASSIVE:
-            self.mode = mode
-            self.force_N = 0.0
-            return GateOutput(mode, 0.0, False)
-
-        request = force_request_N if math.isfinite(force_request_N) else 0.0
-        limited = not math.isfinite(force_request_N)
-        clamped = min(max(request, -cfg.force_limit_N), cfg.force_limit_N)
-        limited |= clamped != request
-        wanted = clamped * envelope  # decay from the clamped request
-        force, _ = limit_force(wanted, self.force_N, cfg.force_limit_N,
-                               cfg.force_rate_limit_N_per_s * dt_ns / NS_PER_S)
-        # Rate limiting of the decay itself is expected, not a fault.
-        limited |= force != wanted and mode is Mode.ACTIVE
-        self.mode = mode
-        self.force_N = force
-        return GateOutput(mode, force, limited)
+        try:
+            mode, force, limited = self.core.update(target_valid, sensor_valid,
+                                                    force_request_N, now_ns)
+        except ValueError as exc:
+            raise ValueError(f"{exc}: {now_ns} < {self.core.last_ns} ns") from None
+        return GateOutput(Mode(mode), force, limited)
 
 
 @dataclass(frozen=True)

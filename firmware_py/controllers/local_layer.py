@@ -16,11 +16,9 @@ rate (calibration limits), after its HOLD/DECAY/PASSIVE envelope.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import isfinite
-from operator import mul
 
 from firmware_py.calibration import LocalCalibration
-from firmware_py.linalg import Vector
+from firmware_py.local_core import LawCore
 from firmware_py.signals import LocalReport, WheelSensors
 
 
@@ -37,51 +35,28 @@ class LocalOutputs:
     report: LocalReport
 
 
-@dataclass
-class LocalState:
-    x: Vector = ()
-    compensation_N: float = 0.0
-    last_target_m_s2: float | None = None
-
-
 class LocalLayer:
-    """One wheel's local layer over explicit :class:`LocalState`."""
+    """One wheel's local layer; ``state`` is its :class:`~firmware_py.local_core.LawCore`
+    (the portable law the MicroPython build runs too: ``x``, ``compensation_N``,
+    ``last_target``)."""
 
     def __init__(self, cal: LocalCalibration) -> None:
         self.cal = cal
         self.dt_s = cal.controller.dt_s
         ctrl = cal.controller
-        self._AB = tuple(a + b for a, b in zip(ctrl.A, ctrl.B, strict=True))
-        self._CD0 = ctrl.C[0] + ctrl.D[0]
-        self._comp_k = cal.comp_gain * cal.sprung_mass_kg
-        self.state = LocalState()
-        self.reset()
+        self.state = LawCore(tuple(a + b for a, b in zip(ctrl.A, ctrl.B, strict=True)),
+                             ctrl.C[0] + ctrl.D[0], ctrl.n_states,
+                             cal.comp_gain * cal.sprung_mass_kg, cal.comp_leak, cal.comp_max_N)
 
     def reset(self) -> None:
-        self.state = LocalState(x=self.cal.controller.zero_state())
+        self.state.reset()
 
     def update(self, inp: LocalInputs, now_ns: int) -> LocalOutputs:
         """One round; ``now_ns`` is unused by the math (rounds are periodic) but kept for the
         common firmware signature."""
-        s = self.state
-        c = self.cal
         w = inp.wheel
-        target = inp.target_z_m_s2
         acc = w.sprung_acc_m_s2
-        z = (*s.x, acc, w.unsprung_acc_m_s2, w.susp_defl_m, w.susp_defl_rate_m_s, target)
-        if not isfinite(acc + z[-4] + z[-3] + z[-2] + target):
-            raise ValueError("local layer input is not finite")
-        # (c) error of the last round: its target against the acceleration it produced
-        last = s.last_target_m_s2
-        error = 0.0 if last is None else last - acc
-        comp = c.comp_leak * s.compensation_N + self._comp_k * error
-        lim = c.comp_max_N
-        comp = lim if comp > lim else (-lim if comp < -lim else comp)
-        s.compensation_N = comp
-        # (b) quarter-car controller: one product over [x, v] per output (no shape checks:
-        # the calibration loader checked them)
-        s.x = tuple([sum(map(mul, row, z)) for row in self._AB])
-        force = sum(map(mul, self._CD0, z)) + comp
-        s.last_target_m_s2 = target
+        force, error = self.state.update(inp.target_z_m_s2, acc, w.unsprung_acc_m_s2,
+                                         w.susp_defl_m, w.susp_defl_rate_m_s)
         # (d) actual motion for the center's reverse process
         return LocalOutputs(force, LocalReport(acc, w.sprung_acc_y_m_s2, error))

@@ -21,10 +21,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from firmware_py.calibration import Calibration
-from firmware_py.comm.codec import Decoded, Mode, NodeState
+from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.ecu.base import CYCLE_MOD, Ecu, Tx, cycle_index, wheel_sensors
+from firmware_py.local_core import finite_signals
 from firmware_py.signals import WHEELS
 
 TARGETS_Z = "CenterTargetsZ"
@@ -105,6 +106,9 @@ class LocalEcu(Ecu):
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
         for d in rx:
+            if d.ok and not finite_signals(d.signals):
+                # not from the codec (it cannot decode one); the law must never see it
+                d = Decoded(d.name, d.frame_id, DecodeStatus.OUT_OF_RANGE)
             if not self.accept(d, now_ns):
                 continue
             if d.name == self.sensor_msg:

@@ -92,16 +92,20 @@ def test_negative_error_decreases_the_force() -> None:
 
 def test_local_reset_restores_initial_state_and_rerun_is_identical() -> None:
     loc = local(0)
-    initial = dataclasses.replace(loc.state)
+
+    def snap() -> tuple:  # the law's explicit state (a portable class, not a dataclass)
+        return (loc.state.x, loc.state.compensation_N, loc.state.last_target)
+
+    initial = snap()
 
     def run() -> list:
         return [loc.update(LocalInputs(0.2 * math.cos(0.2 * k), 0.0, wheel_signal(k)),
                            k * DT_NS) for k in range(80)]
 
     first = run()
-    assert loc.state != initial
+    assert snap() != initial
     loc.reset()
-    assert loc.state == initial
+    assert snap() == initial
     assert run() == first
     assert any(o.force_N != 0.0 for o in first)
 

@@ -29,6 +29,9 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("firmware_py/comm/codec.py", "call load_file"):
         "cantools reads the DBC schema once per path (cached) when the codec is built: "
         "start-up configuration, not I/O in a step function",
+    ("firmware_py/comm/codec.py", "call read_text"):
+        "the same DBC read from package data inside a zip archive (a firmware bundle), "
+        "where there is no file for load_file",
     ("firmware_py/calibration.py", "call read_text"):
         "load_calibration reads the calibration JSON once at start-up (like parameters in "
         "flash); the controllers receive frozen calibration objects and never call it",
