@@ -63,10 +63,10 @@ def run_build(args: argparse.Namespace) -> int:
 
         if args.golden_steps < 1000:
             raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
-        res = build_micropython(args.node, args.out, args.calibration, args.params,
+        mpy = build_micropython(args.node, args.out, args.calibration, args.params,
                                 args.golden_steps)
-        print(f"wrote {res.package_dir} ({res.files} files) and {res.golden} "
-              f"({res.steps} steps)")
+        print(f"wrote {mpy.package_dir} ({mpy.files} files) and {mpy.golden} "
+              f"({mpy.steps} steps)")
         return 0
     from hil.target.build import build_bundle
 

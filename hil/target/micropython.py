@@ -324,8 +324,8 @@ def run_micropython(pkg: Path, inputs: list[dict[str, Any]], work: Path,
     cache = ensure_micropython(cache)
     stage = work / "app"
     stage.mkdir(parents=True, exist_ok=True)
-    for f in pkg.iterdir():
-        shutil.copyfile(f, stage / f.name)
+    for part in pkg.iterdir():
+        shutil.copyfile(part, stage / part.name)
     with (stage / "inputs.jsonl").open("w") as f:
         for step in inputs:
             f.write(json.dumps(step) + "\n")
