@@ -85,7 +85,12 @@ def run_bench(args: argparse.Namespace) -> int:
         raise UserError(f"--steps must be >= 1, got {args.steps}")
     res = bench_node(args.node, args.steps, args.seed)
     for key, value in res.items():
-        print(f"{key}: {value}")
+        if isinstance(value, dict):
+            print(f"{key}:")
+            for k, v in value.items():
+                print(f"  {k}: {v}")
+        else:
+            print(f"{key}: {value}")
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
     return 0
