@@ -3,12 +3,12 @@
 Per control cycle (20 ms of ECU time) every 20 ms message the node receives arrives once
 (random physical values within the DBC ranges, the cycle's ``CycleIndex``, as decoded
 frames: the codec is not timed), each handed to ``ecu.step`` on its own; the cycle's
-step time is the sum of those calls (``perf_counter_ns``). Reported over ``steps``
-cycles: median, p99 and worst case (us), in wall time and in thread CPU time. Peak
-memory: tracemalloc's peak while stepping 2,000 cycles (after construction) and for building the ECU. Bundle size: the ``.pyz``
-``fourwics firmware build`` writes. Local nodes also run the portable core under
-MicroPython (WebAssembly, when Node and the npm package are there): step count, time
-and the largest relative difference from CPython's outputs.
+step time is the sum of those calls. Reported over ``steps`` cycles: median, p99 and
+worst case (us), in wall time (``perf_counter_ns``) and in thread CPU time. Peak
+memory: tracemalloc's peak while stepping 2,000 cycles (after construction) and for
+building the ECU. Bundle size: the ``.pyz`` that ``fourwics firmware build`` writes.
+Local nodes also run the portable core under MicroPython (WebAssembly, when Node and
+the npm package are there): step count, time and equality with CPython's outputs.
 """
 
 from __future__ import annotations
