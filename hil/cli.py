@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "dbc",  # the CAN contract
     "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
     "faults",  # fault campaign and fuzzing
+    "firmware",  # deployable bundles of a controller node
 )
 
 
