@@ -49,6 +49,7 @@ def run_hil(out: Path, channel: str, *args: str) -> subprocess.CompletedProcess[
     cmd = [sys.executable, "-m", "hil.cli", "hil", "--bus", f"socketcan:{channel}",
            "--out", str(out), "--quiet", "--no-plots",
            "--startup-timeout", "300" if IN_VM else "60",
+           "--logger-timeout", "300" if IN_VM else "60",
            "--lockstep-timeout-ms", "20000" if IN_VM else "2000", *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
                           check=False)
