@@ -106,7 +106,16 @@ def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
     logged = [(f.arbitration_id, f.data) for f in iter_frames(tmp_path / "run.mcap")]
     assert logged, "the MCAP log is empty"
     assert len(seen) == len(logged), (len(seen), len(logged), err)
-    assert seen == logged  # same frames, same order, same bytes
+    # same frames and bytes, each CAN ID in the same order. Across IDs two sockets may see
+    # a different interleaving: vcan delivers frames sent from different CPUs on those
+    # CPUs in parallel, so the order of near-simultaneous frames is per socket.
+    def by_id(frames: list[tuple[int, bytes]]) -> dict[int, list[bytes]]:
+        out: dict[int, list[bytes]] = {}
+        for fid, data in frames:
+            out.setdefault(fid, []).append(data)
+        return out
+
+    assert by_id(seen) == by_id(logged)
     # the timing analysis accepts the log (functional checks; timing is emulated in a VM)
     report = analyze_file(tmp_path / "run.mcap").report
     plant_stats = (tmp_path / "nodes" / "plant.stats.json").read_text()
