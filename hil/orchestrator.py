@@ -23,6 +23,7 @@ and its first appearance marks the start of the run window for the CPU figures.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import signal
@@ -39,6 +40,7 @@ from hil.run_folder import (
     MCAP_NAME,
     NODE_DIR,
     RUN_CONFIG_NAME,
+    TRANSPORT_FLOOR_NAME,
     RunFolderError,
     check_run_folder,
     clear_earlier_run,
@@ -78,6 +80,7 @@ class OrchestratorOptions:
     node_command: tuple[str, ...] | None = None
     extra_env: tuple[tuple[str, str], ...] = ()
     progress_interval_s: float = 1.0
+    transport_floor_pings: int = 200  # before the run (0: skip), see hil.transport_floor
 
 
 @dataclass
@@ -449,6 +452,29 @@ def _noop_event(text: str) -> None:
     pass
 
 
+def measure_floor(cfg: RunConfig, pings: int) -> dict[str, Any]:
+    """The run's transport floor (:mod:`hil.transport_floor`), written to
+    ``NODES/transport_floor.json`` before any node starts (the bus is still idle)."""
+    from hil.transport_floor import measure_transport_floor
+
+    try:
+        floor = measure_transport_floor(cfg.bus, pings, cfg.realtime_priority)
+    except (OSError, ValueError) as exc:  # a floor that cannot be measured is reported
+        floor = {"bus": cfg.bus, "pings": pings, "answered": 0, "one_hop_us": None,
+                 "error": str(exc)}
+    (Path(cfg.out_dir) / TRANSPORT_FLOOR_NAME).write_text(json.dumps(floor, indent=1) + "\n")
+    return floor
+
+
+def floor_text(floor: dict[str, Any]) -> str:
+    """One line: the floor's one-hop p50/p99 (or why there is none)."""
+    hop = floor.get("one_hop_us")
+    if not hop or hop.get("p99") is None:
+        return f"not measured ({floor.get('error', 'no answers')})"
+    return (f"one hop p50 {hop['p50']:.0f} us, p99 {hop['p99']:.0f} us "
+            f"({floor['answered']}/{floor['pings']} answered)")
+
+
 def run_hil(
     cfg: RunConfig,
     options: OrchestratorOptions | None = None,
@@ -495,6 +521,9 @@ def run_hil(
     try:
         controllers = [n for n in cfg.controller_nodes if n not in cfg.external]
         ready_path = out / LOGGER_READY_NAME
+        if opts.transport_floor_pings > 0:
+            floor = measure_floor(cfg, opts.transport_floor_pings)
+            on_event(f"transport floor: {floor_text(floor)}")
         logger = children["logger"] = start_child("logger", cfg, opts)
         on_event(f"started logger (pid {logger.pid}) on {cfg.bus}")
         deadline = time.monotonic() + opts.logger_ready_timeout_s

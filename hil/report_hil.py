@@ -38,7 +38,7 @@ from hil.analysis.timing import (
 )
 from hil.bus import bus_bitrate
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
-from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, node_dir
+from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig
 
 # the body IMU frames' DBC cycle time (20 ms: 50 Hz)
@@ -471,6 +471,8 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
         "log": t["log"],
         "messages": t["messages"],
         "chains": t["chains"],
+        "transport_floor": floor_section(_load_json(internals / TRANSPORT_FLOOR_NAME),
+                                         t["chains"]),
         "bus_load": t["bus_load"],
         "nodes": t["nodes"],
         "unknown_ids": t["unknown_ids"],
@@ -488,6 +490,29 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
         report["targets"]["all_pass"] = False
         report["targets"]["all_pass_note"] = why
     return report, timing, hil, off_values
+
+
+FLOOR_CHAINS = ("sensor_to_command", "sensor_to_central_command", "command_to_applied")
+
+
+def floor_section(floor: Mapping[str, Any] | None,
+                  chains: Mapping[str, Any]) -> dict[str, Any]:
+    """``report.transport_floor``: the floor measured before the run and each chain's p99
+    against the floor's one-hop p99 (``ratio_to_floor_p99``, per wheel and worst)."""
+    if not floor:
+        return {"measured": False, "note": f"no {TRANSPORT_FLOOR_NAME} (run without a floor)"}
+    out: dict[str, Any] = {"measured": True, **dict(floor)}
+    hop = floor.get("one_hop_us") or {}
+    ref = hop.get("p99")
+    ratios: dict[str, Any] = {}
+    for name in FLOOR_CHAINS:
+        per = {w: (v["p99_us"] / ref if ref and v.get("p99_us") is not None else None)
+               for w, v in chains.get(name, {}).items()}
+        if per:
+            known = [r for r in per.values() if r is not None]
+            ratios[name] = {"by_wheel": per, "worst": max(known) if known else None}
+    out["ratio_to_floor_p99"] = ratios
+    return out
 
 
 def _actuation_delay_ms(chains: Mapping[str, Any]) -> int:
@@ -690,6 +715,7 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     if off.get("max_abs_band_difference_percent") is not None:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]
+    out += ["", *floor_lines(report.get("transport_floor", {}))]
     plots = report.get("plots", [])
     if plots:
         out += ["", "## Plots", ""] + [f"- [{p}]({p})" for p in plots]
@@ -700,6 +726,22 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
 
 
 # -- plots ---------------------------------------------------------------------------
+
+
+def floor_lines(floor: Mapping[str, Any]) -> list[str]:
+    """report.md's transport-floor section: the floor and each chain's p99 against it."""
+    out = ["## Transport floor (ping-pong before the run)", ""]
+    hop = floor.get("one_hop_us") if floor.get("measured") else None
+    if not hop or hop.get("p99") is None:
+        return out + [f"Not measured: {floor.get('error') or floor.get('note', '-')}."]
+    out += [f"One hop between two idle processes on `{floor.get('bus')}`: p50 "
+            f"{hop['p50']:.0f} us, p99 {hop['p99']:.0f} us, max {hop['max']:.0f} us "
+            f"({floor.get('answered')}/{floor.get('pings')} answered, SCHED_FIFO "
+            f"{floor.get('priority') if floor.get('sched_fifo') else 'not applied'}).", "",
+            "| chain | worst wheel p99 / floor p99 |", "|---|---:|"]
+    for name, r in floor.get("ratio_to_floor_p99", {}).items():
+        out.append(f"| {name} | {_f(r.get('worst'), 1)} |")
+    return out
 
 
 def write_plots(directory: Path, timing: TimingResult, hil: BodySeries,
