@@ -30,9 +30,11 @@ from firmware_py.comm.codec import CanDatabase, MessageSpec
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
 from hil.analysis.faults import decode_faults, fault_summary
+from hil.analysis.slots import slot_report
 from hil.analysis.stats import p50_p99_max
 from hil.mcap_log import McapFormatError, read_metadata
 from hil.mcap_log.reader import FrameArrays, RawFrame, read_frame_arrays
+from hil.schedule import control_period_ms, schedule_table
 
 STATUS_PREFIX = "Status_"
 
@@ -407,6 +409,7 @@ def analyze_arrays(
         "nodes": {},
         "unknown_ids": {},
         "absent_messages": [],
+        "schedule": {},
     }
     result = TimingResult(report)
     if n == 0:
@@ -480,6 +483,8 @@ def analyze_arrays(
         }
 
     report["bus_load"], result.bus_load_series = _bus_load(fa, cfg, bitrate)
+    report["schedule"] = slot_report({n: tr.times_ns for n, tr in tracks.items()},
+                                     schedule_table(database), control_period_ms(database))
 
     road = road_window_ns(tracks)
     for name, track in sorted(tracks.items()):

@@ -118,6 +118,7 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 f"| {chain} | {w} | {r['count']} | {r['unmatched']} | {_fmt(r['p50_us'], 0)} "
                 f"| {_fmt(r['p99_us'], 0)} | {_fmt(r['max_us'], 0)} |"
             )
+    out += schedule_lines(report.get("schedule", {}))
     bl = report["bus_load"]
     out += ["", "## Bus load", ""]
     for ch, c in bl.get("channels", {}).items():
@@ -143,6 +144,26 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 f"{fault_text(n.get('faults', {}))} |"
             )
     return "\n".join(out) + "\n"
+
+
+def schedule_lines(sched: dict[str, Any]) -> list[str]:
+    """The slot table: each message's slot in the period and the frames outside it."""
+    if not sched.get("slots"):
+        return ["", "## Schedule (slots in the period)", "",
+                sched.get("note", "no control-rate messages")] if sched else []
+    out = ["", f"## Schedule (slots in the {sched['period_ms']} ms period, phase from "
+           f"{sched['reference']})", "",
+           f"Frames outside their slot: {sched['total_misses']}.", "",
+           "| message | slot ms | sent on | frames | misses (early/late) | offset p50 ms "
+           "| p99 ms | max ms |", "|---|---|---|---:|---:|---:|---:|---:|"]
+    for name, s in sched["slots"].items():
+        if not s["frames"]:
+            continue
+        o = s["offset_ms"]
+        out.append(f"| {name} | [{s['start_ms']:g}, {s['end_ms']:g}) | {s['trigger']} | "
+                   f"{s['frames']} | {s['misses']} ({s['early']}/{s['late']}) | "
+                   f"{_fmt(o['p50'], 2)} | {_fmt(o['p99'], 2)} | {_fmt(o['max'], 2)} |")
+    return out
 
 
 # -- plots ---------------------------------------------------------------------------

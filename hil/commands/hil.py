@@ -78,6 +78,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--target-wait-ms", type=float, default=RunConfig.target_wait_ms,
                    metavar="MS", help="realtime: how long a local waits for its cycle's "
                    f"center target before using the latest (default {RunConfig.target_wait_ms})")
+    p.add_argument("--schedule", default=RunConfig.schedule, metavar="NAME",
+                   help="realtime: time-triggered (the plant sends each frame at its DBC "
+                        "slot: body 0 ms, wheel sensors +2 ms) or burst (all at the control "
+                        "instant); default %(default)s")
     p.add_argument("--no-offline", action="store_true",
                    help="skip the offline reference run in the report")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -111,6 +115,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         startup_timeout_s=args.startup_timeout,
         realtime_priority=args.rt_priority,
         target_wait_ms=args.target_wait_ms,
+        schedule=args.schedule,
     )
 
 

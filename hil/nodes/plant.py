@@ -44,6 +44,7 @@ from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase
 from hil.runtime.rate import Rate
+from hil.schedule import send_offsets_ns
 from plant_sim.loop import PlantLoop
 from plant_sim.sensors import sensor_frames, wheel_events
 
@@ -99,6 +100,11 @@ class PlantNode(NodeBase):
         # realtime: wall time of tick 0, latest tick a frame may act at
         self._t0_ns: int | None = None
         self._cycle_end = 0
+        # realtime: each sensor frame's send offset after the control instant (ns)
+        self.offsets_ns = send_offsets_ns([n for _s, n, _v in sensor_frames(
+            self.loop_.sensors(0), 0)], cfg.schedule)
+        self._later: list[tuple[int, str, dict[str, float]]] = []  # (offset, frame) due
+        self._slot0_ns = 0
 
     # -- node hooks --------------------------------------------------------------------
     def rx_messages(self) -> list[str]:
@@ -189,8 +195,15 @@ class PlantNode(NodeBase):
         self.cycle = k
         meas = self.loop_.sensors(k)
         self._record_body(k, meas)
+        # realtime: frames of a later slot wait for it (:meth:`_send_slots`)
+        later = self._t0_ns is not None
+        self._slot0_ns = time.monotonic_ns()  # the cycle's slot 0: the body ECU's frame
         for _sender, name, signals in sensor_frames(meas, k):
-            self.io.send(name, signals)
+            off = self.offsets_ns[name] if later else 0
+            if off:
+                self._later.append((off, name, signals))
+            else:
+                self.io.send(name, signals)
         self.answered = [not self.cmd_msgs] * 4
         if k % 10 == 0:  # every 0.2 s of simulated time
             self._progress(k)
@@ -241,6 +254,24 @@ class PlantNode(NodeBase):
                 e = stale
             self._advance(e)
             self._gate_tick(e * PLANT_DT_NS)
+
+    def _send_slots(self) -> bool:
+        """Realtime: send cycle ``k``'s later-slot frames at their offsets after slot 0
+        (when the body ECU's frame went out: the sensors are sampled at the instant, sent
+        after the plant integrated up to it), serving commands meanwhile; False if
+        stopped."""
+        self._later.sort(key=lambda f: f[0])
+        instant = self._slot0_ns
+        while self._later:
+            off = self._later[0][0]
+            while (left := instant + off - time.monotonic_ns()) > 0:
+                self._pump(min(left / 1e9, POLL_S))
+                if self.stop.requested:
+                    return False
+            while self._later and self._later[0][0] == off:
+                _off, name, signals = self._later.pop(0)
+                self.io.send(name, signals)
+        return True
 
     # -- main loops --------------------------------------------------------------------
     def loop(self) -> int:
@@ -296,6 +327,9 @@ class PlantNode(NodeBase):
             if k == self.n_cycles:
                 break
             self._send_cycle(k)
+            self._cycle_end = tick + self.spc  # commands now act within this period
+            if self._later and not self._send_slots():
+                return False
             self.deadline_misses = rate.stats.late_cycles
             if self.status_wall_due():
                 self.send_status()

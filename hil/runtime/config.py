@@ -41,6 +41,8 @@ class RunConfig:
     startup_timeout_s: float = 30.0  # for every expected node's status frame
     realtime_priority: int = 50  # SCHED_FIFO priority where permitted (0: do not try)
     target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
+    # realtime: the plant sends its frames at their slots (hil.schedule) or all at once
+    schedule: str = "time-triggered"
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
@@ -49,6 +51,9 @@ class RunConfig:
         controller_nodes(self.controller)
         if self.clock not in CLOCKS:
             raise ValueError(f"unknown clock {self.clock!r}; choose from {', '.join(CLOCKS)}")
+        if self.schedule not in ("time-triggered", "burst"):
+            raise ValueError(f"unknown schedule {self.schedule!r}; choose from "
+                             "time-triggered, burst")
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if not 0.0 <= self.target_wait_ms < 20.0:

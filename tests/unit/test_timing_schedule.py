@@ -1,0 +1,83 @@
+"""The time-triggered schedule: slot table from the DBC, plant send offsets, slot check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_py.signals import WHEELS
+from hil.analysis.slots import phase_ns, slot_report
+from hil.runtime.config import RunConfig
+from hil.schedule import HOP_BUDGET_MS, control_period_ms, schedule_table, send_offsets_ns
+
+MS = 1_000_000
+
+
+def test_slot_table_from_the_dbc() -> None:
+    t = schedule_table()
+    assert control_period_ms() == 20
+    assert (t["BodyPreview"].start_ms, t["BodyPreview"].end_ms) == (0.0, HOP_BUDGET_MS)
+    assert t["BodyPreview"].timed and t["BodyImu1"].timed
+    # the center's targets are out before the wheel sensors reach the locals
+    assert t["CenterTargetsZ"].trigger == ("BodyPreview",)
+    assert t["CenterTargetsZ"].end_ms <= t["WheelSensor_FR"].start_ms
+    for w in WHEELS:
+        assert t[f"WheelSensor_{w}"].timed and t[f"WheelSensor_{w}"].start_ms == 2.0
+        cmd = t[f"LocalCmd_{w}"]
+        assert cmd.trigger == (f"WheelSensor_{w}",) and (cmd.start_ms, cmd.end_ms) == (2.0, 4.0)
+        assert (t[f"WheelStatus_{w}"].start_ms, t[f"WheelStatus_{w}"].end_ms) == (2.0, 5.0)
+        assert set(t[f"WheelStatus_{w}"].trigger) == {f"LocalCmd_{w}", f"CentralCmd_{w}"}
+    assert not any(n.startswith("Status_") for n in t)  # 500 ms heartbeats have no slot
+
+
+def test_plant_send_offsets_by_schedule() -> None:
+    names = ["BodyPreview", "WheelSensor_FR", "BodyImu2"]
+    tt = send_offsets_ns(names, "time-triggered")
+    assert tt == {"BodyPreview": 0, "WheelSensor_FR": 2 * MS, "BodyImu2": 0}
+    assert set(send_offsets_ns(names, "burst").values()) == {0}
+    with pytest.raises(ValueError, match="unknown schedule"):
+        send_offsets_ns(names, "round-robin")
+    with pytest.raises(ValueError, match="unknown schedule"):
+        RunConfig(schedule="round-robin")
+
+
+def test_phase_from_the_least_delayed_reference_frame() -> None:
+    period = 20 * MS
+    k = np.arange(50)
+    t = 5_000 * MS + 7 * MS + k * period + 300_000  # instants at +7 ms, frames 0.3 ms late
+    t[10] -= 200_000  # one frame only 0.1 ms late: the best estimate
+    assert phase_ns(t, period) == 5_000 * MS + 7 * MS + 100_000
+    assert phase_ns(np.zeros(0, dtype=np.int64), period) is None
+
+
+def test_slot_check_counts_frames_outside_their_slot() -> None:
+    period = 20 * MS
+    k = np.arange(100, dtype=np.int64)
+    base = 1_000 * MS + k * period
+    cmd = base + 2 * MS + 500_000  # in [2, 4) ms
+    cmd[[3, 40]] += 2 * MS  # 4.5 ms: late
+    sensors = base + 2 * MS + 100_000
+    sensors[7] -= 1 * MS  # 1.1 ms: before its slot (less the tolerance)
+    rep = slot_report({"BodyPreview": base + 50_000, "WheelSensor_FR": sensors,
+                       "LocalCmd_FR": cmd})
+    s = rep["slots"]
+    assert s["LocalCmd_FR"]["frames"] == 100
+    assert (s["LocalCmd_FR"]["late"], s["LocalCmd_FR"]["early"]) == (2, 0)
+    assert (s["WheelSensor_FR"]["early"], s["WheelSensor_FR"]["late"]) == (1, 0)
+    assert s["BodyPreview"]["misses"] == 0
+    assert s["LocalCmd_FR"]["offset_ms"]["p50"] == pytest.approx(2.45, abs=1e-6)
+    assert s["CenterTargetsZ"]["frames"] == 0
+    assert rep["total_misses"] == 3
+    assert "no BodyPreview" in slot_report({"LocalCmd_FR": cmd})["note"]
+
+
+def test_slot_check_follows_a_clock_drift() -> None:
+    period = 20 * MS
+    k = np.arange(500, dtype=np.int64)
+    drift = 20e-6  # 20 ppm: 0.2 ms over 10 s
+    base = 1_000 * MS + np.round(k * period * (1 + drift)).astype(np.int64)
+    sensors = base + 2 * MS + 50_000
+    rep = slot_report({"BodyPreview": base + 100_000, "WheelSensor_FR": sensors})
+    assert rep["drift_ppm"] == pytest.approx(20.0, abs=1.0)
+    assert rep["slots"]["WheelSensor_FR"]["misses"] == 0
+    assert rep["slots"]["WheelSensor_FR"]["offset_ms"]["max"] < 2.0 + 0.01
