@@ -485,12 +485,36 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
         "plant": {k: v for k, v in (plant_result or {}).items()
                   if not isinstance(v, list | dict) or k in ("events", "commands", "counts")},
     }
+    report["realtime"] = realtime_section(report["processes"], cfg)
     report["targets"] = evaluate_targets(report, cfg, limits)
     may_pass, why = run_verdict(report["run"])
     if not may_pass:
         report["targets"]["all_pass"] = False
         report["targets"]["all_pass_note"] = why
     return report, timing, hil, off_values
+
+
+def realtime_section(processes: Mapping[str, Any], cfg: RunConfig) -> dict[str, Any]:
+    """``report.realtime``: per node the SCHED_FIFO priority and CPUs it got (node table
+    order: by chain position), and whether the run fell back to plain scheduling."""
+    nodes: dict[str, Any] = {}
+    for name, p in processes.items():
+        rt = (p.get("node_stats") or {}).get("realtime")
+        if rt:
+            nodes[name] = {"sched_fifo_priority": rt.get("sched_fifo_priority", 0),
+                           "affinity": rt.get("affinity", []), "notes": rt.get("notes", [])}
+    asked = cfg.clock == "realtime" and cfg.realtime_priority > 0
+    fifo = [n for n, v in nodes.items() if v["sched_fifo_priority"]]
+    if not asked:
+        mode = "plain scheduling (not asked: --rt-priority 0 or lockstep)"
+    elif nodes and len(fifo) == len(nodes):
+        mode = "SCHED_FIFO"
+    elif fifo:
+        mode = "partly SCHED_FIFO (" + ", ".join(sorted(set(nodes) - set(fifo))) + " plain)"
+    else:
+        mode = "plain scheduling (SCHED_FIFO not permitted here)" if nodes else "unknown"
+    return {"mode": mode, "base_priority": cfg.realtime_priority,
+            "cpu_affinity": cfg.cpu_affinity or "none", "nodes": nodes}
 
 
 FLOOR_CHAINS = ("sensor_to_command", "sensor_to_central_command", "command_to_applied")
@@ -717,6 +741,16 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]
     out += ["", *floor_lines(report.get("transport_floor", {}))]
+    rt = report.get("realtime", {})
+    if rt:
+        out += ["", "## Real-time scheduling", "",
+                f"{rt['mode']}; CPU affinity: {rt['cpu_affinity']}; schedule: "
+                f"{report.get('schedule', {}).get('mode', '-')}.", "",
+                "| node | SCHED_FIFO priority | CPUs | notes |", "|---|---:|---|---|"]
+        for n, v in rt["nodes"].items():
+            out.append(f"| {n} | {v['sched_fifo_priority'] or 'plain'} | "
+                       f"{','.join(map(str, v['affinity'])) or 'any'} | "
+                       f"{'; '.join(v['notes'])} |")
     plots = report.get("plots", [])
     if plots:
         out += ["", "## Plots", ""] + [f"- [{p}]({p})" for p in plots]

@@ -82,6 +82,10 @@ def register(subparsers: Any) -> None:
                    help="realtime: time-triggered (the plant sends each frame at its DBC "
                         "slot: body 0 ms, wheel sensors +2 ms) or burst (all at the control "
                         "instant); default %(default)s")
+    p.add_argument("--cpu-affinity", default="", metavar="SPEC",
+                   help="realtime: pin nodes to CPUs: auto (plant and logger on the first "
+                        "CPU, controllers on the last) or NAME=CPUS;... (e.g. "
+                        "'plant=0;local_*=1'); default: no pinning")
     p.add_argument("--no-offline", action="store_true",
                    help="skip the offline reference run in the report")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -116,6 +120,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         realtime_priority=args.rt_priority,
         target_wait_ms=args.target_wait_ms,
         schedule=args.schedule,
+        cpu_affinity=args.cpu_affinity,
     )
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.ecu.table import CONTROLLERS, NODE_NAMES, NODES, controller_nodes
+from hil.runtime.affinity import parse_affinity
 
 CLOCKS = ("realtime", "lockstep")
 SCENARIOS = ("bump", "c-road")
@@ -43,6 +44,7 @@ class RunConfig:
     target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
     # realtime: the plant sends its frames at their slots (hil.schedule) or all at once
     schedule: str = "time-triggered"
+    cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
@@ -54,6 +56,7 @@ class RunConfig:
         if self.schedule not in ("time-triggered", "burst"):
             raise ValueError(f"unknown schedule {self.schedule!r}; choose from "
                              "time-triggered, burst")
+        parse_affinity(self.cpu_affinity)
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if not 0.0 <= self.target_wait_ms < 20.0:

@@ -41,6 +41,7 @@ from firmware_py.comm.codec import (
 )
 from hil.analysis.stats import p50_p99_max
 from hil.bus import open_bus
+from hil.runtime.affinity import parse_affinity
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
 
@@ -357,7 +358,8 @@ class NodeBase:
                 prio = max(prio + self.priority_offset, 1)
             else:
                 prio = 0
-            self.realtime = apply_realtime(prio)
+            cpus = parse_affinity(self.cfg.cpu_affinity).get(self.name)
+            self.realtime = apply_realtime(prio, cpus)
             freeze_gc(self.realtime)
         code = 1
         try:
