@@ -49,6 +49,7 @@ from hil.run_folder import (
 )
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
+from hil.topology import topology_specs
 
 LOGGER_READY_NAME = "logger.ready"
 PROGRESS_NAME = "plant.progress"
@@ -220,7 +221,7 @@ def pick_udp_port(rng: random.Random | None = None) -> int:
     used = _listening_udp_ports()
     for _ in range(1000):
         port = rng.randint(*UDP_PORT_RANGE)
-        if port not in used:
+        if not used & set(range(port, port + 5)):  # a split topology uses PORT..PORT+4
             return port
     raise OrchestratorError("no free UDP port found for the run's udp_multicast bus")
 
@@ -308,8 +309,11 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     bus = resolve_run_bus(cfg.bus, external=cfg.external)
     try:  # the bus must open here, or no node could open it
         open_bus(bus).shutdown()
-    except BusUnavailableError as exc:
-        raise OrchestratorError(str(exc)) from exc
+        if cfg.topology == "split":
+            for spec in topology_specs(bus).values():
+                open_bus(spec).shutdown()
+    except (BusUnavailableError, ValueError) as exc:
+        raise OrchestratorError(str(exc).splitlines()[0]) from exc
     run_dir = check_out_dir(run_dir)
     clear_earlier_run(run_dir)
     nodes = run_dir / NODE_DIR

@@ -82,6 +82,10 @@ def register(subparsers: Any) -> None:
                    help="realtime: time-triggered (the plant sends each frame at its DBC "
                         "slot: body 0 ms, wheel sensors +2 ms) or burst (all at the control "
                         "instant); default %(default)s")
+    p.add_argument("--topology", default=RunConfig.topology, metavar="NAME",
+                   help="single (one bus) or split (chassis bus + one bus per corner, each "
+                        "message on its DBC bus; udp_multicast PORT..PORT+4, vcan0..vcan4); "
+                        "default %(default)s")
     p.add_argument("--cpu-affinity", default="", metavar="SPEC",
                    help="realtime: pin nodes to CPUs: auto (plant and logger on the first "
                         "CPU, controllers on the last) or NAME=CPUS;... (e.g. "
@@ -121,6 +125,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         target_wait_ms=args.target_wait_ms,
         schedule=args.schedule,
         cpu_affinity=args.cpu_affinity,
+        topology=args.topology,
     )
 
 

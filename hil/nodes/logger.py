@@ -30,6 +30,7 @@ from hil.bus import open_bus, resolve_bus_spec, set_receive_buffer
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
 from hil.runtime.node import POLL_S, NodeBase, NodeIO
+from hil.topology import MultiBus, open_process_bus
 from hil.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from plant_sim.params import fingerprint, load_params
 
@@ -47,8 +48,12 @@ class FrameSource:
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
-        self._udp = bus if isinstance(bus, UdpStampedBus) else None
-        self._kernel_stamp = type(bus).__name__ == "SocketcanBus"  # kernel receive stamps
+        self._udp: UdpStampedBus | MultiBus | None = None
+        if isinstance(bus, UdpStampedBus) or (isinstance(bus, MultiBus) and bus.stamped):
+            self._udp = bus
+        # kernel receive stamps
+        self._kernel_stamp = (bus.kernel_stamps if isinstance(bus, MultiBus)
+                              else type(bus).__name__ == "SocketcanBus")
         self.bad_datagrams = 0
 
     @property
@@ -94,6 +99,14 @@ def run_metadata(cfg: RunConfig) -> dict[str, str]:
     return meta
 
 
+def _logger_opener(spec: str) -> can.BusABC:
+    """One bus for the logger: on udp_multicast the stamped bus (keeps send times)."""
+    resolved = resolve_bus_spec(spec)
+    if resolved.interface == "udp_multicast":  # the same bus, keeping send times
+        return open_bus(f"{STAMPED_INTERFACE}:{resolved.channel}", **resolved.kwargs)
+    return open_bus(spec)
+
+
 class LoggerNode(NodeBase):
     name = "logger"
     priority_offset = node("logger").priority_offset  # the node table's
@@ -106,12 +119,15 @@ class LoggerNode(NodeBase):
 
     def open(self, spec: str | None = None) -> None:
         resolved = resolve_bus_spec(spec or self.cfg.bus)
-        if resolved.interface == "udp_multicast":  # the same bus, keeping send times
-            bus = open_bus(f"{STAMPED_INTERFACE}:{resolved.channel}", **resolved.kwargs)
-        else:
-            bus = open_bus(spec or self.cfg.bus)
+        bus = open_process_bus(spec or self.cfg.bus, self.name, self.cfg.topology,
+                               opener=_logger_opener)
         # the logger must not drop bursts: a saturated bus is ~9,000 frames/s
-        self.extra_stats["receive_buffer_bytes"] = set_receive_buffer(bus, LOGGER_RCVBUF_BYTES)
+        if isinstance(bus, MultiBus):  # split topology: per bus
+            self.extra_stats["receive_buffer_bytes"] = {
+                n: set_receive_buffer(b, LOGGER_RCVBUF_BYTES) for n, b in bus.buses.items()}
+        else:
+            self.extra_stats["receive_buffer_bytes"] = set_receive_buffer(
+                bus, LOGGER_RCVBUF_BYTES)
         self.io = NodeIO(self.name, bus, ())
         self.source = FrameSource(bus)
         meta = run_metadata(self.cfg)

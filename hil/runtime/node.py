@@ -40,10 +40,10 @@ from firmware_py.comm.codec import (
     get_database,
 )
 from hil.analysis.stats import p50_p99_max
-from hil.bus import open_bus
 from hil.runtime.affinity import parse_affinity
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
+from hil.topology import open_process_bus
 
 log = logging.getLogger("fourwics.node")
 
@@ -121,11 +121,12 @@ class NodeIO:
 
     @classmethod
     def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
-             filtered: bool = True) -> NodeIO:
-        """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything)."""
+             filtered: bool = True, topology: str = "single") -> NodeIO:
+        """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything);
+        ``topology`` split: the node's buses of :mod:`hil.topology`."""
         names = sorted(set(rx_messages))
         filters = get_database().filters_for(names) if filtered and names else None
-        bus = open_bus(spec, can_filters=filters)
+        bus = open_process_bus(spec, node, topology, filters)
         return cls(node, bus, names)
 
     def _note_bad(self, kind: str, msg: can.Message, detail: str = "") -> None:
@@ -345,7 +346,7 @@ class NodeBase:
 
     def open(self, spec: str | None = None) -> None:
         self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
-                              filtered=self.filtered)
+                              filtered=self.filtered, topology=self.cfg.topology)
 
     def run(self) -> int:
         """Open the bus, signal readiness, run :meth:`loop`, clean up; the exit code."""
