@@ -27,6 +27,8 @@ from hil.analysis.timing import analyze_file
 from hil.mcap_log import iter_frames
 from hil.offline import SimConfig, result_metrics, run_offline
 from hil.runtime.config import DBC_NODES
+from hil.topology import message_buses, topology_specs
+from hil.transport_floor import PING_ID, PONG_ID, STOP_ID
 from hil.vm import probe
 from hil.vm.pytest_support import require_vcan
 
@@ -71,17 +73,20 @@ def test_lockstep_4wics_on_vcan_matches_offline(channel: str, tmp_path: Path) ->
     assert abs(hil["max_travel_m"] - ref["max_travel_m"]) <= 0.02 * ref["max_travel_m"]
 
 
+# the transport-floor ping-pong runs before the logger starts: on the bus, not in the log
+FLOOR_IDS = frozenset((PING_ID, PONG_ID, STOP_ID))
+
+
 def _candump_frames(text: str) -> list[tuple[int, bytes]]:
     frames = []
     for line in text.splitlines():
         m = CANDUMP_LINE.match(line)
-        if m:
+        if m and int(m.group(3), 16) not in FLOOR_IDS:
             frames.append((int(m.group(3), 16), bytes.fromhex(m.group(4))))
     return frames
 
 
-def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
-                                                          tmp_path: Path) -> None:
+def _candump(channel: str) -> subprocess.Popen[str]:
     candump = shutil.which("candump")
     assert candump, "candump (Debian can-utils) is needed as the independent observer"
     # the observer must not drop frames: a large socket buffer (-r, forced as root) and,
@@ -90,7 +95,42 @@ def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
     chrt = shutil.which("chrt")
     if chrt:
         cmd = [chrt, "-f", "80", *cmd]
-    dump = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_split_topology_each_vcan_equals_the_mcap(channel: str, tmp_path: Path) -> None:
+    """--topology split on vcan0..vcan4: candump on each bus sees exactly the frames the
+    MCAP holds for that bus (by its channel), in order, byte for byte."""
+    specs = topology_specs(f"socketcan:{channel}")
+    devs = {name: spec.split(":", 1)[1] for name, spec in specs.items()}
+    for dev in devs.values():
+        require_vcan(dev)
+    dumps = {name: _candump(dev) for name, dev in devs.items()}
+    outs: dict[str, str] = {}
+    try:
+        time.sleep(0.5)
+        run_hil(tmp_path, channel, "--clock", "realtime", "--scenario", "bump",
+                "--controller", "4wics", "--duration", "1", "--no-offline",
+                "--topology", "split", *(("--rt-priority", "0") if IN_VM else ()))
+        time.sleep(0.5)
+    finally:
+        for name, d in dumps.items():
+            d.send_signal(signal.SIGINT)
+            outs[name] = d.communicate(timeout=30)[0]
+    frames = list(iter_frames(tmp_path / "run.mcap"))
+    where = message_buses()
+    db = get_database()
+    for name in specs:
+        logged = [(f.arbitration_id, f.data) for f in frames if f.channel == name]
+        assert logged, f"nothing logged on {name}"
+        assert all(where[db.by_id[i].name] == name for i, _ in logged), name
+        assert _candump_frames(outs[name]) == logged, name
+    assert sum(1 for f in frames if f.channel in specs) == len(frames)
+
+
+def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
+                                                          tmp_path: Path) -> None:
+    dump = _candump(channel)
     try:
         time.sleep(0.5)  # candump's socket is open before the first node starts
         # in the emulated VM, SCHED_FIFO only starves the slowest node: plain scheduling
