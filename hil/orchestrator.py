@@ -49,7 +49,7 @@ from hil.run_folder import (
 )
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
-from hil.topology import topology_specs
+from hil.topology import resolve_topology, topology_specs
 
 LOGGER_READY_NAME = "logger.ready"
 PROGRESS_NAME = "plant.progress"
@@ -309,7 +309,8 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     bus = resolve_run_bus(cfg.bus, external=cfg.external)
     try:  # the bus must open here, or no node could open it
         open_bus(bus).shutdown()
-        if cfg.topology == "split":
+        topology = resolve_topology(cfg.topology, bus)
+        if topology == "split":
             for spec in topology_specs(bus).values():
                 open_bus(spec).shutdown()
     except (BusUnavailableError, ValueError) as exc:
@@ -318,7 +319,8 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     clear_earlier_run(run_dir)
     nodes = run_dir / NODE_DIR
     nodes.mkdir(exist_ok=True)
-    final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus)
+    final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus,
+                    topology=topology)
     (nodes / RUN_CONFIG_NAME).write_text(final.to_json() + "\n")
     return final
 

@@ -27,9 +27,10 @@ import can
 from firmware_py.comm import codec
 from firmware_py.comm.codec import CanDatabase
 from firmware_py.ecu.table import NODE_BY_NAME
-from hil.bus import open_bus, resolve_bus_spec, udp_spec
+from hil.bus import netdev_up, open_bus, resolve_bus_spec, udp_spec
 
-TOPOLOGIES = ("single", "split")
+TOPOLOGIES = ("auto", "single", "split")
+DEFAULT_UDP_PORT = 43113  # python-can udp_multicast's default port
 BUS_ATTRIBUTE = "Bus"
 
 
@@ -73,10 +74,7 @@ def bus_spec(base: str, index: int, name: str) -> str:
     """The spec of bus ``index`` (named ``name``) derived from the run's ``base`` spec."""
     r = resolve_bus_spec(base)
     if r.interface == "udp_multicast":
-        port = int(r.kwargs.get("port", 0))
-        if not port:
-            raise ValueError("split topology: give the udp_multicast port "
-                             "(udp_multicast:GROUP@PORT); buses use PORT..PORT+4")
+        port = int(r.kwargs.get("port", DEFAULT_UDP_PORT))
         return udp_spec(port + index, r.channel or "")
     if r.interface == "socketcan":
         ch = r.channel or "vcan0"
@@ -86,7 +84,24 @@ def bus_spec(base: str, index: int, name: str) -> str:
     if r.interface == "virtual":
         return f"virtual:{r.channel or 'fourwics'}.{name}"
     raise ValueError(f"split topology needs udp_multicast, socketcan or virtual, not "
-                     f"{r.interface}")
+                     f"{r.interface}; use --topology single")
+
+
+def resolve_topology(topology: str, base: str) -> str:
+    """``single`` or ``split`` for ``topology`` on bus ``base``. ``auto`` (the default):
+    split where the bus has its five buses (udp_multicast, virtual; socketcan when the
+    four interfaces after the named one exist), else single."""
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"unknown topology {topology!r}; choose from {', '.join(TOPOLOGIES)}")
+    if topology != "auto":
+        return topology
+    r = resolve_bus_spec(base)
+    if r.interface in ("udp_multicast", "virtual"):
+        return "split"
+    if r.interface == "socketcan":
+        devs = [bus_spec(base, i, n).split(":", 1)[1] for i, n in enumerate(bus_names())]
+        return "split" if all(netdev_up(d) for d in devs) else "single"
+    return "single"
 
 
 def topology_specs(base: str, db: CanDatabase | None = None) -> dict[str, str]:
@@ -183,8 +198,7 @@ def open_process_bus(base: str, process: str, topology: str,
     """The bus of ``process``: ``open_bus(base)`` in the single topology, a MultiBus of
     its buses in the split one (``can_filters`` on each; ``opener(spec)`` opens a bus,
     default :func:`hil.bus.open_bus`)."""
-    if topology not in TOPOLOGIES:
-        raise ValueError(f"unknown topology {topology!r}; choose from {', '.join(TOPOLOGIES)}")
+    topology = resolve_topology(topology, base)
     if opener is None:
         def opener(spec: str) -> can.BusABC:
             return open_bus(spec, can_filters=can_filters)

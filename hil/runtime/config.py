@@ -44,7 +44,8 @@ class RunConfig:
     target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
     # realtime: the plant sends its frames at their slots (hil.schedule) or all at once
     schedule: str = "time-triggered"
-    topology: str = "single"  # single: one bus; split: chassis + 4 corner buses
+    # single: one bus; split: chassis + 4 corner buses; auto: split where the bus allows
+    topology: str = "auto"
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
 
     def __post_init__(self) -> None:
@@ -58,8 +59,9 @@ class RunConfig:
             raise ValueError(f"unknown schedule {self.schedule!r}; choose from "
                              "time-triggered, burst")
         parse_affinity(self.cpu_affinity)
-        if self.topology not in ("single", "split"):
-            raise ValueError(f"unknown topology {self.topology!r}; choose from single, split")
+        if self.topology not in ("auto", "single", "split"):
+            raise ValueError(f"unknown topology {self.topology!r}; choose from auto, single, "
+                             "split")
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if not 0.0 <= self.target_wait_ms < 20.0:

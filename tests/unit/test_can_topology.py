@@ -15,6 +15,7 @@ from hil.topology import (
     message_buses,
     open_process_bus,
     process_buses,
+    resolve_topology,
     topology_specs,
 )
 
@@ -50,10 +51,23 @@ def test_bus_specs_derived_from_the_run_bus() -> None:
     assert bus_spec("socketcan:vcan0", 3, "corner_RR") == "socketcan:vcan3"
     assert bus_spec("socketcan:can1", 2, "corner_FL") == "socketcan:can3"
     assert bus_spec("virtual:run", 1, "corner_FR") == "virtual:run.corner_FR"
-    with pytest.raises(ValueError, match="port"):
-        bus_spec("udp_multicast:239.74.163.2", 1, "corner_FR")
+    assert bus_spec("udp_multicast:239.74.163.2", 1, "corner_FR").endswith("@43114")
+    with pytest.raises(ValueError, match="use --topology single"):
+        bus_spec("pcan:PCAN_USBBUS1@500000", 1, "corner_FR")
     with pytest.raises(ValueError, match="unknown topology"):
         RunConfig(topology="ring")
+
+
+def test_auto_topology_is_split_where_the_bus_has_five_buses() -> None:
+    assert RunConfig().topology == "auto"
+    assert resolve_topology("auto", "udp_multicast:239.74.163.2@47000") == "split"
+    assert resolve_topology("auto", "virtual:x") == "split"
+    assert resolve_topology("auto", "pcan:PCAN_USBBUS1@500000") == "single"
+    # no vcan90..vcan94 on any machine this runs on: the one named bus
+    assert resolve_topology("auto", "socketcan:vcan90") == "single"
+    assert resolve_topology("single", "udp_multicast:239.74.163.2@47000") == "single"
+    with pytest.raises(ValueError, match="unknown topology"):
+        resolve_topology("mesh", "virtual:x")
 
 
 def _frame(sender: str, name: str, signals: dict[str, float]) -> can.Message:
