@@ -134,9 +134,10 @@ def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
     try:
         time.sleep(0.5)  # candump's socket is open before the first node starts
         # in the emulated VM, SCHED_FIFO only starves the slowest node: plain scheduling
+        # one bus: candump on vcan0 sees every frame (the split topology has its own test)
         run_hil(tmp_path, channel, "--clock", "realtime", "--scenario", "bump",
                 "--controller", "4wics", "--duration", "1", "--no-offline",
-                *(("--rt-priority", "0") if IN_VM else ()))
+                "--topology", "single", *(("--rt-priority", "0") if IN_VM else ()))
         time.sleep(0.5)
     finally:
         dump.send_signal(signal.SIGINT)
