@@ -309,7 +309,9 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     bus = resolve_run_bus(cfg.bus, external=cfg.external)
     try:  # the bus must open here, or no node could open it
         open_bus(bus).shutdown()
-        topology = resolve_topology(cfg.topology, bus)
+        # external nodes were started with the default configuration: one bus
+        topology = ("single" if cfg.topology == "auto" and cfg.external
+                    else resolve_topology(cfg.topology, bus))
         if topology == "split":
             for spec in topology_specs(bus).values():
                 open_bus(spec).shutdown()

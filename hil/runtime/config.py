@@ -44,8 +44,9 @@ class RunConfig:
     target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
     # realtime: the plant sends its frames at their slots (hil.schedule) or all at once
     schedule: str = "time-triggered"
-    # single: one bus; split: chassis + 4 corner buses; auto: split where the bus allows
-    topology: str = "auto"
+    # single: one bus; split: chassis + 4 corner buses; auto (``fourwics hil``'s default,
+    # resolved before the nodes start): split where the bus allows, single otherwise
+    topology: str = "single"
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
 
     def __post_init__(self) -> None:

@@ -59,7 +59,7 @@ def test_bus_specs_derived_from_the_run_bus() -> None:
 
 
 def test_auto_topology_is_split_where_the_bus_has_five_buses() -> None:
-    assert RunConfig().topology == "auto"
+    assert RunConfig().topology == "single"  # a node alone: one bus unless configured
     assert resolve_topology("auto", "udp_multicast:239.74.163.2@47000") == "split"
     assert resolve_topology("auto", "virtual:x") == "split"
     assert resolve_topology("auto", "pcan:PCAN_USBBUS1@500000") == "single"
