@@ -85,8 +85,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--topology", default="auto", metavar="NAME",
                    help="single (one bus), split (chassis bus + one bus per corner, each "
                         "message on its DBC bus; udp_multicast PORT..PORT+4, vcan0..vcan4) or "
-                        "auto (split where the bus has them, measured faster; single with --external "
-                        "nodes, which start on one bus by default); default auto")
+                        "auto (split where the bus has them, measured faster; single with "
+                        "--external nodes, which start on one bus by default); default auto")
     p.add_argument("--cpu-affinity", default="", metavar="SPEC",
                    help="realtime: pin nodes to CPUs: auto (plant and logger on the first "
                         "CPU, controllers on the last) or NAME=CPUS;... (e.g. "
