@@ -23,6 +23,7 @@ and its first appearance marks the start of the run window for the CPU figures.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import signal
@@ -39,6 +40,7 @@ from hil.run_folder import (
     MCAP_NAME,
     NODE_DIR,
     RUN_CONFIG_NAME,
+    TRANSPORT_FLOOR_NAME,
     RunFolderError,
     check_run_folder,
     clear_earlier_run,
@@ -47,6 +49,7 @@ from hil.run_folder import (
 )
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
+from hil.topology import resolve_topology, topology_specs
 
 LOGGER_READY_NAME = "logger.ready"
 PROGRESS_NAME = "plant.progress"
@@ -83,6 +86,7 @@ class OrchestratorOptions:
     progress_interval_s: float = 1.0
     node_env: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
     schedule: RunSchedule | None = None
+    transport_floor_pings: int = 200  # before the run (0: skip), see hil.transport_floor
 
 
 @dataclass
@@ -222,7 +226,7 @@ def pick_udp_port(rng: random.Random | None = None) -> int:
     used = _listening_udp_ports()
     for _ in range(1000):
         port = rng.randint(*UDP_PORT_RANGE)
-        if port not in used:
+        if not used & set(range(port, port + 5)):  # a split topology uses PORT..PORT+4
             return port
     raise OrchestratorError("no free UDP port found for the run's udp_multicast bus")
 
@@ -310,13 +314,20 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     bus = resolve_run_bus(cfg.bus, external=cfg.external)
     try:  # the bus must open here, or no node could open it
         open_bus(bus).shutdown()
-    except BusUnavailableError as exc:
-        raise OrchestratorError(str(exc)) from exc
+        # external nodes were started with the default configuration: one bus
+        topology = ("single" if cfg.topology == "auto" and cfg.external
+                    else resolve_topology(cfg.topology, bus))
+        if topology == "split":
+            for spec in topology_specs(bus).values():
+                open_bus(spec).shutdown()
+    except (BusUnavailableError, ValueError) as exc:
+        raise OrchestratorError(str(exc).splitlines()[0]) from exc
     run_dir = check_out_dir(run_dir)
     clear_earlier_run(run_dir)
     nodes = run_dir / NODE_DIR
     nodes.mkdir(exist_ok=True)
-    final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus)
+    final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus,
+                    topology=topology)
     (nodes / RUN_CONFIG_NAME).write_text(final.to_json() + "\n")
     return final
 
@@ -533,6 +544,29 @@ def _noop_event(text: str) -> None:
     pass
 
 
+def measure_floor(cfg: RunConfig, pings: int) -> dict[str, Any]:
+    """The run's transport floor (:mod:`hil.transport_floor`), written to
+    ``NODES/transport_floor.json`` before any node starts (the bus is still idle)."""
+    from hil.transport_floor import measure_transport_floor
+
+    try:
+        floor = measure_transport_floor(cfg.bus, pings, cfg.realtime_priority)
+    except (OSError, ValueError) as exc:  # a floor that cannot be measured is reported
+        floor = {"bus": cfg.bus, "pings": pings, "answered": 0, "one_hop_us": None,
+                 "error": str(exc)}
+    (Path(cfg.out_dir) / TRANSPORT_FLOOR_NAME).write_text(json.dumps(floor, indent=1) + "\n")
+    return floor
+
+
+def floor_text(floor: dict[str, Any]) -> str:
+    """One line: the floor's one-hop p50/p99 (or why there is none)."""
+    hop = floor.get("one_hop_us")
+    if not hop or hop.get("p99") is None:
+        return f"not measured ({floor.get('error', 'no answers')})"
+    return (f"one hop p50 {hop['p50']:.0f} us, p99 {hop['p99']:.0f} us "
+            f"({floor['answered']}/{floor['pings']} answered)")
+
+
 def run_hil(
     cfg: RunConfig,
     options: OrchestratorOptions | None = None,
@@ -580,6 +614,9 @@ def run_hil(
     try:
         controllers = [n for n in cfg.controller_nodes if n not in cfg.external]
         ready_path = out / LOGGER_READY_NAME
+        if opts.transport_floor_pings > 0:
+            floor = measure_floor(cfg, opts.transport_floor_pings)
+            on_event(f"transport floor: {floor_text(floor)}")
         logger = children["logger"] = start_child("logger", cfg, opts)
         on_event(f"started logger (pid {logger.pid}) on {cfg.bus}")
         deadline = time.monotonic() + opts.logger_ready_timeout_s

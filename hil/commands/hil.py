@@ -83,6 +83,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--target-wait-ms", type=float, default=RunConfig.target_wait_ms,
                    metavar="MS", help="realtime: how long a local waits for its cycle's "
                    f"center target before using the latest (default {RunConfig.target_wait_ms})")
+    p.add_argument("--schedule", default=RunConfig.schedule, metavar="NAME",
+                   help="realtime: time-triggered (the plant sends each frame at its DBC "
+                        "slot: body 0 ms, wheel sensors +2 ms) or burst (all at the control "
+                        "instant); default %(default)s")
+    p.add_argument("--topology", default="auto", metavar="NAME",
+                   help="single (one bus), split (chassis bus + one bus per corner, each "
+                        "message on its DBC bus; udp_multicast PORT..PORT+4, vcan0..vcan4) or "
+                        "auto (split where the bus has them, measured faster; single with "
+                        "--external nodes, which start on one bus by default); default auto")
+    p.add_argument("--cpu-affinity", default="", metavar="SPEC",
+                   help="realtime: pin nodes to CPUs: auto (plant and logger on the first "
+                        "CPU, controllers on the last) or NAME=CPUS;... (e.g. "
+                        "'plant=0;local_*=1'); default: no pinning")
     p.add_argument("--no-offline", action="store_true",
                    help="skip the offline reference run in the report")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -127,6 +140,9 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         startup_timeout_s=args.startup_timeout,
         realtime_priority=args.rt_priority,
         target_wait_ms=args.target_wait_ms,
+        schedule=args.schedule,
+        cpu_affinity=args.cpu_affinity,
+        topology=args.topology,
     )
 
 
