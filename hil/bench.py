@@ -49,7 +49,8 @@ from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import percentile
-from hil.offline import SimConfig, control_period_ns, load_controller_calibration, run_offline
+from hil.offline import SimConfig, load_controller_calibration, run_offline
+from plant_sim.loop import control_period_ns
 from plant_sim.params import PAPER, VehicleParams
 
 PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MATLAB)

@@ -23,12 +23,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
-from firmware_py.comm.codec import Decoded, Decoder, Encoder, get_database
+from firmware_py.comm.codec import Decoded, Decoder, Encoder
 from firmware_py.ecu import Ecu, WheelEcu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
 from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import WHEELS, VehicleMeasurements
-from plant_sim.loop import PlantLoop
+from plant_sim.loop import (
+    DEFAULT_DURATION_S,
+    PlantLoop,
+    control_period_ns,
+    preview_lookahead_m,
+)
 from plant_sim.params import PAPER, VehicleParams, fingerprint, with_payload
 from plant_sim.roads import Road, make_road
 from plant_sim.sensors import sensor_frames, wheel_events
@@ -39,7 +44,6 @@ FloatArray = NDArray[np.float64]
 CONTROLLERS = ("passive", "centralized", "4wics", "locals-only")
 assert set(CONTROLLERS) == set(TABLE_CONTROLLERS)
 SCENARIOS = ("bump", "c-road")
-DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
 FrameHook = Callable[[int, str, int, bytes], None]  # (time ns, sender DBC node, id, data)
 
 
@@ -106,14 +110,6 @@ def load_controller_calibration(name: str, params: VehicleParams,
     if cal.kind != kind:
         raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
     return cal
-
-
-def control_period_ns(cal: Calibration | None) -> int:
-    """The control period: the calibration's; without one (passive) the sensor frames'
-    DBC cycle time."""
-    if cal is not None:
-        return cal.control_period_ns
-    return get_database().spec("WheelSensor_FR").cycle_time_ns
 
 
 def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
@@ -257,12 +253,6 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
         if callable(stats):
             res.controller_stats.update(stats())
     return res
-
-
-def preview_lookahead_m(cal: Calibration | None) -> float:
-    """How far ahead of the front axle the preview sensor looks (m): a calibration designed
-    for a look-ahead sensor gets one in the simulation too (0: the paper's sensor)."""
-    return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
 
 
 class FrameLog:

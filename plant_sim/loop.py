@@ -16,14 +16,32 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 
+from firmware_py.calibration import Calibration
+from firmware_py.comm.codec import get_database
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 from plant_sim.params import VehicleParams
 from plant_sim.roads import Road
 from plant_sim.vehicle import StepOutputs, VehicleModel
 
 FloatArray = NDArray[np.float64]
+# simulated seconds of a run when none is given, per scenario (others: 60 s)
+DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
 SERIES_FIELDS = ("heave", "pitch", "roll", "lateral", "yaw", "driver", "travel_m",
                  "tire_deflection_m", "force_N", "tire_load_N", "corner_sprung_acc")
+
+
+def control_period_ns(cal: Calibration | None) -> int:
+    """The control period: the calibration's; without one (passive) the sensor frames'
+    DBC cycle time."""
+    if cal is not None:
+        return cal.control_period_ns
+    return get_database().spec("WheelSensor_FR").cycle_time_ns
+
+
+def preview_lookahead_m(cal: Calibration | None) -> float:
+    """How far ahead of the front axle the preview sensor looks (m): a calibration designed
+    for a look-ahead sensor gets one in the simulation too (0: the paper's sensor)."""
+    return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
 
 
 class RoadInputs:

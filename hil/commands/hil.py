@@ -37,8 +37,7 @@ from hil.orchestrator import (
 from hil.progress import progress_bar
 from hil.run_folder import MCAP_NAME, PROCESSES_NAME
 from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
-
-DEFAULT_DURATION_S = {"bump": 3.0, "c-road": 60.0}
+from plant_sim.loop import DEFAULT_DURATION_S
 
 
 def register(subparsers: Any) -> None:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
 from firmware_py.ecu.table import calibration_kind
-from hil.offline import DEFAULT_DURATION_S, control_period_ns
 from hil.runtime.config import RunConfig
+from plant_sim.loop import DEFAULT_DURATION_S, control_period_ns
 from plant_sim.params import VehicleParams, fingerprint, load_params
 from plant_sim.roads import Road, make_road
 
