@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.comm import codec
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, set_receive_buffer, udp_spec
+from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, set_receive_buffer, udp_spec
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays, seconds_to_ns
 from hil.orchestrator import (
     LOGGER_READY_NAME,

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
-from hil.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
+from hil.can.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
+from hil.can.topology import resolve_topology, topology_specs
 from hil.run_folder import (
     MCAP_NAME,
     NODE_DIR,
@@ -49,7 +50,6 @@ from hil.run_folder import (
 )
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
-from hil.topology import resolve_topology, topology_specs
 
 LOGGER_READY_NAME = "logger.ready"
 PROGRESS_NAME = "plant.progress"
@@ -249,7 +249,7 @@ def resolve_run_bus(spec: str, *, external: Sequence[str] = ()) -> str:
         return spec if spec != "auto" else f"{resolved.interface}:{resolved.channel}"
     group = resolved.channel or ""
     if external:
-        from hil.bus import DEFAULT_UDP_PORT
+        from hil.can.bus import DEFAULT_UDP_PORT
 
         return udp_spec(DEFAULT_UDP_PORT, group)
     return udp_spec(pick_udp_port(), group)

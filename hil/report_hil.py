@@ -36,7 +36,7 @@ from hil.analysis.timing import (
     crc_ok,
     extract_raw,
 )
-from hil.bus import bus_bitrate
+from hil.can.bus import bus_bitrate
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig

@@ -29,7 +29,7 @@ from typing import Any
 import can
 
 from hil.analysis.stats import p50_p99_max
-from hil.bus import open_bus, resolve_bus_spec
+from hil.can.bus import open_bus, resolve_bus_spec
 
 PING_ID = 0x7F0  # above every DBC ID (Status_* end at 0x70A)
 PONG_ID = 0x7F1

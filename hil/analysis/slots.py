@@ -1,4 +1,4 @@
-"""Each logged frame against its slot of the time-triggered schedule (:mod:`hil.schedule`).
+"""Each logged frame against its slot of the time-triggered schedule (:mod:`hil.can.schedule`).
 
 The control instants are not in the log; their phase comes from the time-triggered
 message at offset 0 (``BodyPreview``): the earliest of its frames relative to a fixed
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from hil.analysis.stats import p50_p99_max
-from hil.schedule import Slot, control_period_ms, schedule_table
+from hil.can.schedule import Slot, control_period_ms, schedule_table
 
 REFERENCE = "BodyPreview"  # the offset-0 frame the phase is estimated from
 PHASE_CHUNK = 50  # reference frames per lower-envelope point (1 s at 50 Hz)

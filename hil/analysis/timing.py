@@ -32,9 +32,9 @@ from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
 from hil.analysis.faults import decode_faults, fault_summary
 from hil.analysis.slots import slot_report
 from hil.analysis.stats import p50_p99_max
+from hil.can.schedule import control_period_ms, schedule_table
 from hil.mcap_log import McapFormatError, read_metadata
 from hil.mcap_log.reader import FrameArrays, RawFrame, read_frame_arrays
-from hil.schedule import control_period_ms, schedule_table
 
 STATUS_PREFIX = "Status_"
 
@@ -519,7 +519,7 @@ def analyze_file(
 
     Frames without a channel are named after the run's bus (the log's metadata), and
     a bit rate in that bus spec (``pcan:...@250000``) is the bus-load reference."""
-    from hil.bus import bus_bitrate
+    from hil.can.bus import bus_bitrate
 
     cfg = config or TimingConfig()
     if cfg.bus_name == TimingConfig.bus_name:

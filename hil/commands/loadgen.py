@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.bus import open_bus
+from hil.can.bus import open_bus
 from hil.cli import UserError
 from hil.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
 from hil.outputs import check_output

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
-    from hil.bus import BusUnavailableError
+    from hil.can.bus import BusUnavailableError
 
     try:
         node = build_node(args.name, cfg)

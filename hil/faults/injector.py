@@ -5,7 +5,7 @@ frames it holds (delay) are released by a small timer thread (sends) or by ``rec
 (receives); invented frames (``unknown``) are sent by the timer thread. Receive filters
 stay on the wrapped bus (kernel-side on socketcan).
 
-Hook: :func:`hil.bus.open_bus` calls :func:`wrap_from_env`, which wraps the bus when the
+Hook: :func:`hil.can.bus.open_bus` calls :func:`wrap_from_env`, which wraps the bus when the
 environment names faults for this process: ``FOURWICS_FAULTS`` (JSON list of
 :class:`~hil.faults.spec.FaultSpec` dicts, as written by :func:`fault_env`),
 ``FOURWICS_NODE`` (this process's node name), ``FOURWICS_FAULT_CLOCK``

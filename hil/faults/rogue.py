@@ -21,7 +21,7 @@ from types import FrameType
 import can
 
 from firmware_py.comm.codec import Encoder, example_signals, get_database
-from hil.bus import open_bus
+from hil.can.bus import open_bus
 
 _stop = False
 

@@ -6,7 +6,7 @@ at receipt. ``publish_time`` is the sender's timestamp where the bus carries it:
 python-can's udp_multicast packs the sender's ``Message.timestamp`` (our nodes stamp
 ``time.time()`` at send) into every datagram but its ``recv`` replaces it with the
 receive time, so on udp_multicast the logger listens with
-:class:`~hil.udp_stamped.UdpStampedBus` (python-can interface ``fourwics_udp``, same
+:class:`~hil.can.udp_stamped.UdpStampedBus` (python-can interface ``fourwics_udp``, same
 wire format), which keeps both. Other interfaces carry no send time:
 ``publish_time = log_time``. Both are wall-clock (epoch) ns on one host.
 
@@ -26,12 +26,12 @@ import can
 
 from firmware_py.comm.codec import NodeState
 from firmware_py.ecu.table import node
-from hil.bus import open_bus, resolve_bus_spec, set_receive_buffer
+from hil.can.bus import open_bus, resolve_bus_spec, set_receive_buffer
+from hil.can.topology import MultiBus, open_process_bus
+from hil.can.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
 from hil.runtime.node import POLL_S, NodeBase, NodeIO
-from hil.topology import MultiBus, open_process_bus
-from hil.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from plant_sim.params import fingerprint, load_params
 
 log = logging.getLogger("fourwics.logger")

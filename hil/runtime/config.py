@@ -31,7 +31,7 @@ class RunConfig:
     duration_s: float = 60.0
     seed: int = 0
     clock: str = "realtime"
-    bus: str = "auto"  # hil.bus.open_bus spec, the same for every node
+    bus: str = "auto"  # hil.can.bus.open_bus spec, the same for every node
     out_dir: str = "out"  # node internals (ready files, stats, logs)
     mcap_path: str = ""  # the logger's MCAP file; "" = OUT_DIR/run.mcap
     params_path: str | None = None  # None: the paper set
@@ -42,7 +42,7 @@ class RunConfig:
     startup_timeout_s: float = 30.0  # for every expected node's status frame
     realtime_priority: int = 50  # SCHED_FIFO priority where permitted (0: do not try)
     target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
-    # realtime: the plant sends its frames at their slots (hil.schedule) or all at once
+    # realtime: the plant sends its frames at their slots (hil.can.schedule) or all at once
     schedule: str = "time-triggered"
     # single: one bus; split: chassis + 4 corner buses; auto (``fourwics hil``'s default,
     # resolved before the nodes start): split where the bus allows, single otherwise

@@ -40,10 +40,10 @@ from firmware_py.comm.codec import (
     get_database,
 )
 from hil.analysis.stats import p50_p99_max
+from hil.can.topology import open_process_bus
 from hil.runtime.affinity import parse_affinity
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.realtime import RealtimeReport, apply_realtime, freeze_gc
-from hil.topology import open_process_bus
 
 log = logging.getLogger("fourwics.node")
 
@@ -123,7 +123,7 @@ class NodeIO:
     def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
              filtered: bool = True, topology: str = "single") -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything);
-        ``topology`` split: the node's buses of :mod:`hil.topology`."""
+        ``topology`` split: the node's buses of :mod:`hil.can.topology`."""
         names = sorted(set(rx_messages))
         filters = get_database().filters_for(names) if filtered and names else None
         bus = open_process_bus(spec, node, topology, filters)

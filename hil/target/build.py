@@ -1,7 +1,7 @@
 """Build a firmware bundle: ``DIR/NODE.pyz``, one runnable zipapp (stdlib :mod:`zipapp`).
 
 Holds :mod:`firmware_py` (the ECU application, pure Python), the lean runner
-(:mod:`hil.target`, :mod:`hil.bus`, the rate and clock of :mod:`hil.runtime`), the DBC,
+(:mod:`hil.target`, :mod:`hil.can.bus`, the rate and clock of :mod:`hil.runtime`), the DBC,
 the node's frozen calibration (``calibration.json``) and ``MANIFEST.json``
 (:mod:`hil.target.manifest`). Runs with only python-can, msgpack and cantools installed.
 """
@@ -34,7 +34,8 @@ from hil.target.manifest import (
 
 SOURCE_ROOT = Path(firmware_py.__file__).resolve().parent.parent
 # the host-side modules the runner shares with the HIL runtime (pure stdlib + python-can)
-RUNNER_MODULES = ("hil/__init__.py", "hil/bus.py", "hil/runtime/__init__.py",
+RUNNER_MODULES = ("hil/__init__.py", "hil/can/__init__.py", "hil/can/bus.py",
+                  "hil/runtime/__init__.py",
                   "hil/runtime/clock.py", "hil/runtime/rate.py", "hil/target/__init__.py",
                   "hil/target/manifest.py", "hil/target/runner.py", "hil/target/main.py")
 RUNTIME_PACKAGES = ("python-can", "msgpack", "cantools")

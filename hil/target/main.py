@@ -87,7 +87,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     from firmware_py.calibration import calibration_from_dict
     from firmware_py.ecu.table import build_ecu
     from firmware_py.ecu.table import node as table_node
-    from hil.bus import open_bus
+    from hil.can.bus import open_bus
     from hil.target.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
 
     vehicle = str(manifest.get("vehicle_fingerprint", ""))

@@ -8,8 +8,8 @@ import time
 
 import can
 
-from hil.bus import open_bus
-from hil.udp_stamped import UdpStampedBus
+from hil.can.bus import open_bus
+from hil.can.udp_stamped import UdpStampedBus
 
 GROUP = "239.74.163.2"
 

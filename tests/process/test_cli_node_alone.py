@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.orchestrator import pick_udp_port
 
 pytestmark = pytest.mark.process

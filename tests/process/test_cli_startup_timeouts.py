@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.orchestrator import pick_udp_port
 
 FOURWICS = [sys.executable, "-m", "hil.cli"]

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.mcap_log import iter_frames
 from hil.orchestrator import pick_udp_port
 from hil.target.build import build_bundle

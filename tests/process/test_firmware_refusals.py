@@ -98,7 +98,7 @@ def test_a_bus_already_carrying_its_ids_is_refused(bundle: Path, tmp_path: Path)
     cannot share a python-can virtual bus)."""
     import can
 
-    from hil.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, udp_spec
+    from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, udp_spec
     from hil.orchestrator import pick_udp_port
 
     spec = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm import codec
-from hil.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.can.topology import bus_names, message_buses
 from hil.mcap_log import read_frame_arrays
 from hil.orchestrator import pick_udp_port
-from hil.topology import bus_names, message_buses
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 

@@ -16,7 +16,7 @@ import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, frame_id_of
 from hil.analysis.timing import analyze_file
-from hil.bus import open_bus, udp_spec
+from hil.can.bus import open_bus, udp_spec
 from hil.mcap_log import iter_frames, read_metadata
 from hil.offline import SimConfig, result_metrics, run_offline
 from hil.replay import replay

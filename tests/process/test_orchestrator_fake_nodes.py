@@ -29,7 +29,7 @@ FAKE_NODE = r'''
 import math, os, signal, sys, time
 from pathlib import Path
 from firmware_py.comm import codec
-from hil.bus import open_bus
+from hil.can.bus import open_bus
 from hil.runtime.config import RunConfig
 import can
 

@@ -9,8 +9,8 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, example_signals
-from hil import bus
-from hil.bus import BusUnavailableError, describe_bus, open_bus, resolve_bus_spec, udp_spec
+from hil.can import bus
+from hil.can.bus import BusUnavailableError, describe_bus, open_bus, resolve_bus_spec, udp_spec
 
 
 def _port(offset: int) -> int:

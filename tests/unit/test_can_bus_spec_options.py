@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.bus import BusUnavailableError, bus_bitrate, open_bus, resolve_bus_spec
+from hil.can.bus import BusUnavailableError, bus_bitrate, open_bus, resolve_bus_spec
 
 
 @pytest.mark.parametrize(("spec", "interface", "channel", "kwargs"), [

@@ -12,7 +12,7 @@ ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py")}
 EXEMPT: dict[Path, str] = {
     Path("hil/mcap_log/records.py"): "MCAP container record framing (opcode/length/u64 times)",
     Path("hil/mcap_log/reader.py"): "column store of logged payload bytes read back from MCAP",
-    Path("hil/udp_stamped.py"): "socket options (hop limit, group membership) and the kernel's "
+    Path("hil/can/udp_stamped.py"): "socket options (hop limit, group membership) and the kernel's "
                                 "struct timespec receive stamp; the frames go through "
                                 "python-can's udp_multicast pack/unpack",
 }

@@ -7,8 +7,7 @@ import pytest
 
 from firmware_py.comm.codec import Encoder, get_database
 from firmware_py.signals import WHEELS
-from hil.runtime.config import RunConfig
-from hil.topology import (
+from hil.can.topology import (
     MultiBus,
     bus_names,
     bus_spec,
@@ -18,6 +17,7 @@ from hil.topology import (
     resolve_topology,
     topology_specs,
 )
+from hil.runtime.config import RunConfig
 
 CORNERS = tuple(f"corner_{w}" for w in WHEELS)
 

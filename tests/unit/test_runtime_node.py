@@ -9,7 +9,7 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, example_signals, get_database
-from hil.bus import open_bus
+from hil.can.bus import open_bus
 from hil.runtime.node import NodeIO
 
 _chan = itertools.count()

@@ -7,8 +7,8 @@ import pytest
 
 from firmware_py.signals import WHEELS
 from hil.analysis.slots import phase_ns, slot_report
+from hil.can.schedule import HOP_BUDGET_MS, control_period_ms, schedule_table, send_offsets_ns
 from hil.runtime.config import RunConfig
-from hil.schedule import HOP_BUDGET_MS, control_period_ms, schedule_table, send_offsets_ns
 
 MS = 1_000_000
 

@@ -27,7 +27,7 @@ import can
 from firmware_py.comm import codec
 from firmware_py.comm.codec import CanDatabase
 from firmware_py.ecu.table import NODE_BY_NAME
-from hil.bus import netdev_up, open_bus, resolve_bus_spec, udp_spec
+from hil.can.bus import netdev_up, open_bus, resolve_bus_spec, udp_spec
 
 TOPOLOGIES = ("auto", "single", "split")
 DEFAULT_UDP_PORT = 43113  # python-can udp_multicast's default port
@@ -172,7 +172,7 @@ class MultiBus(can.BusABC):
 
     def recv_stamped(self, timeout: float | None
                      ) -> tuple[can.Message, float, float | None] | None:
-        """Like :meth:`hil.udp_stamped.UdpStampedBus.recv_stamped`, from any bus."""
+        """Like :meth:`hil.can.udp_stamped.UdpStampedBus.recv_stamped`, from any bus."""
         if not self._pending:
             self._pending = self._ready(timeout)
         while self._pending:
@@ -197,7 +197,7 @@ def open_process_bus(base: str, process: str, topology: str,
                      opener: Any = None) -> can.BusABC:
     """The bus of ``process``: ``open_bus(base)`` in the single topology, a MultiBus of
     its buses in the split one (``can_filters`` on each; ``opener(spec)`` opens a bus,
-    default :func:`hil.bus.open_bus`)."""
+    default :func:`hil.can.bus.open_bus`)."""
     topology = resolve_topology(topology, base)
     if opener is None:
         def opener(spec: str) -> can.BusABC:
