@@ -5,7 +5,7 @@
 (a) Logger throughput: the logger (the real ``logger`` node process, or with
 ``--logger inprocess`` an in-process :class:`~hil.mcap_log.McapCanWriter` fed by a bus
 receive thread, optionally with a larger socket receive buffer) on a run-unique
-udp_multicast port, and the load generator (:mod:`hil.loadgen`) in another process at
+udp_multicast port, and the load generator (:mod:`hil.harness.loadgen`) in another process at
 ``rate`` frames/s for ``seconds``; then frames sent vs frames in the MCAP (loss %).
 udp_multicast is lossy by design: the numbers say how lossy here.
 
@@ -28,8 +28,7 @@ from typing import Any
 
 from firmware_py.comm import codec
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, set_receive_buffer, udp_spec
-from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays, seconds_to_ns
-from hil.orchestrator import (
+from hil.harness.orchestrator import (
     LOGGER_READY_NAME,
     OrchestratorOptions,
     pick_udp_port,
@@ -37,6 +36,7 @@ from hil.orchestrator import (
     start_child,
     stop_children,
 )
+from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays, seconds_to_ns
 from hil.runtime.config import RunConfig
 
 

@@ -37,8 +37,8 @@ from hil.analysis.timing import (
     extract_raw,
 )
 from hil.can.bus import bus_bitrate
+from hil.harness.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
-from hil.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
 from hil.runtime.config import DBC_NODES, RunConfig
 
 # the body IMU frames' DBC cycle time (20 ms: 50 Hz)

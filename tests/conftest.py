@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-import hil.orchestrator as orch
+import hil.harness.orchestrator as orch
 
 
 @pytest.fixture

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         raise UserError("give --out DIR (campaign) or --fuzz N (fuzz benchmark)")
     from hil.faults.campaign import run_campaign
-    from hil.orchestrator import OrchestratorError
+    from hil.harness.orchestrator import OrchestratorError
 
     try:
         data = run_campaign(args.out, quick=args.quick, bus=args.bus, seed=args.seed,

@@ -28,14 +28,14 @@ from typing import Any
 from firmware_py.ecu.table import calibration_kind
 from hil.cli import UserError
 from hil.commands.sim import SCENARIO_HELP
-from hil.orchestrator import (
+from hil.harness.orchestrator import (
     OrchestratorError,
     OrchestratorOptions,
     prepare_run,
     run_hil,
 )
+from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME
 from hil.progress import progress_bar
-from hil.run_folder import MCAP_NAME, PROCESSES_NAME
 from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
 from plant_sim.loop import DEFAULT_DURATION_S
 

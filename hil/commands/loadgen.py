@@ -18,7 +18,7 @@ from typing import Any
 
 from hil.can.bus import open_bus
 from hil.cli import UserError
-from hil.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
+from hil.harness.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
 from hil.outputs import check_output
 from hil.progress import progress_bar
 

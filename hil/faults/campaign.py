@@ -2,7 +2,7 @@
 
 Each :class:`FaultCase` is one fault on one wheel (FR unless the fault hits them all),
 with what the design says must happen. The campaign runs the cases through the
-orchestrator (:func:`hil.orchestrator.run_hil`, frame faults in ``lockstep`` where the
+orchestrator (:func:`hil.harness.orchestrator.run_hil`, frame faults in ``lockstep`` where the
 fault is not about timing, ``realtime`` otherwise), then reads only public outputs:
 the MCAP log (decoded with the project codec), ``plant_result.json`` (the wheel ECUs'
 zero-force instants), the injectors' counts and the orchestrator's process outcome.
@@ -39,9 +39,9 @@ from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.faults.run import FAULTS_RUN_NAME, fault_options, fault_summary
 from hil.faults.spec import FaultSpec, parse_spec
+from hil.harness.orchestrator import OrchestratorOptions, prepare_run, run_hil
+from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME, node_dir
 from hil.mcap_log.reader import iter_frames
-from hil.orchestrator import OrchestratorOptions, prepare_run, run_hil
-from hil.run_folder import MCAP_NAME, PROCESSES_NAME, node_dir
 from hil.runtime.config import RunConfig
 
 SAFE_LIMIT_MS = 60.0  # 3 control cycles

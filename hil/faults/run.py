@@ -9,7 +9,7 @@ from typing import Any
 
 from hil.faults.schedule import FaultSchedule, node_env_for
 from hil.faults.spec import FaultSpec, load_scenario, parse_spec
-from hil.orchestrator import OrchestratorOptions
+from hil.harness.orchestrator import OrchestratorOptions
 from hil.runtime.config import RunConfig
 
 FAULTS_RUN_NAME = "faults_run.json"

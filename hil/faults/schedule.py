@@ -1,8 +1,8 @@
 """Process faults of a run (kill/restart, spoof, babble, CPU hog) as a run schedule.
 
-:class:`FaultSchedule` implements :class:`hil.orchestrator.RunSchedule`: the
+:class:`FaultSchedule` implements :class:`hil.harness.orchestrator.RunSchedule`: the
 orchestrator calls :meth:`tick` with the run time and a
-:class:`~hil.orchestrator.RunControl`, which kills, restarts and spawns processes.
+:class:`~hil.harness.orchestrator.RunControl`, which kills, restarts and spawns processes.
 ``kill:node=X,start=T,dur=D`` kills X at T and restarts it at T + D (no ``dur``: it
 stays dead); rogue processes run from ``start`` for ``dur``.
 """
@@ -17,7 +17,7 @@ from typing import Any
 from firmware_py.comm.codec import name_of
 from hil.faults.injector import T0_ENV, fault_env
 from hil.faults.spec import FaultSpec
-from hil.orchestrator import RunControl
+from hil.harness.orchestrator import RunControl
 from hil.runtime.config import NODE_NAMES
 
 ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
-from hil.orchestrator import pick_udp_port
+from hil.harness.orchestrator import pick_udp_port
 
 pytestmark = pytest.mark.process
 

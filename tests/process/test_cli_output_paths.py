@@ -13,7 +13,7 @@ import pytest
 from hil import cli
 from hil.analysis.timing_bench import generate_log
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
-from hil.orchestrator import pick_udp_port
+from hil.harness.orchestrator import pick_udp_port
 
 
 @pytest.fixture(scope="module")

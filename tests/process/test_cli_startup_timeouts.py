@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
-from hil.orchestrator import pick_udp_port
+from hil.harness.orchestrator import pick_udp_port
 
 FOURWICS = [sys.executable, "-m", "hil.cli"]
 

@@ -20,8 +20,8 @@ import pytest
 
 from firmware_py.comm.codec import get_database
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.harness.orchestrator import pick_udp_port
 from hil.mcap_log import iter_frames
-from hil.orchestrator import pick_udp_port
 from hil.target.build import build_bundle
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]

@@ -99,7 +99,7 @@ def test_a_bus_already_carrying_its_ids_is_refused(bundle: Path, tmp_path: Path)
     import can
 
     from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, udp_spec
-    from hil.orchestrator import pick_udp_port
+    from hil.harness.orchestrator import pick_udp_port
 
     spec = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)
     fid = get_database().spec("Status_LOCAL_FR").frame_id

@@ -12,8 +12,8 @@ import pytest
 from firmware_py.comm import codec
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.can.topology import bus_names, message_buses
+from hil.harness.orchestrator import pick_udp_port
 from hil.mcap_log import read_frame_arrays
-from hil.orchestrator import pick_udp_port
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
+from hil.harness.orchestrator import OrchestratorOptions, prepare_run, run_hil
 from hil.mcap_log import iter_frames
-from hil.orchestrator import OrchestratorOptions, prepare_run, run_hil
 from hil.runtime.config import RunConfig
 
 pytestmark = pytest.mark.process
@@ -147,7 +147,7 @@ def test_crashed_node_is_named_with_exit_code_and_stderr(tmp_path: Path) -> None
 
 DRIVER = r'''
 import sys
-from hil.orchestrator import OrchestratorOptions, run_hil
+from hil.harness.orchestrator import OrchestratorOptions, run_hil
 from hil.runtime.config import RunConfig
 cfg = RunConfig.load(sys.argv[1])
 opts = OrchestratorOptions(node_command=(sys.executable, sys.argv[2]))

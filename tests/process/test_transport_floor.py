@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from hil.orchestrator import pick_udp_port
+from hil.harness.orchestrator import pick_udp_port
+from hil.harness.transport_floor import measure_transport_floor
 from hil.report_hil import floor_lines, floor_section
-from hil.transport_floor import measure_transport_floor
 
 
 def test_floor_on_virtual_answers_every_ping() -> None:

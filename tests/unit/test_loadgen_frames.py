@@ -10,7 +10,7 @@ import can
 import pytest
 
 from firmware_py.comm import codec
-from hil.loadgen import LoadGenerator
+from hil.harness.loadgen import LoadGenerator
 
 
 class FakeClock:

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from hil.cli import main
-from hil.orchestrator import pick_udp_port, resolve_run_bus
+from hil.harness.orchestrator import pick_udp_port, resolve_run_bus
 
 
 @pytest.mark.parametrize(

@@ -2,7 +2,7 @@
 
 Order: validate everything (names, duration, each node's own set-up, bus, a usable
 run folder) before any process starts or any file is written; clear an earlier run
-from the folder; write ``RUN/nodes/run_config.json`` (layout: :mod:`hil.run_folder`);
+from the folder; write ``RUN/nodes/run_config.json`` (layout: :mod:`hil.harness.run_folder`);
 start the logger and wait for ``RUN/nodes/logger.ready``; start the controller nodes
 (not the ``external`` ones: those are run by someone else on the same bus, possibly on
 another host); start the plant; wait for the plant to exit; SIGTERM the controllers,
@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 from hil.can.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
 from hil.can.topology import resolve_topology, topology_specs
-from hil.run_folder import (
+from hil.harness.run_folder import (
     MCAP_NAME,
     NODE_DIR,
     RUN_CONFIG_NAME,
@@ -86,7 +86,7 @@ class OrchestratorOptions:
     progress_interval_s: float = 1.0
     node_env: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
     schedule: RunSchedule | None = None
-    transport_floor_pings: int = 200  # before the run (0: skip), see hil.transport_floor
+    transport_floor_pings: int = 200  # before the run (0: skip), see hil.harness.transport_floor
 
 
 @dataclass
@@ -297,7 +297,7 @@ def preflight_nodes(cfg: RunConfig) -> None:
 def prepare_run(cfg: RunConfig) -> RunConfig:
     """Validate ``cfg``, then create (or clear) its run folder and write the node config.
 
-    ``cfg.out_dir`` is the run folder (layout in :mod:`hil.run_folder`). Every check
+    ``cfg.out_dir`` is the run folder (layout in :mod:`hil.harness.run_folder`). Every check
     comes first (the folder, the nodes' own set-up, the bus); only then is anything
     created or removed: an earlier run's artefacts, by name. Returns the configuration
     the nodes get: ``out_dir`` is ``RUN/nodes`` (their internals), ``mcap_path`` is
@@ -545,9 +545,9 @@ def _noop_event(text: str) -> None:
 
 
 def measure_floor(cfg: RunConfig, pings: int) -> dict[str, Any]:
-    """The run's transport floor (:mod:`hil.transport_floor`), written to
+    """The run's transport floor (:mod:`hil.harness.transport_floor`), written to
     ``NODES/transport_floor.json`` before any node starts (the bus is still idle)."""
-    from hil.transport_floor import measure_transport_floor
+    from hil.harness.transport_floor import measure_transport_floor
 
     try:
         floor = measure_transport_floor(cfg.bus, pings, cfg.realtime_priority)

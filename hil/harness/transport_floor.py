@@ -95,7 +95,7 @@ def _start_echo(spec: str, priority: int) -> tuple[subprocess.Popen[bytes] | Non
         t = threading.Thread(target=echo, args=(spec, 0, stop), daemon=True)
         t.start()
         return None, t, stop
-    argv = [sys.executable, "-m", "hil.transport_floor", "--echo", "--priority",
+    argv = [sys.executable, "-m", "hil.harness.transport_floor", "--echo", "--priority",
             str(priority), spec]
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -173,8 +173,8 @@ def _wait_ready(bus: can.BusABC, ping: can.Message) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m hil.transport_floor [--echo] SPEC``: the echo side (or a measurement)."""
-    ap = argparse.ArgumentParser(prog="python -m hil.transport_floor")
+    """``python -m hil.harness.transport_floor [--echo] SPEC``: the echo side (or a measurement)."""
+    ap = argparse.ArgumentParser(prog="python -m hil.harness.transport_floor")
     ap.add_argument("spec")
     ap.add_argument("--echo", action="store_true")
     ap.add_argument("--priority", type=int, default=0)

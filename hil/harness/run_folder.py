@@ -28,7 +28,7 @@ PLOTS_DIR = "plots"
 NODE_DIR = "nodes"
 RUN_CONFIG_NAME = "run_config.json"
 PROCESSES_NAME = "processes.json"
-TRANSPORT_FLOOR_NAME = "transport_floor.json"  # hil.transport_floor, before the run
+TRANSPORT_FLOOR_NAME = "transport_floor.json"  # hil.harness.transport_floor, before the run
 # top-level files of a run, and the markers that say a folder holds one
 TOP_FILES = (MCAP_NAME, REPORT_JSON, REPORT_MD)
 # node internals by pattern (in nodes/, and at the top level in the old flat layout)

@@ -1,0 +1,1 @@
+"""A HIL run as a whole: orchestrator, run folder, load generator, transport floor."""
