@@ -49,7 +49,7 @@ from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import percentile
-from hil.offline import SimConfig, load_controller_calibration, run_offline
+from hil.sim.offline import SimConfig, load_controller_calibration, run_offline
 from plant_sim.loop import control_period_ns
 from plant_sim.params import PAPER, VehicleParams
 

@@ -10,7 +10,7 @@ differences in %), ``processes``, ``lockstep``, ``plant``, ``targets``, ``config
 The 50 Hz body samples: cycle ``k`` of the log (counted from the first BodyImu frame by
 AliveCounter steps) is the value the plant sent at ``t_k = k * 20 ms``; the offline
 runner gives the same instant as the measurement its controller sees at cycle ``k``
-(:func:`hil.offline.run_offline`'s ``on_cycle`` hook). The ISO 2631 Wk weighting needs
+(:func:`hil.sim.offline.run_offline`'s ``on_cycle`` hook). The ISO 2631 Wk weighting needs
 the plant rate (>= 200 Hz), so ``weighted_rms_driver`` comes from the plant's own
 plant-rate metrics in ``plant_result.json`` when present.
 """
@@ -187,7 +187,7 @@ def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str,
 def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
                       ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The offline runner's 50 Hz body samples (values at each t_k) and plant-rate metrics."""
-    from hil.offline import SimConfig, result_metrics, run_offline
+    from hil.sim.offline import SimConfig, result_metrics, run_offline
     from plant_sim.params import load_params
 
     cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.analysis.ride import TABLE2_SIGNALS, psd, settling_time, table2_comparison
-from hil.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
+from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.roads import BumpRoad, Road, make_road
 

@@ -1,8 +1,8 @@
 """The ``fourwics sim`` JSON document of one offline run (shared by ``sim`` and ``sweep``).
 
-:func:`sim_report` is the one place that turns a :class:`hil.offline.SimResult` into
+:func:`sim_report` is the one place that turns a :class:`hil.sim.offline.SimResult` into
 the report: the run configuration (resolved defaults, nominal vehicle fingerprint,
-payload), the calibration version, the ride metrics (:func:`hil.offline.result_metrics`)
+payload), the calibration version, the ride metrics (:func:`hil.sim.offline.result_metrics`)
 and the event counts. ``fourwics sweep`` stores exactly this document per case.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hil.offline import SimConfig, SimResult, result_metrics
+from hil.sim.offline import SimConfig, SimResult, result_metrics
 from plant_sim.params import fingerprint
 from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
 

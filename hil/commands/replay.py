@@ -38,7 +38,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.mcap_log import McapFormatError
-    from hil.replay import replay
+    from hil.sim.replay import replay
 
     if not args.file.is_file():
         raise UserError(f"no such log: {args.file}")

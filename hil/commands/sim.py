@@ -1,11 +1,11 @@
 """``fourwics sim``: one offline co-simulation run, metrics as JSON and a short summary.
 
 The plant runs at 1 kHz and the chosen controller at 50 Hz in one process
-(:func:`hil.offline.run_offline`: the HIL's ECU applications, every frame through the
+(:func:`hil.sim.offline.run_offline`: the HIL's ECU applications, every frame through the
 codec, no bus). ``--mcap FILE`` logs those frames like the HIL logger does (log time =
 the simulated send time; metadata ``fourwics.run`` with an equivalent lockstep run
 configuration, so ``fourwics replay`` and ``analyze`` read it). The JSON holds the
-ride metrics (:func:`hil.offline.result_metrics`), the run configuration, the
+ride metrics (:func:`hil.sim.offline.result_metrics`), the run configuration, the
 calibration version and the event counts (bump-stop and tire lift-off steps).
 """
 
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.offline import CONTROLLERS, SimConfig, SimResult, run_offline
 from hil.outputs import check_output
+from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, run_offline
 from hil.sim_report import sim_report
 from plant_sim.params import load_params
 
@@ -191,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         check_output(args.json, "--json")
     if args.mcap:
-        from hil.offline import open_frame_log
+        from hil.sim.offline import open_frame_log
 
         check_output(args.mcap, "--mcap")
         try:

@@ -26,13 +26,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil import offline
 from hil.cli import UserError
-from hil.offline import run_offline
 from hil.outputs import check_output
 from hil.progress import progress_bar
 from hil.report_sweep import sweep_markdown, write_csv, write_heatmaps
-from hil.sweep import (
+from hil.sim import offline
+from hil.sim.offline import run_offline
+from hil.sim.sweep import (
     ROAD_HELP,
     CaseStore,
     SweepCase,

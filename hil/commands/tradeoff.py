@@ -38,7 +38,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit code 0."""
-    from hil.tradeoff import run_tradeoff, write_tradeoff_figure
+    from hil.sim.tradeoff import run_tradeoff, write_tradeoff_figure
 
     try:
         weights = [float(w) for w in args.weights.split(",") if w.strip()]

@@ -40,11 +40,11 @@ from firmware_py.signals import WHEELS, VehicleMeasurements
 from hil.analysis.stats import p50_p99_max
 from hil.can.schedule import send_offsets_ns
 from hil.nodes.common import duration_s, load_setup
-from hil.offline import SimConfig, loop_result, result_metrics
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase
 from hil.runtime.rate import Rate
+from hil.sim.offline import SimConfig, loop_result, result_metrics
 from plant_sim.loop import PlantLoop, preview_lookahead_m
 from plant_sim.sensors import sensor_frames, wheel_events
 

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from hil import cli
-from hil.sweep import ROW_KEYS
+from hil.sim.sweep import ROW_KEYS
 
 SMALL = ["--roads", "iso-C,iso-D", "--speeds", "50", "--payload-kg", "0,120", "--seeds", "0-1",
          "--controllers", "passive,4wics", "--duration", "1", "--no-figures", "--quiet"]
@@ -186,7 +186,7 @@ def test_a_calibration_for_another_vehicle_is_refused_up_front(tmp_path: Path, c
 
 @pytest.mark.process
 def test_a_failing_case_is_reported_and_the_others_complete() -> None:
-    from hil.sweep import SweepCase, run_local
+    from hil.sim.sweep import SweepCase, run_local
 
     good = SweepCase("iso-C", 60.0, 0.0, 0, "passive", 0.5)
     bad = SweepCase("iso-Z", 60.0, 0.0, 0, "passive", 0.5)  # bypasses the grid's checks

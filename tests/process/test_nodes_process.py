@@ -18,10 +18,10 @@ from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, fram
 from hil.analysis.timing import analyze_file
 from hil.can.bus import open_bus, udp_spec
 from hil.mcap_log import iter_frames, read_metadata
-from hil.offline import SimConfig, result_metrics, run_offline
-from hil.replay import replay
 from hil.runtime.config import RunConfig
 from hil.runtime.launch import start_node, stderr_tail, stop_node, wait_ready
+from hil.sim.offline import SimConfig, result_metrics, run_offline
+from hil.sim.replay import replay
 
 pytestmark = pytest.mark.process
 

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hil.offline import SimConfig, result_metrics, run_offline
+from hil.sim.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import GRAVITY_M_S2, PAPER, fingerprint, with_payload
 from plant_sim.vehicle import static_equilibrium
 

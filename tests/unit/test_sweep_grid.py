@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from hil import offline
-from hil.sweep import (
+from hil.sim import offline
+from hil.sim.sweep import (
     CaseStore,
     SweepCase,
     SweepGrid,
@@ -115,7 +115,7 @@ def test_case_keys_change_with_every_argument_and_the_vehicle() -> None:
 
 
 def test_csv_road_key_follows_the_file_content(tmp_path: Path) -> None:
-    from hil import sweep
+    from hil.sim import sweep
 
     prof = tmp_path / "road.csv"
     prof.write_text("distance_m,left_m,right_m\n0,0,0\n100,0.01,0\n")

@@ -27,8 +27,8 @@ from hil.analysis.timing import analyze_file
 from hil.can.topology import message_buses, topology_specs
 from hil.harness.transport_floor import PING_ID, PONG_ID, STOP_ID
 from hil.mcap_log import iter_frames
-from hil.offline import SimConfig, result_metrics, run_offline
 from hil.runtime.config import DBC_NODES
+from hil.sim.offline import SimConfig, result_metrics, run_offline
 from hil.vm import probe
 from hil.vm.pytest_support import require_vcan
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from design.calibrate import DesignSettings, write_calibrations
 from design.quarter_car import LocalWeights
-from hil.offline import SimConfig, result_metrics, run_offline
+from hil.sim.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.roads import make_road
 

@@ -3,7 +3,7 @@
 A :class:`SweepGrid` is the product roads x speeds x payloads x seeds x controllers;
 each :class:`SweepCase` is one ``fourwics sim`` run and :func:`run_case` computes
 exactly the document ``fourwics sim --json`` writes (:func:`hil.sim_report.sim_report`
-over :func:`hil.offline.run_offline`).
+over :func:`hil.sim.offline.run_offline`).
 
 Resumable: :class:`CaseStore` keeps one JSON file per finished case under
 ``DIR/cases/``, named by the case's arguments and a SHA-256 key over the arguments, the
@@ -37,8 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.calibration import CALIBRATION_DIR
-from hil import offline
-from hil.offline import SimConfig, run_offline
+from hil.sim import offline
+from hil.sim.offline import SimConfig, run_offline
 from hil.sim_report import sim_report
 from plant_sim.params import PAPER, VehicleParams, fingerprint
 from plant_sim.roads import read_profile_csv
@@ -143,7 +143,7 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 
 
 def parse_controllers(text: str) -> tuple[str, ...]:
-    """``--controllers``: names from :data:`hil.offline.CONTROLLERS`."""
+    """``--controllers``: names from :data:`hil.sim.offline.CONTROLLERS`."""
     names = [s.lower() for s in _items(text, "--controllers")]
     known = offline.CONTROLLERS  # read at call time: other modules may add controllers
     for n in names:
@@ -347,7 +347,7 @@ def run_local(cases: Sequence[SweepCase], workers: int, on_done: Done, on_failed
     # (fast start, and no fork of this process's threads, e.g. the progress bar's);
     # the server inherits the environment at its start
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["hil.sweep", "hil.analysis.ride"])  # what run_case imports
+    ctx.set_forkserver_preload(["hil.sim.sweep", "hil.analysis.ride"])  # what run_case imports
     saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
     os.environ.update({k: os.environ.get(k) or v for k, v in SINGLE_THREAD_ENV.items()})
     pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx,
