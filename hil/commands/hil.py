@@ -175,7 +175,7 @@ class _Progress:
 
 def run(args: argparse.Namespace) -> int:
     """Run (or with --report-only re-report) one HIL session; returns the exit code."""
-    from hil.report_hil import summary_lines, write_no_log_report, write_report
+    from hil.reports.hil_run import summary_lines, write_no_log_report, write_report
 
     out: Path = args.out
     if args.report_only:

@@ -22,8 +22,8 @@ from typing import Any
 
 from hil.cli import UserError
 from hil.outputs import check_output
+from hil.reports.sim import sim_report
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, run_offline
-from hil.sim_report import sim_report
 from plant_sim.params import load_params
 
 SCENARIO_HELP = "bump, c-road, iso-A..iso-H or csv:PATH (a measured profile)"

@@ -29,7 +29,7 @@ from typing import Any
 from hil.cli import UserError
 from hil.outputs import check_output
 from hil.progress import progress_bar
-from hil.report_sweep import sweep_markdown, write_csv, write_heatmaps
+from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps
 from hil.sim import offline
 from hil.sim.offline import run_offline
 from hil.sim.sweep import (

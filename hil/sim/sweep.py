@@ -2,7 +2,7 @@
 
 A :class:`SweepGrid` is the product roads x speeds x payloads x seeds x controllers;
 each :class:`SweepCase` is one ``fourwics sim`` run and :func:`run_case` computes
-exactly the document ``fourwics sim --json`` writes (:func:`hil.sim_report.sim_report`
+exactly the document ``fourwics sim --json`` writes (:func:`hil.reports.sim.sim_report`
 over :func:`hil.sim.offline.run_offline`).
 
 Resumable: :class:`CaseStore` keeps one JSON file per finished case under
@@ -37,9 +37,9 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.calibration import CALIBRATION_DIR
+from hil.reports.sim import sim_report
 from hil.sim import offline
 from hil.sim.offline import SimConfig, run_offline
-from hil.sim_report import sim_report
 from plant_sim.params import PAPER, VehicleParams, fingerprint
 from plant_sim.roads import read_profile_csv
 

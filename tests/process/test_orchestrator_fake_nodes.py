@@ -204,7 +204,7 @@ def test_rerun_into_the_same_folder_leaves_no_file_of_the_earlier_run(tmp_path: 
 
 
 def test_report_of_a_crashed_run_never_passes(tmp_path: Path) -> None:
-    from hil.report_hil import write_report
+    from hil.reports.hil_run import write_report
 
     cfg, opts = _setup(tmp_path, FAKE_CRASH="local_fl", FAKE_CYCLES="100000",
                        FAKE_PERIOD_S="0.02")

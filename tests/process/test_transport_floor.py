@@ -6,7 +6,7 @@ import pytest
 
 from hil.harness.orchestrator import pick_udp_port
 from hil.harness.transport_floor import measure_transport_floor
-from hil.report_hil import floor_lines, floor_section
+from hil.reports.hil_run import floor_lines, floor_section
 
 
 def test_floor_on_virtual_answers_every_ping() -> None:

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_py.comm import codec
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays
-from hil.report_hil import (
+from hil.reports.hil_run import (
     BodySeries,
     body_series,
     evaluate_targets,
@@ -198,7 +198,7 @@ def test_completed_run_may_pass(tmp_path: Path) -> None:
 
 
 def test_run_verdict_and_a_run_without_a_log(tmp_path: Path) -> None:
-    from hil.report_hil import run_verdict, write_no_log_report
+    from hil.reports.hil_run import run_verdict, write_no_log_report
 
     empty = {"status": "completed", "message": "", "frames_logged": 0}
     assert run_verdict(empty) == (False, "the log holds no frames")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.report_hil import realtime_section
+from hil.reports.hil_run import realtime_section
 from hil.runtime.affinity import parse_affinity
 from hil.runtime.config import RunConfig
 

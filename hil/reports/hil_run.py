@@ -670,7 +670,7 @@ def summary_lines(report: Mapping[str, Any]) -> list[str]:
 
 def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     """report.md: targets, processes, ride vs offline, then the timing tables."""
-    from hil.analysis.timing_report import markdown_report as timing_markdown
+    from hil.reports.timing import markdown_report as timing_markdown
 
     cfg = report["config"]
     out = [
@@ -788,8 +788,8 @@ def write_plots(directory: Path, timing: TimingResult, hil: BodySeries,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hil.analysis.timing_report import save_figure as _save
-    from hil.analysis.timing_report import write_plots as timing_plots
+    from hil.reports.timing import save_figure as _save
+    from hil.reports.timing import write_plots as timing_plots
 
     directory.mkdir(parents=True, exist_ok=True)
     written = [p for p in timing_plots(timing, directory)

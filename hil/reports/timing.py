@@ -1,6 +1,6 @@
 """Text, Markdown and PNG forms of a timing report (:mod:`hil.analysis.timing`).
 
-Used by ``fourwics analyze`` and the HIL report (:mod:`hil.report_hil`); library code
+Used by ``fourwics analyze`` and the HIL report (:mod:`hil.reports.hil_run`); library code
 below the CLI.
 """
 

@@ -1,0 +1,1 @@
+"""Reports: the HIL run report, offline, sweep and sim reports, the timing report."""
