@@ -3,7 +3,7 @@
 Records the measurements of an offline C-road run with 4WICS, replays them through the
 center layer, the local layers (one, four in sequence, four in parallel worker
 processes) and the centralized LQG, timing each step with ``time.perf_counter_ns``
-(see :mod:`hil.bench` for what each number means), and times 60 s of simulated C-road.
+(see :mod:`hil.bench.compute` for what each number means), and times 60 s of simulated C-road.
 Timings are noisy: medians and p99 over the cycles.
 """
 
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hil.bench import bench_steps, run_bench
+from hil.bench.compute import bench_steps, run_bench
 from hil.cli import UserError
 from hil.commands.sim import write_json
 from hil.outputs import check_output
@@ -111,8 +111,8 @@ def _pct(x: float | None) -> str:
 
 
 def run_online(args: argparse.Namespace) -> int:
-    """``--online``: the redesign rounds (:mod:`hil.bench_online`), JSON key ``online``."""
-    from hil.bench_online import run_online_bench
+    """``--online``: the redesign rounds (:mod:`hil.bench.online`), JSON key ``online``."""
+    from hil.bench.online import run_online_bench
 
     if args.rounds < 1:
         raise UserError(f"--rounds must be at least 1, got {args.rounds}")

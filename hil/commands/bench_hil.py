@@ -1,10 +1,10 @@
 """``fourwics bench-hil``: HIL benchmarks - logger throughput, log writing and analysis.
 
 (a) logger throughput at ``--rate`` frames/s for ``--seconds`` (the logger node process
-and an in-process writer, see :mod:`hil.bench_hil`); (b) ``fourwics analyze`` of a
+and an in-process writer, see :mod:`hil.bench.hil`); (b) ``fourwics analyze`` of a
 synthetic log of ``--analyze-frames`` frames (3 M is about one hour of 4WICS traffic);
 (c) with ``--writer-frames N``: MCAP writer and analysis speed in-process
-(:mod:`hil.analysis.timing_bench`). Numbers as JSON on stdout (and ``--json OUT``).
+(:mod:`hil.bench.timing`). Numbers as JSON on stdout (and ``--json OUT``).
 Timings are noisy on a shared machine: they are reported, never pass/fail.
 """
 
@@ -46,8 +46,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.analysis import timing_bench
-    from hil.bench_hil import analyze_big_log, logger_throughput
+    from hil.bench import timing as timing_bench
+    from hil.bench.hil import analyze_big_log, logger_throughput
 
     if args.rate <= 0 or args.seconds <= 0:
         raise UserError("--rate and --seconds must be > 0")

@@ -1,4 +1,4 @@
-"""``fourwics bench-sweep``: the sweep benchmarks (not tests), see :mod:`hil.bench_sweep`."""
+"""``fourwics bench-sweep``: the sweep benchmarks (not tests), see :mod:`hil.bench.sweep`."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hil.outputs import check_output
 
 def register(subparsers: Any) -> None:
     """Add the ``bench-sweep`` subcommand."""
-    from hil import bench_sweep
+    from hil.bench import sweep as bench_sweep
 
     p = subparsers.add_parser(
         "bench-sweep", help="sweep benchmarks: the 200-case grid and scaling with workers",
@@ -28,7 +28,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.bench_sweep import run_benchmark
+    from hil.bench.sweep import run_benchmark
 
     if args.json:
         check_output(args.json, "--json")

@@ -53,7 +53,7 @@ def test_center_and_centralized_rounds_follow_the_mass_estimate() -> None:
 
 @pytest.mark.process
 def test_online_bench_reports_the_issue_keys() -> None:
-    from hil.bench_online import run_online_bench
+    from hil.bench.online import run_online_bench
 
     o = run_online_bench(3, parallel=True)
     for key in ("center_us", "local_us", "locals_sequential_us", "centralized_us",

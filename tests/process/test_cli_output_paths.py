@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from hil import cli
-from hil.analysis.timing_bench import generate_log
+from hil.bench.timing import generate_log
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.harness.orchestrator import pick_udp_port
 

@@ -9,7 +9,7 @@ pytestmark = pytest.mark.process
 
 def test_bench_harness_smoke(tmp_path) -> None:  # noqa: ANN001 - pytest fixture
     """Tiny sizes: the harness runs and its frame accounting adds up (no speed target)."""
-    from hil.bench_hil import analyze_big_log, logger_throughput
+    from hil.bench.hil import analyze_big_log, logger_throughput
 
     r = logger_throughput(400.0, 0.5, logger="inprocess", rcvbuf=1 << 20)
     assert r["frames_sent"] == 200

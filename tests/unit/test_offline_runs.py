@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hil.bench import record_measurements, run_bench
+from hil.bench.compute import record_measurements, run_bench
 from hil.reports.offline import compare_report, run_compare
 from hil.sim.offline import SimConfig, SimResult, result_metrics, run_offline
 from plant_sim.params import PAPER

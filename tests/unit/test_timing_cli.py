@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from hil import cli
-from hil.analysis.timing_bench import generate_log
+from hil.bench.timing import generate_log
 
 
 @pytest.fixture()

@@ -11,7 +11,7 @@ udp_multicast is lossy by design: the numbers say how lossy here.
 
 (b) ``fourwics analyze`` (as a subprocess, as a user runs it) on a synthetic log of
 ``analyze_frames`` frames (3 M is about one hour of the 4WICS traffic), written by
-:func:`hil.analysis.timing_bench.generate_log`.
+:func:`hil.bench.timing.generate_log`.
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def logger_throughput(rate_fps: float = 9000.0, seconds: float = 10.0, *,
 
 def analyze_big_log(n_frames: int = 3_000_000, directory: Path | None = None) -> dict[str, Any]:
     """Benchmark (b): ``fourwics analyze`` on a synthetic log of ``n_frames`` frames."""
-    from hil.analysis.timing_bench import generate_log
+    from hil.bench.timing import generate_log
 
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         path = Path(tmp) / "hour.mcap"

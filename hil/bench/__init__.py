@@ -1,0 +1,1 @@
+"""Benchmarks: controller compute time, online redesign, HIL logger and analysis, sweep, timing."""
