@@ -25,7 +25,7 @@ from hil.cli import UserError
 
 def register(subparsers: Any) -> None:
     """Add the ``firmware`` subcommand."""
-    from hil.target.build import bundle_nodes
+    from hil.deploy.build import bundle_nodes
 
     nodes = bundle_nodes()
     p = subparsers.add_parser(
@@ -59,7 +59,7 @@ def run_build(args: argparse.Namespace) -> int:
     if args.calibration is not None and not args.calibration.is_file():
         raise UserError(f"no such calibration: {args.calibration}")
     if args.micropython:
-        from hil.target.micropython import build_micropython
+        from hil.deploy.micropython import build_micropython
 
         if args.golden_steps < 1000:
             raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
@@ -68,7 +68,7 @@ def run_build(args: argparse.Namespace) -> int:
         print(f"wrote {mpy.package_dir} ({mpy.files} files) and {mpy.golden} "
               f"({mpy.steps} steps)")
         return 0
-    from hil.target.build import build_bundle
+    from hil.deploy.build import build_bundle
 
     res = build_bundle(args.node, args.out, args.calibration, args.params)
     m = res.manifest
@@ -79,7 +79,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    from hil.target.bench import bench_node
+    from hil.deploy.bench import bench_node
 
     if args.steps < 1:
         raise UserError(f"--steps must be >= 1, got {args.steps}")

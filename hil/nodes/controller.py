@@ -22,10 +22,10 @@ import can
 from firmware_py.comm.codec import Decoded
 from firmware_py.ecu import Ecu, Tx
 from firmware_py.ecu.table import NodeSpec, build_ecu, node
+from hil.deploy.runner import WaitRelease
 from hil.nodes.common import NodeSetup, load_setup
 from hil.runtime.config import RunConfig
 from hil.runtime.node import EventNode
-from hil.target.runner import WaitRelease
 
 
 def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:

@@ -20,9 +20,9 @@ import pytest
 
 from firmware_py.comm.codec import get_database
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
+from hil.deploy.build import build_bundle
 from hil.harness.orchestrator import pick_udp_port
 from hil.mcap_log import iter_frames
-from hil.target.build import build_bundle
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.local_core import LocalCore
-from hil.target.micropython import compare, ensure_micropython, run_micropython
+from hil.deploy.micropython import compare, ensure_micropython, run_micropython
 
 pytestmark = [pytest.mark.process]
 

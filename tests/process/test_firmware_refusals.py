@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
-from hil.target.build import build_bundle
-from hil.target.manifest import CALIBRATION_NAME, DBC_NAME, MANIFEST_NAME
+from hil.deploy.build import build_bundle
+from hil.deploy.manifest import CALIBRATION_NAME, DBC_NAME, MANIFEST_NAME
 
 pytestmark = [pytest.mark.process]
 

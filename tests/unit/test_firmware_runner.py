@@ -13,9 +13,9 @@ import pytest
 from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoder, Encoder, get_database
 from firmware_py.ecu import LocalEcu
-from hil.target.build import build_bundle
-from hil.target.manifest import BundleError, verify
-from hil.target.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
+from hil.deploy.build import build_bundle
+from hil.deploy.manifest import BundleError, verify
+from hil.deploy.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
 
 SENSOR = {"SprungAcc": 1.5, "UnsprungAcc": -3.0, "SuspDefl": 0.01, "SuspDeflRate": 0.2,
           "SprungAccY": 0.1}

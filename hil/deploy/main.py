@@ -3,7 +3,7 @@
 Checks the bundle against its manifest (every part's SHA-256), the calibration's vehicle
 against the bundle's (and ``--vehicle`` when given), opens the bus and listens for a
 node already sending this node's IDs; any of these failing is one line on stderr and
-exit code 2. Then runs :class:`~hil.target.runner.EcuRunner` until SIGTERM/SIGINT (exit 0).
+exit code 2. Then runs :class:`~hil.deploy.runner.EcuRunner` until SIGTERM/SIGINT (exit 0).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from hil.target.manifest import CALIBRATION_NAME, BundleError, verify
+from hil.deploy.manifest import CALIBRATION_NAME, BundleError, verify
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -67,7 +67,7 @@ def _fail(node: str, text: str) -> int:
 def main(archive: str, argv: Sequence[str] | None = None) -> int:
     """Run the bundle at ``archive`` (its path, the zipapp itself)."""
     try:
-        from hil.target.manifest import read_manifest
+        from hil.deploy.manifest import read_manifest
 
         manifest_guess = read_manifest(archive)
     except BundleError as exc:
@@ -88,7 +88,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     from firmware_py.ecu.table import build_ecu
     from firmware_py.ecu.table import node as table_node
     from hil.can.bus import open_bus
-    from hil.target.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
+    from hil.deploy.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
 
     vehicle = str(manifest.get("vehicle_fingerprint", ""))
     try:

@@ -25,7 +25,7 @@ from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoded, DecodeStatus, get_database
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import build_ecu, calibration_kind, node
-from hil.target.build import build_bundle
+from hil.deploy.build import build_bundle
 
 CYCLE_NS = 20_000_000
 MEMORY_CYCLES = 2000
@@ -125,7 +125,7 @@ def peak_memory(name: str, seed: int = 0) -> dict[str, int]:
 
 def micropython_figures(name: str) -> dict[str, Any]:
     """The portable core under MicroPython on ``MPY_STEPS`` golden-style steps."""
-    from hil.target.micropython import (
+    from hil.deploy.micropython import (
         build_micropython,
         compare,
         golden_inputs,
