@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from hil.outputs import OutputPathError, probe_folder
+from hil.cli.outputs import OutputPathError, probe_folder
 
 MCAP_NAME = "run.mcap"
 REPORT_JSON = "report.json"

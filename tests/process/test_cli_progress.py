@@ -10,10 +10,10 @@ import subprocess
 import sys
 import termios
 
-from hil.progress import StatusLine, progress_bar
+from hil.cli.progress import StatusLine, progress_bar
 
 SCRIPT = """
-from hil.progress import progress_bar, StatusLine
+from hil.cli.progress import progress_bar, StatusLine
 with progress_bar(3, "steps", "step") as bar:
     for _ in range(3):
         bar.update(1)

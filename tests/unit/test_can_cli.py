@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from hil.commands import dbc
+from hil.cli.commands import dbc
 
 
 def _run(argv: list[str]) -> int:

@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.outputs import check_output
-from hil.progress import progress_bar
+from hil.cli.outputs import check_output
+from hil.cli.progress import progress_bar
 from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps
 from hil.sim import offline
 from hil.sim.offline import run_offline

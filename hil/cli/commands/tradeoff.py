@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.commands.sim import write_json
+from hil.cli.commands.sim import write_json
 from plant_sim.params import load_params
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.commands.sim import add_run_arguments, config_from_args, simulate, write_json
+from hil.cli.commands.sim import add_run_arguments, config_from_args, simulate, write_json
 from hil.reports.offline import compare_markdown, compare_report, run_compare, write_figures
 from hil.sim.offline import SimConfig, SimResult
 

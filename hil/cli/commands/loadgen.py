@@ -3,7 +3,7 @@
 Every DBC message in turn, AliveCounters rolling, CRCs valid; absolute-deadline bursts
 (every ``--burst-ms``). 9,000 frames/s saturates a 1 Mbit/s classic CAN bus. Prints
 (or writes with ``--json``) the frames sent per message, so a logger's file can be
-checked for loss. Also runs as ``python -m hil.commands.loadgen``.
+checked for loss. Also runs as ``python -m hil.cli.commands.loadgen``.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from typing import Any
 
 from hil.can.bus import open_bus
 from hil.cli import UserError
+from hil.cli.outputs import check_output
+from hil.cli.progress import progress_bar
 from hil.harness.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
-from hil.outputs import check_output
-from hil.progress import progress_bar
 
 
 def register(subparsers: Any) -> None:
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hil.commands.loadgen", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m hil.cli.commands.loadgen", description=__doc__)
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -1,4 +1,4 @@
-"""The ``fourwics`` command line: one subcommand per module in :mod:`hil.commands`.
+"""The ``fourwics`` command line: one subcommand per module in :mod:`hil.cli.commands`.
 
 Each command module exposes ``register(subparsers) -> None``, which adds its parser and
 sets ``func`` (``Callable[[argparse.Namespace], int]``) as the parser default. Errors a
@@ -13,7 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-# Modules under hil.commands, in the order they appear in --help.
+# Modules under hil.cli.commands, in the order they appear in --help.
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "tradeoff", "bench", "design",  # offline
     "sweep", "bench_sweep",  # offline runs over a grid of conditions
@@ -78,7 +78,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES if only is None else (only,):
-        importlib.import_module(f"hil.commands.{name}").register(sub)
+        importlib.import_module(f"hil.cli.commands.{name}").register(sub)
     return parser
 
 
@@ -104,11 +104,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fourwics {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    # ``python -m hil.cli`` (how nodes are launched): run the importable module's main,
-    # so that UserError raised by hil.commands is the class main() catches
-    from hil.cli import main as _main
-
-    sys.exit(_main())

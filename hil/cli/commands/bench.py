@@ -16,9 +16,9 @@ from typing import Any
 
 from hil.bench.compute import bench_steps, run_bench
 from hil.cli import UserError
-from hil.commands.sim import write_json
-from hil.outputs import check_output
-from hil.progress import progress_bar
+from hil.cli.commands.sim import write_json
+from hil.cli.outputs import check_output
+from hil.cli.progress import progress_bar
 
 
 def register(subparsers: Any) -> None:

@@ -27,7 +27,8 @@ from typing import Any
 
 from firmware_py.ecu.table import calibration_kind
 from hil.cli import UserError
-from hil.commands.sim import SCENARIO_HELP
+from hil.cli.commands.sim import SCENARIO_HELP
+from hil.cli.progress import progress_bar
 from hil.harness.orchestrator import (
     OrchestratorError,
     OrchestratorOptions,
@@ -35,7 +36,6 @@ from hil.harness.orchestrator import (
     run_hil,
 )
 from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME
-from hil.progress import progress_bar
 from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
 from plant_sim.loop import DEFAULT_DURATION_S
 

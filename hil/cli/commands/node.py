@@ -20,8 +20,8 @@ from dataclasses import replace
 from typing import Any
 
 from hil.cli import UserError
+from hil.cli.progress import StatusLine, on_tty
 from hil.nodes.build import build_node
-from hil.progress import StatusLine, on_tty
 from hil.runtime.config import CLOCKS, NODE_NAMES, RunConfig
 
 
