@@ -1,1 +1,1 @@
-"""Offline and log-based analysis: ride metrics, timing, reports."""
+"""Offline and log-based analysis: ride metrics, timing, chains, schedule slots, faults, stats."""
