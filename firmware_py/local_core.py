@@ -17,6 +17,8 @@ corrupted source must not reach the law).
 
 import math
 
+from fourwics_contract import CYCLE_MOD
+
 try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing (nor contextlib)
     from typing import Mapping, Optional  # noqa: F401, UP035
 except ImportError:  # pragma: no cover
@@ -29,7 +31,6 @@ PASSIVE = 3
 RUNNING = 2  # NodeState values
 SAFE = 3
 NS_PER_S = 1000000000
-CYCLE_MOD = 16
 MAX_MISSES_IN_ROW = 3
 
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-WHEELS: tuple[str, str, str, str] = ("FR", "FL", "RR", "RL")
+from fourwics_contract import WHEELS
+
+__all__ = ["WHEELS", "BodySensors", "LocalReport", "RoadPreview", "VehicleMeasurements",
+           "WheelSensors"]
 
 
 @dataclass(frozen=True, slots=True)

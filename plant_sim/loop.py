@@ -30,6 +30,11 @@ SERIES_FIELDS = ("heave", "pitch", "roll", "lateral", "yaw", "driver", "travel_m
                  "tire_deflection_m", "force_N", "tire_load_N", "corner_sprung_acc")
 
 
+def default_duration_s(scenario: str) -> float:
+    """Simulated seconds of a run of ``scenario`` when none is given (s)."""
+    return DEFAULT_DURATION_S.get(scenario, 60.0)
+
+
 def control_period_ns(cal: Calibration | None) -> int:
     """The control period: the calibration's; without one (passive) the sensor frames'
     DBC cycle time."""

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-WHEEL_NAMES: tuple[str, str, str, str] = ("FR", "FL", "RR", "RL")
 GRAVITY_M_S2 = 9.81
 
 

@@ -6,7 +6,7 @@ Every road implements :class:`Road`: ``heights(t_s)`` / ``heights_rate(t_s)`` gi
 vertical road height z_r (m) and its time derivative (m/s) under each wheel, ``lateral(t_s)``
 / ``lateral_rate(t_s)`` the lateral excitation displacement y_e (m, the paper's ``y_ei``: a
 lateral track irregularity fed to the tire slip model) and its derivative, all as arrays of
-shape ``(n, 4)`` in wheel order FR, FL, RR, RL (``plant_sim.params.WHEEL_NAMES``).
+shape ``(n, 4)`` in wheel order FR, FL, RR, RL (``fourwics_contract.WHEELS``).
 ``sample(dt_s, n_steps)`` precomputes a whole run on the grid ``t = k dt_s`` and returns a
 frozen :class:`RoadSamples`; that is the fast path a simulation should use.
 
@@ -708,6 +708,14 @@ class CsvRoad(_DistanceRoad):
 
 SCENARIOS: tuple[str, ...] = ("bump", "c-road", *(f"iso-{c}" for c in ISO_CLASSES), "csv:PATH")
 _ISO_RE = re.compile(r"^iso-([A-Ha-h])$")
+
+
+def check_scenario(scenario: str) -> str:
+    """``scenario`` if it names a road of :func:`make_road` (``csv:`` paths are read only
+    by it); ValueError naming the choices otherwise."""
+    if scenario in ("bump", "c-road") or _ISO_RE.match(scenario) or scenario.startswith("csv:"):
+        return scenario
+    raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
 
 
 def make_road(scenario: str, *, speed_kmh: float | None = None, duration_s: float, seed: int = 0,

@@ -8,8 +8,8 @@ for their WheelStatus fault bits.
 from __future__ import annotations
 
 from firmware_py.comm.codec import SignalValue, WheelFault
-from firmware_py.ecu.base import CYCLE_MOD
 from firmware_py.signals import WHEELS, VehicleMeasurements
+from fourwics_contract import CYCLE_MOD
 from plant_sim.vehicle import StepOutputs
 
 SensorFrame = tuple[str, str, dict[str, SignalValue]]  # (DBC sender, message, signals)

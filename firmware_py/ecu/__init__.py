@@ -13,11 +13,12 @@ content. Pure: no I/O, no clock reads (time is ``now_ns``), no dataclasses (Micr
 * :class:`~firmware_py.ecu.centralized.CentralizedEcu` - the full-vehicle LQG.
 """
 
-from firmware_py.ecu.base import CYCLE_MOD, Ecu, Tx, cycle_index
+from firmware_py.ecu.base import Ecu, Tx, cycle_index
 from firmware_py.ecu.center import CenterEcu
 from firmware_py.ecu.centralized import CentralizedEcu
 from firmware_py.ecu.local import LocalEcu
 from firmware_py.ecu.wheel import WheelEcu
+from fourwics_contract import CYCLE_MOD
 
 __all__ = ["CYCLE_MOD", "CenterEcu", "CentralizedEcu", "Ecu", "LocalEcu", "Tx", "WheelEcu",
            "cycle_index"]

@@ -10,7 +10,6 @@ from firmware_py.signals import WheelSensors
 
 Tx = tuple[str, dict[str, SignalValue]]  # (message name, physical signal values)
 CYCLE_SIGNAL = "CycleIndex"
-CYCLE_MOD = 16  # CycleIndex is 4 bits: the control cycle number modulo 16
 
 
 def cycle_index(d: Decoded) -> int | None:

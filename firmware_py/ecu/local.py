@@ -24,9 +24,10 @@ from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
-from firmware_py.ecu.base import CYCLE_MOD, Ecu, Tx, cycle_index, wheel_sensors
+from firmware_py.ecu.base import Ecu, Tx, cycle_index, wheel_sensors
 from firmware_py.local_core import finite_signals
 from firmware_py.signals import WHEELS
+from fourwics_contract import CYCLE_MOD
 
 TARGETS_Z = "CenterTargetsZ"
 TARGETS_Y = "CenterTargetsY"

@@ -19,10 +19,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from fourwics_contract import WHEELS
 from hil.analysis.stats import percentile
-
-WHEELS: tuple[str, ...] = ("FR", "FL", "RR", "RL")
-COUNTER_MODULO = 16
 
 
 class SignalTrack(Protocol):

@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm.codec import WheelFault
+from fourwics_contract import WHEELS
 
-_WHEELS = ("FR", "FL", "RR", "RL")
 LOCAL_FAULT_NAMES = ("target stale", "sensor stale", "wheel status stale", "force limited")
-CENTER_FAULT_NAMES = tuple(f"LocalReport_{w} missing" for w in _WHEELS)
+CENTER_FAULT_NAMES = tuple(f"LocalReport_{w} missing" for w in WHEELS)
 
 
 def fault_bit_names(dbc_node: str) -> tuple[str, ...]:

@@ -27,12 +27,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
+from fourwics_contract import WHEELS
+
 FloatArray = NDArray[np.float64]
 
 BODY_SIGNALS: tuple[str, ...] = ("driver", "heave", "pitch", "roll", "lateral", "yaw")
 TABLE2_SIGNALS: tuple[str, ...] = ("driver", "heave", "pitch", "roll")
 TABLE2_CENTERS_HZ: tuple[int, ...] = tuple(range(1, 11))
-WHEEL_NAMES: tuple[str, str, str, str] = ("FR", "FL", "RR", "RL")
 DEFAULT_PSD_RESOLUTION_HZ = 0.1  # Welch segment 1/0.1 = 10 s
 MIN_WEIGHTING_FS_HZ = 200.0
 
@@ -290,18 +291,18 @@ def ride_metrics(series: Mapping[str, ArrayLike], fs: float, *,
     if "travel" in series:
         a = np.abs(_wheels(series["travel"], "travel")).max(axis=0)
         out["max_travel_m"] = float(a.max())
-        per_wheel["max_travel_m"] = dict(zip(WHEEL_NAMES, map(float, a), strict=True))
+        per_wheel["max_travel_m"] = dict(zip(WHEELS, map(float, a), strict=True))
     if "tire_deflection" in series:
         a = np.abs(_wheels(series["tire_deflection"], "tire_deflection")).max(axis=0)
         out["max_tire_deflection_m"] = float(a.max())
-        per_wheel["max_tire_deflection_m"] = dict(zip(WHEEL_NAMES, map(float, a), strict=True))
+        per_wheel["max_tire_deflection_m"] = dict(zip(WHEELS, map(float, a), strict=True))
     if "force" in series:
         f = _wheels(series["force"], "force")
         out["force_rms_N"] = float(np.sqrt(np.mean(f * f)))
         out["force_peak_N"] = float(np.abs(f).max())
-        per_wheel["force_rms_N"] = dict(zip(WHEEL_NAMES, map(float, np.sqrt(np.mean(f * f, 0))),
+        per_wheel["force_rms_N"] = dict(zip(WHEELS, map(float, np.sqrt(np.mean(f * f, 0))),
                                             strict=True))
-        per_wheel["force_peak_N"] = dict(zip(WHEEL_NAMES, map(float, np.abs(f).max(0)),
+        per_wheel["force_peak_N"] = dict(zip(WHEELS, map(float, np.abs(f).max(0)),
                                              strict=True))
     if per_wheel:
         out["per_wheel"] = per_wheel
@@ -321,7 +322,7 @@ def dynamic_tire_load_ratio(tire_load_N: ArrayLike, static_load_N: ArrayLike) ->
         raise ValueError(f"static_load_N must be four loads > 0 N, got {static_load_N!r}")
     dyn = load - static
     ratio = np.sqrt(np.mean(dyn * dyn, axis=0)) / static
-    return dict(zip(WHEEL_NAMES, map(float, ratio), strict=True))
+    return dict(zip(WHEELS, map(float, ratio), strict=True))
 
 
 def _pair(a: float | None, b: float | None, name_a: str, name_b: str) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """MicroPython build of a local node: the portable core, its configuration, a main.py and
 a golden file, and a runner for MicroPython's WebAssembly port under Node.
 
-``DIR/NODE_mpy/``: ``local_core.py`` (:mod:`firmware_py.local_core`, unchanged),
+``DIR/NODE_mpy/``: ``local_core.py`` (:mod:`firmware_py.local_core`, unchanged) and
+``fourwics_contract.py`` (:mod:`fourwics_contract`, the constants it imports),
 ``config.json`` (the frozen calibration of the corner as plain numbers: law matrices,
 compensation, gate limits, freshness timeouts from the DBC cycle times) and ``main.py``
 (reads ``inputs.jsonl`` in its working directory, one step per line ``{"now_ns": int,
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import firmware_py.local_core as local_core
+import fourwics_contract
 from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoded, DecodeStatus, get_database
 from firmware_py.ecu import LocalEcu
@@ -280,6 +282,7 @@ def build_micropython(name: str, out_dir: str | Path, calibration: str | Path | 
     pkg = out / f"{name}_mpy"
     pkg.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(local_core.__file__, pkg / "local_core.py")
+    shutil.copyfile(fourwics_contract.__file__, pkg / "fourwics_contract.py")
     (pkg / "config.json").write_text(json.dumps(portable_config(ecu), indent=1) + "\n")
     (pkg / "main.py").write_text(MAIN_PY)
     inputs = golden_inputs(ecu.wheel, steps)

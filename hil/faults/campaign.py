@@ -37,6 +37,7 @@ from typing import Any
 
 from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_database
 from firmware_py.comm.freshness import FreshnessConfig
+from fourwics_contract import WHEELS
 from hil.faults.run import FAULTS_RUN_NAME, fault_options, fault_summary
 from hil.faults.spec import FaultSpec, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions, prepare_run, run_hil
@@ -49,7 +50,6 @@ TRAVEL_LIMIT_M = 0.1
 RECOVER_LIMIT_MS = 200.0  # frame faults: back to control within 10 cycles of the end
 RESTART_RECOVER_LIMIT_MS = 10000.0  # a restarted Python node: start-up, 1.5-9 s loaded here
 CYCLE_S = 0.02
-WHEELS = ("FR", "FL", "RR", "RL")
 _COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
 from firmware_py.ecu.table import calibration_kind
 from hil.runtime.config import RunConfig
-from plant_sim.loop import DEFAULT_DURATION_S, control_period_ns
+from plant_sim.loop import control_period_ns, default_duration_s
 from plant_sim.params import VehicleParams, fingerprint, load_params
 from plant_sim.roads import Road, make_road
 
@@ -39,7 +39,7 @@ def calibration_for(cfg: RunConfig, kind: str, params: VehicleParams) -> Calibra
 
 def duration_s(cfg: RunConfig) -> float:
     """Run length: the configured duration (the scenario default only if unset)."""
-    return cfg.duration_s if cfg.duration_s else DEFAULT_DURATION_S.get(cfg.scenario, 60.0)
+    return cfg.duration_s if cfg.duration_s else default_duration_s(cfg.scenario)
 
 
 def load_setup(cfg: RunConfig, kind: str | None = None) -> NodeSetup:

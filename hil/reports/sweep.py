@@ -16,7 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-WHEELS = ("FR", "FL", "RR", "RL")
+from fourwics_contract import WHEELS
+
 RMS_SIGNALS = ("driver", "heave", "pitch", "roll", "lateral", "yaw")
 METRIC = "driver"  # the rms entry the ratios compare
 BASELINES = ("passive", "centralized")

@@ -14,12 +14,12 @@ from typing import Any
 
 from firmware_py.ecu.table import CONTROLLERS, NODE_NAMES, NODES, controller_nodes
 from hil.runtime.affinity import parse_affinity
+from plant_sim.roads import check_scenario
 
 CLOCKS = ("realtime", "lockstep")
-SCENARIOS = ("bump", "c-road")
 # DBC node names of each process (the plant hosts the four wheel ECUs and the body ECU)
 DBC_NODES: dict[str, tuple[str, ...]] = {n.name: n.dbc_nodes for n in NODES}
-__all__ = ["CLOCKS", "CONTROLLERS", "DBC_NODES", "NODE_NAMES", "SCENARIOS", "RunConfig",
+__all__ = ["CLOCKS", "CONTROLLERS", "DBC_NODES", "NODE_NAMES", "RunConfig",
            "controller_nodes"]
 
 
@@ -50,9 +50,7 @@ class RunConfig:
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
-            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
-                             f"{', '.join(SCENARIOS)}")
+        check_scenario(self.scenario)
         controller_nodes(self.controller)
         if self.clock not in CLOCKS:
             raise ValueError(f"unknown clock {self.clock!r}; choose from {', '.join(CLOCKS)}")

@@ -29,13 +29,13 @@ from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
 from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import WHEELS, VehicleMeasurements
 from plant_sim.loop import (
-    DEFAULT_DURATION_S,
     PlantLoop,
     control_period_ns,
+    default_duration_s,
     preview_lookahead_m,
 )
 from plant_sim.params import PAPER, VehicleParams, fingerprint, with_payload
-from plant_sim.roads import Road, make_road
+from plant_sim.roads import Road, check_scenario, make_road
 from plant_sim.sensors import sensor_frames, wheel_events
 
 FloatArray = NDArray[np.float64]
@@ -43,7 +43,6 @@ FloatArray = NDArray[np.float64]
 # 4WICS with the center's targets at zero: the ablation)
 CONTROLLERS = ("passive", "centralized", "4wics", "locals-only")
 assert set(CONTROLLERS) == set(TABLE_CONTROLLERS)
-SCENARIOS = ("bump", "c-road")
 FrameHook = Callable[[int, str, int, bytes], None]  # (time ns, sender DBC node, id, data)
 
 
@@ -69,9 +68,7 @@ class SimConfig:
     payload_kg: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
-            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
-                             f"{', '.join(SCENARIOS)}, iso-A..iso-H or csv:PATH")
+        check_scenario(self.scenario)
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}; choose from "
                              f"{', '.join(CONTROLLERS)}")
@@ -95,7 +92,7 @@ class SimConfig:
     def resolved_duration_s(self) -> float:
         if self.duration_s is not None:
             return self.duration_s
-        return DEFAULT_DURATION_S.get(self.scenario, 60.0)
+        return default_duration_s(self.scenario)
 
 
 def load_controller_calibration(name: str, params: VehicleParams,

@@ -37,7 +37,7 @@ from hil.harness.orchestrator import (
 )
 from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME
 from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
-from plant_sim.loop import DEFAULT_DURATION_S
+from plant_sim.loop import default_duration_s
 
 
 def register(subparsers: Any) -> None:
@@ -123,7 +123,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
             raise UserError(f"{opt} must be > 0 s, got {value:g}")
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0 s, got {args.duration:g}")
-    duration = args.duration or DEFAULT_DURATION_S.get(args.scenario, 60.0)
+    duration = args.duration or default_duration_s(args.scenario)
     cal = args.calibration
     if cal is not None and not Path(cal).is_file():
         raise UserError(f"no such calibration file: {cal}")
