@@ -43,9 +43,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from firmware_py.calibration import Calibration, LocalCalibration
-from firmware_py.controllers.center_layer import CenterInputs, CenterLayer
+from firmware_py.controllers.center_layer import CenterInputs, CenterLayer, CenterOutputs
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
-from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import percentile
@@ -67,6 +66,43 @@ def _median_p99(ns: Sequence[int | float]) -> tuple[float, float]:
     if p50 is None or p99 is None:
         raise ValueError("no timing samples")
     return p50, p99
+
+
+
+class HierarchicalController:
+    """The control math of one 4WICS cycle in one process: the center layer plus four local
+    layers, without the ECUs around them (no codec, gates or limits). The wiring mirrors
+    the bus: the center uses the reports of the previous round (they arrive after its
+    targets), and each local uses this round's target."""
+
+    def __init__(self, cal: Calibration, speed_m_s: float) -> None:
+        if cal.kind != "4wics" or cal.center is None or cal.locals is None:
+            raise ValueError(f"4WICS needs a '4wics' calibration, got {cal.kind!r}")
+        self.center = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
+        self.locals = tuple(LocalLayer(lc) for lc in cal.locals)
+        self.reports: tuple[LocalReport | None, ...] = (None,) * 4
+        self.last_center: CenterOutputs | None = None
+
+    def reset(self) -> None:
+        self.center.reset()
+        for loc in self.locals:
+            loc.reset()
+        self.reports = (None,) * 4
+        self.last_center = None
+
+    def update(self, meas: VehicleMeasurements, now_ns: int) -> tuple[float, float, float, float]:
+        r = self.reports
+        out = self.center.update(CenterInputs(meas.preview, (r[0], r[1], r[2], r[3])), now_ns)
+        self.last_center = out
+        tz, ty = out.target_z_m_s2, out.target_y_m_s2
+        forces = []
+        reports = []
+        for i, loc in enumerate(self.locals):
+            lo = loc.update(LocalInputs(tz[i], ty[i], meas.wheels[i]), now_ns)
+            forces.append(lo.force_N)
+            reports.append(lo.report)
+        self.reports = tuple(reports)
+        return (forces[0], forces[1], forces[2], forces[3])
 
 
 @dataclass(frozen=True)

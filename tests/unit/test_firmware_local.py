@@ -17,10 +17,9 @@ from firmware_py.calibration import (
     load_calibration,
 )
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
-from firmware_py.controllers.hierarchical import HierarchicalController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.limits import limit_force
-from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from firmware_py.signals import BodySensors, WheelSensors
 
 DT = 0.02
 DT_NS = 20_000_000
@@ -143,21 +142,3 @@ def test_centralized_reset_and_rerun_are_identical() -> None:
     ctrl.reset()
     assert run() == a
     assert any(f != 0.0 for out in a for f in out)
-
-
-def test_hierarchical_zero_input_gives_zero_output_and_resets() -> None:
-    ctrl = HierarchicalController(cal4(), 60 / 3.6)
-    zero = VehicleMeasurements((ZERO_WHEEL,) * 4, ZERO_BODY, RoadPreview(0.0, 0.0, 0.0, 0.0))
-    for k in range(20):
-        assert ctrl.update(zero, k * DT_NS) == (0.0,) * 4
-    bumpy = VehicleMeasurements((ZERO_WHEEL,) * 4, ZERO_BODY, RoadPreview(0.05, 0.05, 0.0, 0.0))
-    moved = [ctrl.update(bumpy, (20 + k) * DT_NS) for k in range(10)]
-    assert any(f != 0.0 for out in moved for f in out)
-    ctrl.reset()
-    assert ctrl.reports == (None,) * 4
-    assert ctrl.update(zero, 0) == (0.0,) * 4
-
-
-def test_hierarchical_refuses_a_centralized_calibration() -> None:
-    with pytest.raises(ValueError, match="4wics"):
-        HierarchicalController(calc(), 10.0)

@@ -23,9 +23,6 @@ IO_METHODS = ("read_text", "write_text", "read_bytes", "write_bytes", "load_file
 
 # (module path, finding) -> why it is allowed
 ALLOWED: dict[tuple[str, str], str] = {
-    ("firmware_py/comm/bench.py", "import time"):
-        "codec micro-benchmark for the CLI (perf_counter_ns); no firmware module imports it "
-        "(checked below)",
     ("firmware_py/comm/codec.py", "call load_file"):
         "cantools reads the DBC schema once per path (cached) when the codec is built: "
         "start-up configuration, not I/O in a step function",
@@ -67,7 +64,7 @@ def _findings(path: Path) -> list[str]:
 
 def test_every_firmware_module_is_parsed() -> None:
     rel = {p.relative_to(ROOT).as_posix() for p in _modules()}
-    assert {"firmware_py/controllers/hierarchical.py", "firmware_py/lti.py",
+    assert {"firmware_py/controllers/center_layer.py", "firmware_py/lti.py",
             "firmware_py/comm/codec.py"} <= rel
 
 
@@ -100,27 +97,20 @@ def test_cantools_is_not_mistaken_for_can(tmp_path: Path) -> None:
     assert _findings(sample) == []
 
 
-def test_no_firmware_module_imports_the_bench_helper() -> None:
-    for path in _modules():
-        if path.name == "bench.py":
-            continue
-        assert "firmware_py.comm.bench" not in path.read_text(), path
-
-
 def test_importing_the_controllers_loads_no_forbidden_package() -> None:
     code = (
         "import json, sys\n"
         "before = set(sys.modules)\n"
-        "import firmware_py.controllers.hierarchical\n"
+        "import firmware_py.controllers.center_layer\n"
+        "import firmware_py.controllers.local_layer\n"
         "import firmware_py.controllers.centralized\n"
-        "import firmware_py.controllers.passive\n"
         "new = sorted(set(sys.modules) - before)\n"
         "print(json.dumps(new))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                           text=True, timeout=60, check=True)
     new = json.loads(proc.stdout)
-    assert "firmware_py.controllers.hierarchical" in new
+    assert "firmware_py.controllers.center_layer" in new
     # ``time`` is preloaded by the interpreter itself, so only new imports are meaningful;
     # the AST check above covers ``import time`` in the source.
     bad = [m for m in new if m.split(".")[0] in FORBIDDEN_IMPORTS + ("cantools", "slycot")]

@@ -7,7 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hil.bench.compute import record_measurements, run_bench
+from firmware_py.calibration import default_calibration_path, load_calibration
+from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from hil.bench.compute import HierarchicalController, record_measurements, run_bench
 from hil.reports.offline import compare_report, run_compare
 from hil.sim.offline import SimConfig, SimResult, result_metrics, run_offline
 from plant_sim.params import PAPER
@@ -195,3 +197,26 @@ def test_preview_sensor_look_ahead_samples_the_road_ahead() -> None:
     assert np.allclose(ahead.preview[:, :2], road.heights(t + 0.1)[:, :2])
     assert np.allclose(base.preview[:, :2], road.heights(t)[:, :2])
     assert np.array_equal(ahead.z_m, base.z_m)  # the plant's road is unchanged
+
+
+ZERO_WHEEL = WheelSensors(0.0, 0.0, 0.0, 0.0)
+ZERO_BODY = BodySensors(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+DT_NS = 20_000_000
+
+
+def test_hierarchical_zero_input_gives_zero_output_and_resets() -> None:
+    ctrl = HierarchicalController(load_calibration(default_calibration_path("4wics")), 60 / 3.6)
+    zero = VehicleMeasurements((ZERO_WHEEL,) * 4, ZERO_BODY, RoadPreview(0.0, 0.0, 0.0, 0.0))
+    for k in range(20):
+        assert ctrl.update(zero, k * DT_NS) == (0.0,) * 4
+    bumpy = VehicleMeasurements((ZERO_WHEEL,) * 4, ZERO_BODY, RoadPreview(0.05, 0.05, 0.0, 0.0))
+    moved = [ctrl.update(bumpy, (20 + k) * DT_NS) for k in range(10)]
+    assert any(f != 0.0 for out in moved for f in out)
+    ctrl.reset()
+    assert ctrl.reports == (None,) * 4
+    assert ctrl.update(zero, 0) == (0.0,) * 4
+
+
+def test_hierarchical_refuses_a_centralized_calibration() -> None:
+    with pytest.raises(ValueError, match="4wics"):
+        HierarchicalController(load_calibration(default_calibration_path("centralized")), 10.0)

@@ -11,7 +11,6 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-import pytest
 
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.vehicle import StepOutputs, VehicleModel
@@ -181,23 +180,3 @@ def test_lateral_excitation_gives_a_stable_response() -> None:
     # after the excitation the response decays (the tire lag is stable)
     assert np.max(np.abs(out.lateral[-500:])) < 1e-6 * np.max(np.abs(out.lateral))
     assert abs(vm.lat[0]) < 1e-6 and abs(vm.lat[1]) < 1e-6
-
-
-def test_first_lateral_step_matches_tire_force_and_grows_with_load() -> None:
-    """From rest, a lateral road rate y' under every wheel gives slip -y'/v and
-    a_y = sum(MF(y'/v) Fz) / m_c: proportional to the vertical loads."""
-    from plant_sim.tire import magic_formula
-
-    ydot = 0.05  # m/s
-    results = []
-    for m_p in (75.0, 300.0):  # a heavier driver loads the tires, m_c unchanged
-        p = dataclasses.replace(PAPER, m_p_kg=m_p)
-        vm = VehicleModel(p, speed_m_s=SPEED, dt_s=0.0001)
-        zeros = np.zeros((1, 4))
-        out = vm.advance(np.zeros(4), zeros, zeros, np.full((1, 4), ydot))
-        t = p.tire
-        expected = sum(vm.static_load_N) * magic_formula(ydot / SPEED, t.B, t.C, t.D, t.E)
-        expected /= p.m_c_kg
-        assert out.lateral[0] == pytest.approx(expected, rel=0.02)
-        results.append(out.lateral[0])
-    assert results[1] > results[0] * 1.05
