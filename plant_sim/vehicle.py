@@ -456,7 +456,7 @@ class VehicleModel:
 
         Lateral: ``a_y = sum(Fy) / m_c`` (body-frame lateral acceleration,
         ``v_y' + v r``); yaw: ``r' = sum(X_i Fy_i) / I_z``. The Magic Formula is inlined
-        (the formula and its slope: ``tests/unit/test_vehicle_tire.py``): this loop is the plant's cost.
+        (the test oracle: ``tests/unit/test_vehicle_tire.py``): this loop is the plant's cost.
         """
         tire = self.params.tire
         B, Cc, D, E = tire.B, tire.C, tire.D, tire.E

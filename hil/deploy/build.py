@@ -1,7 +1,7 @@
 """Build a firmware bundle: ``DIR/NODE.pyz``, one runnable zipapp (stdlib :mod:`zipapp`).
 
 Holds :mod:`firmware_py` (the ECU application, pure Python), the lean runner
-(:mod:`hil.deploy`, :mod:`hil.can.bus`, the rate and clock of :mod:`hil.runtime`), the DBC,
+(:mod:`hil.deploy`, :mod:`hil.can.bus`, the ECU runner and clock of :mod:`hil.runtime`), the DBC,
 the node's frozen calibration (``calibration.json``) and ``MANIFEST.json``
 (:mod:`hil.deploy.manifest`). Runs with only python-can, msgpack and cantools installed.
 """
@@ -33,10 +33,11 @@ from hil.deploy.manifest import (
 )
 
 SOURCE_ROOT = Path(firmware_py.__file__).resolve().parent.parent
-# the host-side modules the runner shares with the HIL runtime (pure stdlib + python-can)
-RUNNER_MODULES = ("hil/__init__.py", "hil/can/__init__.py", "hil/can/bus.py",
-                  "hil/runtime/__init__.py",
-                  "hil/runtime/clock.py", "hil/runtime/rate.py", "hil/deploy/__init__.py",
+# the modules the bundle runs besides firmware_py: the constants firmware imports, the bus,
+# the ECU runner it shares with the HIL (pure stdlib + python-can)
+RUNNER_MODULES = ("fourwics_contract/__init__.py", "hil/__init__.py", "hil/can/__init__.py",
+                  "hil/can/bus.py", "hil/runtime/__init__.py", "hil/runtime/clock.py",
+                  "hil/runtime/ecu_runner.py", "hil/deploy/__init__.py",
                   "hil/deploy/manifest.py", "hil/deploy/runner.py", "hil/deploy/main.py")
 RUNTIME_PACKAGES = ("python-can", "msgpack", "cantools")
 MAIN_PY = """\
@@ -75,7 +76,7 @@ def git_commit(root: Path = SOURCE_ROOT) -> str:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                               text=True, timeout=10, check=True).stdout.strip()
         dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                                "firmware_py", "hil/deploy", "dbc"], capture_output=True,
+                                "firmware_py", "dbc", *RUNNER_MODULES], capture_output=True,
                                text=True, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"

@@ -3,7 +3,8 @@
 Checks the bundle against its manifest (every part's SHA-256), the calibration's vehicle
 against the bundle's (and ``--vehicle`` when given), opens the bus and listens for a
 node already sending this node's IDs; any of these failing is one line on stderr and
-exit code 2. Then runs :class:`~hil.deploy.runner.EcuRunner` until SIGTERM/SIGINT (exit 0).
+exit code 2. Then runs :class:`~hil.runtime.ecu_runner.EcuRunner` until SIGTERM/SIGINT
+(exit 0).
 """
 
 from __future__ import annotations
@@ -88,7 +89,13 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     from firmware_py.ecu.table import build_ecu
     from firmware_py.ecu.table import node as table_node
     from hil.can.bus import open_bus
-    from hil.deploy.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
+    from hil.deploy.runner import (
+        StartupRefusedError,
+        bus_owner_check,
+        listen_time_s,
+        receive_filters,
+    )
+    from hil.runtime.ecu_runner import EcuRunner, FrameIO
 
     vehicle = str(manifest.get("vehicle_fingerprint", ""))
     try:
@@ -104,7 +111,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
     except (ValueError, KeyError) as exc:
         return _fail(node, f"calibration: {exc}")
-    filters = EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
+    filters = receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
     try:
         bus = open_bus(args.bus, can_filters=filters)
     except ValueError as exc:
@@ -112,16 +119,18 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     try:
         listen = args.listen_s if args.listen_s is not None else listen_time_s(ecu.dbc_node)
         bus_owner_check(bus, ecu.dbc_node, listen)
-        bus.set_filters(EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
-        runner = EcuRunner(ecu, bus, cal.control_period_ns, lockstep=args.clock == "lockstep",
+        bus.set_filters(receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
+        io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages)
+        runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=args.clock == "lockstep",
                            lockstep_wait_s=args.lockstep_timeout_ms / 2e3)
+        stop: list[int] = []
 
         def _stop(signum: int, frame: FrameType | None) -> None:
-            runner.stop_requested = True
+            stop.append(signum)
 
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _stop)
-        return runner.run()
+        return runner.run(lambda: bool(stop))
     except StartupRefusedError as exc:
         return _fail(node, str(exc))
     finally:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import can
 
 from firmware_py.comm import codec
+from hil.runtime.ecu_runner import can_message
 
 SATURATED_1MBIT_FPS = 9000.0
 
@@ -50,7 +51,7 @@ def frame_templates(names: Sequence[str] | None = None) -> list[tuple[str, list[
         frames = []
         for k in range(codec.COUNTER_MODULO):
             fid, data = codec.encode(spec.name, {**base, codec.COUNTER_SIGNAL: k}, db=db)
-            frames.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            frames.append(can_message(fid, data, timestamp=0.0))  # no send time
         out.append((spec.name, frames))
     return out
 

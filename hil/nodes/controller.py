@@ -1,31 +1,27 @@
 """The one controller node: an ECU application from :mod:`firmware_py.ecu` behind the runner.
 
-Per received frame: decode (:class:`~hil.runtime.node.NodeIO`) -> ``ecu.step([frame],
-now)`` -> encode and send what it returns; ``Status_<NODE>`` carries the ECU's state and
+The node process (:class:`~hil.runtime.node.NodeBase`: bus, readiness, real-time
+scheduling, statistics) around :class:`~hil.runtime.ecu_runner.EcuRunner`, the runner the
+deployed bundle and ``fourwics replay`` use too: per received frame ``ecu.step([frame],
+now)``, what it returns is encoded and sent; ``Status_<NODE>`` carries the ECU's state and
 faults with the runner's compute time and deadline misses. Which ECU, calibration and
-priority a node has comes from the node table (:mod:`firmware_py.ecu.table`).
-
-Time: realtime, the wall clock since start; lockstep, ``cycle * period`` where ``cycle``
-counts the ECU's trigger frames (deterministic). A frame waiting for its partner (a
-local's sensor frame for its cycle's target) is released by the ECU's own deadline in
-realtime, by half the lockstep timeout of wall time in lockstep (:meth:`Ecu.flush`).
+priority a node has comes from the node table (:mod:`firmware_py.ecu.table`). In
+lockstep a frame waiting for its partner is released after half the plant's lockstep
+timeout of wall time.
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
-import can
-
-from firmware_py.comm.codec import Decoded
-from firmware_py.ecu import Ecu, Tx
+from firmware_py.comm.codec import NodeState
+from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import NodeSpec, build_ecu, node
-from hil.deploy.runner import WaitRelease
 from hil.nodes.common import NodeSetup, load_setup
 from hil.runtime.config import RunConfig
-from hil.runtime.node import EventNode
+from hil.runtime.ecu_runner import EcuRunner
+from hil.runtime.node import NodeBase
 
 
 def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
@@ -37,7 +33,13 @@ def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
     return build_ecu(spec, setup.calibration, setup.speed_m_s, wait, cfg.controller)
 
 
-class ControllerNode(EventNode):
+def make_runner(ecu: Ecu, cfg: RunConfig, period_ns: int, **kwargs: Any) -> EcuRunner:
+    """The runner of ``ecu`` in run ``cfg`` (its I/O is attached when the bus opens)."""
+    return EcuRunner(ecu, None, period_ns, lockstep=cfg.clock == "lockstep",
+                     lockstep_wait_s=cfg.lockstep_timeout_ms / 2e3, **kwargs)
+
+
+class ControllerNode(NodeBase):
     """Node ``name`` of the table (center, local_x, centralized) for run ``cfg``."""
 
     def __init__(self, cfg: RunConfig, name: str, out_dir: Path | None = None) -> None:
@@ -45,47 +47,42 @@ class ControllerNode(EventNode):
         if spec.ecu is None:
             raise ValueError(f"node {name!r} is not a controller node")
         setup = load_setup(cfg, spec.controllers[0])
-        super().__init__(cfg, setup.period_ns, out_dir)
+        self.ecu = make_ecu(spec, cfg, setup)
+        self.runner = make_runner(self.ecu, cfg, setup.period_ns)
+        super().__init__(cfg, out_dir)
         self.name = name
         self.priority_offset = spec.priority_offset
-        self.ecu = make_ecu(spec, cfg, setup)
-        self.trigger = getattr(self.ecu, "trigger", "")
-        # lockstep: a frame may wait half the plant's timeout of wall time
-        self.waits = WaitRelease(self.ecu, self.lockstep, cfg.lockstep_timeout_ms / 2e3)
+        self.runner.compute_ns = self.compute_ns  # the node's statistics
+
+    # state and misses are the runner's (the status line of `fourwics node` shows them)
+    @property
+    def state(self) -> NodeState:
+        return self.runner.state
+
+    @state.setter
+    def state(self, value: NodeState) -> None:
+        self.runner.state = value
+
+    @property
+    def deadline_misses(self) -> int:
+        return self.runner.deadline_misses
+
+    @deadline_misses.setter
+    def deadline_misses(self, value: int) -> None:
+        self.runner.deadline_misses = value
 
     def rx_messages(self) -> tuple[str, ...]:
         return self.ecu.rx_messages
 
     def status_faults(self, dbc_node: str) -> int:
-        return self.ecu.faults(self.now_ns())
+        return self.ecu.faults(self.runner.now_ns())
 
-    def on_frame(self, d: Decoded, msg: can.Message) -> None:
-        if d.name == self.trigger:
-            self.begin_cycle()
-        t0 = time.perf_counter_ns()
-        tx = self.ecu.step([d], self.now_ns())
-        self._sent(tx, t0)
+    def open(self, spec: str | None = None) -> None:
+        super().open(spec)
+        self.runner.io = self.io
 
-    def _sent(self, tx: list[Tx], t0: int) -> None:
-        if tx:
-            self.compute_ns.append(time.perf_counter_ns() - t0)
-            for name, signals in tx:
-                self.io.send(name, signals)
-            self.state = self.ecu.state
-            self.end_cycle()
-        self.waits.note()
-
-    def poll(self) -> None:
-        left = self.waits.left_s(self.now_ns())
-        if left is None or left > 0:
-            return
-        t0 = time.perf_counter_ns()
-        self._sent(self.waits.release(self.now_ns()), t0)
-
-    def poll_timeout_s(self) -> float:
-        left = self.waits.left_s(self.now_ns())
-        base = super().poll_timeout_s()
-        return base if left is None else max(0.0, min(left, base))
+    def loop(self) -> int:
+        return self.runner.run(lambda: self.stop.requested)
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()

@@ -31,7 +31,8 @@ from hil.can.topology import MultiBus, open_process_bus
 from hil.can.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
-from hil.runtime.node import POLL_S, NodeBase, NodeIO
+from hil.runtime.ecu_runner import POLL_S
+from hil.runtime.node import NodeBase, NodeIO
 from plant_sim.params import fingerprint, load_params
 
 log = logging.getLogger("fourwics.logger")

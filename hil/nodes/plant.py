@@ -42,7 +42,8 @@ from hil.can.schedule import send_offsets_ns
 from hil.nodes.common import duration_s, load_setup
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
-from hil.runtime.node import LOCKSTEP_STATUS_CYCLES, POLL_S, NodeBase
+from hil.runtime.ecu_runner import POLL_S, lockstep_status_cycles, status_message
+from hil.runtime.node import NodeBase
 from hil.runtime.rate import Rate
 from hil.sim.offline import SimConfig, loop_result, result_metrics
 from plant_sim.loop import PlantLoop, preview_lookahead_m
@@ -64,7 +65,7 @@ class StartupTimeoutError(RuntimeError):
 
 def node_status_message(node: str) -> str:
     """``Status_<DBC node>`` of a controller process (center -> Status_CENTER)."""
-    return f"Status_{DBC_NODES[node][0]}"
+    return status_message(DBC_NODES[node][0])
 
 
 class PlantNode(NodeBase):
@@ -303,7 +304,7 @@ class PlantNode(NodeBase):
             self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
             self._gate_tick(self.now_ns())
             self._advance((k + 1) * self.spc)
-            if k % LOCKSTEP_STATUS_CYCLES == 0:
+            if k % lockstep_status_cycles(self.period_ns) == 0:
                 self.send_status()
         return True
 

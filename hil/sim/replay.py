@@ -8,10 +8,11 @@ what it sends with a fresh encoder. The k-th frame it sends of each message is c
 byte for byte with the k-th frame of that message in the log (``Status_*`` frames carry
 run-time timing and are not compared).
 
-Time: lockstep logs use the runner's virtual time (trigger frames times the control
-period), so the replay is exact; realtime logs use the log time since the first frame
-(an approximation of the node's clock), so waits and timeouts may differ: the result is
-a match rate.
+The node's own runner (:class:`~hil.runtime.ecu_runner.EcuRunner`) drives the ECU, its
+bus a recorder. Time: lockstep logs use the runner's virtual time (trigger frames times
+the control period), so the replay is exact; realtime logs use the log time since the
+first frame (an approximation of the node's clock), so waits and timeouts may differ:
+the result is a match rate.
 """
 
 from __future__ import annotations
@@ -22,13 +23,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from firmware_py.comm.codec import Decoder, Encoder, get_database
+import can
+
+from firmware_py.comm.codec import Decoder, get_database
 from firmware_py.ecu.table import calibration_kind
 from firmware_py.ecu.table import node as node_spec
 from hil.mcap_log import iter_frames, read_metadata
 from hil.nodes.common import load_setup
-from hil.nodes.controller import make_ecu
+from hil.nodes.controller import make_ecu, make_runner
 from hil.runtime.config import RunConfig
+from hil.runtime.ecu_runner import FrameIO
 
 MAX_DIFFERENCES = 10  # first differences kept in the result
 
@@ -87,6 +91,33 @@ def run_config_of(path: Path) -> RunConfig:
     return RunConfig.from_dict(json.loads(text))
 
 
+class _Recorder(can.BusABC):
+    """A bus that keeps what is sent on it and receives nothing."""
+
+    def __init__(self) -> None:
+        self.sent: list[can.Message] = []
+        super().__init__(channel="replay")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return None, False
+
+
+class _LogClock:
+    """The log's time (ns) as the realtime clock of the replayed runner."""
+
+    def __init__(self) -> None:
+        self.t_ns = 0
+
+    def now_ns(self) -> int:
+        return self.t_ns
+
+    def sleep_until(self, t_ns: int) -> None:
+        self.t_ns = max(self.t_ns, t_ns)
+
+
 def _frames(path: Path) -> Iterator[tuple[int, int, bytes]]:
     for f in iter_frames(path):
         if not (f.is_extended or f.is_error_frame or f.is_remote_frame):
@@ -119,13 +150,12 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
     rx_ids = {db.spec(n).frame_id for n in ecu.rx_messages}
     tx_names = {n for n in db.tx_allowlist(dbc_node) if not n.startswith("Status_")}
     tx_ids = {db.spec(n).frame_id: n for n in tx_names}
-    decoder, encoder = Decoder(), Encoder(dbc_node)
     logged: dict[str, list[bytes]] = {n: [] for n in tx_names}
-    sent: dict[str, list[bytes]] = {n: [] for n in tx_names}
-    lockstep = cfg.clock == "lockstep"
-    trigger = getattr(ecu, "trigger", "")
-    cycle = -1
-    t0: int | None = None
+    # the node's own runner, its bus a recorder, its realtime clock the log's
+    bus, clock = _Recorder(), _LogClock()
+    io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages)
+    runner = make_runner(ecu, cfg, setup.period_ns, clock=clock)
+    runner.io = io
     fed = 0
     for log_ns, fid, data in _frames(path):
         if fid in tx_ids:
@@ -133,17 +163,17 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
             continue
         if fid not in rx_ids:
             continue
-        d = decoder.decode(fid, data)
-        if t0 is None:
-            t0 = log_ns
-        if d.name == trigger:
-            cycle += 1
-        now = max(cycle, 0) * setup.period_ns if lockstep else log_ns - t0
+        if not fed:
+            runner.t0_ns = log_ns
+        clock.t_ns = log_ns
         fed += 1
-        for name, signals in ecu.step([d], now):
-            sent[name].append(encoder.encode(name, signals, strict=False)[1])
-    for name, signals in ecu.flush(max(cycle, 0) * setup.period_ns):
-        sent[name].append(encoder.encode(name, signals, strict=False)[1])
+        runner.on_frame(io.decoder.decode(fid, data))
+    for name, signals in ecu.flush(max(runner.cycle, 0) * setup.period_ns):
+        io.send(name, signals)
+    sent: dict[str, list[bytes]] = {n: [] for n in tx_names}
+    for msg in bus.sent:
+        if msg.arbitration_id in tx_ids:
+            sent[tx_ids[msg.arbitration_id]].append(bytes(msg.data))
     return _compare(node, cfg.clock, fed, logged, sent)
 
 

@@ -1,5 +1,5 @@
-"""The bundle's lean runner over a python-can virtual bus: same command bytes as the ECU
-driven directly, startup listen for a twin sender, and the manifest check of a bundle."""
+"""The ECU runner over a python-can virtual bus: same command bytes as the ECU driven
+directly; the bundle's startup listen for a twin sender, and the manifest check of a bundle."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from firmware_py.comm.codec import Decoder, Encoder, get_database
 from firmware_py.ecu import LocalEcu
 from hil.deploy.build import build_bundle
 from hil.deploy.manifest import BundleError, verify
-from hil.deploy.runner import EcuRunner, StartupRefusedError, bus_owner_check, listen_time_s
+from hil.deploy.runner import StartupRefusedError, bus_owner_check, listen_time_s
+from hil.runtime.ecu_runner import EcuRunner, FrameIO
 
 SENSOR = {"SprungAcc": 1.5, "UnsprungAcc": -3.0, "SuspDefl": 0.01, "SuspDeflRate": 0.2,
           "SprungAccY": 0.1}
@@ -38,13 +39,14 @@ def test_runner_sends_what_the_ecu_computes_in_lockstep() -> None:
     cal = load_calibration(default_calibration_path("4wics"))
     with can.Bus(interface="virtual", channel="fw-runner") as plant, \
             can.Bus(interface="virtual", channel="fw-runner") as node_bus:
-        runner = EcuRunner(LocalEcu("FR", cal, wait_ns=None), node_bus,
-                           cal.control_period_ns, lockstep=True)
+        ecu = LocalEcu("FR", cal, wait_ns=None)
+        io = FrameIO("local_fr", node_bus, ("LOCAL_FR",), ecu.rx_messages)
+        runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=True)
         for msg in _frames(30):
             plant.send(msg)
-            d = runner.receive(1.0)
-            assert d is not None
-            runner.on_frame(d)
+            r = io.recv(1.0)
+            assert r is not None
+            runner.on_frame(r[0])
         got: list[Any] = []
         while (m := plant.recv(0.01)) is not None:
             got.append(m)
@@ -63,10 +65,10 @@ def test_runner_sends_what_the_ecu_computes_in_lockstep() -> None:
             if fid == cmd_id:
                 expect.append(data)
     assert len(cmds) == 30 and cmds == expect
-    # status: READY at start and once at cycle 0 (every 25 cycles in lockstep)
+    # status: at cycles 0 and 25 (every 25 cycles in lockstep)
     status_id = get_database().spec("Status_LOCAL_FR").frame_id
     assert sum(m.arbitration_id == status_id for m in got) == 2
-    assert runner.rx_good == 60 and runner.rx_bad == 0
+    assert io.rx.good == 60 and io.rx.frames == 60
 
 
 def test_startup_listen_refuses_a_twin_and_passes_a_quiet_bus() -> None:

@@ -10,7 +10,8 @@ import numpy as np
 from firmware_py.comm.codec import NodeState
 from hil.analysis.faults import decode_faults, fault_summary, fault_text
 from hil.runtime.config import RunConfig
-from hil.runtime.node import STATUS_PERIOD_NS, NodeBase
+from hil.runtime.ecu_runner import STATUS_PERIOD_NS
+from hil.runtime.node import NodeBase
 
 
 def test_bits_are_named_per_node_kind() -> None:
@@ -43,7 +44,7 @@ class _Recorder:
     def __init__(self) -> None:
         self.sent: list[tuple[str, int, int]] = []
 
-    def send_status(self, node: str, state: NodeState, compute_us: float, misses: int,
+    def send_status(self, node: str, state: NodeState, compute_ns: int, misses: int,
                     faults: int) -> None:
         self.sent.append((node, int(state), faults))
 
@@ -71,5 +72,5 @@ def test_first_status_period_is_a_full_period() -> None:
     t = time.monotonic_ns()
     assert node.status_wall_due()
     assert not node.status_wall_due()
-    gap = node._next_status_ns - t
+    gap = node.status_schedule.next_ns - t
     assert 0.9 * STATUS_PERIOD_NS < gap < 1.1 * STATUS_PERIOD_NS  # was half a period
