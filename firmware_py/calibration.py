@@ -219,9 +219,10 @@ def _local(wheel: str, d: Mapping[str, Any], dt_s: float) -> LocalCalibration:
     )
 
 
-def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | None = None
-                          ) -> Calibration:
-    """Validate and freeze a calibration; ``expected_fingerprint`` checks the vehicle."""
+def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | None = None,
+                          expected_kind: str | None = None) -> Calibration:
+    """Validate and freeze a calibration; ``expected_fingerprint`` checks the vehicle,
+    ``expected_kind`` the kind."""
     if data.get("format") != FORMAT:
         raise ValueError(f"not a {FORMAT} file (format = {data.get('format')!r})")
     if data.get("schema_version") != SCHEMA_VERSION:
@@ -230,6 +231,9 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
     kind = data.get("kind")
     if kind not in KINDS:
         raise ValueError(f"calibration kind {kind!r} unknown; known: {', '.join(KINDS)}")
+    if expected_kind is not None and kind != expected_kind:
+        raise ValueError(f"calibration {data.get('calibration_version')!r} is {kind!r}: this "
+                         f"needs a {expected_kind!r} calibration")
     fingerprint = str(data.get("vehicle_fingerprint", ""))
     if expected_fingerprint is not None and fingerprint != expected_fingerprint:
         raise ValueError(
@@ -260,7 +264,8 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
         raise ValueError(f"calibration is malformed: {exc}") from exc
 
 
-def load_calibration(path: str | Path, expected_fingerprint: str | None = None) -> Calibration:
+def load_calibration(path: str | Path, expected_fingerprint: str | None = None,
+                     expected_kind: str | None = None) -> Calibration:
     """Read and validate a calibration file (see :func:`calibration_from_dict`)."""
     p = Path(path)
     try:
@@ -271,4 +276,4 @@ def load_calibration(path: str | Path, expected_fingerprint: str | None = None) 
         raise ValueError(f"calibration file {p} is not valid JSON: {exc}") from exc
     if not isinstance(data, dict):
         raise ValueError(f"calibration file {p} must hold a JSON object")
-    return calibration_from_dict(data, expected_fingerprint)
+    return calibration_from_dict(data, expected_fingerprint, expected_kind)

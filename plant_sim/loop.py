@@ -1,24 +1,25 @@
 """The one plant loop: the vehicle at 1 ms ticks over a sampled road, driven from outside.
 
-Used by the offline runner and by the plant node in both clocks. The road is sampled on
-the half-step grid (odd samples held over a step, even samples at the control instants
-are the preview). At control instant ``k`` (tick ``k * steps_per_cycle``) the sensors
-are the state after the last integrated step (:meth:`PlantLoop.sensors`). Forces are
-set per wheel and act from the tick the loop is next advanced from
-(:meth:`PlantLoop.advance_to`); the loop records every integrated block for the result.
+Used by the plant cycle (:mod:`plant_sim.cycle`: the offline runner, the plant node in
+lockstep) and by the plant node in real time. The road is sampled on the half-step grid
+(odd samples held over a step, even samples at the control instants are the preview).
+At control instant ``k`` (tick ``k * steps_per_cycle``) the sensors see the state after
+the last integrated step (:meth:`PlantLoop.sample`). Forces act from a tick on: set now
+(:meth:`PlantLoop.set_force`: from the tick the loop is next advanced from) or scheduled
+(:meth:`PlantLoop.apply`: from a later tick, the integration splits there); the loop
+records every integrated block for the result (:meth:`PlantLoop.result`). Imports
+nothing of the ECUs (:mod:`firmware_py`) nor the harness.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_py.calibration import Calibration
-from firmware_py.comm.codec import get_database
-from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 from plant_sim.params import VehicleParams
 from plant_sim.roads import Road
 from plant_sim.vehicle import StepOutputs, VehicleModel
@@ -33,20 +34,6 @@ SERIES_FIELDS = ("heave", "pitch", "roll", "lateral", "yaw", "driver", "travel_m
 def default_duration_s(scenario: str) -> float:
     """Simulated seconds of a run of ``scenario`` when none is given (s)."""
     return DEFAULT_DURATION_S.get(scenario, 60.0)
-
-
-def control_period_ns(cal: Calibration | None) -> int:
-    """The control period: the calibration's; without one (passive) the sensor frames'
-    DBC cycle time."""
-    if cal is not None:
-        return cal.control_period_ns
-    return get_database().spec("WheelSensor_FR").cycle_time_ns
-
-
-def preview_lookahead_m(cal: Calibration | None) -> float:
-    """How far ahead of the front axle the preview sensor looks (m): a calibration designed
-    for a look-ahead sensor gets one in the simulation too (0: the paper's sensor)."""
-    return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
 
 
 class RoadInputs:
@@ -72,18 +59,57 @@ class RoadInputs:
         self.preview: FloatArray = np.hstack([z_pv, half.y_m[at_ctrl, :2]])
 
 
-def measurements_at(out: StepOutputs, k: int, preview: FloatArray) -> VehicleMeasurements:
-    """Sensor values after step ``k`` of a block, as the ECUs sample them."""
-    wheels = tuple(
-        WheelSensors(float(out.corner_sprung_acc[k, i]), float(out.unsprung_acc[k, i]),
-                     float(out.travel_m[k, i]), float(out.travel_rate_m_s[k, i]),
-                     float(out.corner_lateral[k, i]))
-        for i in range(4)
-    )
-    body = BodySensors(float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
-                       float(out.pitch[k]), float(out.roll[k]), float(out.yaw[k]))
-    pv = RoadPreview(float(preview[0]), float(preview[1]), float(preview[2]), float(preview[3]))
-    return VehicleMeasurements((wheels[0], wheels[1], wheels[2], wheels[3]), body, pv)
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """What the car's sensors see at a control instant (SI units, wheels in the order of
+    :data:`fourwics_contract.WHEELS`): per wheel the body-corner vertical and lateral
+    accelerations, the unsprung acceleration, suspension travel and its rate; the body's
+    heave, lateral, seat, pitch, roll and yaw accelerations; the road preview (z FR, z FL,
+    y FR, y FL); the bump-stop and lift-off states of the last integrated step."""
+
+    corner_sprung_acc_m_s2: tuple[float, ...]
+    unsprung_acc_m_s2: tuple[float, ...]
+    travel_m: tuple[float, ...]
+    travel_rate_m_s: tuple[float, ...]
+    corner_lateral_m_s2: tuple[float, ...]
+    heave_m_s2: float
+    lateral_m_s2: float
+    driver_m_s2: float
+    pitch_rad_s2: float
+    roll_rad_s2: float
+    yaw_rad_s2: float
+    preview_m: tuple[float, float, float, float]
+    bump_stop: tuple[bool, ...]
+    lift_off: tuple[bool, ...]
+
+
+def sample_of(out: StepOutputs, k: int, preview: FloatArray) -> Sample:
+    """The sensors' view of row ``k`` of a block (the ECUs sample Python floats)."""
+    def row(a: FloatArray) -> tuple[float, ...]:
+        return tuple(float(a[k, i]) for i in range(4))
+
+    return Sample(row(out.corner_sprung_acc), row(out.unsprung_acc), row(out.travel_m),
+                  row(out.travel_rate_m_s), row(out.corner_lateral),
+                  float(out.heave[k]), float(out.lateral[k]), float(out.driver[k]),
+                  float(out.pitch[k]), float(out.roll[k]), float(out.yaw[k]),
+                  (float(preview[0]), float(preview[1]), float(preview[2]), float(preview[3])),
+                  tuple(bool(out.bump_stop[k, i]) for i in range(4)),
+                  tuple(bool(out.lift_off[k, i]) for i in range(4)))
+
+
+@dataclass
+class PlantResult:
+    """Everything a plant integrated: plant-rate series (``fs_hz``) of
+    :data:`SERIES_FIELDS`, end time of every step, the road under the wheels, the
+    bump-stop and lift-off step counts per wheel and the static tire loads (N)."""
+
+    fs_hz: float
+    t_s: FloatArray
+    series: dict[str, FloatArray]
+    road_z_m: FloatArray
+    bump_stop_steps: list[int]
+    lift_off_steps: list[int]
+    static_tire_load_N: FloatArray  # noqa: N815
 
 
 class PlantLoop:
@@ -114,6 +140,7 @@ class PlantLoop:
         self.road = RoadInputs(road, dt_s, n_cycles, steps_per_cycle,
                                preview_lookahead_m / road.speed_m_s)
         self.forces = np.zeros(4)  # N, act from the next integrated tick on
+        self._pending: list[tuple[int, FloatArray]] = []  # (tick, forces) scheduled
         self.tick = 0  # ticks integrated; simulated time = tick * dt_s
         self.blocks: list[StepOutputs] = []
         # the sensors before the first step: the state at rest
@@ -125,18 +152,40 @@ class PlantLoop:
         """Pre-compute every nonlinear mode (real time: no first-use stall at a 1 ms tick)."""
         self.vehicle.warm_modes()
 
-    def sensors(self, k: int) -> VehicleMeasurements:
-        """What the wheel ECUs, the body IMU and the preview sensor sample at instant ``k``."""
-        return measurements_at(self.last, -1, self.road.preview[k])
+    def sample(self, k: int) -> Sample:
+        """What the wheel sensors, the body IMU and the preview sensor see at instant ``k``
+        (the state after the last integrated step)."""
+        return sample_of(self.last, -1, self.road.preview[k])
+
+    def events(self) -> tuple[tuple[bool, ...], tuple[bool, ...]]:
+        """Bump-stop and lift-off state per wheel at the last integrated step."""
+        last = self.last
+        return (tuple(bool(last.bump_stop[-1, i]) for i in range(4)),
+                tuple(bool(last.lift_off[-1, i]) for i in range(4)))
 
     def set_force(self, wheel: int, force_n: float) -> None:
+        """Wheel ``wheel``'s force (N) from the tick the loop is next advanced from."""
         self.forces[wheel] = force_n
 
-    def set_forces(self, forces: tuple[float, float, float, float] | FloatArray) -> None:
-        self.forces = np.array(forces, dtype=float)
+    def apply(self, forces: tuple[float, ...] | FloatArray, tick: int) -> None:
+        """All four forces (N) from tick ``tick`` (>= the ticks integrated) on."""
+        if tick <= self.tick:
+            self.forces = np.array(forces, dtype=float)
+        else:
+            self._pending.append((tick, np.array(forces, dtype=float)))
+            self._pending.sort(key=lambda p: p[0])
 
     def advance_to(self, tick: int) -> StepOutputs | None:
-        """Integrate ticks ``self.tick..tick-1`` with the current forces (None if none)."""
+        """Integrate ticks ``self.tick..tick-1``, the scheduled forces from their ticks on
+        (the last integrated block; None if nothing was integrated)."""
+        out = None
+        while self._pending and self._pending[0][0] <= min(tick, self.n_steps):
+            at, forces = self._pending.pop(0)
+            out = self._integrate(at) or out
+            self.forces = forces
+        return self._integrate(tick) or out
+
+    def _integrate(self, tick: int) -> StepOutputs | None:
         s, e = self.tick, min(tick, self.n_steps)
         if e <= s:
             return None
@@ -161,3 +210,10 @@ class PlantLoop:
     def t_s(self) -> FloatArray:
         """End time (s) of every integrated step."""
         return np.asarray((np.arange(self.tick) + 1) * self.dt_s, dtype=np.float64)
+
+    def result(self) -> PlantResult:
+        """The :class:`PlantResult` of everything integrated so far."""
+        ev = self.vehicle.events
+        return PlantResult(1.0 / self.dt_s, self.t_s(), self.series(),
+                           self.road.z_m[:self.tick], list(ev.bump_stop_steps),
+                           list(ev.lift_off_steps), self.vehicle.static_load_N.copy())

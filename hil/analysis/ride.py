@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from fourwics_contract import WHEELS
+from plant_sim.loop import PlantResult
 
 FloatArray = NDArray[np.float64]
 
@@ -356,3 +357,22 @@ def table2_comparison(metrics_a: Mapping[str, Any], metrics_b: Mapping[str, Any]
         if key in metrics_a or key in metrics_b:
             out[key] = _pair(metrics_a.get(key), metrics_b.get(key), name_a, name_b)
     return out
+
+
+def plant_metrics(plant: PlantResult, *, bump: bool = False) -> dict[str, Any]:
+    """Ride metrics of everything a plant integrated (the JSON form of
+    :func:`ride_metrics`), with events, minimum and dynamic tire loads; ``bump``: the
+    settling metrics of the bump pulse too."""
+    s = plant.series
+    named = {k: s[k] for k in ("driver", "heave", "pitch", "roll", "lateral", "yaw")}
+    named.update(travel=s["travel_m"], tire_deflection=s["tire_deflection_m"], force=s["force_N"])
+    kw: dict[str, Any] = {}
+    if bump:
+        kw = dict(t_s=plant.t_s, settle_after_s=0.5, pulse_duration_s=0.4)
+    m = ride_metrics(named, plant.fs_hz, **kw)
+    m["bump_stop_steps"] = plant.bump_stop_steps
+    m["lift_off_steps"] = plant.lift_off_steps
+    m["min_tire_load_N"] = float(s["tire_load_N"].min())
+    m["dynamic_tire_load_ratio"] = dynamic_tire_load_ratio(s["tire_load_N"],
+                                                           plant.static_tire_load_N)
+    return m

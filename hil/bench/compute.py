@@ -48,8 +48,8 @@ from firmware_py.controllers.centralized import CentralInputs, CentralizedContro
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import percentile
-from hil.sim.offline import SimConfig, load_controller_calibration, run_offline
-from plant_sim.loop import control_period_ns
+from hil.rig.calibration import control_period_ns, controller_calibration
+from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams
 
 PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MATLAB)
@@ -122,14 +122,14 @@ def record_measurements(cycles: int, seed: int = 0, params: VehicleParams = PAPE
     if cycles < 1:
         raise ValueError(f"cycles must be >= 1, got {cycles}")
     speed_kmh = 60.0
-    period_s = control_period_ns(load_controller_calibration("4wics", params)) / 1e9
+    period_s = control_period_ns(controller_calibration("4wics", params)) / 1e9
     cfg = SimConfig(scenario=scenario, controller="4wics", speed_kmh=speed_kmh,
                     duration_s=cycles * period_s, seed=seed, params=params)
     rec: list[VehicleMeasurements] = []
     run_offline(cfg, on_cycle=lambda k, m, f: rec.append(m))
     speed = speed_kmh / 3.6
-    cal4 = load_controller_calibration("4wics", params)
-    calc = load_controller_calibration("centralized", params)
+    cal4 = controller_calibration("4wics", params)
+    calc = controller_calibration("centralized", params)
     assert cal4 is not None and calc is not None
     return Recording(tuple(rec[:cycles]), speed, cal4.control_period_ns, cal4, calc)
 

@@ -5,11 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
+from firmware_py.calibration import Calibration
 from firmware_py.ecu.table import calibration_kind
+from hil.rig import calibration
+from hil.rig.calibration import control_period_ns
 from hil.runtime.config import RunConfig
-from plant_sim.loop import control_period_ns, default_duration_s
-from plant_sim.params import VehicleParams, fingerprint, load_params
+from plant_sim.loop import default_duration_s
+from plant_sim.params import VehicleParams, load_params
 from plant_sim.roads import Road, make_road
 
 
@@ -30,11 +32,7 @@ class NodeSetup:
 def calibration_for(cfg: RunConfig, kind: str, params: VehicleParams) -> Calibration:
     """The configured (or shipped) calibration of ``kind``, checked against ``params``."""
     given = cfg.calibration_4wics if kind == "4wics" else cfg.calibration_centralized
-    path = Path(given) if given else default_calibration_path(kind)
-    cal = load_calibration(path, expected_fingerprint=fingerprint(params))
-    if cal.kind != kind:
-        raise ValueError(f"{path}: a {kind!r} calibration is needed, got {cal.kind!r}")
-    return cal
+    return calibration.calibration_for(kind, params, Path(given) if given else None)
 
 
 def duration_s(cfg: RunConfig) -> float:

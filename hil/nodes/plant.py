@@ -1,16 +1,17 @@
 """Plant node: the plant loop (:mod:`plant_sim.loop`), four wheel ECUs and the sensor ECUs.
 
 At each control instant ``t_k = k T`` the simulated sensor ECUs send cycle k's frames
-(:func:`plant_sim.sensors.sensor_frames`: ``BodyPreview``, ``WheelSensor_FR..RL``,
+(:func:`hil.rig.sensors.sensor_frames`: ``BodyPreview``, ``WheelSensor_FR..RL``,
 ``BodyImu1``, ``BodyImu2``, CycleIndex ``k mod 16``). Commands (``LocalCmd_x`` or
 ``CentralCmd_x``, per the configured controller) go to the wheel ECUs
-(:class:`~firmware_py.ecu.wheel.WheelEcu`: stale/invalid or PASSIVE -> zero force), which
+(:class:`~hil.rig.wheels.WheelBank`: stale/invalid or PASSIVE -> zero force), which
 answer at once with ``WheelStatus_x``; their forces act on the plant loop.
 
-* lockstep: after sending cycle k the plant waits for the four commands answering it
+* lockstep: the plant cycle (:class:`plant_sim.cycle.PlantCycle`, this node its ECU
+  side): after sending cycle k the plant waits for the four commands answering it
   (CycleIndex = this cycle's) or ``lockstep_timeout_ms`` of wall time (counted), then
   integrates the whole period with them - exactly the offline runner, which drives
-  the same ECUs through the same codec with zero transport delay.
+  the same cycle and ECUs through the same codec with zero transport delay.
 * realtime: the control instants are absolute deadlines (:class:`~hil.runtime.rate.Rate`,
   never skipping: a late plant catches up). Between them the plant sleeps in the bus
   receive and integrates lazily: a command received during 1 ms tick ``j`` (wall time
@@ -34,20 +35,24 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm.codec import Decoded, NodeState
-from firmware_py.ecu import CYCLE_MOD, WheelEcu, cycle_index
+from firmware_py.ecu import cycle_index
 from firmware_py.ecu.table import node
-from firmware_py.signals import WHEELS, VehicleMeasurements
+from firmware_py.signals import VehicleMeasurements
+from fourwics_contract import CYCLE_MOD, WHEELS
+from hil.analysis.ride import plant_metrics
 from hil.analysis.stats import p50_p99_max
 from hil.can.schedule import send_offsets_ns
 from hil.nodes.common import duration_s, load_setup
+from hil.rig.calibration import preview_lookahead_m
+from hil.rig.sensors import measurements, sensor_frames
+from hil.rig.wheels import WheelBank
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
 from hil.runtime.ecu_runner import POLL_S, lockstep_status_cycles, status_message
 from hil.runtime.node import NodeBase
 from hil.runtime.rate import Rate
-from hil.sim.offline import SimConfig, loop_result, result_metrics
-from plant_sim.loop import PlantLoop, preview_lookahead_m
-from plant_sim.sensors import sensor_frames, wheel_events
+from plant_sim.cycle import Forces, PlantCycle
+from plant_sim.loop import PlantLoop, Sample
 
 log = logging.getLogger("fourwics.plant")
 
@@ -84,8 +89,9 @@ class PlantNode(NodeBase):
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
         self.n_steps = self.loop_.n_steps
-        self.wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
-        self.cmd_msgs = tuple(w.cmd_msg for w in self.wheels if w.cmd_msg is not None)
+        self.bank = WheelBank(cfg.controller)
+        self.wheels = self.bank.wheels
+        self.cmd_msgs = self.bank.cmd_msgs
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
         self.expected = cfg.controller_nodes
         self.cycle = -1
@@ -103,8 +109,9 @@ class PlantNode(NodeBase):
         self._cycle_end = 0
         # realtime: each sensor frame's send offset after the control instant (ns)
         self.offsets_ns = send_offsets_ns([n for _s, n, _v in sensor_frames(
-            self.loop_.sensors(0), 0)], cfg.schedule)
+            measurements(self.loop_.sample(0)), 0)], cfg.schedule)
         self._later: list[tuple[int, str, dict[str, float]]] = []  # (offset, frame) due
+        self._advance_from = 0  # lockstep: perf_counter_ns when the period's forces were set
         self._slot0_ns = 0
 
     # -- node hooks --------------------------------------------------------------------
@@ -135,15 +142,15 @@ class PlantNode(NodeBase):
         realtime = self._t0_ns is not None
         arrival = self._wall_tick() if realtime else self.loop_.tick
         wheel = self.wheels[i]
-        wheel.event_faults = wheel_events(self.loop_.last, i)
+        self.bank.sense(*self.loop_.events(), wheel=i)
         # answer first: the actuator has taken the command; the physics catch up after
         for name, signals in wheel.step([d], arrival * PLANT_DT_NS):
             self.io.send(name, signals)
         if not d.ok:
             return
-        if realtime:
+        if realtime:  # (lockstep: the plant cycle applies the forces at the instant)
             self._integrate_to(arrival)  # up to the arrival tick with the old forces
-        self.loop_.set_force(i, wheel.force_N)  # realtime: from the next tick on
+            self.loop_.set_force(i, wheel.force_N)  # from the next tick on
         if cycle_index(d) == self.cycle % CYCLE_MOD and not self.answered[i]:
             self.answered[i] = True
         else:
@@ -190,12 +197,13 @@ class PlantNode(NodeBase):
         return True
 
     # -- one control instant -------------------------------------------------------------
-    def _send_cycle(self, k: int) -> None:
+    def send_sensors(self, k: int, sample: Sample) -> None:
+        """Plant cycle step 2: cycle ``k``'s sensor frames (realtime: at their slots)."""
         for i in range(4):
             if not self.answered[i]:
                 self.missing[i] += 1
         self.cycle = k
-        meas = self.loop_.sensors(k)
+        meas = measurements(sample)
         self._record_body(k, meas)
         # realtime: frames of a later slot wait for it (:meth:`_send_slots`)
         later = self._t0_ns is not None
@@ -225,15 +233,12 @@ class PlantNode(NodeBase):
 
     def _gate_tick(self, now: int) -> None:
         """Staleness: a command that timed out drops its wheel to zero force."""
-        for i, wheel in enumerate(self.wheels):
-            before = wheel.force_N
-            wheel.step([], now)
-            if before != 0.0 and wheel.force_N == 0.0:
-                self.loop_.set_force(i, 0.0)
-                h = wheel.health[self.cmd_msgs[i]]
-                last = h.last_good_ns
-                self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
-                                      "last_command_t_s": None if last is None else last / 1e9})
+        for i in self.bank.gate(now):
+            self.loop_.set_force(i, 0.0)
+            h = self.wheels[i].health[self.cmd_msgs[i]]
+            last = h.last_good_ns
+            self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
+                                  "last_command_t_s": None if last is None else last / 1e9})
 
     def _next_stale_tick(self) -> int | None:
         """The first tick at which a wheel still under force sees its command stale."""
@@ -285,26 +290,32 @@ class PlantNode(NodeBase):
         self.write_result(done)
         return 0
 
-    def _run_lockstep(self) -> bool:
-        timeout_s = self.cfg.lockstep_timeout_ms / 1e3
-        for k in range(self.n_cycles):
+    def actuate(self, k: int) -> Forces | None:
+        """Plant cycle step 3 (lockstep): the commands answering cycle ``k``, waited for up
+        to the lockstep timeout, gated; None when stopped."""
+        t_wait = time.monotonic_ns()
+        deadline = t_wait + int(self.cfg.lockstep_timeout_ms * 1e6)
+        while not all(self.answered):
+            left = deadline - time.monotonic_ns()
+            if left <= 0:
+                self.lockstep_timeouts += 1
+                break
+            self._pump(min(left / 1e9, POLL_S))
             if self.stop.requested:
+                return None
+        self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
+        self._gate_tick(self.now_ns())
+        self._advance_from = time.perf_counter_ns()
+        return self.bank.forces()
+
+    def _run_lockstep(self) -> bool:
+        cycle = PlantCycle(self.loop_, self)
+        every = lockstep_status_cycles(self.period_ns)
+        for k in range(self.n_cycles):
+            if self.stop.requested or not cycle.run_cycle(k):
                 return False
-            self._send_cycle(k)
-            t_wait = time.monotonic_ns()
-            deadline = t_wait + int(timeout_s * 1e9)
-            while not all(self.answered):
-                left = deadline - time.monotonic_ns()
-                if left <= 0:
-                    self.lockstep_timeouts += 1
-                    break
-                self._pump(min(left / 1e9, POLL_S))
-                if self.stop.requested:
-                    return False
-            self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
-            self._gate_tick(self.now_ns())
-            self._advance((k + 1) * self.spc)
-            if k % lockstep_status_cycles(self.period_ns) == 0:
+            self.compute_ns.append(time.perf_counter_ns() - self._advance_from)
+            if k % every == 0:
                 self.send_status()
         return True
 
@@ -328,7 +339,7 @@ class PlantNode(NodeBase):
             self._integrate_to(tick)
             if k == self.n_cycles:
                 break
-            self._send_cycle(k)
+            self.send_sensors(k, self.loop_.sample(k))
             self._cycle_end = tick + self.spc  # commands now act within this period
             if self._later and not self._send_slots():
                 return False
@@ -366,13 +377,11 @@ class PlantNode(NodeBase):
             "rate": self.rate.stats.as_dict() if self.rate else None,
         }
         if loop.tick:
-            sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller,
-                            speed_kmh=cfg.speed_kmh, duration_s=loop.tick * PLANT_DT_S,
-                            seed=cfg.seed, params=self.setup.params)
-            res = loop_result(sim, loop)
-            out["events"] = {"bump_stop_steps": res.bump_stop_steps,
-                             "lift_off_steps": res.lift_off_steps}
-            out["metrics"] = result_metrics(res) if loop.tick >= 2 * self.spc else None
+            plant = loop.result()
+            out["events"] = {"bump_stop_steps": plant.bump_stop_steps,
+                             "lift_off_steps": plant.lift_off_steps}
+            out["metrics"] = (plant_metrics(plant, bump=cfg.scenario == "bump")
+                              if loop.tick >= 2 * self.spc else None)
         return out
 
     def write_result(self, completed: bool) -> None:

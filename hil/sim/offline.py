@@ -1,13 +1,15 @@
 """In-process co-simulation: the plant at 1 kHz and the very ECU applications of the HIL.
 
-At each control instant ``t_k = k T`` the simulated sensor ECUs send what they sample
-(the state at ``t_k``, accelerations under the force held during the previous period,
-and the road under the front wheels: the preview sensor). Every frame goes through the
-codec (encode, then decode: the same quantisation, counters and CRCs as on the bus) to
-the ECUs of :mod:`firmware_py.ecu` (center, locals, centralized, wheels), in send order
-with zero transport delay: exactly the lockstep HIL. The wheel ECUs' gated forces act on
-the plant from ``t_k + transport_delay`` until the next command. Deterministic for a
-seed: nothing here reads a clock unless ``clock_ns`` is given.
+The plant cycle (:class:`plant_sim.cycle.PlantCycle`) with every ECU in this process:
+at each control instant ``t_k = k T`` the simulated sensor ECUs (:mod:`hil.rig.sensors`)
+send what they sample (the state at ``t_k``, accelerations under the force held during
+the previous period, and the road under the front wheels: the preview sensor). Every
+frame goes through the codec (encode, then decode: the same quantisation, counters and
+CRCs as on the bus) to the ECUs of :mod:`firmware_py.ecu` (center, locals, centralized,
+wheels), in send order with zero transport delay: exactly the lockstep HIL. The wheel
+ECUs' gated forces act on the plant from ``t_k + transport_delay`` until the next
+command. Deterministic for a seed: nothing here reads a clock unless ``clock_ns`` is
+given.
 """
 
 from __future__ import annotations
@@ -22,21 +24,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
+from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder
-from firmware_py.ecu import Ecu, WheelEcu
+from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
-from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
-from firmware_py.signals import WHEELS, VehicleMeasurements
-from plant_sim.loop import (
-    PlantLoop,
-    control_period_ns,
-    default_duration_s,
-    preview_lookahead_m,
-)
+from firmware_py.ecu.table import NODES, build_ecu
+from firmware_py.signals import VehicleMeasurements
+from hil.analysis.ride import plant_metrics
+from hil.rig.calibration import control_period_ns, controller_calibration, preview_lookahead_m
+from hil.rig.sensors import measurements, sensor_frames
+from hil.rig.wheels import WheelBank
+from plant_sim.cycle import Forces, PlantCycle
+from plant_sim.loop import PlantLoop, PlantResult, Sample, default_duration_s
 from plant_sim.params import PAPER, VehicleParams, fingerprint, with_payload
 from plant_sim.roads import Road, check_scenario, make_road
-from plant_sim.sensors import sensor_frames, wheel_events
 
 FloatArray = NDArray[np.float64]
 # the controller configurations of the node table, in report order ("locals-only" is
@@ -95,20 +96,6 @@ class SimConfig:
         return default_duration_s(self.scenario)
 
 
-def load_controller_calibration(name: str, params: VehicleParams,
-                                 path: Path | None = None) -> Calibration | None:
-    """The calibration controller ``name`` needs (None for passive), checked against
-    ``params``."""
-    kind = calibration_kind(name)
-    if kind is None:
-        return None
-    cal = load_calibration(path or default_calibration_path(kind),
-                           expected_fingerprint=fingerprint(params))
-    if cal.kind != kind:
-        raise ValueError(f"controller {name} needs a {kind!r} calibration, got {cal.kind!r}")
-    return cal
-
-
 def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
                     ) -> list[Ecu]:
     """The controller ECUs of a configuration, from the node table (locals wait for their
@@ -162,30 +149,79 @@ class CodecBus:
 
 @dataclass
 class SimResult:
-    """Plant-rate series (``fs_hz``), per-cycle controller timing and the event counts."""
+    """One offline run: what the plant integrated (:class:`~plant_sim.loop.PlantResult`),
+    per-cycle controller timing, the calibration and the controllers' statistics."""
 
     config: SimConfig
-    fs_hz: float
-    t_s: FloatArray
-    series: dict[str, FloatArray]
-    road_z_m: FloatArray
-    bump_stop_steps: list[int]
-    lift_off_steps: list[int]
+    plant: PlantResult
     cycle_compute_ns: list[int] = field(default_factory=list)
     calibration_version: str | None = None
     controller_stats: dict[str, Any] = field(default_factory=dict)  # e.g. clipped fractions
+
+    @property
+    def fs_hz(self) -> float:
+        return self.plant.fs_hz
+
+    @property
+    def t_s(self) -> FloatArray:
+        return self.plant.t_s
+
+    @property
+    def series(self) -> dict[str, FloatArray]:
+        return self.plant.series
+
+    @property
+    def road_z_m(self) -> FloatArray:
+        return self.plant.road_z_m
+
+    @property
+    def bump_stop_steps(self) -> list[int]:
+        return self.plant.bump_stop_steps
+
+    @property
+    def lift_off_steps(self) -> list[int]:
+        return self.plant.lift_off_steps
 
 
 CycleHook = Callable[[int, VehicleMeasurements, tuple[float, float, float, float]], None]
 
 
-def loop_result(cfg: SimConfig, loop: PlantLoop, compute_ns: list[int] | None = None,
-                calibration_version: str | None = None) -> SimResult:
-    """The :class:`SimResult` of everything ``loop`` integrated."""
-    ev = loop.vehicle.events
-    return SimResult(cfg, 1.0 / loop.dt_s, loop.t_s(), loop.series(),
-                     loop.road.z_m[:loop.tick], list(ev.bump_stop_steps),
-                     list(ev.lift_off_steps), compute_ns or [], calibration_version)
+class InProcessEcus:
+    """The ECU side of the plant cycle with every ECU in this process (a
+    :class:`plant_sim.cycle.EcuSide`): the sensor ECUs' frames go through ``bus`` to the
+    controllers and the wheel ECUs, all at the control instant."""
+
+    def __init__(self, bus: CodecBus, wheels: WheelBank, period_ns: int,
+                 clock_ns: Callable[[], int] | None = None,
+                 on_cycle: CycleHook | None = None) -> None:
+        self.bus = bus
+        self.wheels = wheels
+        self.period_ns = period_ns
+        self.clock_ns = clock_ns
+        self.on_cycle = on_cycle
+        self.compute_ns: list[int] = []
+        self._meas: VehicleMeasurements | None = None
+        self._t0 = 0
+
+    def send_sensors(self, k: int, sample: Sample) -> None:
+        now = k * self.period_ns
+        self._meas = meas = measurements(sample)
+        self.wheels.sense(sample.bump_stop, sample.lift_off)
+        self._t0 = self.clock_ns() if self.clock_ns is not None else 0
+        for sender, name, signals in sensor_frames(meas, k):
+            self.bus.send(sender, name, signals, now)
+
+    def actuate(self, k: int) -> Forces:
+        now = k * self.period_ns
+        self.bus.deliver(now)
+        self.wheels.gate(now)  # a command gone stale drops to zero force
+        if self.clock_ns is not None:
+            self.compute_ns.append(self.clock_ns() - self._t0)
+        forces = self.wheels.forces()
+        if self.on_cycle is not None:
+            assert self._meas is not None
+            self.on_cycle(k, self._meas, forces)
+        return forces
 
 
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
@@ -205,7 +241,7 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     plant_params = cfg.plant_params
     road = road or make_road(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=duration,
                              seed=cfg.seed, params=plant_params)
-    cal = load_controller_calibration(cfg.controller, cfg.params, cfg.calibration_path)
+    cal = controller_calibration(cfg.controller, cfg.params, cfg.calibration_path)
     period_s = control_period_ns(cal) / 1e9
     steps_per_cycle = round(period_s / cfg.plant_dt_s)
     if abs(steps_per_cycle * cfg.plant_dt_s - period_s) > 1e-9:
@@ -216,35 +252,17 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     n_cycles = int(round(duration / period_s))
     loop = PlantLoop(plant_params, road, n_cycles, steps_per_cycle, cfg.plant_dt_s,
                      preview_lookahead_m(cal))
-    wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
+    wheels = WheelBank(cfg.controller)
     ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
-    bus = CodecBus([*ecus, *wheels], on_frame)
-    compute_ns: list[int] = []
-    period_ns = round(period_s * 1e9)
-    for k in range(n_cycles):
-        now = k * period_ns
-        meas = loop.sensors(k)
-        for i, wheel in enumerate(wheels):
-            wheel.event_faults = wheel_events(loop.last, i)
-        t0 = clock_ns() if clock_ns is not None else 0
-        for sender, name, signals in sensor_frames(meas, k):
-            bus.send(sender, name, signals, now)
-        bus.deliver(now)
-        for wheel in wheels:  # a command gone stale drops to zero force
-            wheel.step([], now)
-        if clock_ns is not None:
-            compute_ns.append(clock_ns() - t0)
-        forces = (wheels[0].force_N, wheels[1].force_N, wheels[2].force_N, wheels[3].force_N)
-        if on_cycle is not None:
-            on_cycle(k, meas, forces)
-        s = k * steps_per_cycle
-        if delay_steps:
-            loop.advance_to(s + delay_steps)
-        loop.set_forces(forces)
-        loop.advance_to(s + steps_per_cycle)
+    side = InProcessEcus(CodecBus([*ecus, *wheels.wheels], on_frame), wheels,
+                         round(period_s * 1e9), clock_ns, on_cycle)
+
+    def report(k: int) -> None:
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
-    res = loop_result(cfg, loop, compute_ns, cal.calibration_version if cal else None)
+
+    plant = PlantCycle(loop, side, delay_steps).run(report)
+    res = SimResult(cfg, plant, side.compute_ns, cal.calibration_version if cal else None)
     for ecu in ecus:
         stats = getattr(ecu, "stats", None)
         if callable(stats):
@@ -297,28 +315,9 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
 
 
 def result_metrics(res: SimResult) -> dict[str, Any]:
-    """Ride metrics of a run (the JSON form of :func:`hil.analysis.ride.ride_metrics`)."""
-    from hil.analysis.ride import dynamic_tire_load_ratio, ride_metrics
-
-    s = res.series
-    named = {k: s[k] for k in ("driver", "heave", "pitch", "roll", "lateral", "yaw")}
-    named.update(travel=s["travel_m"], tire_deflection=s["tire_deflection_m"], force=s["force_N"])
-    kw: dict[str, Any] = {}
-    if res.config.scenario == "bump":
-        kw = dict(t_s=res.t_s, settle_after_s=0.5, pulse_duration_s=0.4)
-    m = ride_metrics(named, res.fs_hz, **kw)
-    m["bump_stop_steps"] = res.bump_stop_steps
-    m["lift_off_steps"] = res.lift_off_steps
-    m["min_tire_load_N"] = float(s["tire_load_N"].min())
-    m["dynamic_tire_load_ratio"] = dynamic_tire_load_ratio(s["tire_load_N"],
-                                                           static_tire_loads(res))
+    """Ride metrics of a run (:func:`hil.analysis.ride.plant_metrics`) with the center's
+    clipped fraction."""
+    m = plant_metrics(res.plant, bump=res.config.scenario == "bump")
     if "center_clipped_fraction" in res.controller_stats:
         m["center_clipped_fraction"] = res.controller_stats["center_clipped_fraction"]
     return m
-
-
-def static_tire_loads(res: SimResult) -> FloatArray:
-    """Static tire load per wheel (N, FR FL RR RL) of the run's simulated vehicle."""
-    from plant_sim.vehicle import static_equilibrium
-
-    return static_equilibrium(res.config.plant_params)[1]

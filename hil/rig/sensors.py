@@ -1,6 +1,8 @@
 """The simulated sensor ECUs of the plant: wheel sensors, body IMU and road preview frames.
 
-What the wheel ECUs and the body ECU send at a control instant, as DBC message name and
+What the wheel ECUs and the body ECU send at a control instant: the plant's
+:class:`~plant_sim.loop.Sample` as the ECUs' typed measurements
+(:class:`~firmware_py.signals.VehicleMeasurements`), then as DBC message name and
 signals (the codec encodes them); the wheel ECUs' sensed events (bump stop, lift-off)
 for their WheelStatus fault bits.
 """
@@ -8,11 +10,21 @@ for their WheelStatus fault bits.
 from __future__ import annotations
 
 from firmware_py.comm.codec import SignalValue, WheelFault
-from firmware_py.signals import WHEELS, VehicleMeasurements
-from fourwics_contract import CYCLE_MOD
-from plant_sim.vehicle import StepOutputs
+from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from fourwics_contract import CYCLE_MOD, WHEELS
+from plant_sim.loop import Sample
 
 SensorFrame = tuple[str, str, dict[str, SignalValue]]  # (DBC sender, message, signals)
+
+
+def measurements(s: Sample) -> VehicleMeasurements:
+    """What the controllers of the car can measure at one control sample."""
+    w0, w1, w2, w3 = (WheelSensors(s.corner_sprung_acc_m_s2[i], s.unsprung_acc_m_s2[i],
+                                   s.travel_m[i], s.travel_rate_m_s[i],
+                                   s.corner_lateral_m_s2[i]) for i in range(4))
+    body = BodySensors(s.heave_m_s2, s.lateral_m_s2, s.driver_m_s2, s.pitch_rad_s2,
+                       s.roll_rad_s2, s.yaw_rad_s2)
+    return VehicleMeasurements((w0, w1, w2, w3), body, RoadPreview(*s.preview_m))
 
 
 def sensor_frames(meas: VehicleMeasurements, cycle: int) -> list[SensorFrame]:
@@ -37,13 +49,11 @@ def sensor_frames(meas: VehicleMeasurements, cycle: int) -> list[SensorFrame]:
     return out
 
 
-def wheel_events(last: StepOutputs | None, wheel: int) -> WheelFault:
-    """Bump-stop and lift-off bits of ``wheel`` at the end of the last integrated block."""
+def wheel_events(bump_stop: bool, lift_off: bool) -> WheelFault:
+    """A wheel's sensed bump-stop and lift-off as WheelStatus fault bits."""
     f = WheelFault(0)
-    if last is None:
-        return f
-    if bool(last.bump_stop[-1, wheel]):
+    if bump_stop:
         f |= WheelFault.BUMP_STOP
-    if bool(last.lift_off[-1, wheel]):
+    if lift_off:
         f |= WheelFault.WHEEL_LIFT_OFF
     return f
