@@ -97,15 +97,16 @@ def source_files() -> dict[str, bytes]:
 
 
 def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None = None,
-                 params: str | None = None, controller: str | None = None) -> BuildResult:
+                 vehicle: tuple[str, str] | None = None,
+                 controller: str | None = None) -> BuildResult:
     """Write ``out_dir/NAME.pyz`` for controller node ``name``; ValueError for bad input.
 
-    ``calibration``: the file to freeze in (default: the shipped one of the node's kind),
-    checked against the vehicle ``params`` (None: the paper set) whose fingerprint the
-    bundle carries; ``controller``: the configuration (default: the node's first).
+    ``calibration``: the file to freeze in (default: the shipped one of the node's kind);
+    ``vehicle``: ``(fingerprint, name)`` of the vehicle the bundle is for, the calibration
+    checked against it (the command line passes the ``--params`` set's, see
+    :func:`hil.rig.calibration.vehicle_of`; None: the vehicle the calibration names);
+    ``controller``: the configuration (default: the node's first).
     """
-    from plant_sim.params import fingerprint, load_params
-
     spec = node(name)
     if spec.ecu is None:
         raise ValueError(f"node {name!r} runs no ECU application; bundles: "
@@ -115,12 +116,9 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
         raise ValueError(f"node {name!r} is not in configuration {config!r}")
     kind = calibration_kind(config)
     assert kind is not None
-    vehicle = load_params(params)
-    fp = fingerprint(vehicle)
     cal_path = Path(calibration) if calibration else default_calibration_path(kind)
-    cal = load_calibration(cal_path, expected_fingerprint=fp)
-    if cal.kind != kind:
-        raise ValueError(f"{cal_path}: node {name} needs a {kind!r} calibration, got {cal.kind!r}")
+    cal = load_calibration(cal_path, vehicle[0] if vehicle else None, kind)
+    fp, vehicle_name = vehicle or (cal.vehicle_fingerprint, cal.vehicle_name)
     files = source_files()
     files[CALIBRATION_NAME] = cal_path.read_bytes()
     parts = {k: sha256(v) for k, v in sorted(files.items())}
@@ -142,7 +140,7 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
                         "sha256": parts[CALIBRATION_NAME]},
         "dbc": {"file": DBC_PATH.name, "sha256": parts[DBC_NAME]},
         "vehicle_fingerprint": fp,
-        "vehicle_name": vehicle.name,
+        "vehicle_name": vehicle_name,
         "parts": parts,
     }
     files[MANIFEST_NAME] = (json.dumps(manifest, indent=1) + "\n").encode()

@@ -134,17 +134,16 @@ class MpyBuild:
     steps: int
 
 
-def local_ecu(name: str, calibration: str | Path | None = None, params: str | None = None,
-              wait_ns: int | None = WAIT_NS) -> LocalEcu:
-    """The CPython local ECU of node ``name`` (a ``local_x``) with its checked calibration."""
-    from plant_sim.params import fingerprint, load_params
-
+def local_ecu(name: str, calibration: str | Path | None = None,
+              vehicle_fingerprint: str | None = None, wait_ns: int | None = WAIT_NS) -> LocalEcu:
+    """The CPython local ECU of node ``name`` (a ``local_x``) with its calibration, checked
+    against ``vehicle_fingerprint`` (None: the vehicle it names) and its kind."""
     spec = node(name)
     if spec.ecu is not LocalEcu or spec.wheel is None:
         raise ValueError(f"--micropython builds local nodes only (local_fr, local_fl, "
                          f"local_rr, local_rl), not {name!r}")
     path = Path(calibration) if calibration else default_calibration_path("4wics")
-    cal = load_calibration(path, expected_fingerprint=fingerprint(load_params(params)))
+    cal = load_calibration(path, vehicle_fingerprint, "4wics")
     return LocalEcu(spec.wheel, cal, wait_ns=wait_ns)
 
 
@@ -275,9 +274,10 @@ def run_cpython(ecu: LocalEcu, inputs: list[dict[str, Any]]) -> list[list[Any]]:
 
 
 def build_micropython(name: str, out_dir: str | Path, calibration: str | Path | None = None,
-                      params: str | None = None, steps: int = 2000) -> MpyBuild:
-    """Write ``out_dir/NAME_mpy/`` and ``out_dir/golden/NAME.jsonl`` (see module doc)."""
-    ecu = local_ecu(name, calibration, params)
+                      vehicle_fingerprint: str | None = None, steps: int = 2000) -> MpyBuild:
+    """Write ``out_dir/NAME_mpy/`` and ``out_dir/golden/NAME.jsonl`` (see module doc);
+    the calibration as :func:`local_ecu` checks it."""
+    ecu = local_ecu(name, calibration, vehicle_fingerprint)
     out = Path(out_dir)
     pkg = out / f"{name}_mpy"
     pkg.mkdir(parents=True, exist_ok=True)

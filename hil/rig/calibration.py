@@ -15,7 +15,7 @@ from pathlib import Path
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
 from firmware_py.comm.codec import get_database
 from firmware_py.ecu.table import calibration_kind
-from plant_sim.params import VehicleParams, fingerprint
+from plant_sim.params import VehicleParams, fingerprint, load_params
 
 
 def calibration_for(kind: str, params: VehicleParams, path: str | Path | None = None
@@ -23,6 +23,13 @@ def calibration_for(kind: str, params: VehicleParams, path: str | Path | None = 
     """The calibration of ``kind`` (``4wics``, ``centralized``) at ``path`` (default: the
     shipped file), checked against vehicle ``params`` and the kind; ValueError (one line)."""
     return load_calibration(path or default_calibration_path(kind), fingerprint(params), kind)
+
+
+def vehicle_of(params_path: str | None) -> tuple[str, str]:
+    """``(fingerprint, name)`` of the vehicle parameter file ``params_path`` (None: the
+    paper set): what a firmware bundle's calibration is checked against."""
+    params = load_params(params_path)
+    return fingerprint(params), params.name
 
 
 def controller_calibration(controller: str, params: VehicleParams,

@@ -52,7 +52,7 @@ def test_golden_covers_the_faults(built: Path) -> None:
     assert max(abs(f) for f in forces) > 1000.0  # out-of-range inputs drive the limiter
     # main.py's files are plain Python, no package
     assert sorted(p.name for p in (built / "local_fr_mpy").iterdir()) == [
-        "config.json", "local_core.py", "main.py"]
+        "config.json", "fourwics_contract.py", "local_core.py", "main.py"]
 
 
 def test_portable_core_on_cpython_equals_local_ecu_exactly(built: Path) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hil.deploy.bench import peak_memory, step_times
+from hil.bench.firmware import peak_memory, step_times
 
 
 def test_step_times_one_per_cycle_and_positive() -> None:

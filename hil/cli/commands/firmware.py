@@ -56,21 +56,24 @@ def register(subparsers: Any) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
+    from hil.rig.calibration import vehicle_of
+
     if args.calibration is not None and not args.calibration.is_file():
         raise UserError(f"no such calibration: {args.calibration}")
+    vehicle = vehicle_of(args.params)  # the calibration must be for this vehicle
     if args.micropython:
         from hil.deploy.micropython import build_micropython
 
         if args.golden_steps < 1000:
             raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
-        mpy = build_micropython(args.node, args.out, args.calibration, args.params,
+        mpy = build_micropython(args.node, args.out, args.calibration, vehicle[0],
                                 args.golden_steps)
         print(f"wrote {mpy.package_dir} ({mpy.files} files) and {mpy.golden} "
               f"({mpy.steps} steps)")
         return 0
     from hil.deploy.build import build_bundle
 
-    res = build_bundle(args.node, args.out, args.calibration, args.params)
+    res = build_bundle(args.node, args.out, args.calibration, vehicle)
     m = res.manifest
     print(f"wrote {res.path} ({res.size_bytes / 1024:.1f} KiB): calibration "
           f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
@@ -79,7 +82,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    from hil.deploy.bench import bench_node
+    from hil.bench.firmware import bench_node
 
     if args.steps < 1:
         raise UserError(f"--steps must be >= 1, got {args.steps}")

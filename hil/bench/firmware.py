@@ -4,7 +4,8 @@ Per control cycle (20 ms of ECU time) every 20 ms message the node receives arri
 (random physical values within the DBC ranges, the cycle's ``CycleIndex``, as decoded
 frames: the codec is not timed), each handed to ``ecu.step`` on its own; the cycle's
 step time is the sum of those calls. Reported over ``steps`` cycles: median, p99 and
-worst case (us), in wall time (``perf_counter_ns``) and in thread CPU time. Peak
+worst case (us; :func:`hil.analysis.stats.percentile`, linear interpolation), in wall
+time (``perf_counter_ns``) and in thread CPU time. Peak
 memory: tracemalloc's peak while stepping 2,000 cycles (after construction) and for
 building the ECU. Bundle size: the ``.pyz`` that ``fourwics firmware build`` writes.
 Local nodes also run the portable core under MicroPython (WebAssembly, when Node and
@@ -21,11 +22,13 @@ import tracemalloc
 from pathlib import Path
 from typing import Any
 
-from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoded, DecodeStatus, get_database
 from firmware_py.ecu import Ecu
-from firmware_py.ecu.table import build_ecu, calibration_kind, node
+from firmware_py.ecu.table import build_ecu, node
+from hil.analysis.stats import percentile
 from hil.deploy.build import build_bundle
+from hil.rig.calibration import controller_calibration
+from plant_sim.params import PAPER
 
 CYCLE_NS = 20_000_000
 MEMORY_CYCLES = 2000
@@ -36,9 +39,8 @@ TARGET_BUNDLE_BYTES = 1024 * 1024
 
 def _ecu(name: str) -> Ecu:
     spec = node(name)
-    kind = calibration_kind(spec.controllers[0])
-    assert kind is not None
-    cal = load_calibration(default_calibration_path(kind))
+    cal = controller_calibration(spec.controllers[0], PAPER)
+    assert cal is not None
     return build_ecu(spec, cal, cal.design_speed_m_s, 4_000_000, spec.controllers[0])
 
 
@@ -73,9 +75,11 @@ class _Frames:
         return out
 
 
-def _percentile(sorted_ns: list[int], q: float) -> float:
-    i = min(len(sorted_ns) - 1, max(0, round(q * (len(sorted_ns) - 1))))
-    return sorted_ns[i] / 1e3
+def _us(ns: list[int], q: float) -> float:
+    """The ``q``-th percentile of ``ns`` in us, rounded to 0.1 us."""
+    value = percentile(ns, q, 1e-3)
+    assert value is not None
+    return round(value, 1)
 
 
 def step_times(name: str, steps: int, seed: int = 0, cpu: bool = False) -> list[int]:
@@ -155,20 +159,20 @@ def micropython_figures(name: str) -> dict[str, Any]:
 
 def bench_node(name: str, steps: int = 100_000, seed: int = 0) -> dict[str, Any]:
     """All the figures of node ``name`` (see the module doc)."""
-    times = sorted(step_times(name, steps, seed))
-    cpu = sorted(step_times(name, steps, seed, cpu=True))
+    times = step_times(name, steps, seed)
+    cpu = step_times(name, steps, seed, cpu=True)
     with tempfile.TemporaryDirectory(prefix="fourwics-bundle-bench-") as tmp:
         size = build_bundle(name, tmp).size_bytes
     out: dict[str, Any] = {
         "node": name,
         "cycles": steps,
-        "step_median_us": round(_percentile(times, 0.5), 1),
-        "step_p99_us": round(_percentile(times, 0.99), 1),
-        "step_worst_us": round(times[-1] / 1e3, 1),
+        "step_median_us": _us(times, 50),
+        "step_p99_us": _us(times, 99),
+        "step_worst_us": _us(times, 100),
         # the same cycles timed in thread CPU time: without preemption by other processes
-        "step_cpu_median_us": round(_percentile(cpu, 0.5), 1),
-        "step_cpu_p99_us": round(_percentile(cpu, 0.99), 1),
-        "step_cpu_worst_us": round(cpu[-1] / 1e3, 1),
+        "step_cpu_median_us": _us(cpu, 50),
+        "step_cpu_p99_us": _us(cpu, 99),
+        "step_cpu_worst_us": _us(cpu, 100),
         **peak_memory(name, seed),
         "bundle_bytes": size,
         "bundle_below_1_MiB": size < TARGET_BUNDLE_BYTES,
