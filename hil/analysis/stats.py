@@ -1,4 +1,6 @@
-"""The one percentile helper (numpy's linear interpolation) for timing numbers."""
+"""The one percentile helper of every bench and report: numpy's linear interpolation
+between the closest ranks (``numpy.percentile``, method ``linear``), so p50/p99 figures
+are comparable across them."""
 
 from __future__ import annotations
 
@@ -13,6 +15,15 @@ def percentile(values: Sequence[float] | NDArray[np.floating] | NDArray[np.integ
     """The ``q``-th percentile (0..100) of ``values`` times ``scale``; None when empty."""
     a = np.asarray(values, dtype=np.float64)
     return None if a.size == 0 else float(np.percentile(a, q)) * scale
+
+
+def median(values: Sequence[float] | NDArray[np.floating] | NDArray[np.integer],
+           scale: float = 1.0) -> float:
+    """The 50th :func:`percentile` of ``values`` (not empty) times ``scale``."""
+    m = percentile(values, 50, scale)
+    if m is None:
+        raise ValueError("the median of no values")
+    return m
 
 
 def p50_p99_max(values: Sequence[float] | NDArray[np.floating] | NDArray[np.integer],

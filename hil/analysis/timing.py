@@ -29,6 +29,7 @@ from firmware_py.comm.busload import worst_case_frame_bits
 from firmware_py.comm.codec import CanDatabase, MessageSpec
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
+from hil.analysis.counters import counter_steps
 from hil.analysis.faults import decode_faults, fault_summary
 from hil.analysis.slots import slot_report
 from hil.analysis.stats import p50_p99_max
@@ -176,20 +177,6 @@ class Track:
         return self.raw(signal) * float(sig.scale) + float(sig.offset)
 
 
-def _counter_steps(counters: np.ndarray, dt_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
-    """Counter steps between consecutive frames, unwrapping whole 16-frame turns by time.
-
-    The 4-bit counter only gives the step mod 16; the inter-arrival time says how many
-    turns were lost (delta + 16 k closest to dt / period).
-    """
-    delta = np.mod(np.diff(counters), codec.COUNTER_MODULO)
-    if period_ns is None or period_ns <= 0:
-        return delta
-    expected = dt_ns / period_ns
-    turns = np.maximum(np.round((expected - delta) / codec.COUNTER_MODULO), 0)
-    return (delta + codec.COUNTER_MODULO * turns).astype(np.int64)
-
-
 def _message_stats(
     spec: MessageSpec,
     times: np.ndarray,
@@ -238,7 +225,7 @@ def _message_stats(
     counter_sig = spec.message.get_signal_by_name(codec.COUNTER_SIGNAL)
     c = extract_raw(data[valid], counter_sig)
     tv = times[valid]
-    steps = _counter_steps(c, np.diff(tv), spec.cycle_time_ns or None)
+    steps = counter_steps(c, np.diff(tv), spec.cycle_time_ns or None)
     # Frames that arrived damaged (bad CRC/length) between two good ones were not lost:
     # they are counted as crc/dlc errors, not again as counter gaps.
     invalid_before = np.cumsum(~valid)[valid]

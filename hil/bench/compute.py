@@ -34,7 +34,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import platform
-import statistics
 import sys
 import threading
 import time
@@ -47,7 +46,7 @@ from firmware_py.controllers.center_layer import CenterInputs, CenterLayer, Cent
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
-from hil.analysis.stats import percentile
+from hil.analysis.stats import median, percentile
 from hil.rig.calibration import control_period_ns, controller_calibration
 from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams
@@ -343,7 +342,7 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
     period_us = rec.period_ns / 1e3
     out["cycle_share_of_period_percent"] = out["hierarchical_us"] / period_us * 100.0
     walls = runner_wall_times(runner_repeats, seed, step) if runner_repeats > 0 else []
-    out["runner_60s_c_road_4wics_wall_s"] = statistics.median(walls) if walls else None
+    out["runner_60s_c_road_4wics_wall_s"] = median(walls) if walls else None
     out["runner_wall_s_all"] = walls
     out["targets"] = {
         "runner_60s_under_2s": {

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 from hil import cli
+from hil.analysis.stats import median
 
 FULL_GRID = ["--roads", "iso-C,iso-D", "--speeds", "40,60,80,100", "--seeds", "0-4",
              "--payload-kg", "0,75,150,225,300", "--controllers", "4wics", "--duration", "20"]
@@ -82,19 +82,19 @@ def run_benchmark(workers: int = 2, repeats: int = 5, skip_full: bool = False
             runs.append(timed_sweep(SCALING_GRID, w))
     one = [r["wall_s"] for r in runs if r["workers"] == 1]
     two = [r["wall_s"] for r in runs if r["workers"] == 2]
-    ratio = statistics.median(two) / statistics.median(one)
-    pair = statistics.median(b / a for a, b in zip(one, two, strict=True))
-    result["scaling"] = {"runs": runs, "median_wall_1_s": statistics.median(one),
-                         "median_wall_2_s": statistics.median(two), "ratio_2_over_1": ratio,
+    ratio = median(two) / median(one)
+    pair = median([b / a for a, b in zip(one, two, strict=True)])
+    result["scaling"] = {"runs": runs, "median_wall_1_s": median(one),
+                         "median_wall_2_s": median(two), "ratio_2_over_1": ratio,
                          "median_pair_ratio_2_over_1": pair,
-                         "median_parallelism_1": statistics.median(
-                             r["parallelism"] for r in runs if r["workers"] == 1),
-                         "median_parallelism_2": statistics.median(
-                             r["parallelism"] for r in runs if r["workers"] == 2),
+                         "median_parallelism_1": median(
+                             [r["parallelism"] for r in runs if r["workers"] == 1]),
+                         "median_parallelism_2": median(
+                             [r["parallelism"] for r in runs if r["workers"] == 2]),
                          # what the ratio would be with a free core per worker: the
                          # busiest worker's CPU time against the whole serial CPU time
-                         "cpu_bound_ratio_2_over_1": statistics.median(
-                             b["busiest_worker_cpu_s"] / a["cpu_s"] for a, b in zip(
-                                 runs[0::2], runs[1::2], strict=True)),
+                         "cpu_bound_ratio_2_over_1": median(
+                             [b["busiest_worker_cpu_s"] / a["cpu_s"] for a, b in zip(
+                                 runs[0::2], runs[1::2], strict=True)]),
                          "target_ratio": 0.6, "pass": ratio <= 0.6}
     return result

@@ -28,7 +28,9 @@ import numpy as np
 
 from firmware_py.comm import codec
 from firmware_py.ecu.table import calibration_kind
+from hil.analysis.counters import counter_steps
 from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
+from hil.analysis.stats import median
 from hil.analysis.timing import (
     TimingConfig,
     TimingResult,
@@ -92,11 +94,7 @@ class BodySeries:
 
 def _cycle_index(counters: np.ndarray, times_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
     """Cycle number of each frame from its AliveCounter steps (wraps unwrapped by time)."""
-    delta = np.mod(np.diff(counters), codec.COUNTER_MODULO)
-    if period_ns:
-        expected = np.diff(times_ns) / period_ns
-        turns = np.maximum(np.round((expected - delta) / codec.COUNTER_MODULO), 0)
-        delta = delta + codec.COUNTER_MODULO * turns.astype(np.int64)
+    delta = counter_steps(counters, np.diff(times_ns), period_ns)
     return np.concatenate(([0], np.cumsum(delta))).astype(np.int64)
 
 
@@ -547,7 +545,7 @@ def _actuation_delay_ms(chains: Mapping[str, Any]) -> int:
            for w in chains.get(name, {}).values() if w.get("p50_us") is not None]
     if not lat:
         return 0
-    return min(int(math.ceil(float(np.median(lat)) / 1e3)), 20)
+    return min(int(math.ceil(median(lat) / 1e3)), 20)
 
 
 def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> dict[str, Any]:

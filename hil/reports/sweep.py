@@ -11,12 +11,12 @@ figure per payload and baseline.
 from __future__ import annotations
 
 import csv
-import statistics
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from fourwics_contract import WHEELS
+from hil.analysis.stats import median
 
 RMS_SIGNALS = ("driver", "heave", "pitch", "roll", "lateral", "yaw")
 METRIC = "driver"  # the rms entry the ratios compare
@@ -67,7 +67,7 @@ def ratios(rows: Sequence[dict[str, Any]], baseline: str, subject: str = SUBJECT
 
 
 def ratio_summary(values: Sequence[float]) -> dict[str, float | int]:
-    return {"median": statistics.median(values), "min": min(values), "max": max(values),
+    return {"median": median(values), "min": min(values), "max": max(values),
             "n_seeds": len(values)}
 
 
