@@ -17,6 +17,8 @@ Specs:
   the bus as they are (``vector:0@500000,app_name=CANalyzer``, ``pcan:PCAN_USBBUS1,
   fd=true,data_bitrate=2000000``); ``true``/``false`` and numbers are converted.
 * ``"INTERFACE"`` alone: that interface with its default channel.
+* ``"fourwics_faults:PLAN"``: a fault injector around the bus a fault plan names
+  (:mod:`hil.faults.injector`; the orchestrator gives it to a node with faults).
 * ``None`` or ``""``: python-can's own configuration (``CAN_INTERFACE`` /
   ``CAN_CHANNEL`` environment, ``~/.canrc``) via :func:`can.util.load_config`.
 
@@ -40,7 +42,6 @@ DEFAULT_UDP_PORT: int = 43113  # python-can udp_multicast default port
 AUTO_SOCKETCAN_CHANNEL = "vcan0"
 _FALLBACK_HINT = "use --bus auto (falls back to udp_multicast when vcan0 is absent)"
 _SYS_NET = Path("/sys/class/net")
-FAULTS_ENV = "FOURWICS_FAULTS"  # see hil.faults.injector: wraps the bus with a fault injector
 
 
 class BusUnavailableError(ValueError):
@@ -221,10 +222,6 @@ def open_bus(
         )
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailableError(f"cannot open bus {resolved}: {exc}; {_FALLBACK_HINT}") from exc
-    if os.environ.get(FAULTS_ENV):  # fault campaign: this process's bus carries faults
-        from hil.faults.injector import wrap_from_env
-
-        return wrap_from_env(bus)
     return bus
 
 

@@ -5,14 +5,15 @@ frames it holds (delay) are released by a small timer thread (sends) or by ``rec
 (receives); invented frames (``unknown``) are sent by the timer thread. Receive filters
 stay on the wrapped bus (kernel-side on socketcan).
 
-Hook: :func:`hil.can.bus.open_bus` calls :func:`wrap_from_env`, which wraps the bus when the
-environment names faults for this process: ``FOURWICS_FAULTS`` (JSON list of
-:class:`~hil.faults.spec.FaultSpec` dicts, as written by :func:`fault_env`),
-``FOURWICS_NODE`` (this process's node name), ``FOURWICS_FAULT_CLOCK``
-(``realtime``/``lockstep``), ``FOURWICS_FAULT_STATS`` (a directory: the wrapper
-writes ``faults_<node>.<pid>.json`` with its counts there at shutdown) and, for a node
-restarted mid-run, ``FOURWICS_FAULT_T0_NS`` (the road start on CLOCK_MONOTONIC, so that
-its faults keep the run's time axis).
+A python-can interface, ``fourwics_faults`` (``can.interface`` entry point, like
+``fourwics_udp``), chosen by the bus spec ``fourwics_faults:PLAN`` where ``PLAN`` is a
+fault plan file (:class:`FaultPlan`, JSON): the node's real bus (the run's bus spec and
+topology, opened with the node's receive filters), its share of the frame faults, the
+clock (``realtime``/``lockstep``), where the wrapper writes its counts
+(``faults_<node>.<pid>.json``, refreshed while it runs) and, for a node restarted
+mid-run, the road start on CLOCK_MONOTONIC (its faults keep the run's time axis). The
+orchestrator gives a node with faults that spec (:func:`write_plans`); nothing in the bus
+code knows about faults.
 """
 
 from __future__ import annotations
@@ -30,25 +31,95 @@ from typing import Any
 
 import can
 
+from hil.can.topology import open_process_bus
 from hil.faults.engine import FaultEngine
 from hil.faults.spec import FaultSpec
 
 log = logging.getLogger("fourwics.faults")
 
-FAULTS_ENV = "FOURWICS_FAULTS"
-NODE_ENV = "FOURWICS_NODE"
-CLOCK_ENV = "FOURWICS_FAULT_CLOCK"
-STATS_ENV = "FOURWICS_FAULT_STATS"
+FAULT_INTERFACE = "fourwics_faults"  # python-can interface name (pyproject entry point)
 STATS_EVERY_S = 0.5  # the counts file is refreshed this often (s)
-T0_ENV = "FOURWICS_FAULT_T0_NS"  # a restarted node: the road start (CLOCK_MONOTONIC ns)
+PLAN_SUFFIX = ".faults.json"  # NODE.faults.json in the run's node folder
+
+
+class FaultPlan:
+    """What the wrapper of one node's bus needs (the JSON of a plan file)."""
+
+    def __init__(self, node: str, bus: str, topology: str, clock: str,
+                 faults: Sequence[FaultSpec], stats_dir: str | None = None,
+                 t0_ns: int | None = None) -> None:
+        self.node = node
+        self.bus = bus
+        self.topology = topology
+        self.clock = clock
+        self.faults = list(faults)
+        self.stats_dir = stats_dir
+        self.t0_ns = t0_ns
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"node": self.node, "bus": self.bus, "topology": self.topology,
+                "clock": self.clock, "faults": [s.to_dict() for s in self.faults],
+                "stats_dir": self.stats_dir, "t0_ns": self.t0_ns}
+
+    def write(self, path: Path) -> Path:
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> FaultPlan:
+        try:
+            d = json.loads(Path(path).read_text())
+            return cls(str(d["node"]), str(d["bus"]), str(d["topology"]), str(d["clock"]),
+                       [FaultSpec.from_dict(s) for s in d["faults"]], d.get("stats_dir"),
+                       d.get("t0_ns"))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise can.CanInitializationError(f"bad fault plan {path}: {exc}") from exc
+
+    def engine(self) -> FaultEngine:
+        engine = FaultEngine(self.faults, lockstep=self.clock == "lockstep")
+        if self.t0_ns is not None and not engine.clock.lockstep:
+            engine.clock.t0_ns = int(self.t0_ns)  # keep the run's time axis across a restart
+        return engine
+
+    def stats_path(self) -> Path | None:
+        # one file per process: a restarted node must not overwrite its predecessor's counts
+        if not self.stats_dir:
+            return None
+        return Path(self.stats_dir) / f"faults_{self.node}.{os.getpid()}.json"
+
+
+def fault_bus_spec(plan_path: Path) -> str:
+    """The bus spec of a node whose bus carries the faults of plan file ``plan_path``."""
+    return f"{FAULT_INTERFACE}:{plan_path}"
 
 
 class FaultInjectorBus(can.BusABC):
-    """Wrap ``bus``; ``engine`` decides what happens to each frame. ``clock_ns``: monotonic."""
+    """A fault injector around a node's bus.
 
-    def __init__(self, bus: can.BusABC, engine: FaultEngine, *,
+    Opened by python-can from a bus spec (``channel``: a :class:`FaultPlan` file; the
+    plan's bus is opened with ``can_filters``), or around ``bus`` with ``engine``
+    deciding what happens to each frame (``clock_ns``: monotonic; ``stats_path``: where
+    the counts go).
+    """
+
+    def __init__(self, channel: Any = None, can_filters: can.typechecking.CanFilters | None = None,
+                 *, bus: can.BusABC | None = None, engine: FaultEngine | None = None,
                  clock_ns: Callable[[], int] = time.monotonic_ns,
                  stats_path: Path | None = None, **kwargs: Any) -> None:
+        kwargs.pop("receive_own_messages", None)  # the wrapped bus's business
+        if bus is None or engine is None:
+            if channel is None:
+                raise can.CanInitializationError(
+                    f"{FAULT_INTERFACE} needs a fault plan file as its channel")
+            plan = FaultPlan.load(channel)
+            engine = plan.engine()
+            stats_path = plan.stats_path()
+            bus = open_process_bus(plan.bus, plan.node, plan.topology,
+                                   [dict(f) for f in can_filters] if can_filters else None)
+            log.warning("%s: fault injector on: %s", plan.node,
+                        "; ".join(s.text or s.kind for s in plan.faults))
         self._inner = bus
         self.engine = engine
         self._clock = clock_ns
@@ -163,31 +234,22 @@ class FaultInjectorBus(can.BusABC):
             super().shutdown()
 
 
-def fault_env(specs: Sequence[FaultSpec], node: str, clock: str, stats_dir: Path) -> dict[str, str]:
-    """Environment for node process ``node`` so that its bus carries its share of ``specs``."""
-    mine = [s.to_dict() for s in specs if s.is_frame_fault and s.node == node]
-    env = {NODE_ENV: node}
-    if mine:
-        env.update({FAULTS_ENV: json.dumps(mine), CLOCK_ENV: clock, STATS_ENV: str(stats_dir)})
-    return env
+def write_plans(specs: Sequence[FaultSpec], bus: str, topology: str, clock: str,
+                folder: Path) -> dict[str, str]:
+    """Write ``folder/NODE.faults.json`` for every node ``specs`` put frame faults on;
+    ``{node: its bus spec}`` (the counts go to ``folder`` too)."""
+    out: dict[str, str] = {}
+    for node in dict.fromkeys(s.node for s in specs if s.is_frame_fault):
+        mine = [s for s in specs if s.is_frame_fault and s.node == node]
+        plan = FaultPlan(node, bus, topology, clock, mine, str(folder))
+        out[node] = fault_bus_spec(plan.write(folder / f"{node}{PLAN_SUFFIX}"))
+    return out
 
 
-def wrap_from_env(bus: can.BusABC, environ: dict[str, str] | None = None) -> can.BusABC:
-    """``bus`` wrapped in a :class:`FaultInjectorBus` when the environment asks for it."""
-    env = os.environ if environ is None else environ
-    text = env.get(FAULTS_ENV)
-    if not text:
-        return bus
-    try:
-        specs = [FaultSpec.from_dict(d) for d in json.loads(text)]
-    except (ValueError, TypeError) as exc:
-        raise ValueError(f"bad {FAULTS_ENV}: {exc}") from exc
-    node = env.get(NODE_ENV, "node")
-    stats_dir = env.get(STATS_ENV)
-    engine = FaultEngine(specs, lockstep=env.get(CLOCK_ENV) == "lockstep")
-    if env.get(T0_ENV) and not engine.clock.lockstep:
-        engine.clock.t0_ns = int(env[T0_ENV])  # keep the run's time axis across a restart
-    # one file per process: a restarted node must not overwrite its predecessor's counts
-    path = Path(stats_dir) / f"faults_{node}.{os.getpid()}.json" if stats_dir else None
-    log.warning("%s: fault injector on: %s", node, "; ".join(s.text or s.kind for s in specs))
-    return FaultInjectorBus(bus, engine, stats_path=path)
+def set_road_start(plan_spec: str, t0_ns: int) -> None:
+    """Record the road start (CLOCK_MONOTONIC ns) in the plan behind bus spec
+    ``plan_spec``, before its node is restarted."""
+    path = Path(plan_spec.split(":", 1)[1])
+    plan = FaultPlan.load(path)
+    plan.t0_ns = t0_ns
+    plan.write(path)

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hil.faults.schedule import FaultSchedule, node_env_for
+from hil.faults.injector import write_plans
+from hil.faults.schedule import FaultSchedule
 from hil.faults.spec import FaultSpec, load_scenario, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions
 from hil.runtime.config import RunConfig
@@ -33,8 +34,9 @@ def fault_options(specs: Sequence[FaultSpec], cfg: RunConfig,
         stale.unlink(missing_ok=True)
     if not specs:
         return opts
-    return replace(opts, node_env=node_env_for(specs, cfg.clock, cfg.out_dir),
-                   schedule=FaultSchedule(specs, cfg.bus))
+    node_bus = write_plans(specs, cfg.bus, cfg.topology, cfg.clock, Path(cfg.out_dir))
+    return replace(opts, node_bus=tuple(sorted(node_bus.items())),
+                   schedule=FaultSchedule(specs, cfg.bus, node_bus))
 
 
 def fault_summary(out_dir: Path, specs: Sequence[FaultSpec],

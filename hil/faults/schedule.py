@@ -15,10 +15,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from firmware_py.comm.codec import name_of
-from hil.faults.injector import T0_ENV, fault_env
+from hil.faults.injector import set_road_start
 from hil.faults.spec import FaultSpec
 from hil.harness.orchestrator import RunControl
-from hil.runtime.config import NODE_NAMES
 
 ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time
 
@@ -42,11 +41,15 @@ def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list
 
 
 class FaultSchedule:
-    """Start and end the process faults of ``specs`` at their run times."""
+    """Start and end the process faults of ``specs`` at their run times; ``node_bus``: the
+    fault bus spec of each node with frame faults (a restarted node keeps the run's time
+    axis)."""
 
-    def __init__(self, specs: Sequence[FaultSpec], bus: str) -> None:
+    def __init__(self, specs: Sequence[FaultSpec], bus: str,
+                 node_bus: dict[str, str] | None = None) -> None:
         self.specs = [s for s in specs if not s.is_frame_fault]
         self.bus = bus
+        self.node_bus = dict(node_bus or {})
         self._started: set[int] = set()
         self._spawned: set[int] = set()
         self.road_start_ns: int | None = None  # CLOCK_MONOTONIC estimate
@@ -69,8 +72,9 @@ class FaultSchedule:
 
     def _end(self, i: int, s: FaultSpec, control: RunControl) -> None:
         if s.kind == "kill":
-            env = {T0_ENV: str(self.road_start_ns)} if self.road_start_ns else None
-            control.restart(s.node, env)
+            if self.road_start_ns and s.node in self.node_bus:
+                set_road_start(self.node_bus[s.node], self.road_start_ns)
+            control.restart(s.node)
             return
         for name in self._names(i, s):
             control.stop(name)
@@ -96,15 +100,3 @@ class FaultSchedule:
                 self._ended.add(i)
                 self._end(i, s, control)
         self.events = list(control.events)
-
-
-def node_env_for(specs: Sequence[FaultSpec], clock: str,
-                 stats_dir: str) -> tuple[tuple[str, tuple[tuple[str, str], ...]], ...]:
-    """``OrchestratorOptions.node_env``: each node's share of the frame faults."""
-    from pathlib import Path
-
-    out = []
-    for node in NODE_NAMES:
-        env = fault_env(specs, node, clock, Path(stats_dir))
-        out.append((node, tuple(sorted(env.items()))))
-    return tuple(out)

@@ -72,7 +72,9 @@ class OrchestratorOptions:
     :param node_command: argv prefix of a node (``NAME --config FILE`` appended);
         None runs ``fourwics node`` (:func:`hil.runtime.launch.node_command`).
     :param extra_env: environment additions for every child.
-    :param node_env: environment additions per node name (fault injection).
+    :param node_bus: a bus spec per node name instead of the run's (fault injection: a
+        ``fourwics_faults`` spec wrapping the run's bus); such a node reads its own
+        ``NODE.run_config.json`` with that bus (it opens the run's topology itself).
     :param schedule: timed actions during the run (fault campaign: kill, restart, rogue
         processes); see :class:`RunSchedule`.
     """
@@ -84,7 +86,7 @@ class OrchestratorOptions:
     node_command: tuple[str, ...] | None = None
     extra_env: tuple[tuple[str, str], ...] = ()
     progress_interval_s: float = 1.0
-    node_env: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
+    node_bus: tuple[tuple[str, str], ...] = ()
     schedule: RunSchedule | None = None
     transport_floor_pings: int = 200  # before the run (0: skip), see hil.harness.transport_floor
 
@@ -348,6 +350,18 @@ def stderr_tail(path: Path, lines: int = STDERR_TAIL_LINES) -> str:
     return "\n".join(text.splitlines()[-lines:])
 
 
+def node_config(name: str, cfg: RunConfig, options: OrchestratorOptions) -> Path:
+    """The run configuration file node ``name`` reads: the run's, or with its own bus
+    (:attr:`OrchestratorOptions.node_bus`) its own, written next to it."""
+    out = Path(cfg.out_dir)
+    spec = dict(options.node_bus).get(name)
+    if spec is None:
+        return out / RUN_CONFIG_NAME
+    path = out / f"{name}.{RUN_CONFIG_NAME}"
+    path.write_text(replace(cfg, bus=spec, topology="single").to_json() + "\n")
+    return path
+
+
 def node_argv(name: str, config_path: Path, options: OrchestratorOptions) -> list[str]:
     """Command line of node ``name`` reading ``config_path``."""
     if options.node_command is None:
@@ -362,10 +376,9 @@ def start_child(name: str, cfg: RunConfig, options: OrchestratorOptions) -> Chil
     orchestrator dies, even by SIGKILL) plus a :class:`ChildInfo`.
     """
     out = Path(cfg.out_dir)
-    argv = node_argv(name, out / RUN_CONFIG_NAME, options)
+    argv = node_argv(name, node_config(name, cfg, options), options)
     # one log per node, both streams (a node prints little; empty logs are dropped)
-    popen = launch.spawn(name, argv, out, {**dict(options.extra_env),
-                                           **dict(dict(options.node_env).get(name, ()))})
+    popen = launch.spawn(name, argv, out, dict(options.extra_env))
     log_path = launch.log_path(name, out)
     return ChildInfo(name, popen.pid, argv, log_path, log_path, popen, time.monotonic())
 

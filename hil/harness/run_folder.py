@@ -6,7 +6,9 @@
     DIR/plots/*.png    the plots
     DIR/nodes/         node internals: run_config.json, processes.json, NAME.log
                        (stdout and stderr of each node), NAME.stats.json, NAME.ready,
-                       plant.progress, plant_result.json
+                       plant.progress, plant_result.json; with faults NAME.faults.json
+                       (a fault plan), NAME.run_config.json (that node's bus),
+                       faults_NAME.PID.json (injector counts), faults_run.json
 
 Re-use: a run into a folder that holds an earlier run first removes that run's
 artefacts (the files above, by name, nothing else), so no file of the earlier run is
@@ -19,7 +21,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from hil.cli.outputs import OutputPathError, probe_folder
+from hil.harness.outputs import OutputPathError, probe_folder
 
 MCAP_NAME = "run.mcap"
 REPORT_JSON = "report.json"
@@ -34,7 +36,8 @@ TOP_FILES = (MCAP_NAME, REPORT_JSON, REPORT_MD)
 # node internals by pattern (in nodes/, and at the top level in the old flat layout)
 NODE_PATTERNS = ("*.ready", "*.stats.json", "*.stats.json.tmp", "*.log", "plant.progress",
                  "plant_result.json", "plant_result.json.tmp", RUN_CONFIG_NAME,
-                 PROCESSES_NAME, TRANSPORT_FLOOR_NAME, ".write-probe-*")
+                 PROCESSES_NAME, TRANSPORT_FLOOR_NAME, ".write-probe-*",
+                 f"*.{RUN_CONFIG_NAME}", "*.faults.json", "faults_*.json")
 LEGACY_LOG_DIR = "logs"  # the old layout's stdout/stderr folder
 
 

@@ -9,8 +9,9 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, DecodeStatus, Encoder, example_signals, frame_id_of
+from hil.can.bus import open_bus
 from hil.faults.engine import FaultEngine
-from hil.faults.injector import FaultInjectorBus, fault_env, wrap_from_env
+from hil.faults.injector import FaultInjectorBus, FaultPlan, set_road_start, write_plans
 from hil.faults.spec import FaultSpecError, load_scenario, parse_spec
 
 CMD = "LocalCmd_FR"
@@ -147,7 +148,7 @@ def test_injector_bus_tx_faults_over_virtual(tmp_path) -> None:
     eng = FaultEngine([parse_spec("drop:ids=LocalCmd_FR,pct=100,start=0,dur=100"),
                        parse_spec("delay:ids=LocalCmd_FL,ms=50")])
     stats = tmp_path / "faults_x.json"
-    bus = FaultInjectorBus(inner, eng, stats_path=stats)
+    bus = FaultInjectorBus(bus=inner, engine=eng, stats_path=stats)
     try:
         enc = Encoder()
         for name in (CMD, "LocalCmd_FL"):
@@ -167,7 +168,7 @@ def test_injector_bus_tx_faults_over_virtual(tmp_path) -> None:
 def test_injector_bus_rx_faults_and_filters() -> None:
     inner, peer = _bus_pair()
     eng = FaultEngine([parse_spec("delay:ids=LocalCmd_FR,ms=40,dir=rx,node=plant")])
-    bus = FaultInjectorBus(inner, eng)
+    bus = FaultInjectorBus(bus=inner, engine=eng)
     try:
         for m in _frames(3):
             peer.send(m)
@@ -181,19 +182,34 @@ def test_injector_bus_rx_faults_and_filters() -> None:
         peer.shutdown()
 
 
-def test_wrap_from_env_only_for_the_named_node(tmp_path) -> None:
-    specs = [parse_spec("drop:ids=LocalCmd_FR")]
-    assert "FOURWICS_FAULTS" not in fault_env(specs, "plant", "realtime", tmp_path)
-    env = fault_env(specs, "local_fr", "lockstep", tmp_path)
-    inner, peer = _bus_pair()
-    bus = wrap_from_env(inner, env)
+def test_fault_bus_spec_wraps_the_named_nodes_bus(tmp_path) -> None:
+    """A node with faults gets a fourwics_faults spec: a python-can interface that opens
+    the run's bus with the node's filters, in the run's clock, and counts into the run."""
+    ch = f"faults-{uuid.uuid4().hex}"
+    specs = [parse_spec("drop:ids=LocalCmd_FR,pct=100")]
+    plans = write_plans(specs, f"virtual:{ch}", "single", "lockstep", tmp_path)
+    assert list(plans) == ["local_fr"]  # the DBC sender of LocalCmd_FR; no plan for others
+    assert plans["local_fr"].startswith("fourwics_faults:")
+    keep = [{"can_id": frame_id_of(CMD), "can_mask": 0x7FF}]
+    bus = open_bus(plans["local_fr"], can_filters=keep)
+    peer = can.Bus(interface="virtual", channel=ch)
     try:
         assert isinstance(bus, FaultInjectorBus) and bus.engine.clock.lockstep
-        assert wrap_from_env(peer, {}) is peer
+        enc = Encoder()
+        fid, data = enc.encode(CMD, example_signals(CMD))
+        bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        assert peer.recv(0.1) is None  # dropped on its way out
+        peer.send(can.Message(arbitration_id=frame_id_of("LocalCmd_FL"), data=bytes(8),
+                              is_extended_id=False))
+        peer.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        got = bus.recv(1.0)  # the node's receive filter holds on the wrapped bus
+        assert got is not None and got.arbitration_id == fid
     finally:
         bus.shutdown()
         peer.shutdown()
     assert len(list(tmp_path.glob("faults_local_fr.*.json"))) == 1
+    set_road_start(plans["local_fr"], 123)  # a restarted node keeps the run's time axis
+    assert FaultPlan.load(tmp_path / "local_fr.faults.json").t0_ns == 123
 
 
 def test_cli_bad_fault_spec_is_a_one_line_error(tmp_path, capsys) -> None:
