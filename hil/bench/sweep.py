@@ -26,33 +26,46 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil import cli
 from hil.analysis.stats import median
+from hil.sim.sweep import (
+    SweepGrid,
+    check_grid,
+    parse_payloads,
+    parse_roads,
+    parse_seeds,
+    parse_speeds,
+    run_sweep,
+)
 
-FULL_GRID = ["--roads", "iso-C,iso-D", "--speeds", "40,60,80,100", "--seeds", "0-4",
-             "--payload-kg", "0,75,150,225,300", "--controllers", "4wics", "--duration", "20"]
-SCALING_GRID = ["--roads", "iso-C", "--speeds", "40,60,80,100", "--seeds", "0-3",
-                "--payload-kg", "0", "--controllers", "4wics", "--duration", "20"]
-WARM_UP_GRID = ["--roads", "iso-C", "--speeds", "60", "--controllers", "4wics",
-                "--duration", "1"]
+
+def sweep_grid(roads: str, speeds: str, seeds: str = "0", payloads: str = "0",
+               duration_s: float = 20.0) -> SweepGrid:
+    """A 4WICS grid as ``fourwics sweep --roads ... --controllers 4wics`` takes it."""
+    return SweepGrid(parse_roads(roads), parse_speeds(speeds), parse_payloads(payloads),
+                     parse_seeds(seeds), ("4wics",), duration_s)
 
 
-def timed_sweep(grid: list[str], workers: int) -> dict[str, Any]:
-    """One ``fourwics sweep`` into a fresh directory: wall and CPU time (s)."""
+FULL_GRID = sweep_grid("iso-C,iso-D", "40,60,80,100", "0-4", "0,75,150,225,300")
+SCALING_GRID = sweep_grid("iso-C", "40,60,80,100", "0-3")
+WARM_UP_GRID = sweep_grid("iso-C", "60", duration_s=1.0)
+
+
+def timed_sweep(grid: SweepGrid, workers: int) -> dict[str, Any]:
+    """One sweep (``fourwics sweep``'s checks and run, no figures) into a fresh directory:
+    wall and CPU time (s)."""
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="fourwics-bench-sweep-") as tmp:
         t0, c0 = time.perf_counter(), os.times()
-        code = cli.main(["sweep", *grid, "--out", tmp, "--workers", str(workers),
-                         "--quiet", "--no-figures"])
+        check_grid(grid)
+        doc = run_sweep(grid, Path(tmp), workers, figures=False)
         t1, c1 = time.perf_counter(), os.times()
-        doc = json.loads((Path(tmp) / "sweep.json").read_text())
         per_worker: dict[str, float] = {}
         for f in (Path(tmp) / "cases").glob("*.json"):
             case = json.loads(f.read_text())
             w = case["sweep_worker"]
             per_worker[w] = per_worker.get(w, 0.0) + case["sweep_cpu_time_s"]
-    if code != 0:
-        raise RuntimeError(f"sweep failed with exit code {code}")
+    if doc["failed"]:
+        raise RuntimeError(f"sweep failed: {doc['failed'][0]}")
     # the pool's workers are forkserver children, not ours: their CPU time comes from
     # the cases themselves (``sweep_cpu_time_s``), this process's from os.times()
     parent_cpu = c1.user - c0.user + c1.system - c0.system

@@ -31,13 +31,14 @@ import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from firmware_py.calibration import CALIBRATION_DIR
 from hil.reports.sim import sim_report
+from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps
 from hil.sim import offline
 from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams, fingerprint
@@ -450,3 +451,88 @@ def case_row(case: SweepCase, doc: dict[str, Any]) -> dict[str, Any]:
         "duration_s": doc["config"]["duration_s"],
         "calibration_version": doc.get("calibration_version"),
     }
+
+
+# --- a whole sweep -----------------------------------------------------------------------
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep: the running cases finished and are stored."""
+
+    def __init__(self, stored: int, total: int, store: Path) -> None:
+        super().__init__(f"{stored} of {total} cases are stored in {store}")
+        self.stored, self.total, self.store = stored, total, store
+
+
+def check_grid(grid: SweepGrid) -> None:
+    """One control period per controller: a calibration for another vehicle, or
+    parameters the model cannot run, fail here instead of in every case (ValueError)."""
+    for case in grid.cases()[: len(grid.controllers)]:
+        run_offline(replace(case, duration_s=0.02).sim_config())
+
+
+class Progress(Protocol):
+    def update(self) -> object: ...
+
+    def close(self) -> object: ...
+
+
+def run_sweep(grid: SweepGrid, out: Path, workers: int, client: Any = None, *,
+              scheduler: str = "", figures: bool = True,
+              progress: Callable[[int, int], Progress] | None = None) -> dict[str, Any]:
+    """Run the cases of ``grid`` not yet stored in ``out/cases/`` (on ``client``, a Dask
+    client connected to ``scheduler``, else a pool of ``workers``), then write
+    ``sweep.json``, ``sweep.csv``, ``sweep.md`` and (``figures``) the heatmaps; the
+    document of ``sweep.json`` with ``figures`` (the PNG paths). ``progress(total,
+    done)``: a progress bar, updated per case. OSError when ``out`` cannot be written;
+    :class:`SweepInterrupted` on Ctrl-C.
+    """
+    cases = grid.cases()
+    keys = {c: case_key(c) for c in cases}
+    store = CaseStore(out)
+    store.prepare()
+    docs: dict[SweepCase, dict[str, Any]] = {}
+    for c in cases:
+        doc = store.load(c, keys[c])
+        if doc is not None:
+            docs[c] = doc
+    todo = [c for c in cases if c not in docs]
+    failed: list[tuple[SweepCase, str]] = []
+    bar = progress(len(cases), len(docs)) if progress is not None else None
+
+    def done(case: SweepCase, doc: dict[str, Any]) -> None:
+        store.save(case, keys[case], doc)
+        docs[case] = doc
+        if bar is not None:
+            bar.update()
+
+    def fail(case: SweepCase, exc: BaseException) -> None:
+        failed.append((case, f"{type(exc).__name__}: {exc}"))
+        if bar is not None:
+            bar.update()
+
+    t0 = time.perf_counter()
+    try:
+        if client is not None:
+            run_dask(todo, client, done, fail)
+        else:
+            run_local(todo, workers, done, fail)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(len(docs), len(cases), store.dir) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    rows = [case_row(c, docs[c]) for c in cases if c in docs]
+    cpu = sum(float(docs[c].get("sweep_cpu_time_s", 0.0)) for c in todo if c in docs)
+    stats = {"cases_total": len(cases), "cases_run": len(todo) - len(failed),
+             "cases_skipped": len(cases) - len(todo), "cases_failed": len(failed),
+             "wall_time_s": wall, "cases_cpu_time_s": cpu,
+             "engine": f"dask {scheduler}" if client is not None
+             else f"local pool, {workers} worker(s)"}
+    grid_dict = grid.to_dict()
+    doc_out = {"format": "fourwics-sweep", "grid": grid_dict, **stats, "rows": rows,
+               "failed": [{"case": c.args(), "error": e} for c, e in failed]}
+    (out / "sweep.json").write_text(json.dumps(doc_out, indent=1, allow_nan=False) + "\n")
+    write_csv(out / "sweep.csv", rows)
+    pngs = write_heatmaps(rows, grid_dict, out) if figures else []
+    (out / "sweep.md").write_text(sweep_markdown(rows, grid_dict, stats, pngs))
+    return {**doc_out, "figures": pngs}

@@ -15,7 +15,7 @@ from typing import Any
 
 from hil.analysis.timing import TimingConfig, analyze_file
 from hil.cli import UserError
-from hil.cli.outputs import check_output
+from hil.harness.outputs import check_output
 from hil.harness.run_folder import MCAP_NAME
 from hil.mcap_log import McapFormatError, read_metadata
 from hil.mcap_log.records import MCAP_MAGIC

@@ -17,8 +17,8 @@ from typing import Any
 from hil.bench.compute import bench_steps, run_bench
 from hil.cli import UserError
 from hil.cli.commands.sim import write_json
-from hil.cli.outputs import check_output
 from hil.cli.progress import progress_bar
+from hil.harness.outputs import check_output
 
 
 def register(subparsers: Any) -> None:

@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.cli.outputs import check_output
 from hil.cli.progress import progress_bar
+from hil.harness.outputs import check_output
 
 
 def register(subparsers: Any) -> None:

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hil.cli.outputs import check_output
+from hil.harness.outputs import check_output
 
 
 def register(subparsers: Any) -> None:

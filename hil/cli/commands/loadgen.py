@@ -18,9 +18,9 @@ from typing import Any
 
 from hil.can.bus import open_bus
 from hil.cli import UserError
-from hil.cli.outputs import check_output
 from hil.cli.progress import progress_bar
 from hil.harness.loadgen import SATURATED_1MBIT_FPS, LoadGenerator
+from hil.harness.outputs import check_output
 
 
 def register(subparsers: Any) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.cli.outputs import check_output
+from hil.harness.outputs import check_output
 from hil.reports.sim import sim_report
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, run_offline
 from plant_sim.params import load_params

@@ -19,26 +19,19 @@ here and on the workers; start one single-threaded worker per core with
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.cli.outputs import check_output
 from hil.cli.progress import progress_bar
-from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps
+from hil.harness.outputs import check_output
 from hil.sim import offline
-from hil.sim.offline import run_offline
 from hil.sim.sweep import (
     ROAD_HELP,
-    CaseStore,
-    SweepCase,
     SweepGrid,
-    case_key,
-    case_row,
+    SweepInterrupted,
+    check_grid,
     connect_scheduler,
     default_workers,
     parse_controllers,
@@ -46,8 +39,7 @@ from hil.sim.sweep import (
     parse_roads,
     parse_seeds,
     parse_speeds,
-    run_dask,
-    run_local,
+    run_sweep,
 )
 from plant_sim.params import load_params
 
@@ -96,10 +88,7 @@ def grid_from_args(args: argparse.Namespace) -> SweepGrid:
         grid = SweepGrid(parse_roads(args.roads), parse_speeds(args.speeds),
                          parse_payloads(args.payload_kg), parse_seeds(args.seeds),
                          controllers, args.duration, load_params(args.params))
-        # one control period per controller: a calibration for another vehicle, or
-        # parameters the model cannot run, fail here instead of in every case
-        for case in grid.cases()[: len(grid.controllers)]:
-            run_offline(dataclasses.replace(case, duration_s=0.02).sim_config())
+        check_grid(grid)
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     return grid
@@ -129,71 +118,27 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -> int:
-    cases = grid.cases()
-    keys = {c: case_key(c) for c in cases}
     out: Path = args.out
-    store = CaseStore(out)
+
+    def bar(total: int, done: int) -> Any:  # cases done / total with an ETA on a terminal
+        return progress_bar(total, "sweep", "case", quiet=args.quiet, initial=done)
+
     try:
-        store.prepare()
-    except OSError as exc:
-        raise UserError(f"cannot create {store.dir}: {exc.strerror or exc}") from exc
-    docs: dict[SweepCase, dict[str, Any]] = {}
-    for c in cases:
-        doc = store.load(c, keys[c])
-        if doc is not None:
-            docs[c] = doc
-    todo = [c for c in cases if c not in docs]
-    failed: list[tuple[SweepCase, str]] = []
-    # cases done / total with an ETA on a terminal, silent otherwise
-    bar = progress_bar(len(cases), "sweep", "case", quiet=args.quiet, initial=len(docs))
-
-    def done(case: SweepCase, doc: dict[str, Any]) -> None:
-        store.save(case, keys[case], doc)
-        docs[case] = doc
-        bar.update()
-
-    def fail(case: SweepCase, exc: BaseException) -> None:
-        failed.append((case, f"{type(exc).__name__}: {exc}"))
-        bar.update()
-
-    t0 = time.perf_counter()
-    try:
-        if client is not None:
-            run_dask(todo, client, done, fail)
-        else:
-            run_local(todo, workers, done, fail)
-    except KeyboardInterrupt:
-        bar.close()
-        print(f"fourwics sweep: {len(docs)} of {len(cases)} cases are stored in {store.dir}; "
-              "rerun the same command to resume", file=sys.stderr)
+        doc = run_sweep(grid, out, workers, client, scheduler=args.scheduler or "",
+                        figures=not args.no_figures, progress=bar)
+    except SweepInterrupted as exc:
+        print(f"fourwics sweep: {exc}; rerun the same command to resume", file=sys.stderr)
         raise
-    finally:
-        bar.close()
-    wall = time.perf_counter() - t0
-    rows = [case_row(c, docs[c]) for c in cases if c in docs]
-    cpu = sum(float(docs[c].get("sweep_cpu_time_s", 0.0)) for c in todo if c in docs)
-    stats = {"cases_total": len(cases), "cases_run": len(todo) - len(failed),
-             "cases_skipped": len(cases) - len(todo), "cases_failed": len(failed),
-             "wall_time_s": wall, "cases_cpu_time_s": cpu,
-             "engine": f"dask {args.scheduler}" if client is not None
-             else f"local pool, {workers} worker(s)"}
-    grid_dict = grid.to_dict()
-    doc_out = {"format": "fourwics-sweep", "grid": grid_dict, **stats, "rows": rows,
-               "failed": [{"case": c.args(), "error": e} for c, e in failed]}
-    try:
-        (out / "sweep.json").write_text(json.dumps(doc_out, indent=1, allow_nan=False) + "\n")
-        write_csv(out / "sweep.csv", rows)
-        figures = [] if args.no_figures else write_heatmaps(rows, grid_dict, out)
-        (out / "sweep.md").write_text(sweep_markdown(rows, grid_dict, stats, figures))
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from exc
-    print(f"{len(cases)} cases: {stats['cases_run']} run, {stats['cases_skipped']} already "
-          f"done, {len(failed)} failed, in {wall:.1f} s wall, {cpu:.1f} s CPU in the cases "
-          f"({stats['engine']})")
-    print(f"wrote {out / 'sweep.json'}, sweep.csv, sweep.md and {len(figures)} heatmaps")
+    failed = doc["failed"]
+    print(f"{doc['cases_total']} cases: {doc['cases_run']} run, {doc['cases_skipped']} "
+          f"already done, {len(failed)} failed, in {doc['wall_time_s']:.1f} s wall, "
+          f"{doc['cases_cpu_time_s']:.1f} s CPU in the cases ({doc['engine']})")
+    print(f"wrote {out / 'sweep.json'}, sweep.csv, sweep.md and {len(doc['figures'])} "
+          "heatmaps")
     if failed:
-        case, err = failed[0]
-        print(f"fourwics sweep: {len(failed)} case(s) failed, e.g. {case.args()}: {err}",
-              file=sys.stderr)
+        print(f"fourwics sweep: {len(failed)} case(s) failed, e.g. {failed[0]['case']}: "
+              f"{failed[0]['error']}", file=sys.stderr)
         return 1
     return 0
