@@ -21,7 +21,12 @@ from firmware_py.comm import codec
 from firmware_py.comm.codec import RxCounters, TxCounters, decode, encode
 
 GCC = shutil.which("gcc")
-pytestmark = pytest.mark.skipif(GCC is None, reason="gcc not found: cannot compile the C codec")
+
+
+@pytest.fixture(autouse=True)
+def _gcc(require) -> None:  # noqa: ANN001 - skipped without gcc, failed where it is required
+    require("gcc", None if GCC else "gcc not found: cannot compile the C codec")
+
 
 DB = codec.get_database()
 SHIM_CRC = r"""

@@ -133,6 +133,15 @@ def test_an_interrupted_sweep_loses_nothing(tmp_path: Path) -> None:
     assert rows(out) == rows(ref)
 
 
+def _missing_distributed() -> str | None:
+    """Why Dask's distributed is not here (None when it is)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return "the cluster extra (pip install 'fourwics[cluster]') is missing"
+    return None
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--roads", "iso-C,iso-Q"], "unknown road 'iso-Q'"),
     (["--roads", "iso-C,iso-c"], "duplicate key"),
@@ -145,9 +154,9 @@ def test_an_interrupted_sweep_loses_nothing(tmp_path: Path) -> None:
     (["--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "0.5"], "cannot reach"),
 ])
 def test_bad_input_is_one_line_before_any_work(tmp_path: Path, capsys, args: list[str],  # noqa: ANN001
-                                               message: str) -> None:
+                                               message: str, require) -> None:  # noqa: ANN001
     if "--scheduler-timeout" in args:
-        pytest.importorskip("distributed", reason="the cluster extra is not installed")
+        require("dask", _missing_distributed())
     out = tmp_path / "never"
     assert cli.main(["sweep", *args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
@@ -156,9 +165,9 @@ def test_bad_input_is_one_line_before_any_work(tmp_path: Path, capsys, args: lis
 
 
 @pytest.mark.process
-def test_dask_local_cluster_equals_the_local_pool(tmp_path: Path, capsys) -> None:  # noqa: ANN001
-    distributed = pytest.importorskip(
-        "distributed", reason="the cluster extra (pip install 'fourwics[cluster]') is missing")
+def test_dask_local_cluster_equals_the_local_pool(tmp_path: Path, capsys, require) -> None:  # noqa: ANN001
+    require("dask", _missing_distributed())
+    import distributed
     grid = ["--roads", "iso-C,bump", "--speeds", "40", "--payload-kg", "0,100", "--seeds", "0-1",
             "--controllers", "passive,4wics", "--duration", "1", "--no-figures", "--quiet"]
     local = tmp_path / "local"

@@ -4,13 +4,12 @@ CPython's LocalEcu gives, within float32 tolerance (1e-5 relative), on the golde
 
 The npm package is installed into ``FOURWICS_NPM_CACHE`` (default ~/.cache/fourwics/npm;
 .ci/run installs it). The test skips only when npm cannot reach its registry here, and
-never when ``FOURWICS_REQUIRE_MICROPYTHON`` is set (CI).
+never when ``FOURWICS_REQUIRE`` lists ``micropython`` (CI).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from collections import Counter
@@ -68,13 +67,11 @@ def test_portable_core_on_cpython_equals_local_ecu_exactly(built: Path) -> None:
     assert compare(outputs, got, rel=0.0) == []
 
 
-def test_micropython_outputs_equal_cpython(built: Path, tmp_path: Path) -> None:
+def test_micropython_outputs_equal_cpython(built: Path, tmp_path: Path, require) -> None:  # noqa: ANN001
     try:
         cache = ensure_micropython()
     except RuntimeError as exc:
-        if os.environ.get("FOURWICS_REQUIRE_MICROPYTHON"):
-            raise
-        pytest.skip(f"MicroPython (npm package) not available here: {exc}")
+        require("micropython", f"MicroPython (npm package) not available here: {exc}")
     inputs, outputs = _golden(built)
     got, stats = run_micropython(built / "local_fr_mpy", inputs, tmp_path, cache)
     assert stats["steps"] == len(inputs)
