@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,15 +54,6 @@ BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
     "pitch": ("BodyImu2", "PitchAcc"),
     "roll": ("BodyImu2", "RollAcc"),
     "yaw": ("BodyImu2", "YawAcc"),
-}
-# offline BodySensors field of each body signal
-OFFLINE_FIELDS: dict[str, str] = {
-    "heave": "acc_z_m_s2",
-    "lateral": "acc_y_m_s2",
-    "driver": "driver_acc_z_m_s2",
-    "pitch": "pitch_acc_rad_s2",
-    "roll": "roll_acc_rad_s2",
-    "yaw": "yaw_acc_rad_s2",
 }
 RIDE_GATED_SIGNALS = TABLE2_SIGNALS  # driver, heave, pitch, roll: the paper's Table 2
 
@@ -180,29 +171,9 @@ def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str,
 
 
 # -- offline reference ---------------------------------------------------------------
-
-
-def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
-                      ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The offline runner's 50 Hz body samples (values at each t_k) and plant-rate metrics."""
-    from hil.sim.offline import SimConfig, result_metrics, run_offline
-    from plant_sim.params import load_params
-
-    cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"
-           else cfg.calibration_centralized)
-    sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
-                    duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
-                    calibration_path=Path(cal) if cal else None,
-                    transport_delay_s=transport_delay_s)
-    samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
-
-    def on_cycle(k: int, meas: Any, forces: Any) -> None:
-        for name, fld in OFFLINE_FIELDS.items():
-            samples[name].append(getattr(meas.body, fld))
-
-    res = run_offline(sim, on_cycle=on_cycle)
-    plant_rate = result_metrics(res)
-    return {k: np.asarray(v) for k, v in samples.items()}, plant_rate
+# (cfg, transport delay s) -> the offline runner's 50 Hz body samples (values at each t_k,
+# the body signal names) and its plant-rate metrics: hil.sim.offline.offline_reference
+OfflineReference = Callable[[RunConfig, float], tuple[dict[str, np.ndarray], dict[str, Any]]]
 
 
 def ride_comparison(hil: BodySeries, offline_values: Mapping[str, np.ndarray],
@@ -413,15 +384,16 @@ def run_config_of(out_dir: Path, mcap_path: Path) -> RunConfig:
     return RunConfig.from_dict(data)
 
 
-def build_report(out_dir: str | Path, *, with_offline: bool = True,
+def build_report(out_dir: str | Path, *, reference: OfflineReference | None = None,
                  processes: Mapping[str, Any] | None = None,
                  limits: TargetLimits | None = None,
                  run: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], TimingResult,
                                                                 BodySeries,
                                                                 dict[str, np.ndarray] | None]:
     """Analyse ``out_dir/run.mcap``; returns (report, timing result, HIL body series,
-    offline body series or None). ``run``: the orchestrator's outcome (status, message,
-    failed_node, sim_s), see :func:`run_section`."""
+    offline body series or None). ``reference``: the offline reference run to compare with
+    (None: none); ``run``: the orchestrator's outcome (status, message, failed_node,
+    sim_s), see :func:`run_section`."""
     out = Path(out_dir)
     internals = node_dir(out)
     mcap_path = out / "run.mcap"
@@ -444,16 +416,16 @@ def build_report(out_dir: str | Path, *, with_offline: bool = True,
     hil = body_series(fa, realtime=cfg.clock == "realtime")
     off_values: dict[str, np.ndarray] | None = None
     off_plant: dict[str, Any] | None = None
-    if with_offline and hil.cycles > 1:
-        off_values, off_plant = offline_reference(cfg)
+    if reference is not None and hil.cycles > 1:
+        off_values, off_plant = reference(cfg, 0.0)
     ride, offline = ride_comparison(hil, off_values or {}, off_plant, plant_result)
     if off_values is None:
         offline = {"skipped": True, "samples_compared": 0}
     delay_ms = _actuation_delay_ms(t["chains"]) if cfg.clock == "realtime" else 0
-    if off_values is not None and delay_ms > 0:
+    if reference is not None and off_values is not None and delay_ms > 0:
         # what the offline runner gives with the HIL's median actuation delay: shows how
         # much of the ride difference the delay explains (not a target)
-        d_values, d_plant = offline_reference(cfg, delay_ms / 1e3)
+        d_values, d_plant = reference(cfg, delay_ms / 1e3)
         _, d_off = ride_comparison(hil, d_values, d_plant, plant_result)
         offline["delay_matched"] = {
             "transport_delay_ms": delay_ms,
@@ -560,13 +532,13 @@ def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> d
     return out
 
 
-def write_report(out_dir: str | Path, *, with_offline: bool = True,
+def write_report(out_dir: str | Path, *, reference: OfflineReference | None = None,
                  processes: Mapping[str, Any] | None = None, plots: bool = True,
                  limits: TargetLimits | None = None,
                  run: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Build the report and write report.json, report.md and plots/*.png into ``out_dir``."""
     out = Path(out_dir)
-    report, timing, hil, off = build_report(out, with_offline=with_offline,
+    report, timing, hil, off = build_report(out, reference=reference,
                                             processes=processes, limits=limits, run=run)
     if plots:
         report["plots"] = [str(p.relative_to(out)) for p in

@@ -28,15 +28,16 @@ from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
-from firmware_py.ecu.table import NODES, build_ecu
+from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import VehicleMeasurements
 from hil.analysis.ride import plant_metrics
 from hil.rig.calibration import control_period_ns, controller_calibration, preview_lookahead_m
 from hil.rig.sensors import measurements, sensor_frames
 from hil.rig.wheels import WheelBank
+from hil.runtime.config import RunConfig
 from plant_sim.cycle import Forces, PlantCycle
 from plant_sim.loop import PlantLoop, PlantResult, Sample, default_duration_s
-from plant_sim.params import PAPER, VehicleParams, fingerprint, with_payload
+from plant_sim.params import PAPER, VehicleParams, fingerprint, load_params, with_payload
 from plant_sim.roads import Road, check_scenario, make_road
 
 FloatArray = NDArray[np.float64]
@@ -298,7 +299,6 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
     """An MCAP frame log for run ``cfg``; its metadata holds the equivalent lockstep
     :class:`~hil.runtime.config.RunConfig` (what ``fourwics replay`` rebuilds ECUs from)."""
     from hil.mcap_log import CodecFrameDecoder, McapCanWriter
-    from hil.runtime.config import RunConfig
 
     cal = None if cfg.calibration_path is None else str(cfg.calibration_path)
     run = RunConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
@@ -321,3 +321,37 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     if "center_clipped_fraction" in res.controller_stats:
         m["center_clipped_fraction"] = res.controller_stats["center_clipped_fraction"]
     return m
+
+
+# the BodySensors field of each body signal of the HIL report
+OFFLINE_FIELDS: dict[str, str] = {
+    "heave": "acc_z_m_s2",
+    "lateral": "acc_y_m_s2",
+    "driver": "driver_acc_z_m_s2",
+    "pitch": "pitch_acc_rad_s2",
+    "roll": "roll_acc_rad_s2",
+    "yaw": "yaw_acc_rad_s2",
+}
+
+
+def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
+                      ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The offline twin of HIL run ``cfg`` (``transport_delay_s`` between the sensors and the
+    forces): its 50 Hz body samples (values at each t_k, named as
+    :data:`OFFLINE_FIELDS`) and plant-rate metrics (what the HIL
+    report compares with)."""
+    cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"
+           else cfg.calibration_centralized)
+    sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
+                    duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
+                    calibration_path=Path(cal) if cal else None,
+                    transport_delay_s=transport_delay_s)
+    samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
+
+    def on_cycle(k: int, meas: Any, forces: Any) -> None:
+        for name, fld in OFFLINE_FIELDS.items():
+            samples[name].append(getattr(meas.body, fld))
+
+    res = run_offline(sim, on_cycle=on_cycle)
+    plant_rate = result_metrics(res)
+    return {k: np.asarray(v) for k, v in samples.items()}, plant_rate

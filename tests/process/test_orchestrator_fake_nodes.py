@@ -211,7 +211,7 @@ def test_report_of_a_crashed_run_never_passes(tmp_path: Path) -> None:
     outcome = run_hil(cfg, opts, install_signal_handlers=False)
     assert outcome.status == "crashed"
     facts = {k: v for k, v in outcome.to_dict().items() if k != "processes"}
-    report = write_report(tmp_path / "out", with_offline=False, plots=False,
+    report = write_report(tmp_path / "out", plots=False,
                           processes=outcome.processes(), run=facts)
     assert report["run"]["status"] == "crashed"
     assert report["run"]["failed_node"] == "local_fl"

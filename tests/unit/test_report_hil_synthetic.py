@@ -139,7 +139,7 @@ def test_targets_pass_and_fail_on_measured_values() -> None:
 def test_write_report_from_log_alone(tmp_path: Path) -> None:
     write_synthetic(tmp_path / "run.mcap", 300, target_jitter_ns=3_000_000)
     (tmp_path / "run_config.json").write_text(_cfg().to_json())
-    report = write_report(tmp_path, with_offline=False)
+    report = write_report(tmp_path)
     for key in ("messages", "chains", "bus_load", "nodes", "ride", "offline", "processes",
                 "targets", "config", "lockstep"):
         assert key in report, key
@@ -176,7 +176,7 @@ def test_interrupted_run_is_never_a_pass_and_says_so_first(tmp_path: Path) -> No
     from hil.cli import main
 
     out = _run_folder(tmp_path, "interrupted", 1.8)
-    report = write_report(out, with_offline=False, plots=False)
+    report = write_report(out, plots=False)
     assert report["run"]["status"] == "interrupted"
     assert report["run"]["simulated_s"] == 1.8 and report["run"]["requested_duration_s"] == 20
     assert report["targets"]["all_pass"] is False
@@ -191,7 +191,7 @@ def test_interrupted_run_is_never_a_pass_and_says_so_first(tmp_path: Path) -> No
 
 def test_completed_run_may_pass(tmp_path: Path) -> None:
     out = _run_folder(tmp_path, "completed", 1.8, duration_s=1.8)
-    report = write_report(out, with_offline=False, plots=False)
+    report = write_report(out, plots=False)
     assert report["run"]["status"] == "completed"
     assert report["targets"]["all_pass"] is not False  # lost_frames passes, the rest n/a
     assert (out / "report.md").read_text().splitlines()[2].startswith("**Run completed**")

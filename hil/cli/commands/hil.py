@@ -176,12 +176,15 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     """Run (or with --report-only re-report) one HIL session; returns the exit code."""
     from hil.reports.hil_run import summary_lines, write_no_log_report, write_report
+    from hil.sim.offline import offline_reference
+
+    reference = None if args.no_offline else offline_reference
 
     out: Path = args.out
     if args.report_only:
         if not (out / MCAP_NAME).is_file():
             raise UserError(f"no {MCAP_NAME} in {out}")
-        report = write_report(out, with_offline=not args.no_offline, plots=not args.no_plots)
+        report = write_report(out, reference=reference, plots=not args.no_plots)
         print("\n".join(summary_lines(report)))
         return 0 if report["run"]["status"] == "completed" else 1
     cfg = build_config(args)
@@ -218,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
         # a partial log: report what it holds, quickly (no offline run, no plots), and
         # say in the report's first lines that the run did not complete
         try:
-            write_report(out, with_offline=False, processes=outcome.processes(), plots=False,
+            write_report(out, processes=outcome.processes(), plots=False,
                          run=run_info)
         except (ValueError, OSError, KeyError, IndexError) as exc:  # a log cut short
             write_no_log_report(out, run_info, outcome.processes(), str(exc) or repr(exc))
@@ -228,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         progress.event("writing the report" + ("" if args.no_offline else
                                                 " (with the offline reference run)"))
-    report = write_report(out, with_offline=not args.no_offline,
+    report = write_report(out, reference=reference,
                           processes=outcome.processes(), plots=not args.no_plots, run=run_info)
     print("\n".join(summary_lines(report)))
     print(f"  report: {out / 'report.md'}")
