@@ -22,11 +22,20 @@ from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_prev
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
 from design.reference import ReferenceWeights, lateral_reference, lateral_reference_sigma
 from design.sampled import ControllerMatrices, FloatArray
-from firmware_py.calibration import CALIBRATION_DIR, FORMAT, SCHEMA_VERSION
+from firmware_py.calibration import (
+    CALIBRATION_DIR,
+    DEFAULT_APPLY_DELAY_S,
+    FORMAT,
+    SCHEMA_VERSION,
+)
 from firmware_py.signals import WHEELS
 from plant_sim.params import VehicleParams, fingerprint
 
 CALIBRATION_VERSION = "2.0.0"  # 2: preview feed-forward, step E, running bounds
+# the input delay the design models hold (s): the quarter-car and full-vehicle models
+# have none yet, so the gains are designed for 0 while the car applies commands at
+# apply_delay_s; the calibration records both
+MODELLED_INPUT_DELAY_S = 0.0
 
 
 @dataclass(frozen=True)
@@ -34,6 +43,9 @@ class DesignSettings:
     """Everything the design depends on besides the vehicle (SI units)."""
 
     control_period_s: float = 0.02
+    # D_apply: a command of cycle k takes effect at t_k + apply_delay_s (tick-aligned,
+    # half the period: room for every ECU of the chain on a loaded host)
+    apply_delay_s: float = DEFAULT_APPLY_DELAY_S
     design_speed_m_s: float = 60.0 / 3.6
     force_max_N: float = 3000.0
     force_rate_max_N_s: float = 200000.0
@@ -124,6 +136,8 @@ def _header(p: VehicleParams, s: DesignSettings, kind: str) -> dict[str, Any]:
         "vehicle_name": p.name,
         "vehicle_fingerprint": fingerprint(p),
         "control_period_s": s.control_period_s,
+        "apply_delay_s": s.apply_delay_s,
+        "design_input_delay_s": MODELLED_INPUT_DELAY_S,
         "design_speed_m_s": s.design_speed_m_s,
         "limits": {"force_max_N": s.force_max_N, "force_rate_max_N_s": s.force_rate_max_N_s},
         "design": _jsonable(asdict(s)),

@@ -3,14 +3,17 @@
 A calibration is JSON with ``format = "fourwics-calibration"`` and an integer
 ``schema_version``; ``calibration_version`` names the data set. It records the
 fingerprint of the vehicle parameter set it was designed for, so a runner can refuse a
-calibration that does not match its vehicle. Loading validates shapes and finiteness
-and raises ``ValueError`` with a one-line reason.
+calibration that does not match its vehicle, and ``apply_delay_s`` (D_apply): every
+wheel's command of cycle k takes effect at ``t_k + D_apply`` (offline, lockstep and real
+time alike; the ECUs' give-up instants follow from it, :mod:`firmware_py.comm.let`).
+Loading validates shapes and finiteness and raises ``ValueError`` with a one-line reason.
 """
 
 from __future__ import annotations
 
 import importlib.resources
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +28,9 @@ SCHEMA_VERSION = 2  # 2: center preview feed-forward, step E, running bounds
 # package data of firmware_py (versioned JSON files shipped in the wheel)
 CALIBRATION_DIR = Path(str(importlib.resources.files("firmware_py") / "calibration"))
 KINDS = ("4wics", "centralized")
+# D_apply: the plant applies every wheel's command of cycle k at t_k + D_apply (logical
+# execution time); a calibration without the field gets this (s)
+DEFAULT_APPLY_DELAY_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -121,10 +127,16 @@ class Calibration:
     center: CenterCalibration | None = None
     locals: tuple[LocalCalibration, ...] | None = None
     centralized: DiscreteLTI | None = None
+    # when a command of cycle k takes effect: t_k + apply_delay_s (s, 0 <= D <= period)
+    apply_delay_s: float = DEFAULT_APPLY_DELAY_S
 
     @property
     def control_period_ns(self) -> int:
         return round(self.control_period_s * 1e9)
+
+    @property
+    def apply_delay_ns(self) -> int:
+        return round(self.apply_delay_s * 1e9)
 
 
 def default_calibration_path(kind: str) -> Path:
@@ -242,6 +254,10 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
             f"({expected_fingerprint[:12]}); run `fourwics design` for it")
     try:
         dt_s = float(data["control_period_s"])
+        apply_s = float(data.get("apply_delay_s", DEFAULT_APPLY_DELAY_S))
+        if not (math.isfinite(apply_s) and 0.0 <= apply_s <= dt_s):
+            raise ValueError(f"calibration apply_delay_s {apply_s} must be in [0, "
+                             f"control_period_s = {dt_s}] s")
         lim = data["limits"]
         common: dict[str, Any] = dict(
             kind=kind,
@@ -251,6 +267,7 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
             control_period_s=dt_s,
             design_speed_m_s=float(data["design_speed_m_s"]),
             limits=ForceLimits(float(lim["force_max_N"]), float(lim["force_rate_max_N_s"])),
+            apply_delay_s=apply_s,
         )
         if kind == "4wics":
             loc = data["local"]

@@ -1,15 +1,16 @@
-"""Each logged frame against its slot of the time-triggered schedule (:mod:`hil.can.schedule`).
+"""Each logged frame against its slot, the LET window of :mod:`hil.can.schedule`.
 
 The control instants are not in the log; their phase comes from the time-triggered
 message at offset 0 (``BodyPreview``): the earliest of its frames relative to a fixed
 period grid (a frame is never earlier than its instant, so the least delayed one is the
 best estimate), per chunk of ``PHASE_CHUNK`` frames, with a straight line through the
 chunk minima (the log clock and the plant's clock may drift by a few ppm, i.e. a few
-tenths of a ms over a minute). A frame's offset is its log time after the instant before it, modulo
-the period; it misses its slot when the offset is outside ``[start_ms, end_ms)``
-(``early``: before the start less ``TOLERANCE_MS``, the phase estimate's own
-uncertainty: the reference is sent after the plant's integration, not at the instant;
-``late``: at or after the end).
+tenths of a ms over a minute). A frame's offset is its log time after the instant
+before it, modulo the period (in ``[-TOLERANCE_MS, period - TOLERANCE_MS)``: a frame
+just before the estimated instant is early, not a period late); it misses its slot
+when the offset is outside ``[start_ms, end_ms)`` (``early``: before the start less
+``TOLERANCE_MS``, the phase estimate's own uncertainty; ``late``: at or after the end:
+its receivers gave it up, a LET miss).
 """
 
 from __future__ import annotations
@@ -89,7 +90,8 @@ def slot_report(times_ns: Mapping[str, np.ndarray], table: dict[str, Slot] | Non
             continue
         tt = np.asarray(t, dtype=np.int64)
         phase = fit[0] + np.round((tt - fit[0]) * fit[1]).astype(np.int64)
-        off = (tt - phase) % period_ns
+        # a frame a little before the estimated instant is early, not a period late
+        off = (tt - phase + round(TOLERANCE_MS * 1e6)) % period_ns - round(TOLERANCE_MS * 1e6)
         early = int(np.count_nonzero(off < (slot.start_ms - TOLERANCE_MS) * 1e6))
         late = int(np.count_nonzero(off >= slot.end_ms * 1e6))
         entry.update(frames=int(off.size), misses=early + late, early=early, late=late,

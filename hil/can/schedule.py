@@ -1,23 +1,18 @@
-"""The time-triggered schedule of a control period, derived from the DBC.
+"""The schedule of a control period: the LET windows of :mod:`firmware_py.comm.let` as slots.
 
-Each control-rate message gets a slot ``[start_ms, end_ms)`` inside the period (ms
-after slot 0 of cycle ``k``: when the body ECU's frame goes out, right after the plant
-integrated up to the control instant ``k T``):
+Each control-rate message gets a slot ``[start_ms, end_ms)`` after the control instant
+``t_k``: from its release (time-triggered messages at their ``GenMsgStartDelayTime``:
+the body ECU at 0 ms, the wheel sensors at +2 ms; computed messages with the latest of
+the inputs their ``SlotTrigger`` names) to its give-up instant at its receivers (the
+commands at ``D_apply``, the inputs of a node one hop before its outputs are due,
+reports and status at the end of the period). A frame outside its slot is a miss of
+logical execution time: its receiver gave it up, or it was sent before its inputs
+could exist.
 
-* **time-triggered** messages (no ``SlotTrigger`` attribute) are sent at their
-  ``GenMsgStartDelayTime`` (the DBC's standard start-offset attribute): the body ECU at
-  0 ms, the wheel sensors at +2 ms; their slot is ``HOP_BUDGET_MS`` wide;
-* **on-arrival** messages (``SlotTrigger "MSG [MSG...]"``: sent when one of those
-  arrives) start with their trigger's slot and end ``HOP_BUDGET_MS`` after it (one hop,
-  the chains' 1 ms target): the center's targets in [0, 2) ms, before the wheel sensors
-  reach the locals; the locals' commands in [2, 4); the wheels' status in [2, 5).
-
-So the nodes do not all wake at once: the center runs alone in the first slot, the
-locals and wheels in the next ones. The plant sends the time-triggered frames at their
-offsets (``--schedule time-triggered``, the default; ``burst`` sends them all at the
-control instant, the old behaviour, kept for the A/B), and
-:func:`hil.analysis.slots.slot_misses` checks every logged frame against its slot.
-Messages at other rates (``Status_*`` heartbeats) have no slot.
+The plant sends the time-triggered frames at their release (``--schedule
+time-triggered``, the default; ``burst`` sends them all at the control instant, kept
+for the A/B), and :func:`hil.analysis.slots.slot_report` checks every logged frame
+against its slot. Messages at other rates (``Status_*`` heartbeats) have no slot.
 """
 
 from __future__ import annotations
@@ -25,19 +20,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
 from firmware_py.comm import codec
 from firmware_py.comm.codec import CanDatabase
+from firmware_py.comm.let import HOP_NS, SCHEDULES, LetTable
+from firmware_py.comm.let import control_period_ns as _period_ns
 
-START_ATTRIBUTE = "GenMsgStartDelayTime"
-TRIGGER_ATTRIBUTE = "SlotTrigger"
-HOP_BUDGET_MS = 1.0  # one hop's share of the period (the chains' p99 target)
-SCHEDULES = ("time-triggered", "burst")
+HOP_BUDGET_MS = HOP_NS / 1e6  # one hop's share of the period (the chains' p99 target)
+DEFAULT_APPLY_DELAY_NS = round(DEFAULT_APPLY_DELAY_S * 1e9)
+__all__ = ["HOP_BUDGET_MS", "SCHEDULES", "Slot", "control_period_ms", "schedule_table",
+           "send_offsets_ns"]
 
 
 @dataclass(frozen=True)
 class Slot:
     """One message's slot: sent in ``[start_ms, end_ms)`` after the control instant;
-    ``trigger``: the messages whose arrival sends it (() for a time-triggered one)."""
+    ``trigger``: the same-cycle inputs it is computed from (() for a time-triggered one)."""
 
     message: str
     start_ms: float
@@ -50,63 +48,31 @@ class Slot:
 
     def as_dict(self) -> dict[str, Any]:
         return {"start_ms": self.start_ms, "end_ms": self.end_ms,
-                "trigger": "time" if self.timed else " or ".join(self.trigger)}
-
-
-def _attr(spec: codec.MessageSpec, name: str) -> Any:
-    attrs = spec.message.dbc.attributes if spec.message.dbc is not None else {}
-    a = attrs.get(name)
-    return None if a is None else a.value
+                "trigger": "time" if self.timed else " and ".join(self.trigger)}
 
 
 def control_period_ms(db: CanDatabase | None = None) -> int:
     """The control period: the shortest cycle time of the DBC (20 ms)."""
-    database = db or codec.get_database()
-    return min(s.cycle_time_ms for s in database.messages if s.cycle_time_ms > 0)
+    return _period_ns(db) // 1_000_000
 
 
-def schedule_table(db: CanDatabase | None = None) -> dict[str, Slot]:
-    """Every control-rate message's slot, from the DBC attributes (see module doc).
+def schedule_table(db: CanDatabase | None = None, *, apply_delay_ns: int | None = None,
+                   schedule: str = "time-triggered") -> dict[str, Slot]:
+    """Every control-rate message's slot: its LET window for ``apply_delay_ns``
+    (default: the shipped calibrations' D_apply) under ``schedule`` (see module doc).
 
-    Raises ValueError for a trigger that is not a control-rate message, a trigger cycle,
-    or a slot that ends after the period.
+    Raises ValueError for a trigger that is not a control-rate message or a trigger
+    cycle.
     """
     database = db or codec.get_database()
-    period = control_period_ms(database)
-    specs = {s.name: s for s in database.messages if s.cycle_time_ms == period}
-    triggers: dict[str, tuple[str, ...]] = {}
-    for name, spec in specs.items():
-        text = _attr(spec, TRIGGER_ATTRIBUTE) or ""
-        trig = tuple(text.split())
-        bad = [t for t in trig if t not in specs]
-        if bad:
-            raise ValueError(f"{name}: {TRIGGER_ATTRIBUTE} names {', '.join(bad)}, not a "
-                             f"{period} ms message")
-        triggers[name] = trig
-    table: dict[str, Slot] = {}
-
-    def resolve(name: str, path: tuple[str, ...]) -> Slot:
-        if name in table:
-            return table[name]
-        if name in path:
-            raise ValueError(f"{TRIGGER_ATTRIBUTE} cycle: {' -> '.join((*path, name))}")
-        trig = triggers[name]
-        if not trig:
-            start = float(_attr(specs[name], START_ATTRIBUTE) or 0)
-            slot = Slot(name, start, start + HOP_BUDGET_MS)
-        else:
-            ins = [resolve(t, (*path, name)) for t in trig]
-            slot = Slot(name, min(s.start_ms for s in ins),
-                        max(s.end_ms for s in ins) + HOP_BUDGET_MS, trig)
-        if slot.end_ms > period:
-            raise ValueError(f"{name}: slot ends at {slot.end_ms:g} ms, after the "
-                             f"{period} ms period")
-        table[name] = slot
-        return slot
-
-    for name in specs:
-        resolve(name, ())
-    return dict(sorted(table.items(), key=lambda kv: (kv[1].start_ms, kv[1].end_ms, kv[0])))
+    let = LetTable(_period_ns(database),
+                   DEFAULT_APPLY_DELAY_NS if apply_delay_ns is None else apply_delay_ns,
+                   schedule, database)
+    out: dict[str, Slot] = {}
+    for name in let.messages():
+        start, end = let.window_ns(name)
+        out[name] = Slot(name, start / 1e6, end / 1e6, let.triggers[name])
+    return out
 
 
 def send_offsets_ns(messages: list[str], schedule: str,
