@@ -31,7 +31,6 @@ PASSIVE = 3
 RUNNING = 2  # NodeState values
 SAFE = 3
 NS_PER_S = 1000000000
-MAX_MISSES_IN_ROW = 3
 
 
 class LawCore:
@@ -198,12 +197,15 @@ class Health:
 
 class LocalCore:
     """The local ECU of one corner over plain frames (see the module doc); ``config`` is
-    the dict :func:`firmware_py.ecu.local.portable_config` writes."""
+    the dict :func:`hil.deploy.micropython.portable_config` writes. Logical execution
+    time as :class:`~firmware_py.ecu.local.LocalEcu`: a cycle's frames come at its
+    instant, an empty step at the give-up instant gives a waiting cycle up."""
 
     def __init__(self, config):
         # type: (dict) -> None
         self.wheel = config["wheel"]
-        self.wait_ns = config["wait_ns"]
+        self.period_ns = config["period_ns"]
+        self.give_up_ns = config["give_up_ns"]
         law = config["law"]
         self.law = LawCore(tuple([tuple(r) for r in law["AB"]]), tuple(law["CD0"]),
                            law["n_states"], law["comp_k"], law["comp_leak"], law["comp_max_N"])
@@ -218,6 +220,7 @@ class LocalCore:
         self.sensor_msg = "WheelSensor_" + w
         self.cmd_msg = "LocalCmd_" + w
         self.report_msg = "LocalReport_" + w
+        self.inputs = (self.sensor_msg, "CenterTargetsZ", "CenterTargetsY")
         self.reset()
 
     def reset(self):
@@ -226,36 +229,33 @@ class LocalCore:
             h.reset()
         self.law.reset()
         self.gate.reset()
-        self.pending = None  # type: Optional[dict]
-        self.pending_ns = 0
-        self.last_cycle = -1
-        self.misses_in_row = 0
+        self.open_ns = None  # type: Optional[int]
+        self.done_ns = -1
         self.state = 0
 
-    def _target_ready(self, sensor):
-        # type: (dict) -> bool
-        last = self.health["CenterTargetsZ"].last_good
-        return last is not None and last["signals"]["CycleIndex"] == sensor["signals"]["CycleIndex"]
-
-    def _waiting(self):
-        # type: () -> bool
-        return self.wait_ns is None or (self.wait_ns > 0
-                                        and self.misses_in_row < MAX_MISSES_IN_ROW)
+    def _have(self, name, t_ns):
+        # type: (str, int) -> bool
+        return self.health[name].last_good_ns == t_ns
 
     def deadline_ns(self):
         # type: () -> Optional[int]
-        if self.pending is None or self.wait_ns is None:
-            return None
-        return self.pending_ns + self.wait_ns
+        return None if self.open_ns is None else self.open_ns + self.give_up_ns
 
     def flush(self, now_ns):
         # type: (int) -> list
-        if self.pending is None:
+        t = self.open_ns
+        if t is None:
             return []
-        self.misses_in_row += 1
-        sensor = self.pending
-        self.pending = None
-        return self._run(sensor, now_ns)
+        self.open_ns = None
+        self.done_ns = t
+        sensor = self.health[self.sensor_msg].last_good
+        if sensor is not None and self._have(self.sensor_msg, t):
+            return self._run(sensor, t)
+        if self.health[self.sensor_msg].valid(t):
+            return []
+        self.gate.update(False, False, 0.0, t)
+        self.state = SAFE
+        return [self._cmd(0.0, PASSIVE, 0, 0, (t // self.period_ns) % CYCLE_MOD)]
 
     def step(self, rx, now_ns):
         # type: (list, int) -> list
@@ -267,48 +267,41 @@ class LocalCore:
                 continue
             if d["ok"] and not finite_signals(d["signals"]):
                 d = {"name": d["name"], "ok": False, "counter": None, "signals": {}}
-            h.update(d, now_ns)
-            if d["name"] == self.sensor_msg:
-                if self.pending is not None:
-                    tx += self._run(self.pending, now_ns)
-                    self.pending = None
-                if self._waiting() and d["ok"] and not self._target_ready(d):
-                    self.pending = d
-                    self.pending_ns = now_ns
-                    continue
-                tx += self._run(d, now_ns)
-            elif (d["name"] == "CenterTargetsZ" and d["ok"] and self.pending is not None
-                  and self._target_ready(self.pending)):
-                sensor = self.pending
-                self.pending = None
-                self.misses_in_row = 0
-                tx += self._run(sensor, now_ns)
+            if d["name"] not in self.inputs:
+                h.update(d, now_ns)
+                continue
+            t = now_ns if d["ok"] else now_ns - now_ns % self.period_ns
+            if t <= self.done_ns or (self.open_ns is not None and t < self.open_ns):
+                continue
+            if self.open_ns is not None and t > self.open_ns:
+                tx += self.flush(now_ns)
+            h.update(d, t)
+            if not d["ok"] and d["name"] != self.sensor_msg:
+                continue
+            self.open_ns = t
+            if self._have(self.inputs[0], t) and self._have(self.inputs[1], t) and \
+                    self._have(self.inputs[2], t):
+                self.open_ns = None
+                self.done_ns = t
+                sensor = self.health[self.sensor_msg].last_good
+                if sensor is not None:
+                    tx += self._run(sensor, t)
         deadline = self.deadline_ns()
-        if deadline is not None and now_ns >= deadline:
+        if not rx and deadline is not None and now_ns >= deadline:
             tx += self.flush(now_ns)
         return tx
 
-    def _run(self, sensor, now_ns):
+    def _run(self, sensor, t_ns):
         # type: (dict, int) -> list
         h = self.health
-        if sensor["ok"]:
-            cycle = int(sensor["signals"]["CycleIndex"])
-        else:
-            cycle = (self.last_cycle + 1) % CYCLE_MOD
-        self.last_cycle = cycle
-        if not sensor["ok"]:
-            if h[self.sensor_msg].valid(now_ns):
-                return []
-            self.gate.update(False, False, 0.0, now_ns)
-            self.state = SAFE
-            return [self._cmd(0.0, PASSIVE, 0, 0, cycle)]
+        cycle = int(sensor["signals"]["CycleIndex"])
         tz = h["CenterTargetsZ"]
         w = self.wheel
         s = sensor["signals"]
         acc = float(s["SprungAcc"])
         force, error = self.law.update(tz.value("AccZ_" + w), acc, float(s["UnsprungAcc"]),
                                        float(s["SuspDefl"]), float(s["SuspDeflRate"]))
-        mode, force, _limited = self.gate.update(tz.valid(now_ns), True, force, now_ns)
+        mode, force, _limited = self.gate.update(tz.valid(t_ns), True, force, t_ns)
         target_counter = tz.last_good["counter"] if tz.last_good is not None else 0
         target_counter = target_counter or 0
         self.state = SAFE if mode == PASSIVE else RUNNING

@@ -1,4 +1,14 @@
-"""What every ECU application shares: receive health, the step contract, Status content."""
+"""What every ECU application shares: receive health, the step contract, Status content.
+
+Time (logical execution time, :mod:`firmware_py.comm.let`): a runner steps an ECU with
+the frames of control cycle ``k`` at ``now_ns = t_k = k T`` (the cycle the frame's
+``CycleIndex`` names, not its arrival time), so what an ECU computes depends on which
+frames of a cycle it got, never on when; and with an empty ``rx`` at the instant it
+gives a waiting cycle up (:meth:`Ecu.deadline_ns`). Frames without a cycle (``Status_*``,
+undecodable ones) come at the runner's current time. A frame that arrives after its
+give-up instant is dropped by the runner; the inputs an ECU gave up are its misses
+(:meth:`Ecu.take_misses`).
+"""
 
 from __future__ import annotations
 
@@ -37,6 +47,7 @@ class Ecu:
         self.health = {n: MessageHealth.for_message(n) for n in sorted(set(names))}
         self.state = NodeState.INIT
         self.cycles = 0  # control cycles computed since reset
+        self.misses: list[tuple[int, str]] = []  # (cycle, message) given up, not yet taken
 
     @property
     def rx_messages(self) -> tuple[str, ...]:
@@ -48,6 +59,7 @@ class Ecu:
             h.reset()
         self.state = NodeState.INIT
         self.cycles = 0
+        self.misses = []
 
     def accept(self, d: Decoded, now_ns: int) -> bool:
         """Account ``d`` in its message health; False for a message this ECU ignores."""
@@ -67,12 +79,18 @@ class Ecu:
         return False
 
     def deadline_ns(self) -> int | None:
-        """ECU time at which a waiting frame is handled anyway (None: no timed wait)."""
+        """The give-up instant of the cycle this ECU waits to complete (None: none); the
+        runner steps it with ``rx = []`` at that instant."""
         return None
 
     def flush(self, now_ns: int) -> list[Tx]:
-        """Stop waiting: handle the waiting frame now (the runner's wall-time timeout)."""
+        """Stop waiting: give the waiting cycle up now (what its give-up instant does)."""
         return []
+
+    def take_misses(self) -> list[tuple[int, str]]:
+        """The ``(cycle, message)`` inputs given up since the last call (and forget them)."""
+        out, self.misses = self.misses, []
+        return out
 
     def faults(self, now_ns: int) -> int:
         """``Status_<NODE>.Faults`` bits at ``now_ns``."""

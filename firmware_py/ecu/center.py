@@ -1,9 +1,11 @@
 """Center ECU: the 4WICS center layer between BodyPreview and the per-wheel targets.
 
-Trigger: every good ``BodyPreview`` frame (one per control cycle) -> center layer ->
-``CenterTargetsZ`` and ``CenterTargetsY`` with the preview's ``CycleIndex``. The latest
-valid ``LocalReport_x`` per wheel feeds the reverse process (the reports of the previous
-round, like the offline wiring); a stale one sets its bit in ``Status_CENTER.Faults``.
+Trigger: every good ``BodyPreview`` frame of cycle ``k`` (stepped at ``t_k``, see
+:mod:`firmware_py.ecu.base`) -> center layer -> ``CenterTargetsZ`` and
+``CenterTargetsY`` with the preview's ``CycleIndex``. The reverse process takes the
+``LocalReport_x`` of cycle ``k - 1`` (given up at ``t_k``, when cycle ``k`` starts): a
+report of another cycle, or none, is a missing report (a counted miss; the layer runs
+without it). A stale report sets its bit in ``Status_CENTER.Faults``.
 """
 
 from __future__ import annotations
@@ -35,14 +37,19 @@ class CenterEcu(Ecu):
         super().__init__("CENTER")
         self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
         self.targets = targets
+        self.period_ns = cal.control_period_ns
 
     def reset(self) -> None:
         super().reset()
         self.layer.reset()
 
-    def _report(self, name: str, now_ns: int) -> LocalReport | None:
+    def _report(self, name: str, t_ns: int) -> LocalReport | None:
+        """The report of the cycle before ``t_ns`` (None: missing, counted from cycle 1)."""
         h = self.health[name]
-        if not h.valid(now_ns):
+        prev = t_ns - self.period_ns
+        if h.last_good_ns != prev:
+            if prev >= 0:
+                self.misses.append((prev // self.period_ns, name))
             return None
         return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
 

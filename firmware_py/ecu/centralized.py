@@ -1,9 +1,11 @@
 """Centralized ECU: the full-vehicle LQG over the four wheel sensors and the body IMU.
 
 Trigger: the cycle set complete - ``WheelSensor_FR..RL``, ``BodyImu1`` and ``BodyImu2``
-with one ``CycleIndex``. A good frame of another cycle starts that cycle, counting the
-incomplete one. Sends ``CentralCmd_x`` (SensorCounter = the answered WheelSensor_x
-AliveCounter, the cycle's CycleIndex, Mode ACTIVE).
+of cycle ``k`` (stepped at ``t_k``, see :mod:`firmware_py.ecu.base`). At the give-up
+instant (``t_k + give_up_ns``), or when a good frame of a later cycle comes, an
+incomplete set is given up: no command for cycle ``k`` (the wheels keep theirs), its
+missing frames counted. Sends ``CentralCmd_x`` (SensorCounter = the answered
+WheelSensor_x AliveCounter, the cycle's CycleIndex, Mode ACTIVE).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from collections.abc import Sequence
 
 from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded, Mode, NodeState
+from firmware_py.comm.let import let_table
 from firmware_py.controllers.centralized import CentralInputs, CentralizedController
 from firmware_py.ecu.base import Ecu, Tx, cycle_index, wheel_sensors
 from firmware_py.signals import WHEELS, BodySensors
@@ -21,39 +24,68 @@ CYCLE_SET = frozenset((*SENSORS, "BodyImu1", "BodyImu2"))
 
 
 class CentralizedEcu(Ecu):
-    """``cal``: a ``centralized`` calibration."""
+    """``cal``: a ``centralized`` calibration; ``give_up_ns``: when (after ``t_k``) it
+    gives an incomplete cycle set up (default: the LET table of the calibration)."""
 
     trigger = "WheelSensor_FR"
 
-    def __init__(self, cal: Calibration) -> None:
+    def __init__(self, cal: Calibration, give_up_ns: int | None = None) -> None:
         if cal.kind != "centralized" or cal.centralized is None:
             raise ValueError(f"the centralized ECU needs a 'centralized' calibration, "
                              f"got {cal.kind!r}")
         super().__init__("CENTRAL")
         self.ctrl = CentralizedController(cal.centralized, cal.limits)
+        self.period_ns = cal.control_period_ns
+        self.give_up_ns = (let_table(self.period_ns, cal.apply_delay_ns).input_give_up_ns(
+            "CENTRAL") if give_up_ns is None else give_up_ns)
         self.reset()
 
     def reset(self) -> None:
         super().reset()
         self.ctrl.reset()
-        self._cycle: int | None = None
+        self._open_ns: int | None = None  # t_k of the cycle set being gathered
+        self._done_ns = -1
         self._pending: dict[str, Decoded] = {}
         self.incomplete_cycles = 0
+
+    def deadline_ns(self) -> int | None:
+        return None if self._open_ns is None else self._open_ns + self.give_up_ns
+
+    @property
+    def waiting(self) -> bool:
+        return self._open_ns is not None
+
+    def flush(self, now_ns: int) -> list[Tx]:
+        """Give the incomplete cycle set up (no command; its missing frames counted)."""
+        if self._open_ns is None:
+            return []
+        k = self._open_ns // self.period_ns
+        self.misses += [(k, m) for m in sorted(CYCLE_SET - set(self._pending))]
+        self.incomplete_cycles += 1
+        self._done_ns = self._open_ns
+        self._open_ns = None
+        self._pending = {}
+        return []
 
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
         for d in rx:
-            if not self.accept(d, now_ns) or d.name not in CYCLE_SET or not d.ok:
+            pairs = d.ok and d.name in CYCLE_SET
+            if pairs:
+                if now_ns <= self._done_ns or (self._open_ns is not None
+                                               and now_ns < self._open_ns):
+                    continue  # a frame of a cycle run or given up already: too late
+                if self._open_ns is not None and now_ns > self._open_ns:
+                    self.flush(now_ns)
+            if not self.accept(d, now_ns) or not pairs:
                 continue
-            c = cycle_index(d)
-            if c != self._cycle or d.name in self._pending:
-                if self._pending:
-                    self.incomplete_cycles += 1
-                self._pending = {}
-                self._cycle = c
+            self._open_ns = now_ns
             self._pending[d.name] = d
             if len(self._pending) == len(CYCLE_SET):
                 tx += self._run(now_ns)
+        deadline = self.deadline_ns()
+        if not rx and deadline is not None and now_ns >= deadline:
+            tx += self.flush(now_ns)
         return tx
 
     def _run(self, now_ns: int) -> list[Tx]:
@@ -64,13 +96,14 @@ class CentralizedEcu(Ecu):
                            float(b2["PitchAcc"]), float(b2["RollAcc"]), float(b2["YawAcc"]))
         forces = self.ctrl.update(CentralInputs((wheels[0], wheels[1], wheels[2], wheels[3]),
                                                 body), now_ns)
-        cycle = self._cycle or 0
+        cycle = cycle_index(p[SENSORS[0]]) or 0
         tx: list[Tx] = [(f"CentralCmd_{w}", {"ForceCmd": forces[i],
                                             "SensorCounter": p[SENSORS[i]].counter or 0,
                                             "Mode": int(Mode.ACTIVE), "CycleIndex": cycle})
                         for i, w in enumerate(WHEELS)]
         self._pending = {}
-        self._cycle = None
+        self._done_ns = now_ns
+        self._open_ns = None
         self.cycles += 1
         self.state = NodeState.RUNNING
         return tx

@@ -1,17 +1,20 @@
-"""Local ECU of one corner: signal mapping, target/sensor pairing, local layer, safety gate.
+"""Local ECU of one corner: signal mapping, pairing of a cycle's inputs, local layer, safety gate.
 
-Trigger: every ``WheelSensor_x`` frame. A good frame runs the local layer on this
-cycle's ``CenterTargetsZ``, the one whose ``CycleIndex`` equals the sensor frame's.
-When it is not there yet the sensor frame waits (``wait_ns``: that long in ECU time;
-None: until the target, the next sensor frame or :meth:`LocalEcu.flush`, the lockstep
-runner's wall-time timeout); then the latest target is used. After three waits in a row
-that ended without the target, the timed wait is dropped (e.g. a center restart) until
-a target arrives in time again.
+Inputs of control cycle ``k`` (logical execution time, :mod:`firmware_py.comm.let`):
+``WheelSensor_x``, ``CenterTargetsZ`` and ``CenterTargetsY`` with cycle ``k``'s
+``CycleIndex``, stepped at ``t_k`` (see :mod:`firmware_py.ecu.base`). The local layer
+runs on cycle ``k`` as soon as all three are there (in any order), always at ``t_k``; at
+its give-up instant (``t_k + give_up_ns``, one hop before the command takes effect at
+``t_k + D_apply``) it runs with what it has: a missing target is held (the latest one,
+a counted miss), a missing sensor frame means no command for cycle ``k`` (the wheel
+keeps its previous one). A good input of a later cycle gives an unfinished cycle up at
+once.
 
 Safety: :class:`~firmware_py.comm.safety.LocalSafetyGate` (stale/invalid target ->
 HOLD -> DECAY -> PASSIVE; the one magnitude and rate limiter, limits from the
-calibration). A bad sensor frame is skipped while the sensor message is still valid;
-once it is invalid (3 bad in a row, or stale) a PASSIVE zero-force command goes out.
+calibration). A cycle without a good sensor frame sends nothing while the sensor
+message is still valid (the wheel holds its command); once it is invalid (3 bad in a row,
+or stale) its give-up sends a PASSIVE zero-force command.
 Sends ``LocalReport_x`` then ``LocalCmd_x`` (report first: the center has it before the
 plant can start the next cycle).
 """
@@ -22,6 +25,7 @@ from collections.abc import Sequence
 
 from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState
+from firmware_py.comm.let import let_table
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.ecu.base import Ecu, Tx, cycle_index, wheel_sensors
@@ -31,25 +35,30 @@ from fourwics_contract import CYCLE_MOD
 
 TARGETS_Z = "CenterTargetsZ"
 TARGETS_Y = "CenterTargetsY"
-MAX_MISSES_IN_ROW = 3  # timed waits that ended without the target before waiting stops
 
 
 class LocalEcu(Ecu):
-    """The local ECU of ``wheel`` (FR, FL, RR, RL) with a ``4wics`` calibration."""
+    """The local ECU of ``wheel`` (FR, FL, RR, RL) with a ``4wics`` calibration;
+    ``give_up_ns``: when (after ``t_k``) it gives a cycle's inputs up (default: the LET
+    table of the calibration's period and D_apply)."""
 
-    def __init__(self, wheel: str, cal: Calibration, wait_ns: int | None = 0,
-                 gate: LocalGateConfig | None = None) -> None:
+    def __init__(self, wheel: str, cal: Calibration, gate: LocalGateConfig | None = None,
+                 give_up_ns: int | None = None) -> None:
         w = wheel.upper()
         if w not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels: {', '.join(WHEELS)}")
         if cal.kind != "4wics" or cal.locals is None:
             raise ValueError(f"a local needs a '4wics' calibration, got {cal.kind!r}")
-        if wait_ns is not None and wait_ns < 0:
-            raise ValueError(f"wait_ns must be >= 0 or None, got {wait_ns}")
         super().__init__(f"LOCAL_{w}")
         self.wheel = w
         self.index = WHEELS.index(w)
-        self.wait_ns = wait_ns
+        self.period_ns = cal.control_period_ns
+        if give_up_ns is None:
+            give_up_ns = let_table(self.period_ns, cal.apply_delay_ns).input_give_up_ns(
+                self.dbc_node)
+        if not 0 <= give_up_ns < self.period_ns:
+            raise ValueError(f"give_up_ns must be in [0, {self.period_ns}), got {give_up_ns}")
+        self.give_up_ns = give_up_ns
         self.layer = LocalLayer(cal.locals[self.index])
         self.gate = LocalSafetyGate(gate or LocalGateConfig(
             force_limit_N=cal.limits.force_max_N,
@@ -60,49 +69,54 @@ class LocalEcu(Ecu):
         self.cmd_msg = f"LocalCmd_{w}"
         self.report_msg = f"LocalReport_{w}"
         self.trigger = self.sensor_msg
+        self.inputs = (self.sensor_msg, TARGETS_Z, TARGETS_Y)
         self.reset()
 
     def reset(self) -> None:
         super().reset()
         self.layer.reset()
         self.gate.reset()
-        self._pending: Decoded | None = None  # good sensor frame waiting for its target
-        self._pending_ns = 0
-        self._last_cycle = -1
-        self.misses_in_row = 0
+        self._open_ns: int | None = None  # t_k of the cycle whose inputs are gathering
+        self._done_ns = -1  # t_k of the last cycle run or given up
         self.limited = False
-        self.target_waits = 0
-        self.target_wait_timeouts = 0
+        self.given_up = 0  # cycles run (or skipped) at their give-up instant
         self.passive_commands = 0
 
     # -- pairing -----------------------------------------------------------------------
-    def _target_ready(self, sensor: Decoded) -> bool:
-        last = self.health[TARGETS_Z].last_good
-        return last is not None and cycle_index(last) == cycle_index(sensor)
-
-    def _waiting(self) -> bool:
-        return self.wait_ns is None or (self.wait_ns > 0
-                                        and self.misses_in_row < MAX_MISSES_IN_ROW)
+    def _have(self, message: str, t_ns: int) -> bool:
+        return self.health[message].last_good_ns == t_ns
 
     def deadline_ns(self) -> int | None:
-        """ECU time at which a waiting sensor frame runs without its target (None: none)."""
-        if self._pending is None or self.wait_ns is None:
-            return None
-        return self._pending_ns + self.wait_ns
+        """The give-up instant of the cycle being gathered (None: none)."""
+        return None if self._open_ns is None else self._open_ns + self.give_up_ns
 
     @property
     def waiting(self) -> bool:
-        """A sensor frame is waiting for its cycle's target."""
-        return self._pending is not None
+        """A cycle waits for more of its inputs."""
+        return self._open_ns is not None
 
     def flush(self, now_ns: int) -> list[Tx]:
-        """Stop waiting: run the waiting sensor frame with the latest target."""
-        if self._pending is None:
+        """Give the gathering cycle up: run it with the held target; without a good
+        sensor frame, send PASSIVE zero force if the sensor message is invalid, else
+        nothing (the wheel keeps its command)."""
+        t = self._open_ns
+        if t is None:
             return []
-        self.target_wait_timeouts += 1
-        self.misses_in_row += 1
-        sensor, self._pending = self._pending, None
-        return self._run(sensor, now_ns)
+        self._open_ns = None
+        self._done_ns = t
+        self.given_up += 1
+        k = t // self.period_ns
+        self.misses += [(k, m) for m in self.inputs if not self._have(m, t)]
+        if self._have(self.sensor_msg, t):
+            sensor = self.health[self.sensor_msg].last_good
+            assert sensor is not None
+            return self._run(sensor, t)
+        if self.health[self.sensor_msg].valid(t):
+            return []
+        self.gate.update(False, False, 0.0, t)
+        self.passive_commands += 1
+        self.state = NodeState.SAFE
+        return [self._cmd(0.0, Mode.PASSIVE, 0, 0, k % CYCLE_MOD)]
 
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
@@ -110,49 +124,42 @@ class LocalEcu(Ecu):
             if d.ok and not finite_signals(d.signals):
                 # not from the codec (it cannot decode one); the law must never see it
                 d = Decoded(d.name, d.frame_id, DecodeStatus.OUT_OF_RANGE)
-            if not self.accept(d, now_ns):
+            if d.name not in self.inputs:
+                self.accept(d, now_ns)
                 continue
-            if d.name == self.sensor_msg:
-                if self._pending is not None:  # a new cycle before the old one's target
-                    self.target_wait_timeouts += 1
-                    tx += self._run(self._pending, now_ns)
-                    self._pending = None
-                if self._waiting() and d.ok and not self._target_ready(d):
-                    self.target_waits += 1
-                    self._pending, self._pending_ns = d, now_ns
-                    continue
-                tx += self._run(d, now_ns)
-            elif (d.name == TARGETS_Z and d.ok and self._pending is not None
-                  and self._target_ready(self._pending)):
-                sensor, self._pending = self._pending, None
-                self.misses_in_row = 0
-                tx += self._run(sensor, now_ns)
+            # a good input is stepped at its cycle's instant; a bad sensor frame has no
+            # cycle: it counts for the one whose instant is the latest by now
+            t = now_ns if d.ok else now_ns - now_ns % self.period_ns
+            if t <= self._done_ns or (self._open_ns is not None and t < self._open_ns):
+                continue  # an input of a cycle run or given up already: too late
+            if self._open_ns is not None and t > self._open_ns:
+                tx += self.flush(now_ns)  # a later cycle began: give the open one up
+            self.accept(d, t)
+            if not d.ok and d.name != self.sensor_msg:
+                continue  # a bad target: counted in its health only
+            self._open_ns = t
+            if all(self._have(m, t) for m in self.inputs):
+                self._open_ns = None
+                self._done_ns = t
+                sensor = self.health[self.sensor_msg].last_good
+                assert sensor is not None
+                tx += self._run(sensor, t)
         deadline = self.deadline_ns()
-        if deadline is not None and now_ns >= deadline:
+        if not rx and deadline is not None and now_ns >= deadline:
             tx += self.flush(now_ns)
         return tx
 
     # -- one control cycle ---------------------------------------------------------------
-    def _run(self, sensor: Decoded, now_ns: int) -> list[Tx]:
+    def _run(self, sensor: Decoded, t_ns: int) -> list[Tx]:
         h = self.health
-        cycle = cycle_index(sensor)
-        if cycle is None:  # a bad frame: its cycle is the one after the last
-            cycle = (self._last_cycle + 1) % CYCLE_MOD
-        self._last_cycle = cycle
-        if not sensor.ok:
-            if h[self.sensor_msg].valid(now_ns):
-                return []  # one bad frame: skip the cycle, the wheel holds the last command
-            self.gate.update(False, False, 0.0, now_ns)
-            self.passive_commands += 1
-            self.state = NodeState.SAFE
-            return [self._cmd(0.0, Mode.PASSIVE, 0, 0, cycle)]
+        cycle = cycle_index(sensor) or 0
         tz = h[TARGETS_Z]
-        target_valid = tz.valid(now_ns)
+        target_valid = tz.valid(t_ns)
         w = self.wheel
         # HOLD: an invalid target keeps the last good one (0 before the first)
         out = self.layer.update(LocalInputs(tz.value(f"AccZ_{w}"), h[TARGETS_Y].value(f"AccY_{w}"),
-                                            wheel_sensors(sensor.signals)), now_ns)
-        g = self.gate.update(target_valid, True, out.force_N, now_ns)
+                                            wheel_sensors(sensor.signals)), t_ns)
+        g = self.gate.update(target_valid, True, out.force_N, t_ns)
         self.cycles += 1
         self.limited = g.limited
         target_counter = tz.last_good.counter if tz.last_good is not None else 0
@@ -179,6 +186,5 @@ class LocalEcu(Ecu):
                 | int(not h[self.status_msg].valid(now_ns)) << 2 | int(self.limited) << 3)
 
     def counters(self) -> dict[str, int]:
-        return {"cycles": self.cycles, "target_waits": self.target_waits,
-                "target_wait_timeouts": self.target_wait_timeouts,
+        return {"cycles": self.cycles, "given_up": self.given_up,
                 "passive_commands": self.passive_commands}

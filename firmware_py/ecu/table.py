@@ -75,14 +75,14 @@ def node(name: str) -> NodeSpec:
     return spec
 
 
-def build_ecu(spec: NodeSpec, cal: Calibration, speed_m_s: float,
-              wait_ns: int | None = None, controller: str = "4wics"
+def build_ecu(spec: NodeSpec, cal: Calibration, speed_m_s: float, controller: str = "4wics"
               ) -> CenterEcu | LocalEcu | CentralizedEcu:
-    """The ECU application of row ``spec`` with calibration ``cal``; ``speed_m_s`` for the
-    center's rear preview delay, ``wait_ns`` a local's target wait (see LocalEcu);
-    ``controller`` the configuration (``locals-only``: the center sends zero targets)."""
+    """The ECU application of row ``spec`` with calibration ``cal`` (its period and
+    D_apply give the give-up instants); ``speed_m_s`` for the center's rear preview
+    delay; ``controller`` the configuration (``locals-only``: the center sends zero
+    targets)."""
     if spec.ecu is LocalEcu and spec.wheel is not None:
-        return LocalEcu(spec.wheel, cal, wait_ns=wait_ns)
+        return LocalEcu(spec.wheel, cal)
     if spec.ecu is CenterEcu:
         return CenterEcu(cal, speed_m_s, targets=controller != "locals-only")
     if spec.ecu is CentralizedEcu:

@@ -41,7 +41,7 @@ def _ecu(name: str) -> Ecu:
     spec = node(name)
     cal = controller_calibration(spec.controllers[0], PAPER)
     assert cal is not None
-    return build_ecu(spec, cal, cal.design_speed_m_s, 4_000_000, spec.controllers[0])
+    return build_ecu(spec, cal, cal.design_speed_m_s, spec.controllers[0])
 
 
 class _Frames:

@@ -23,6 +23,8 @@ from typing import Any
 from hil.deploy.manifest import CALIBRATION_NAME, BundleError, verify
 
 CLOCKS = ("realtime", "lockstep")
+# firmware_py.comm.let.SCHEDULES (nothing heavy is imported before the bundle checks)
+SCHEDULES = ("time-triggered", "burst")
 
 
 def build_parser(manifest: dict[str, Any]) -> argparse.ArgumentParser:
@@ -37,13 +39,16 @@ def build_parser(manifest: dict[str, Any]) -> argparse.ArgumentParser:
                    help="python-can bus: socketcan:can0 (default), udp_multicast:GROUP@PORT, "
                         "pcan:PCAN_USBBUS1@500000, ... (any INTERFACE:CHANNEL)")
     p.add_argument("--clock", choices=CLOCKS, default="realtime",
-                   help="realtime: ECU time is the wall clock (default); lockstep: it is "
-                        "cycle x period, counted from trigger frames (HIL lockstep runs)")
-    p.add_argument("--target-wait-ms", type=float, default=4.0, metavar="MS",
-                   help="realtime, local nodes: wait this long for the cycle's center target "
-                        "(default 4)")
+                   help="realtime: frames later than their give-up instant (the calibration's "
+                        "D_apply) are misses, the ECU gives a cycle up at its instant "
+                        "(default); lockstep: ECU time from the frames' cycles only (HIL "
+                        "lockstep runs)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULES[0],
+                   help="when the sensor ECUs send (their release instants, the cycle sync's "
+                        "reference): time-triggered (default, the DBC's start offsets) or "
+                        "burst (all at the control instant)")
     p.add_argument("--lockstep-timeout-ms", type=float, default=200.0, metavar="MS",
-                   help="lockstep: a waiting frame is released after half this wall time "
+                   help="lockstep: a waiting cycle is given up after half this wall time "
                         "(default 200, as fourwics hil)")
     p.add_argument("--speed", type=float, metavar="KMH",
                    help="center: vehicle speed for the rear preview delay (default: the "
@@ -86,6 +91,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         return 0
     # the heavy imports only now: a bad bundle is refused before cantools loads
     from firmware_py.calibration import calibration_from_dict
+    from firmware_py.comm.let import let_table
     from firmware_py.ecu.table import build_ecu
     from firmware_py.ecu.table import node as table_node
     from hil.can.bus import open_bus
@@ -107,8 +113,8 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         cal = calibration_from_dict(cal_data, expected_fingerprint=vehicle)
         spec = table_node(node)
         speed = args.speed / 3.6 if args.speed else cal.design_speed_m_s
-        wait = None if args.clock == "lockstep" else round(args.target_wait_ms * 1e6)
-        ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
+        ecu = build_ecu(spec, cal, speed, str(manifest.get("controller", "4wics")))
+        let = let_table(cal.control_period_ns, cal.apply_delay_ns, args.schedule)
     except (ValueError, KeyError) as exc:
         return _fail(node, f"calibration: {exc}")
     filters = receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
@@ -122,7 +128,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         bus.set_filters(receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
         io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages)
         runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=args.clock == "lockstep",
-                           lockstep_wait_s=args.lockstep_timeout_ms / 2e3)
+                           lockstep_wait_s=args.lockstep_timeout_ms / 2e3, let=let)
         stop: list[int] = []
 
         def _stop(signum: int, frame: FrameType | None) -> None:

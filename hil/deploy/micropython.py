@@ -12,8 +12,10 @@ sends, and ``stats.json``: steps and step time). Non-finite values are the strin
 
 ``DIR/golden/NODE.jsonl``: ``{"inputs": ..., "outputs": ...}`` per step, outputs from
 CPython's :class:`~firmware_py.ecu.local.LocalEcu` (the HIL ECU, not the portable
-copy) on random and scenario inputs: stale and lost messages, bad frames, NaN/inf and
-out-of-range values, target-before/after-sensor orders and timed waits.
+copy) on random and scenario inputs, stepped as a runner steps it on logical execution
+time (a cycle's frames at its instant, an empty step at its give-up instant): stale and
+lost messages, bad frames, NaN/inf and out-of-range values, every order of a cycle's
+frames, a later cycle's frame before the earlier one completed.
 """
 
 from __future__ import annotations
@@ -38,7 +40,6 @@ from firmware_py.ecu.table import node
 
 NPM_PACKAGE = "@micropython/micropython-webassembly-pyscript"
 NPM_VERSION = "1.27.0"
-WAIT_NS = 4_000_000  # the realtime target wait (RunConfig.target_wait_ms)
 CYCLE_NS = 20_000_000
 MAIN_PY = '''\
 """Run the portable local ECU over inputs.jsonl (one step per line) -> outputs.jsonl."""
@@ -135,7 +136,7 @@ class MpyBuild:
 
 
 def local_ecu(name: str, calibration: str | Path | None = None,
-              vehicle_fingerprint: str | None = None, wait_ns: int | None = WAIT_NS) -> LocalEcu:
+              vehicle_fingerprint: str | None = None) -> LocalEcu:
     """The CPython local ECU of node ``name`` (a ``local_x``) with its calibration, checked
     against ``vehicle_fingerprint`` (None: the vehicle it names) and its kind."""
     spec = node(name)
@@ -144,7 +145,7 @@ def local_ecu(name: str, calibration: str | Path | None = None,
                          f"local_rr, local_rl), not {name!r}")
     path = Path(calibration) if calibration else default_calibration_path("4wics")
     cal = load_calibration(path, vehicle_fingerprint, "4wics")
-    return LocalEcu(spec.wheel, cal, wait_ns=wait_ns)
+    return LocalEcu(spec.wheel, cal)
 
 
 def portable_config(ecu: LocalEcu) -> dict[str, Any]:
@@ -152,7 +153,8 @@ def portable_config(ecu: LocalEcu) -> dict[str, Any]:
     law, gate = ecu.layer.state, ecu.gate.core
     return {
         "wheel": ecu.wheel,
-        "wait_ns": ecu.wait_ns,
+        "period_ns": ecu.period_ns,
+        "give_up_ns": ecu.give_up_ns,
         "law": {"AB": [list(r) for r in law.AB], "CD0": list(law.CD0),
                 "n_states": law.n_states, "comp_k": law.comp_k,
                 "comp_leak": law.comp_leak, "comp_max_N": law.comp_max_N},
@@ -216,8 +218,10 @@ class _InputGen:
         return {"name": message, "ok": True, "counter": c, "signals": sig}
 
 
-def golden_inputs(wheel: str, steps: int, seed: int = 0) -> list[dict[str, Any]]:
-    """At least ``steps`` steps: normal cycles in random orders, then faults in segments."""
+def golden_inputs(wheel: str, steps: int, seed: int = 0, give_up_ns: int = 9_000_000
+                  ) -> list[dict[str, Any]]:
+    """At least ``steps`` steps: normal cycles in random orders, then faults in segments;
+    a cycle's frames at its instant (bad ones later in it), its give-up step after them."""
     g = _InputGen(wheel, seed)
     rng = g.rng
     sensor, status = f"WheelSensor_{wheel}", f"WheelStatus_{wheel}"
@@ -225,32 +229,39 @@ def golden_inputs(wheel: str, steps: int, seed: int = 0) -> list[dict[str, Any]]
     k = 0
     while len(out) < steps:
         phase = (k // 40) % 8  # 40-cycle segments: normal, lost target, stale sensor, ...
-        t = k * CYCLE_NS + rng.randint(0, 300_000)
+        t = k * CYCLE_NS
         target = phase != 1 and not (phase == 3 and rng.random() < 0.5)
         sensor_there = phase != 2
         ok = not (phase == 4 and rng.random() < 0.6)
         wild = phase == 5
-        frames_at: list[tuple[int, dict[str, Any]]] = []
+        frames: list[tuple[int, dict[str, Any]]] = []  # (step time, frame)
+
+        def at(f: dict[str, Any], t: int = t) -> int:  # a bad frame has no cycle: now
+            return t if f["ok"] else t + rng.randint(100_000, 5_000_000)
+
         if target:
             tz = g.frame("CenterTargetsZ", k, ok=ok or rng.random() < 0.5, wild=wild)
-            if phase == 6 and rng.random() < 0.5:
-                tz = g.frame("CenterTargetsZ", k + 3)  # another cycle's target
-            dt = rng.choice((-200_000, 500_000, 2_000_000, 6_000_000))  # early or late
-            frames_at.append((t + dt, tz))
-            frames_at.append((t + dt + 10_000, g.frame("CenterTargetsY", k, wild=wild)))
+            frames.append((at(tz), tz))
+            if not (phase == 3 and rng.random() < 0.3):  # sometimes Z without its Y
+                frames.append((t, g.frame("CenterTargetsY", k, wild=wild)))
         if sensor_there:
-            frames_at.append((t, g.frame(sensor, k, ok=ok, wild=wild)))
+            ws = g.frame(sensor, k, ok=ok, wild=wild)
+            frames.append((at(ws), ws))
         if rng.random() < 0.5:
-            frames_at.append((t + 100_000, g.frame(status, k)))
+            frames.append((t, g.frame(status, k)))
         if phase == 7 and rng.random() < 0.3:
-            frames_at.append((t + 50_000, g.frame("Status_CENTER", k)))
-        frames_at.sort(key=lambda p: p[0])
+            frames.append((t + 50_000, g.frame("Status_CENTER", k)))
+        rng.shuffle(frames)
+        frames.sort(key=lambda p: p[0])  # random order within the instant
+        if phase == 6 and rng.random() < 0.5:
+            # the next cycle's target before this one completed: it gives this one up
+            frames.insert(rng.randint(0, len(frames)),
+                          (t + CYCLE_NS, g.frame("CenterTargetsZ", k + 1)))
         last = out[-1]["now_ns"] if out else 0
-        for at, f in frames_at:
-            at = max(at, last)
-            out.append({"now_ns": at, "rx": [f]})
-            last = at
-        out.append({"now_ns": max(t + WAIT_NS + 1_000_000, last), "rx": []})  # deadlines
+        for when, f in frames:
+            out.append({"now_ns": when, "rx": [f]})
+            last = max(last, when)
+        out.append({"now_ns": max(t + give_up_ns, last), "rx": []})  # the give-up instant
         k += 1
     return [_plain(s) for s in out]
 
@@ -285,7 +296,7 @@ def build_micropython(name: str, out_dir: str | Path, calibration: str | Path | 
     shutil.copyfile(fourwics_contract.__file__, pkg / "fourwics_contract.py")
     (pkg / "config.json").write_text(json.dumps(portable_config(ecu), indent=1) + "\n")
     (pkg / "main.py").write_text(MAIN_PY)
-    inputs = golden_inputs(ecu.wheel, steps)
+    inputs = golden_inputs(ecu.wheel, steps, give_up_ns=ecu.give_up_ns)
     outputs = run_cpython(ecu, inputs)
     gold = out / "golden" / f"{name}.jsonl"
     gold.parent.mkdir(parents=True, exist_ok=True)

@@ -107,7 +107,7 @@ def local_target(wheel: str) -> EcuTarget:
     from firmware_py.ecu.local import LocalEcu
 
     cal = load_calibration(default_calibration_path("4wics"))
-    return EcuTarget(f"local_{wheel.lower()}", LocalEcu(wheel, cal, wait_ns=0),
+    return EcuTarget(f"local_{wheel.lower()}", LocalEcu(wheel, cal),
                      cal.limits.force_max_N)
 
 

@@ -5,9 +5,10 @@ scheduling, statistics) around :class:`~hil.runtime.ecu_runner.EcuRunner`, the r
 deployed bundle and ``fourwics replay`` use too: per received frame ``ecu.step([frame],
 now)``, what it returns is encoded and sent; ``Status_<NODE>`` carries the ECU's state and
 faults with the runner's compute time and deadline misses. Which ECU, calibration and
-priority a node has comes from the node table (:mod:`firmware_py.ecu.table`). In
-lockstep a frame waiting for its partner is released after half the plant's lockstep
-timeout of wall time.
+priority a node has comes from the node table (:mod:`firmware_py.ecu.table`). The
+runner works on the run's LET table (the calibration's period and D_apply, the run's
+schedule); its misses go to ``NODE.stats.json`` (``let``). In lockstep a cycle waiting
+for an input is given up after half the plant's lockstep timeout of wall time.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import NodeState
+from firmware_py.comm.let import LetTable, let_table
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import NodeSpec, build_ecu, node
 from hil.nodes.common import NodeSetup, load_setup
@@ -25,18 +28,24 @@ from hil.runtime.node import NodeBase
 
 
 def make_ecu(spec: NodeSpec, cfg: RunConfig, setup: NodeSetup) -> Ecu:
-    """The ECU application of table row ``spec`` for run ``cfg`` (lockstep: a local waits
-    for its target until released; realtime: ``target_wait_ms``)."""
+    """The ECU application of table row ``spec`` for run ``cfg``."""
     if setup.calibration is None:
         raise ValueError(f"node {spec.name!r} needs a calibration")
-    wait = None if cfg.clock == "lockstep" else round(cfg.target_wait_ms * 1e6)
-    return build_ecu(spec, setup.calibration, setup.speed_m_s, wait, cfg.controller)
+    return build_ecu(spec, setup.calibration, setup.speed_m_s, cfg.controller)
 
 
-def make_runner(ecu: Ecu, cfg: RunConfig, period_ns: int, **kwargs: Any) -> EcuRunner:
+def run_let(cfg: RunConfig, cal: Calibration) -> LetTable:
+    """The LET table of run ``cfg``: the calibration's period and D_apply, the run's
+    schedule."""
+    return let_table(cal.control_period_ns, cal.apply_delay_ns, cfg.schedule)
+
+
+def make_runner(ecu: Ecu, cfg: RunConfig, setup: NodeSetup, **kwargs: Any) -> EcuRunner:
     """The runner of ``ecu`` in run ``cfg`` (its I/O is attached when the bus opens)."""
-    return EcuRunner(ecu, None, period_ns, lockstep=cfg.clock == "lockstep",
-                     lockstep_wait_s=cfg.lockstep_timeout_ms / 2e3, **kwargs)
+    assert setup.calibration is not None
+    return EcuRunner(ecu, None, setup.period_ns, lockstep=cfg.clock == "lockstep",
+                     lockstep_wait_s=cfg.lockstep_timeout_ms / 2e3,
+                     let=run_let(cfg, setup.calibration), **kwargs)
 
 
 class ControllerNode(NodeBase):
@@ -48,7 +57,7 @@ class ControllerNode(NodeBase):
             raise ValueError(f"node {name!r} is not a controller node")
         setup = load_setup(cfg, spec.controllers[0])
         self.ecu = make_ecu(spec, cfg, setup)
-        self.runner = make_runner(self.ecu, cfg, setup.period_ns)
+        self.runner = make_runner(self.ecu, cfg, setup)
         super().__init__(cfg, out_dir)
         self.name = name
         self.priority_offset = spec.priority_offset
@@ -87,4 +96,5 @@ class ControllerNode(NodeBase):
     def stats(self) -> dict[str, Any]:
         out = super().stats()
         out.update(self.ecu.counters())
+        out["let"] = self.runner.let_stats()
         return out

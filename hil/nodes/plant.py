@@ -1,23 +1,26 @@
 """Plant node: the plant loop (:mod:`plant_sim.loop`), four wheel ECUs and the sensor ECUs.
 
-At each control instant ``t_k = k T`` the simulated sensor ECUs send cycle k's frames
-(:func:`hil.rig.sensors.sensor_frames`: ``BodyPreview``, ``WheelSensor_FR..RL``,
+The plant cycle (:class:`plant_sim.cycle.PlantCycle`, this node its ECU side), in both
+clocks. At each control instant ``t_k = k T`` the simulated sensor ECUs send cycle k's
+frames (:func:`hil.rig.sensors.sensor_frames`: ``BodyPreview``, ``WheelSensor_FR..RL``,
 ``BodyImu1``, ``BodyImu2``, CycleIndex ``k mod 16``). Commands (``LocalCmd_x`` or
 ``CentralCmd_x``, per the configured controller) go to the wheel ECUs
-(:class:`~hil.rig.wheels.WheelBank`: stale/invalid or PASSIVE -> zero force), which
-answer at once with ``WheelStatus_x``; their forces act on the plant loop.
+(:class:`~hil.rig.wheels.WheelBank`: stale/invalid or PASSIVE -> zero force) at their
+cycle's instant, which answer at once with ``WheelStatus_x``; the wheels' forces act on
+the car from ``t_k + D_apply`` (the calibration's; logical execution time,
+:mod:`firmware_py.comm.let`), exactly as in the offline runner.
 
-* lockstep: the plant cycle (:class:`plant_sim.cycle.PlantCycle`, this node its ECU
-  side): after sending cycle k the plant waits for the four commands answering it
+* lockstep: after sending cycle k the plant waits for the four commands answering it
   (CycleIndex = this cycle's) or ``lockstep_timeout_ms`` of wall time (counted), then
-  integrates the whole period with them - exactly the offline runner, which drives
-  the same cycle and ECUs through the same codec with zero transport delay.
-* realtime: the control instants are absolute deadlines (:class:`~hil.runtime.rate.Rate`,
-  never skipping: a late plant catches up). Between them the plant sleeps in the bus
-  receive and integrates lazily: a command received during 1 ms tick ``j`` (wall time
-  since the road start) is applied from tick ``j + 1``, so the plant first integrates up
-  to that tick with the old forces in one block. A command that goes stale drops its
-  wheel to zero force at the exact tick its timeout expires.
+  integrates the whole period - exactly the offline runner, which drives the same cycle
+  and ECUs through the same codec.
+* realtime: the instants are absolute deadlines on the clock the kernel stamps frames
+  with (epoch). The sensor frames of cycle k are encoded beforehand and sent at their
+  release (``--schedule time-triggered``: the DBC's start offsets; ``burst``: all at the
+  instant); then the plant serves the bus until ``t_k + D_apply``: a command that
+  arrived (its receive stamp) before that instant is its cycle's, a later one is a
+  counted miss (the wheel keeps its previous command). Only then does it integrate the
+  period, off the controllers' part of the cycle.
 
 The road starts once every expected controller node's ``Status`` (READY or RUNNING)
 was seen (``startup_timeout_s``). At the end ``OUT/plant_result.json`` holds the
@@ -32,13 +35,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
 from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.comm.let import let_table
 from firmware_py.ecu import cycle_index
 from firmware_py.ecu.table import node
 from firmware_py.signals import VehicleMeasurements
-from fourwics_contract import CYCLE_MOD, WHEELS
+from fourwics_contract import WHEELS
 from hil.analysis.ride import plant_metrics
 from hil.analysis.stats import p50_p99_max
 from hil.can.schedule import send_offsets_ns
@@ -46,11 +52,16 @@ from hil.nodes.common import duration_s, load_setup
 from hil.rig.calibration import preview_lookahead_m
 from hil.rig.sensors import measurements, sensor_frames
 from hil.rig.wheels import WheelBank
-from hil.runtime.clock import MonotonicClock
 from hil.runtime.config import DBC_NODES, RunConfig
-from hil.runtime.ecu_runner import POLL_S, lockstep_status_cycles, status_message
+from hil.runtime.ecu_runner import (
+    POLL_S,
+    MissRecord,
+    latest_cycle,
+    lockstep_status_cycles,
+    nearest_cycle,
+    status_message,
+)
 from hil.runtime.node import NodeBase
-from hil.runtime.rate import Rate
 from plant_sim.cycle import Forces, PlantCycle
 from plant_sim.loop import PlantLoop, Sample
 
@@ -62,6 +73,7 @@ BODY_FIELDS = ("heave", "lateral", "driver", "pitch", "roll", "yaw")
 RESULT_FILE = "plant_result.json"
 PROGRESS_FILE = "plant.progress"
 _READY_STATES = (int(NodeState.READY), int(NodeState.RUNNING))
+START_MARGIN_NS = 50_000_000  # realtime: t_0 this long after the road start is decided
 
 
 class StartupTimeoutError(RuntimeError):
@@ -85,6 +97,12 @@ class PlantNode(NodeBase):
         self.spc = self.period_ns // PLANT_DT_NS  # plant steps per control cycle
         if self.spc * PLANT_DT_NS != self.period_ns:
             raise ValueError("the control period must be a whole number of 1 ms plant steps")
+        cal = setup.calibration
+        self.apply_delay_ns = cal.apply_delay_ns if cal else round(DEFAULT_APPLY_DELAY_S * 1e9)
+        self.apply_ticks = self.apply_delay_ns // PLANT_DT_NS
+        if self.apply_ticks * PLANT_DT_NS != self.apply_delay_ns:
+            raise ValueError("D_apply must be a whole number of 1 ms plant steps")
+        self.let = let_table(self.period_ns, self.apply_delay_ns, cfg.schedule)
         self.n_cycles = int(round(duration_s(cfg) * 1e9 / self.period_ns))
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
@@ -93,6 +111,7 @@ class PlantNode(NodeBase):
         self.wheels = self.bank.wheels
         self.cmd_msgs = self.bank.cmd_msgs
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
+        self.wheel_misses = [MissRecord() for _ in self.wheels]
         self.expected = cfg.controller_nodes
         self.cycle = -1
         self.answered = [True] * 4
@@ -101,33 +120,25 @@ class PlantNode(NodeBase):
         self.lockstep_timeouts = 0
         self.timeouts: list[dict[str, Any]] = []  # wheels dropped to zero force (stale)
         self.lockstep_wait_ns: list[int] = []
+        self.release_late_ns: list[int] = []  # realtime: slot-0 send after its instant
         self.body: dict[str, list[float]] = {k: [] for k in ("t_s", *BODY_FIELDS)}
-        self.rate: Rate | None = None
         self.started = False
-        # realtime: wall time of tick 0, latest tick a frame may act at
-        self._t0_ns: int | None = None
-        self._cycle_end = 0
+        self._t0_ns: int | None = None  # realtime: epoch ns of t_0
+        self._actuated_ns = 0  # perf_counter_ns when the last period's forces were set
+        self._actuated = -1  # the last cycle whose forces were set
         # realtime: each sensor frame's send offset after the control instant (ns)
-        self.offsets_ns = send_offsets_ns([n for _s, n, _v in sensor_frames(
-            measurements(self.loop_.sample(0)), 0)], cfg.schedule)
-        self._later: list[tuple[int, str, dict[str, float]]] = []  # (offset, frame) due
-        self._advance_from = 0  # lockstep: perf_counter_ns when the period's forces were set
-        self._slot0_ns = 0
+        names = [n for _s, n, _v in sensor_frames(measurements(self.loop_.sample(0)), 0)]
+        self.offsets_ns = send_offsets_ns(names, cfg.schedule)
 
     # -- node hooks --------------------------------------------------------------------
     def rx_messages(self) -> list[str]:
         return [*self.cmd_msgs, *(node_status_message(n) for n in self.expected)]
 
     def now_ns(self) -> int:
+        """Plant time: realtime the wall clock since t_0, lockstep the integrated ticks."""
         if self._t0_ns is not None:
-            return self._wall_tick() * PLANT_DT_NS
+            return time.time_ns() - self._t0_ns
         return self.loop_.tick * PLANT_DT_NS
-
-    def _wall_tick(self) -> int:
-        """Realtime: the tick a frame received now acts from (the next 1 ms boundary)."""
-        assert self._t0_ns is not None
-        j = -(-(time.monotonic_ns() - self._t0_ns) // PLANT_DT_NS)
-        return min(max(j, self.loop_.tick), self._cycle_end)
 
     def status_faults(self, dbc_node: str) -> int:
         if dbc_node.startswith("WHEEL_"):
@@ -135,39 +146,56 @@ class PlantNode(NodeBase):
         return 0
 
     # -- frames ------------------------------------------------------------------------
-    def _handle(self, d: Decoded) -> None:
+    def _handle(self, d: Decoded, msg: can.Message) -> None:
+        """A command: stepped into its wheel ECU at its cycle's instant, unless it came
+        after its give-up instant (realtime: ``t_k + D_apply`` by its receive stamp;
+        lockstep: its cycle was actuated) - a counted miss."""
         i = self._cmd_index.get(d.name)
         if i is None:
             return
-        realtime = self._t0_ns is not None
-        arrival = self._wall_tick() if realtime else self.loop_.tick
         wheel = self.wheels[i]
-        self.bank.sense(*self.loop_.events(), wheel=i)
-        # answer first: the actuator has taken the command; the physics catch up after
-        for name, signals in wheel.step([d], arrival * PLANT_DT_NS):
-            self.io.send(name, signals)
-        if not d.ok:
+        index = cycle_index(d)
+        t_now = max(self.cycle, 0) * self.period_ns
+        if index is None:  # a bad frame: the wheel counts it
+            wheel.step([d], t_now)
             return
-        if realtime:  # (lockstep: the plant cycle applies the forces at the instant)
-            self._integrate_to(arrival)  # up to the arrival tick with the old forces
-            self.loop_.set_force(i, wheel.force_N)  # from the next tick on
-        if cycle_index(d) == self.cycle % CYCLE_MOD and not self.answered[i]:
-            self.answered[i] = True
+        if self._t0_ns is not None:
+            stamp = round(msg.timestamp * 1e9) - self._t0_ns
+            k = latest_cycle(index, (stamp + self.period_ns // 2) // self.period_ns)
+            instant = k * self.period_ns + self.apply_delay_ns
+            lateness = stamp - instant
+            if lateness < 0 and k <= self._actuated:  # in time, but the plant was late
+                lateness = max(time.time_ns() - self._t0_ns - instant, 0)
         else:
+            k = nearest_cycle(index, self.cycle)
+            lateness = 0 if k <= self._actuated else -1
+        if lateness >= 0 or k > self.cycle:
             self.late[i] += 1
+            self.wheel_misses[i].late(k, d.name, max(lateness, 0))
+            return
+        for name, signals in wheel.step([d], k * self.period_ns):
+            self.io.send(name, signals)
+        if k == self.cycle:
+            self.answered[i] = True
 
     def _pump(self, timeout_s: float) -> None:
         r = self.io.recv(timeout_s)
         if r is not None:
-            self._handle(r[0])
+            self._handle(*r)
 
-    def _drain(self, limit: int = 256) -> None:
-        """Handle every frame already queued: a late plant must still serve commands."""
-        for _ in range(limit):
+    def _serve_until(self, wall_ns: int) -> bool:
+        """Realtime: handle frames until epoch ``wall_ns``; then what is already queued
+        (its stamps decide). False if stopped."""
+        while (left := wall_ns - time.time_ns()) > 0:
+            self._pump(min(left / 1e9, POLL_S))
+            if self.stop.requested:
+                return False
+        for _ in range(256):
             r = self.io.recv(0.0)
             if r is None:
-                return
-            self._handle(r[0])
+                break
+            self._handle(*r)
+        return True
 
     # -- start-up ----------------------------------------------------------------------
     def wait_for_nodes(self) -> bool:
@@ -196,27 +224,68 @@ class PlantNode(NodeBase):
                 self.send_status()
         return True
 
-    # -- one control instant -------------------------------------------------------------
+    # -- the plant cycle's ECU side -------------------------------------------------------
     def send_sensors(self, k: int, sample: Sample) -> None:
-        """Plant cycle step 2: cycle ``k``'s sensor frames (realtime: at their slots)."""
+        """Plant cycle step 2: cycle ``k``'s sensor frames (realtime: encoded now, sent
+        at their release instants)."""
+        if k:
+            self.compute_ns.append(time.perf_counter_ns() - self._actuated_ns)
         for i in range(4):
             if not self.answered[i]:
                 self.missing[i] += 1
         self.cycle = k
         meas = measurements(sample)
+        self.bank.sense(sample.bump_stop, sample.lift_off)
         self._record_body(k, meas)
-        # realtime: frames of a later slot wait for it (:meth:`_send_slots`)
-        later = self._t0_ns is not None
-        self._slot0_ns = time.monotonic_ns()  # the cycle's slot 0: the body ECU's frame
-        for _sender, name, signals in sensor_frames(meas, k):
-            off = self.offsets_ns[name] if later else 0
-            if off:
-                self._later.append((off, name, signals))
-            else:
-                self.io.send(name, signals)
+        frames = [(self.offsets_ns[name] if self._t0_ns is not None else 0,
+                   self.io.encode(name, signals))
+                  for _sender, name, signals in sensor_frames(meas, k)]
         self.answered = [not self.cmd_msgs] * 4
-        if k % 10 == 0:  # every 0.2 s of simulated time
-            self._progress(k)
+        if self._t0_ns is None:
+            for _off, frame in frames:
+                if frame is not None:
+                    self.io.send_frame(*frame)
+        else:
+            instant = self._t0_ns + k * self.period_ns
+            for off in sorted({off for off, _f in frames}):
+                if not self._serve_until(instant + off):
+                    return
+                if off == 0:
+                    self.release_late_ns.append(time.time_ns() - instant)
+                for o, frame in frames:
+                    if o == off and frame is not None:
+                        self.io.send_frame(*frame)
+
+    def actuate(self, k: int) -> Forces | None:
+        """Plant cycle step 3: the commands answering cycle ``k`` (realtime: those that
+        arrived by ``t_k + D_apply``; lockstep: waited for up to the lockstep timeout),
+        gated at ``t_k``; None when stopped."""
+        if self._t0_ns is not None:
+            if not self._serve_until(self._t0_ns + k * self.period_ns + self.apply_delay_ns):
+                return None
+        elif not self._wait_lockstep():
+            return None
+        for i, m in enumerate(self.cmd_msgs):
+            if not self.answered[i]:
+                self.wheel_misses[i].missing(k, m)
+        self._gate(k * self.period_ns)
+        self._actuated = k
+        self._actuated_ns = time.perf_counter_ns()
+        return self.bank.forces()
+
+    def _wait_lockstep(self) -> bool:
+        t_wait = time.monotonic_ns()
+        deadline = t_wait + int(self.cfg.lockstep_timeout_ms * 1e6)
+        while not all(self.answered):
+            left = deadline - time.monotonic_ns()
+            if left <= 0:
+                self.lockstep_timeouts += 1
+                break
+            self._pump(min(left / 1e9, POLL_S))
+            if self.stop.requested:
+                return False
+        self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
+        return True
 
     def _record_body(self, k: int, meas: VehicleMeasurements) -> None:
         b = meas.body
@@ -231,54 +300,14 @@ class PlantNode(NodeBase):
             (self.out_dir / PROGRESS_FILE).write_text(
                 f"{k * self.period_ns / 1e9:.3f} {self.n_cycles * self.period_ns / 1e9:.3f}\n")
 
-    def _gate_tick(self, now: int) -> None:
-        """Staleness: a command that timed out drops its wheel to zero force."""
+    def _gate(self, now: int) -> None:
+        """Staleness at the cycle's instant: a command that timed out drops its wheel to
+        zero force."""
         for i in self.bank.gate(now):
-            self.loop_.set_force(i, 0.0)
             h = self.wheels[i].health[self.cmd_msgs[i]]
             last = h.last_good_ns
             self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
                                   "last_command_t_s": None if last is None else last / 1e9})
-
-    def _next_stale_tick(self) -> int | None:
-        """The first tick at which a wheel still under force sees its command stale."""
-        ticks = [(t - 1) // PLANT_DT_NS + 1 for w in self.wheels
-                 if (t := w.stale_at_ns()) is not None]
-        return min(ticks) if ticks else None
-
-    def _advance(self, e: int) -> None:
-        """Integrate up to tick ``e`` with the current forces (timed)."""
-        t0 = time.perf_counter_ns()
-        if self.loop_.advance_to(e) is not None:
-            self.compute_ns.append(time.perf_counter_ns() - t0)
-
-    def _integrate_to(self, target: int) -> None:
-        """Realtime: integrate from the last integrated tick to ``target`` in blocks."""
-        while self.loop_.tick < target:
-            e = target
-            stale = self._next_stale_tick()
-            if stale is not None and self.loop_.tick < stale < e:
-                e = stale
-            self._advance(e)
-            self._gate_tick(e * PLANT_DT_NS)
-
-    def _send_slots(self) -> bool:
-        """Realtime: send cycle ``k``'s later-slot frames at their offsets after slot 0
-        (when the body ECU's frame went out: the sensors are sampled at the instant, sent
-        after the plant integrated up to it), serving commands meanwhile; False if
-        stopped."""
-        self._later.sort(key=lambda f: f[0])
-        instant = self._slot0_ns
-        while self._later:
-            off = self._later[0][0]
-            while (left := instant + off - time.monotonic_ns()) > 0:
-                self._pump(min(left / 1e9, POLL_S))
-                if self.stop.requested:
-                    return False
-            while self._later and self._later[0][0] == off:
-                _off, name, signals = self._later.pop(0)
-                self.io.send(name, signals)
-        return True
 
     # -- main loops --------------------------------------------------------------------
     def loop(self) -> int:
@@ -286,66 +315,30 @@ class PlantNode(NodeBase):
             return 0
         self.started = True
         self.state = NodeState.RUNNING
-        done = self._run_lockstep() if self.lockstep else self._run_realtime()
+        done = self._run()
         self.write_result(done)
         return 0
 
-    def actuate(self, k: int) -> Forces | None:
-        """Plant cycle step 3 (lockstep): the commands answering cycle ``k``, waited for up
-        to the lockstep timeout, gated; None when stopped."""
-        t_wait = time.monotonic_ns()
-        deadline = t_wait + int(self.cfg.lockstep_timeout_ms * 1e6)
-        while not all(self.answered):
-            left = deadline - time.monotonic_ns()
-            if left <= 0:
-                self.lockstep_timeouts += 1
-                break
-            self._pump(min(left / 1e9, POLL_S))
-            if self.stop.requested:
-                return None
-        self.lockstep_wait_ns.append(time.monotonic_ns() - t_wait)
-        self._gate_tick(self.now_ns())
-        self._advance_from = time.perf_counter_ns()
-        return self.bank.forces()
-
-    def _run_lockstep(self) -> bool:
-        cycle = PlantCycle(self.loop_, self)
+    def _run(self) -> bool:
+        cycle = PlantCycle(self.loop_, self, self.apply_ticks)
         every = lockstep_status_cycles(self.period_ns)
+        if not self.lockstep:
+            self.loop_.warm_up()
+            self._t0_ns = time.time_ns() + START_MARGIN_NS
         for k in range(self.n_cycles):
             if self.stop.requested or not cycle.run_cycle(k):
                 return False
-            self.compute_ns.append(time.perf_counter_ns() - self._advance_from)
-            if k % every == 0:
-                self.send_status()
-        return True
-
-    def _run_realtime(self) -> bool:
-        self.loop_.warm_up()
-        clock = MonotonicClock()
-        start = clock.now_ns() + 2 * PLANT_DT_NS
-        # never skip: every step is integrated; a late plant catches up
-        rate = Rate(self.period_ns, clock, start_ns=start, max_lag_periods=None)
-        self.rate = rate
-        self._t0_ns = start
-        for k in range(self.n_cycles + 1):
-            tick = k * self.spc
-            self._cycle_end = tick  # frames before this instant act within the last period
-            while (left := rate.remaining_ns()) > 0:
-                self._pump(min(left / 1e9, POLL_S))
-                if self.stop.requested:
-                    return False
-            self._drain()
-            rate.mark()
-            self._integrate_to(tick)
-            if k == self.n_cycles:
-                break
-            self.send_sensors(k, self.loop_.sample(k))
-            self._cycle_end = tick + self.spc  # commands now act within this period
-            if self._later and not self._send_slots():
-                return False
-            self.deadline_misses = rate.stats.late_cycles
-            if self.status_wall_due():
-                self.send_status()
+            if k % 10 == 0:  # every 0.2 s of simulated time, after the period's work
+                self._progress(k)
+            if self.lockstep:
+                if k % every == 0:
+                    self.send_status()
+            else:
+                self.deadline_misses = sum(1 for x in self.release_late_ns
+                                           if x > self.period_ns // 2)
+                if self.status_wall_due():
+                    self.send_status()
+        self.compute_ns.append(time.perf_counter_ns() - self._actuated_ns)
         return True
 
     # -- result ------------------------------------------------------------------------
@@ -374,7 +367,8 @@ class PlantNode(NodeBase):
                          "timeouts": self.timeouts},
             "lockstep": {"timeouts": self.lockstep_timeouts,
                          "wait_ms": p50_p99_max(self.lockstep_wait_ns, 1e-6)},
-            "rate": self.rate.stats.as_dict() if self.rate else None,
+            "release": self.release_stats(),
+            "let": self.let_stats(),
         }
         if loop.tick:
             plant = loop.result()
@@ -388,11 +382,27 @@ class PlantNode(NodeBase):
         self.write_json(RESULT_FILE, _jsonable(self.result(completed)))
         self._progress(self.cycle + 1)
 
+    def release_stats(self) -> dict[str, Any] | None:
+        """Realtime: how late the cycles' first frames went out after their instants
+        (us), and how many were over half a period late (the plant's deadline misses)."""
+        if not self.release_late_ns:
+            return None
+        return {"lateness_us": p50_p99_max(self.release_late_ns, 1e-3),
+                "late_cycles": sum(1 for x in self.release_late_ns if x > self.period_ns // 2)}
+
+    def let_stats(self) -> dict[str, Any]:
+        """The wheel ECUs' LET record: per wheel the commands that missed ``t_k +
+        D_apply`` (cycle, lateness)."""
+        return {"apply_delay_ms": self.apply_delay_ns / 1e6, "schedule": self.let.schedule,
+                "wheels": {w.dbc_node: {"node": w.dbc_node, **r.as_dict()}
+                           for w, r in zip(self.wheels, self.wheel_misses, strict=True)
+                           if w.cmd_msg is not None}}
+
     def stats(self) -> dict[str, Any]:
         out = super().stats()
-        out["integration_compute_us"] = out.pop("compute_us")  # per integrated block
+        out["integration_compute_us"] = out.pop("compute_us")  # per period after actuation
         out["lockstep_timeouts"] = self.lockstep_timeouts
-        out["rate"] = self.rate.stats.as_dict() if self.rate else None
+        out["release"] = self.release_stats()
         return out
 
 

@@ -26,11 +26,20 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
 from firmware_py.comm import codec
+from firmware_py.comm.let import LetTable, let_table
 from firmware_py.ecu.table import calibration_kind
 from hil.analysis.counters import counter_steps
+from hil.analysis.let import (
+    OfflineTwin,
+    collect_misses,
+    compare_frames,
+    frames_by_cycle,
+    miss_keys,
+)
 from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
-from hil.analysis.stats import median
+from hil.analysis.slots import slot_report
 from hil.analysis.timing import (
     TimingConfig,
     TimingResult,
@@ -39,9 +48,12 @@ from hil.analysis.timing import (
     extract_raw,
 )
 from hil.can.bus import bus_bitrate
+from hil.can.schedule import Slot, schedule_table
 from hil.harness.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
+from hil.rig.calibration import controller_calibration
 from hil.runtime.config import DBC_NODES, RunConfig
+from plant_sim.params import load_params
 
 # the body IMU frames' DBC cycle time (20 ms: 50 Hz)
 CONTROL_PERIOD_S = codec.get_database().spec("BodyImu1").cycle_time_ns / 1e9
@@ -171,9 +183,9 @@ def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str,
 
 
 # -- offline reference ---------------------------------------------------------------
-# (cfg, transport delay s) -> the offline runner's 50 Hz body samples (values at each t_k,
-# the body signal names) and its plant-rate metrics: hil.sim.offline.offline_reference
-OfflineReference = Callable[[RunConfig, float], tuple[dict[str, np.ndarray], dict[str, Any]]]
+# (cfg, LET misses to re-simulate) -> the offline twin of the run (50 Hz body samples,
+# plant-rate metrics, command and target frames by cycle): hil.sim.offline.offline_reference
+OfflineReference = Callable[[RunConfig, tuple[tuple[str, int, str], ...]], OfflineTwin]
 
 
 def ride_comparison(hil: BodySeries, offline_values: Mapping[str, np.ndarray],
@@ -317,6 +329,21 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
         None if not realtime or not known else max(known) < lim.controller_cpu_percent,
         cpu, f"< {lim.controller_cpu_percent} % of one core each (road start to plant exit)",
         rt_note or ("" if known else "no process CPU data"))
+    sched = report.get("schedule", {})
+    out["slot_misses"] = _target(
+        None if not realtime or "total_misses" not in sched else sched["total_misses"] == 0,
+        sched.get("total_misses"), "== 0 (frames logged outside their LET window)", rt_note)
+    let = report.get("let", {})
+    out["let_misses"] = _target(
+        None if not realtime else let.get("miss_count", 0) == 0, let.get("miss_count"),
+        "== 0 (frames the nodes received after their give-up instant, or never)", rt_note)
+    explained = let.get("explained")
+    vs = let.get("vs_offline") or {}
+    out["offline_bytes"] = _target(
+        explained, f"{vs.get('equal', 0)}/{vs.get('compared', 0)}",
+        "commands and targets equal to offline cycle by cycle (with misses: equal to "
+        "offline re-simulated with them)", "" if explained is not None else
+        "no offline comparison")
     off = report.get("offline", {})
     worst = off.get("max_abs_rms_difference_percent")
     out["ride_vs_offline_percent"] = _target(
@@ -414,24 +441,19 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
         if stats is not None:
             p["node_stats"] = stats
     hil = body_series(fa, realtime=cfg.clock == "realtime")
-    off_values: dict[str, np.ndarray] | None = None
-    off_plant: dict[str, Any] | None = None
+    realtime = cfg.clock == "realtime"
+    twin: OfflineTwin | None = None
     if reference is not None and hil.cycles > 1:
-        off_values, off_plant = reference(cfg, 0.0)
-    ride, offline = ride_comparison(hil, off_values or {}, off_plant, plant_result)
-    if off_values is None:
+        twin = reference(cfg, ())
+    ride, offline = ride_comparison(hil, twin.body if twin else {},
+                                    twin.plant_rate if twin else None, plant_result)
+    if twin is None:
         offline = {"skipped": True, "samples_compared": 0}
-    delay_ms = _actuation_delay_ms(t["chains"]) if cfg.clock == "realtime" else 0
-    if reference is not None and off_values is not None and delay_ms > 0:
-        # what the offline runner gives with the HIL's median actuation delay: shows how
-        # much of the ride difference the delay explains (not a target)
-        d_values, d_plant = reference(cfg, delay_ms / 1e3)
-        _, d_off = ride_comparison(hil, d_values, d_plant, plant_result)
-        offline["delay_matched"] = {
-            "transport_delay_ms": delay_ms,
-            "difference_percent": d_off.get("difference_percent"),
-            "max_abs_rms_difference_percent": d_off.get("max_abs_rms_difference_percent"),
-        }
+    let = let_section(cfg, fa, processes, plant_result, twin, reference)
+    if let.get("offline_with_misses_ride") is not None:
+        offline["with_misses"] = let.pop("offline_with_misses_ride")
+    # the slots of the run's own LET table (D_apply, schedule); lockstep has no wall slots
+    schedule = _slot_check(fa, run_slots(cfg)) if realtime else t["schedule"]
     report: dict[str, Any] = {
         "run": run_section(out, run, cfg, plant_result, int(t["frames_total"])),
         "config": {**json.loads(cfg.to_json()),
@@ -444,7 +466,8 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
         "transport_floor": floor_section(_load_json(internals / TRANSPORT_FLOOR_NAME),
                                          t["chains"]),
         "bus_load": t["bus_load"],
-        "schedule": {**t["schedule"], "mode": cfg.schedule},
+        "schedule": {**schedule, "mode": cfg.schedule},
+        "let": let,
         "nodes": t["nodes"],
         "unknown_ids": t["unknown_ids"],
         "absent_messages": t["absent_messages"],
@@ -461,7 +484,7 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
     if not may_pass:
         report["targets"]["all_pass"] = False
         report["targets"]["all_pass_note"] = why
-    return report, timing, hil, off_values
+    return report, timing, hil, twin.body if twin is not None else None
 
 
 def realtime_section(processes: Mapping[str, Any], cfg: RunConfig) -> dict[str, Any]:
@@ -510,14 +533,74 @@ def floor_section(floor: Mapping[str, Any] | None,
     return out
 
 
-def _actuation_delay_ms(chains: Mapping[str, Any]) -> int:
-    """Median sensor -> command latency rounded up to whole 1 ms plant ticks (a command
-    acts from the tick after it arrives), capped at one control period (offline limit)."""
-    lat = [w["p50_us"] for name in ("sensor_to_command", "sensor_to_central_command")
-           for w in chains.get(name, {}).values() if w.get("p50_us") is not None]
-    if not lat:
-        return 0
-    return min(int(math.ceil(median(lat) / 1e3)), 20)
+MISSES_IN_REPORT = 1000  # misses listed in report.json (all are in the nodes' stats)
+
+
+def run_let(cfg: RunConfig) -> LetTable:
+    """The LET table run ``cfg`` ran on: its calibration's period and D_apply, its
+    schedule (passive: the DBC period and the default D_apply)."""
+    cal = controller_calibration(cfg.controller, load_params(cfg.params_path),
+                                 cfg.calibration_4wics if calibration_kind(cfg.controller)
+                                 == "4wics" else cfg.calibration_centralized)
+    if cal is None:
+        return let_table(codec.get_database().spec("WheelSensor_FR").cycle_time_ns,
+                         round(DEFAULT_APPLY_DELAY_S * 1e9), cfg.schedule)
+    return let_table(cal.control_period_ns, cal.apply_delay_ns, cfg.schedule)
+
+
+def _slot_check(fa: FrameArrays, slots: dict[str, Slot]) -> dict[str, Any]:
+    db = codec.get_database()
+    times = {n: np.sort(fa.log_time_ns[(fa.arbitration_id == db.spec(n).frame_id)
+                                       & ~fa.is_extended & ~fa.is_error_frame])
+             for n in slots}
+    return slot_report(times, slots)
+
+
+def run_slots(cfg: RunConfig) -> dict[str, Slot]:
+    """The slots (LET windows) of run ``cfg``."""
+    table = run_let(cfg)
+    return schedule_table(apply_delay_ns=table.apply_delay_ns, schedule=cfg.schedule)
+
+
+def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
+                plant_result: Mapping[str, Any] | None, twin: OfflineTwin | None,
+                reference: OfflineReference | None) -> dict[str, Any]:
+    """``report.let``: the LET instants of the run, every miss the nodes recorded
+    (cycle, frame, lateness), and the commands and targets of the log compared byte for
+    byte, cycle by cycle, with the offline run and with the offline run re-simulated
+    with exactly those misses (see :mod:`hil.analysis.let`)."""
+    table = run_let(cfg)
+    misses = collect_misses({n: p.get("node_stats") for n, p in processes.items()},
+                            plant_result)
+    by_frame: dict[str, int] = {}
+    for m in misses:
+        by_frame[m["frame"]] = by_frame.get(m["frame"], 0) + 1
+    first_miss = misses[0]["cycle"] if misses else None
+    out: dict[str, Any] = {
+        "apply_delay_ms": table.apply_delay_ns / 1e6, "schedule": table.schedule,
+        "windows_ms": {m: [r / 1e6, e / 1e6] for m in table.messages()
+                       for r, e in (table.window_ns(m),)},
+        "miss_count": len(misses), "misses_by_frame": by_frame, "first_miss_cycle": first_miss,
+        "misses": misses[:MISSES_IN_REPORT], "misses_listed": min(len(misses), MISSES_IN_REPORT),
+    }
+    if twin is None:
+        out["explained"] = None
+        return out
+    run_frames = frames_by_cycle(fa, period_ns=table.period_ns
+                                 if cfg.clock == "realtime" else None)
+    vs = out["vs_offline"] = compare_frames(run_frames, twin.frames)
+    if not misses:
+        out["explained"] = vs["identical"]
+        return out
+    if reference is not None:
+        again = reference(cfg, miss_keys(misses))
+        with_m = out["vs_offline_with_misses"] = compare_frames(run_frames, again.frames)
+        first = vs["first_differing_cycle"]
+        out["explained"] = with_m["identical"] and (first is None or first >= first_miss)
+        hil = body_series(fa, realtime=cfg.clock == "realtime")
+        out["offline_with_misses_ride"] = ride_comparison(
+            hil, again.body, again.plant_rate, plant_result)[1]
+    return out
 
 
 def _lockstep_stats(plant_result: Mapping[str, Any] | None, cfg: RunConfig) -> dict[str, Any]:
@@ -702,11 +785,10 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
         out.append(f"| driver Wk (plant rate) | {_f(ride.get('weighted_rms_driver'), 4)} | "
                    f"{_f(off.get('weighted_rms_driver'), 4)} | "
                    f"{_f(dp.get('weighted_rms_driver'), 2)} | | | | |")
-    dm = off.get("delay_matched")
-    if dm and dm.get("max_abs_rms_difference_percent") is not None:
-        out += ["", f"Offline with the HIL's median actuation delay ({dm['transport_delay_ms']} "
-                f"ms): largest |rms difference| {dm['max_abs_rms_difference_percent']:.2f} % "
-                "(informative, not a target)."]
+    wm = off.get("with_misses")
+    if wm and wm.get("max_abs_rms_difference_percent") is not None:
+        out += ["", "Offline re-simulated with the run's LET misses: largest |rms "
+                f"difference| {wm['max_abs_rms_difference_percent']:.2f} %."]
     if off.get("max_abs_band_difference_percent") is not None:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]

@@ -24,7 +24,6 @@ def config_dict(cfg: SimConfig) -> dict[str, Any]:
         "duration_s": cfg.resolved_duration_s,
         "seed": cfg.seed,
         "plant_dt_s": cfg.plant_dt_s,
-        "transport_delay_s": cfg.transport_delay_s,
         "vehicle_name": cfg.params.name,
         "vehicle_fingerprint": fingerprint(cfg.params),
         "payload_kg": cfg.payload_kg,
@@ -50,6 +49,7 @@ def events_dict(res: SimResult) -> dict[str, Any]:
 def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
     """The ``fourwics sim`` JSON document."""
     cfg = config_dict(res.config)
+    cfg["apply_delay_s"] = res.apply_delay_s  # D_apply as run (given, or the calibration's)
     return {
         "format": "fourwics-sim",
         "config": cfg,

@@ -19,6 +19,9 @@ from plant_sim.roads import check_scenario
 CLOCKS = ("realtime", "lockstep")
 # DBC node names of each process (the plant hosts the four wheel ECUs and the body ECU)
 DBC_NODES: dict[str, tuple[str, ...]] = {n.name: n.dbc_nodes for n in NODES}
+# keys of older run configurations that no longer mean anything (ignored when read):
+# target_wait_ms, a local's wait for its target, is the LET give-up instant now
+RETIRED_KEYS = frozenset({"target_wait_ms"})
 __all__ = ["CLOCKS", "CONTROLLERS", "DBC_NODES", "NODE_NAMES", "RunConfig",
            "controller_nodes"]
 
@@ -41,7 +44,6 @@ class RunConfig:
     lockstep_timeout_ms: float = 200.0  # wall time the plant waits for a cycle's commands
     startup_timeout_s: float = 30.0  # for every expected node's status frame
     realtime_priority: int = 50  # SCHED_FIFO priority where permitted (0: do not try)
-    target_wait_ms: float = 4.0  # realtime: a local waits this long for its cycle's target
     # realtime: the plant sends its frames at their slots (hil.can.schedule) or all at once
     schedule: str = "time-triggered"
     # single: one bus; split: chassis + 4 corner buses; auto (``fourwics hil``'s default,
@@ -63,8 +65,6 @@ class RunConfig:
                              "split")
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
-        if not 0.0 <= self.target_wait_ms < 20.0:
-            raise ValueError(f"target wait must be in [0, 20) ms, got {self.target_wait_ms}")
         if self.speed_kmh is not None and not self.speed_kmh > 0:
             raise ValueError(f"speed must be > 0 km/h, got {self.speed_kmh}")
         unknown = [n for n in self.external if n not in NODE_NAMES]
@@ -82,6 +82,7 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
         known = {f.name for f in fields(cls)}
+        data = {k: v for k, v in data.items() if k not in RETIRED_KEYS}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown run configuration key(s): {', '.join(unknown)}")

@@ -6,10 +6,13 @@ send what they sample (the state at ``t_k``, accelerations under the force held 
 the previous period, and the road under the front wheels: the preview sensor). Every
 frame goes through the codec (encode, then decode: the same quantisation, counters and
 CRCs as on the bus) to the ECUs of :mod:`firmware_py.ecu` (center, locals, centralized,
-wheels), in send order with zero transport delay: exactly the lockstep HIL. The wheel
-ECUs' gated forces act on the plant from ``t_k + transport_delay`` until the next
-command. Deterministic for a seed: nothing here reads a clock unless ``clock_ns`` is
-given.
+wheels), in send order with zero transport delay, each stepped at its cycle's instant
+(logical execution time: exactly what the lockstep HIL and, without misses, the
+real-time HIL compute). The wheel ECUs' gated forces act on the plant from ``t_k +
+D_apply`` (the calibration's ``apply_delay_s``) until the next command. A run's LET
+misses can be replayed (``SimConfig.misses``: those frames do not reach their receiver,
+which gives the cycle up at its give-up instant as on the bus). Deterministic for a
+seed: nothing here reads a clock unless ``clock_ns`` is given.
 """
 
 from __future__ import annotations
@@ -24,12 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_py.calibration import Calibration
-from firmware_py.comm.codec import Decoded, Decoder, Encoder
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
+from firmware_py.comm.codec import Decoded, Decoder, Encoder, get_database
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
 from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import VehicleMeasurements
+from hil.analysis.let import COMPARED_MESSAGES, OfflineTwin
 from hil.analysis.ride import plant_metrics
 from hil.rig.calibration import control_period_ns, controller_calibration, preview_lookahead_m
 from hil.rig.sensors import measurements, sensor_frames
@@ -53,6 +57,9 @@ class SimConfig:
     """One offline run. ``speed_kmh``/``duration_s`` default per scenario.
 
     ``params`` is the nominal vehicle: the controllers' calibrations must match it.
+    ``apply_delay_s``: D_apply, when each command of cycle k takes effect (``t_k +
+    D_apply``; default the calibration's, as in the HIL). ``misses``: frames to treat as
+    missed at their receiver (a HIL run's LET misses, to re-simulate it exactly).
     ``payload_kg`` (kg, >= 0) is added to the plant's sprung body at the seat position
     (:func:`plant_sim.params.with_payload`), so the plant is :attr:`plant_params` while
     the controllers keep the nominal calibration (the paper's sprung-mass variation).
@@ -64,10 +71,12 @@ class SimConfig:
     duration_s: float | None = None
     seed: int = 0
     plant_dt_s: float = 0.001
-    transport_delay_s: float = 0.0
+    apply_delay_s: float | None = None  # D_apply (s); None: the calibration's
     params: VehicleParams = PAPER
     calibration_path: Path | None = None
     payload_kg: float = 0.0
+    # (receiver DBC node, cycle, message): frames that miss their instant there
+    misses: tuple[tuple[str, int, str], ...] = ()
 
     def __post_init__(self) -> None:
         check_scenario(self.scenario)
@@ -80,8 +89,9 @@ class SimConfig:
         if self.duration_s is not None and not (self.duration_s > 0
                                                 and math.isfinite(self.duration_s)):
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
-        if self.transport_delay_s < 0:
-            raise ValueError(f"transport delay must be >= 0 s, got {self.transport_delay_s}")
+        if self.apply_delay_s is not None and not (math.isfinite(self.apply_delay_s)
+                                                   and self.apply_delay_s >= 0):
+            raise ValueError(f"apply delay must be >= 0 s, got {self.apply_delay_s}")
         if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0.0):
             raise ValueError(f"payload must be a finite mass >= 0 kg, got {self.payload_kg}")
 
@@ -99,13 +109,12 @@ class SimConfig:
 
 def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
                     ) -> list[Ecu]:
-    """The controller ECUs of a configuration, from the node table (locals wait for their
-    cycle's target as in lockstep)."""
+    """The controller ECUs of a configuration, from the node table."""
     if controller == "passive":
         return []
     if cal is None:
         raise ValueError(f"controller {controller!r} needs a calibration")
-    return [build_ecu(spec, cal, speed_m_s, wait_ns=None, controller=controller) for spec in NODES
+    return [build_ecu(spec, cal, speed_m_s, controller) for spec in NODES
             if spec.ecu is not None and controller in spec.controllers]
 
 
@@ -114,9 +123,14 @@ class CodecBus:
     once, delivered in send order (breadth first) to every ECU that monitors the
     message, like a lossless bus. ``hook`` sees every frame sent."""
 
-    def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None) -> None:
+    def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None, period_ns: int = 0,
+                 drops: frozenset[tuple[str, int, str]] = frozenset()) -> None:
+        if drops and period_ns <= 0:
+            raise ValueError("dropping frames by cycle needs the control period")
         self.ecus = ecus
         self.hook = hook
+        self.period_ns = period_ns
+        self.drops = drops
         self.decoder = Decoder()
         self._encoders: dict[str, Encoder] = {}
         self._routes: dict[str, list[Ecu]] = {}
@@ -140,12 +154,31 @@ class CodecBus:
         self._queue.append(self.decoder.decode(fid, data))
 
     def deliver(self, now_ns: int) -> None:
-        """Deliver every queued frame, and what the ECUs send in answer, at ``now_ns``."""
+        """Deliver every queued frame, and what the ECUs send in answer (sent at
+        ``now_ns``, stepped at the instant of its cycle)."""
+        t_k = now_ns - now_ns % self.period_ns if self.period_ns else now_ns
+        k = t_k // self.period_ns if self.period_ns else 0
         while self._queue:
             d = self._queue.popleft()
             for ecu in self._receivers(d.name):
-                for name, signals in ecu.step([d], now_ns):
+                if self.drops and (ecu.dbc_node, k, d.name) in self.drops:
+                    continue
+                for name, signals in ecu.step([d], t_k):
                     self.send(ecu.dbc_node, name, signals, now_ns)
+
+    def give_up(self, before_ns: int) -> None:
+        """Step every ECU still waiting for a cycle's input at its give-up instant (the
+        earliest first, up to ``before_ns``), delivering what each sends then."""
+        while True:
+            due = [(d, i) for i, e in enumerate(self.ecus)
+                   if (d := e.deadline_ns()) is not None and d < before_ns]
+            if not due:
+                return
+            deadline, i = min(due)
+            ecu = self.ecus[i]
+            for name, signals in ecu.step([], deadline):
+                self.send(ecu.dbc_node, name, signals, deadline)
+            self.deliver(deadline)
 
 
 @dataclass
@@ -157,6 +190,8 @@ class SimResult:
     plant: PlantResult
     cycle_compute_ns: list[int] = field(default_factory=list)
     calibration_version: str | None = None
+    apply_delay_s: float = 0.0  # the D_apply the run used
+    misses: list[tuple[str, int, str]] = field(default_factory=list)  # ECU give-ups
     controller_stats: dict[str, Any] = field(default_factory=dict)  # e.g. clipped fractions
 
     @property
@@ -201,6 +236,7 @@ class InProcessEcus:
         self.clock_ns = clock_ns
         self.on_cycle = on_cycle
         self.compute_ns: list[int] = []
+        self.misses: list[tuple[str, int, str]] = []  # (DBC node, cycle, message) given up
         self._meas: VehicleMeasurements | None = None
         self._t0 = 0
 
@@ -215,6 +251,10 @@ class InProcessEcus:
     def actuate(self, k: int) -> Forces:
         now = k * self.period_ns
         self.bus.deliver(now)
+        self.bus.give_up(now + self.period_ns)  # only when a frame was dropped
+        for ecu in self.bus.ecus:
+            if ecu.misses:
+                self.misses += [(ecu.dbc_node, c, m) for c, m in ecu.take_misses()]
         self.wheels.gate(now)  # a command gone stale drops to zero force
         if self.clock_ns is not None:
             self.compute_ns.append(self.clock_ns() - self._t0)
@@ -223,6 +263,21 @@ class InProcessEcus:
             assert self._meas is not None
             self.on_cycle(k, self._meas, forces)
         return forces
+
+
+def apply_delay_ticks(cfg: SimConfig, cal: Calibration | None, steps_per_cycle: int) -> int:
+    """D_apply in plant ticks: the configured one, else the calibration's (passive: its
+    default); ValueError unless tick-aligned and within the control period."""
+    delay_s = cfg.apply_delay_s
+    if delay_s is None:
+        delay_s = cal.apply_delay_s if cal is not None else DEFAULT_APPLY_DELAY_S
+    ticks = round(delay_s / cfg.plant_dt_s)
+    if abs(ticks * cfg.plant_dt_s - delay_s) > 1e-9:
+        raise ValueError(f"apply delay {delay_s * 1e3:g} ms is not a whole number of "
+                         f"{cfg.plant_dt_s * 1e3:g} ms plant ticks")
+    if ticks > steps_per_cycle:
+        raise ValueError("an apply delay longer than one control period is not supported")
+    return ticks
 
 
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
@@ -247,23 +302,23 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     steps_per_cycle = round(period_s / cfg.plant_dt_s)
     if abs(steps_per_cycle * cfg.plant_dt_s - period_s) > 1e-9:
         raise ValueError("the control period must be a whole number of plant steps")
-    delay_steps = round(cfg.transport_delay_s / cfg.plant_dt_s)
-    if delay_steps > steps_per_cycle:
-        raise ValueError("transport delay longer than one control period is not supported")
+    delay_steps = apply_delay_ticks(cfg, cal, steps_per_cycle)
     n_cycles = int(round(duration / period_s))
     loop = PlantLoop(plant_params, road, n_cycles, steps_per_cycle, cfg.plant_dt_s,
                      preview_lookahead_m(cal))
     wheels = WheelBank(cfg.controller)
     ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
-    side = InProcessEcus(CodecBus([*ecus, *wheels.wheels], on_frame), wheels,
-                         round(period_s * 1e9), clock_ns, on_cycle)
+    period_ns = round(period_s * 1e9)
+    bus = CodecBus([*ecus, *wheels.wheels], on_frame, period_ns, frozenset(cfg.misses))
+    side = InProcessEcus(bus, wheels, period_ns, clock_ns, on_cycle)
 
     def report(k: int) -> None:
         if progress is not None and k % 50 == 0:
             progress((k + 1) * period_s)
 
     plant = PlantCycle(loop, side, delay_steps).run(report)
-    res = SimResult(cfg, plant, side.compute_ns, cal.calibration_version if cal else None)
+    res = SimResult(cfg, plant, side.compute_ns, cal.calibration_version if cal else None,
+                    apply_delay_s=delay_steps * cfg.plant_dt_s, misses=side.misses)
     for ecu in ecus:
         stats = getattr(ecu, "stats", None)
         if callable(stats):
@@ -334,24 +389,33 @@ OFFLINE_FIELDS: dict[str, str] = {
 }
 
 
-def offline_reference(cfg: RunConfig, transport_delay_s: float = 0.0
-                      ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The offline twin of HIL run ``cfg`` (``transport_delay_s`` between the sensors and the
-    forces): its 50 Hz body samples (values at each t_k, named as
-    :data:`OFFLINE_FIELDS`) and plant-rate metrics (what the HIL
-    report compares with)."""
+def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] = ()
+                      ) -> OfflineTwin:
+    """The offline twin of HIL run ``cfg`` (same scenario, seed, calibration and D_apply;
+    ``misses``: the run's LET misses, re-simulated): its 50 Hz body samples (values at
+    each t_k, named as :data:`OFFLINE_FIELDS`), plant-rate metrics and command and
+    target frames by cycle (what the HIL report compares with)."""
     cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"
            else cfg.calibration_centralized)
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
-                    calibration_path=Path(cal) if cal else None,
-                    transport_delay_s=transport_delay_s)
+                    calibration_path=Path(cal) if cal else None, misses=misses)
     samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
+    db = get_database()
+    compared = {db.spec(m).frame_id: m for m in COMPARED_MESSAGES}
+    frames: dict[str, dict[int, bytes]] = {}
+    period_ns = control_period_ns(controller_calibration(cfg.controller, sim.params,
+                                                        sim.calibration_path))
 
     def on_cycle(k: int, meas: Any, forces: Any) -> None:
         for name, fld in OFFLINE_FIELDS.items():
             samples[name].append(getattr(meas.body, fld))
 
-    res = run_offline(sim, on_cycle=on_cycle)
-    plant_rate = result_metrics(res)
-    return {k: np.asarray(v) for k, v in samples.items()}, plant_rate
+    def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
+        name = compared.get(fid)
+        if name is not None:
+            frames.setdefault(name, {}).setdefault(t_ns // period_ns, data)
+
+    res = run_offline(sim, on_cycle=on_cycle, on_frame=on_frame)
+    return OfflineTwin({k: np.asarray(v) for k, v in samples.items()}, result_metrics(res),
+                       frames, misses)

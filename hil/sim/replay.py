@@ -9,10 +9,13 @@ byte for byte with the k-th frame of that message in the log (``Status_*`` frame
 run-time timing and are not compared).
 
 The node's own runner (:class:`~hil.runtime.ecu_runner.EcuRunner`) drives the ECU, its
-bus a recorder. Time: lockstep logs use the runner's virtual time (trigger frames times
-the control period), so the replay is exact; realtime logs use the log time since the
-first frame (an approximation of the node's clock), so waits and timeouts may differ:
-the result is a match rate.
+bus a recorder, on logical execution time: every frame is stepped at its cycle's
+instant, so what the ECU computes depends only on which frames of a cycle it got. Which
+ones it did not get in time (its LET misses) is in the run's record
+(``RUN/nodes/NODE.stats.json``, beside ``RUN/run.mcap``): with it a real-time log
+replays exactly, like a lockstep one; without it the misses are judged from the log's
+receive times (the logger's, not the node's: a frame within microseconds of its give-up
+instant may be judged differently).
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ class ReplayResult:
     frames_fed: int
     messages: dict[str, MessageMatch]
     differences: list[dict[str, Any]] = field(default_factory=list)
+    misses_from: str | None = None  # the run record the LET misses came from
+    misses: int = 0  # frames dropped as misses
 
     @property
     def compared(self) -> int:
@@ -76,7 +81,8 @@ class ReplayResult:
 
     def as_dict(self) -> dict[str, Any]:
         return {"node": self.node, "clock": self.clock, "frames_fed": self.frames_fed,
-                "ok": self.ok, "compared": self.compared, "matched": self.matched,
+                "misses_from": self.misses_from, "misses": self.misses, "ok": self.ok,
+                "compared": self.compared, "matched": self.matched,
                 "match_rate": self.match_rate,
                 "messages": {k: vars(v) for k, v in sorted(self.messages.items())},
                 "differences": self.differences}
@@ -105,17 +111,17 @@ class _Recorder(can.BusABC):
         return None, False
 
 
-class _LogClock:
-    """The log's time (ns) as the realtime clock of the replayed runner."""
-
-    def __init__(self) -> None:
-        self.t_ns = 0
-
-    def now_ns(self) -> int:
-        return self.t_ns
-
-    def sleep_until(self, t_ns: int) -> None:
-        self.t_ns = max(self.t_ns, t_ns)
+def run_misses(path: Path, node: str) -> tuple[frozenset[tuple[int, str]], Path] | None:
+    """The LET misses node ``node`` recorded in the run of log ``path`` (``(cycle,
+    message)``, from ``nodes/NODE.stats.json`` beside it); None without a record."""
+    stats = path.parent / "nodes" / f"{node}.stats.json"
+    try:
+        let = json.loads(stats.read_text()).get("let")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
+    if not isinstance(let, dict):
+        return None
+    return frozenset((int(m["cycle"]), str(m["frame"])) for m in let.get("misses", [])), stats
 
 
 def _frames(path: Path) -> Iterator[tuple[int, int, bytes]]:
@@ -151,10 +157,12 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
     tx_names = {n for n in db.tx_allowlist(dbc_node) if not n.startswith("Status_")}
     tx_ids = {db.spec(n).frame_id: n for n in tx_names}
     logged: dict[str, list[bytes]] = {n: [] for n in tx_names}
-    # the node's own runner, its bus a recorder, its realtime clock the log's
-    bus, clock = _Recorder(), _LogClock()
+    record = run_misses(path, node)
+    # the node's own runner, its bus a recorder, the log's receive times its arrivals
+    bus = _Recorder()
     io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages)
-    runner = make_runner(ecu, cfg, setup.period_ns, clock=clock)
+    runner = make_runner(ecu, cfg, setup, replay=True,
+                         drops=None if record is None else record[0])
     runner.io = io
     fed = 0
     for log_ns, fid, data in _frames(path):
@@ -163,18 +171,18 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
             continue
         if fid not in rx_ids:
             continue
-        if not fed:
-            runner.t0_ns = log_ns
-        clock.t_ns = log_ns
         fed += 1
-        runner.on_frame(io.decoder.decode(fid, data))
-    for name, signals in ecu.flush(max(runner.cycle, 0) * setup.period_ns):
-        io.send(name, signals)
+        runner.feed(io.decoder.decode(fid, data), log_ns)
+    runner.finish()
+    bus.shutdown()
     sent: dict[str, list[bytes]] = {n: [] for n in tx_names}
     for msg in bus.sent:
         if msg.arbitration_id in tx_ids:
             sent[tx_ids[msg.arbitration_id]].append(bytes(msg.data))
-    return _compare(node, cfg.clock, fed, logged, sent)
+    res = _compare(node, cfg.clock, fed, logged, sent)
+    res.misses_from = None if record is None else str(record[1])
+    res.misses = runner.misses.late_frames
+    return res
 
 
 def _compare(node: str, clock: str, fed: int, logged: dict[str, list[bytes]],

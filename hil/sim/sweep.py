@@ -240,7 +240,7 @@ def case_key(case: SweepCase) -> str:
         "format": CASE_FORMAT,
         "args": case.args(),
         "plant_dt_s": cfg.plant_dt_s,
-        "transport_delay_s": cfg.transport_delay_s,
+        "apply_delay_s": cfg.apply_delay_s,
         "vehicle_fingerprint": fingerprint(case.params),
         "calibrations_sha256": None if case.controller == "passive" else calibrations_sha256(),
         "road_file_sha256": road_file,

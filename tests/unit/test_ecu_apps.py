@@ -1,6 +1,8 @@
-"""The ECU applications directly (no bus): pairing by CycleIndex, the local safety gate
-(garbage, lost target, stale sensor, limits), the wheel command gate, center faults and
-the centralized cycle set. Frames go through the real codec."""
+"""The ECU applications directly (no bus), stepped as a runner steps them on logical
+execution time (a cycle's frames at its instant, the give-up instant with no frames):
+pairing of a cycle's inputs, give-ups and their fallbacks, the local safety gate
+(garbage, lost target, stale sensor, limits), the wheel command gate, the center's
+reports and faults and the centralized cycle set. Frames go through the real codec."""
 
 from __future__ import annotations
 
@@ -48,7 +50,12 @@ class Frames:
 
     def target(self, k: int, acc: float = 0.0) -> Decoded:
         return self.make("CENTER", "CenterTargetsZ", {
-            "AccZ_FR": acc, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0,
+            "AccZ_FR": acc, "AccZ_FL": acc, "AccZ_RR": acc, "AccZ_RL": acc,
+            "CycleIndex": k % 16})
+
+    def target_y(self, k: int, acc: float = 0.0) -> Decoded:
+        return self.make("CENTER", "CenterTargetsY", {
+            "AccY_FR": acc, "AccY_FL": acc, "AccY_RR": acc, "AccY_RL": acc,
             "CycleIndex": k % 16})
 
 
@@ -68,110 +75,144 @@ def test_node_table_drives_the_process_sets() -> None:
         controller_nodes("lqr")
 
 
-def test_local_pairs_sensor_and_target_by_cycle_index_across_a_lost_frame() -> None:
-    f = Frames()
-    ecu = LocalEcu("FR", cal4(), wait_ns=None)
-    out = []
-    for k in range(6):
-        if k != 2:  # the target of cycle 2 is lost on the bus
-            assert ecu.step([f.target(k, 0.5)], k * CYCLE) == []
-        tx = ecu.step([f.sensor(k)], k * CYCLE)
-        if k == 2:  # waits for its target; the next sensor frame releases it
-            assert tx == [] and ecu.waiting
-            continue
-        out.append((k, tx))
-    # cycle 2 ran when cycle 3's sensor frame came, with the latest (cycle 1) target
-    k3 = dict(out)[3]
-    assert [cmd_of(k3[:2])["CycleIndex"], cmd_of(k3[2:])["CycleIndex"]] == [2, 3]
-    assert ecu.target_wait_timeouts == 1
-    for k, tx in out:
-        if k != 3:
-            assert cmd_of(tx)["CycleIndex"] == k and cmd_of(tx)["Mode"] == Mode.ACTIVE
+GIVE_UP = 9 * MS  # the locals' give-up instant with the shipped D_apply (10 ms)
 
 
-def test_local_target_first_or_sensor_first_gives_the_same_command() -> None:
-    def run(target_first: bool) -> list[Any]:
+def cycle(f: Frames, k: int, acc: float = 0.0, wheel: str = "FR", target: bool = True,
+          sensor: bool = True, sensor_acc: float = 0.0) -> list[Decoded]:
+    """Cycle k's inputs of a local, in the order target Z, target Y, sensor."""
+    out = [f.target(k, acc), f.target_y(k)] if target else []
+    return out + ([f.sensor(k, sensor_acc, wheel)] if sensor else [])
+
+
+def run_cycle(ecu: LocalEcu, frames: list[Decoded], k: int) -> list[Any]:
+    """Step cycle k's frames at t_k, one by one, then the give-up instant."""
+    tx = []
+    for d in frames:
+        tx += ecu.step([d], k * CYCLE)
+    return tx + ecu.step([], k * CYCLE + ecu.give_up_ns)
+
+
+def test_local_give_up_instant_comes_from_d_apply() -> None:
+    assert LocalEcu("FR", cal4()).give_up_ns == GIVE_UP  # one hop before t_k + 10 ms
+    late = dataclasses.replace(cal4(), apply_delay_s=0.015)
+    assert LocalEcu("FR", late).give_up_ns == 14 * MS
+    with pytest.raises(ValueError, match="give_up_ns"):
+        LocalEcu("FR", cal4(), give_up_ns=CYCLE)
+
+
+def test_local_runs_as_soon_as_a_cycle_is_complete_in_any_order() -> None:
+    def run(order: tuple[int, ...]) -> list[Any]:
         f = Frames()
-        ecu = LocalEcu("RL", cal4(), wait_ns=None)
+        ecu = LocalEcu("RL", cal4())
         sent = []
         for k in range(10):
-            frames = [f.target(k, 0.3 * k), f.sensor(k, 0.1, "RL")]
-            if not target_first:
-                frames.reverse()
-            sent += ecu.step(frames, k * CYCLE)
+            frames = cycle(f, k, 0.3 * k, "RL", sensor_acc=0.1)
+            for i in order:
+                sent.append(ecu.step([frames[i]], k * CYCLE))
+            assert ecu.step([], k * CYCLE + GIVE_UP) == []  # nothing left to give up
         return sent
 
-    assert run(True) == run(False)
+    base = run((0, 1, 2))
+    assert [len(tx) for tx in base] == [0, 0, 2] * 10  # report and command on the last
+    for order in ((2, 1, 0), (1, 2, 0), (0, 2, 1)):
+        got = run(order)
+        assert [tx for tx in got if tx] == [tx for tx in base if tx]
 
 
-def test_local_timed_wait_runs_with_the_latest_target_at_its_deadline() -> None:
+def test_local_holds_a_missing_target_at_the_give_up_instant() -> None:
     f = Frames()
-    ecu = LocalEcu("FR", cal4(), wait_ns=4 * MS)
-    ecu.step([f.target(0), f.sensor(0)], 0)
-    assert ecu.step([f.sensor(1)], CYCLE) == [] and ecu.deadline_ns() == CYCLE + 4 * MS
-    assert ecu.step([], CYCLE + 3 * MS) == []
-    tx = ecu.step([], CYCLE + 4 * MS)
-    assert cmd_of(tx)["CycleIndex"] == 1 and ecu.misses_in_row == 1
-    for k in range(2, 4):  # two more misses: then it stops waiting (center gone)
-        ecu.step([f.sensor(k)], k * CYCLE)
-        ecu.step([], k * CYCLE + 5 * MS)
-    assert ecu.misses_in_row == 3
-    assert cmd_of(ecu.step([f.sensor(4)], 4 * CYCLE))["CycleIndex"] == 4  # at once
+    ecu = LocalEcu("FR", cal4())
+    for k in range(2):
+        run_cycle(ecu, cycle(f, k, 0.5), k)
+    f.target(2, 9.0)  # cycle 2's Z is lost on the bus (its counter moves on)
+    assert ecu.step([f.target_y(2)], 2 * CYCLE) == []
+    assert ecu.step([f.sensor(2)], 2 * CYCLE) == [] and ecu.waiting
+    assert ecu.deadline_ns() == 2 * CYCLE + GIVE_UP
+    assert ecu.step([], 2 * CYCLE + GIVE_UP - 1) == []
+    tx = ecu.step([], 2 * CYCLE + GIVE_UP)
+    assert cmd_of(tx)["CycleIndex"] == 2 and cmd_of(tx)["Mode"] == Mode.ACTIVE
+    assert ecu.take_misses() == [(2, "CenterTargetsZ")] and ecu.take_misses() == []
+    assert ecu.given_up == 1 and not ecu.waiting
+
+
+def test_local_gives_a_cycle_up_when_a_later_one_starts_and_ignores_its_late_inputs() -> None:
+    f = Frames()
+    ecu = LocalEcu("FR", cal4())
+    run_cycle(ecu, cycle(f, 0, 0.5), 0)
+    assert ecu.step([f.sensor(1)], CYCLE) == []  # cycle 1: its targets are late
+    tx = ecu.step([f.target(2, 0.5)], 2 * CYCLE)  # cycle 2 begins: 1 is given up first
+    assert cmd_of(tx)["CycleIndex"] == 1
+    assert ecu.step([f.target(1, 7.0), f.target_y(1)], CYCLE) == []  # too late: ignored
+    assert ecu.health["CenterTargetsZ"].last_good_ns == 2 * CYCLE
+    tx = ecu.step([f.target_y(2), f.sensor(2)], 2 * CYCLE)
+    assert cmd_of(tx)["CycleIndex"] == 2
+    assert sorted(ecu.take_misses()) == [(1, "CenterTargetsY"), (1, "CenterTargetsZ")]
+
+
+def test_local_without_its_sensor_frame_sends_nothing() -> None:
+    f = Frames()
+    ecu = LocalEcu("FR", cal4())
+    run_cycle(ecu, cycle(f, 0, 0.5), 0)
+    assert run_cycle(ecu, cycle(f, 1, 0.5, sensor=False), 1) == []  # the wheel holds
+    assert ecu.take_misses() == [(1, "WheelSensor_FR")]
 
 
 def test_local_lost_target_holds_then_decays_then_goes_passive() -> None:
     f = Frames()
-    ecu = LocalEcu("FR", cal4(), wait_ns=0)
+    ecu = LocalEcu("FR", cal4())
     for k in range(5):
-        ecu.step([f.target(k, 1.0)], k * CYCLE)
-        cmd = cmd_of(ecu.step([f.sensor(k)], k * CYCLE))
-        assert cmd["Mode"] == Mode.ACTIVE
+        assert cmd_of(run_cycle(ecu, cycle(f, k, 1.0), k))["Mode"] == Mode.ACTIVE
     modes = []
     for k in range(5, 30):  # targets stop; stale 65 ms after the last one (80 ms)
-        modes.append(Mode(cmd_of(ecu.step([f.sensor(k)], k * CYCLE))["Mode"]))
+        modes.append(Mode(cmd_of(run_cycle(ecu, cycle(f, k, target=False), k))["Mode"]))
     assert modes[:3] == [Mode.ACTIVE] * 3
     assert Mode.HOLD in modes and Mode.DECAY in modes and modes[-1] is Mode.PASSIVE
     order = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] is not m]
     assert order == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY, Mode.PASSIVE]
     assert ecu.faults(29 * CYCLE) & 0x1  # target stale bit
     assert ecu.state is NodeState.SAFE
-    ecu.step([f.target(30, 1.0)], 30 * CYCLE)  # back: ACTIVE again
-    assert cmd_of(ecu.step([f.sensor(30)], 30 * CYCLE))["Mode"] == Mode.ACTIVE
+    # back: ACTIVE again, at once (the cycle is complete)
+    assert cmd_of(run_cycle(ecu, cycle(f, 30, 1.0), 30))["Mode"] == Mode.ACTIVE
 
 
 def test_local_garbage_and_stale_sensor() -> None:
     f = Frames()
-    ecu = LocalEcu("FR", cal4(), wait_ns=0)
+    ecu = LocalEcu("FR", cal4())
     for k in range(3):
-        ecu.step([f.target(k, 1.0), f.sensor(k)], k * CYCLE)
+        run_cycle(ecu, cycle(f, k, 1.0), k)
     enc = f.enc["WHEEL_FR"]
     fid, data = enc.encode("WheelSensor_FR", {"SprungAcc": 0.0, "UnsprungAcc": 0.0,
                                               "SuspDefl": 0.0, "SuspDeflRate": 0.0,
                                               "SprungAccY": 0.0, "CycleIndex": 4})
     bad = f.dec.decode(fid, bytes([data[0] ^ 0x55]) + data[1:])
     assert not bad.ok
-    # one bad frame while the sensor message is still valid: the cycle is skipped
-    assert ecu.step([bad], 4 * CYCLE) == []
-    # three in a row make the message invalid: PASSIVE zero force at once
-    ecu.step([bad], 5 * CYCLE)
-    cmd = cmd_of(ecu.step([bad], 6 * CYCLE))
-    assert cmd["Mode"] == Mode.PASSIVE and cmd["ForceCmd"] == 0.0
+
+    def bad_cycle(k: int) -> list[Any]:  # a bad frame comes at the runner's time
+        tx = ecu.step([f.target(k, 1.0), f.target_y(k)], k * CYCLE)
+        tx += ecu.step([bad], k * CYCLE + 3 * MS)
+        return tx + ecu.step([], k * CYCLE + GIVE_UP)
+
+    # one bad frame while the sensor message is still valid: the cycle sends nothing
+    assert bad_cycle(4) == []
+    # three in a row make the message invalid: PASSIVE zero force at the give-up
+    assert bad_cycle(5) == []
+    cmd = cmd_of(bad_cycle(6))
+    assert cmd["Mode"] == Mode.PASSIVE and cmd["ForceCmd"] == 0.0 and cmd["CycleIndex"] == 6
     assert ecu.passive_commands == 1 and ecu.faults(6 * CYCLE) & 0x2  # sensor invalid
     assert ecu.state is NodeState.SAFE
-    # a good frame again: back to work (target stale by now: HOLD keeps the last one)
-    ecu.step([f.target(7, 1.0)], 7 * CYCLE)
-    assert cmd_of(ecu.step([f.sensor(7)], 7 * CYCLE))["Mode"] == Mode.ACTIVE
+    # a good frame again: back to work
+    assert cmd_of(run_cycle(ecu, cycle(f, 7, 1.0), 7))["Mode"] == Mode.ACTIVE
 
 
 def test_local_ecu_is_the_one_force_limiter() -> None:
     f = Frames()
-    ecu = LocalEcu("FR", cal4(force_max_N=800.0, force_rate_max_N_s=15_000.0), wait_ns=0)
+    ecu = LocalEcu("FR", cal4(force_max_N=800.0, force_rate_max_N_s=15_000.0))
     last = 0.0
     forces = []
     limited = False
     for k in range(30):
-        tx = ecu.step([f.target(k, 15.0), f.sensor(k)], k * CYCLE)
-        force = cmd_of(tx)["ForceCmd"]
+        force = cmd_of(run_cycle(ecu, cycle(f, k, 15.0), k))["ForceCmd"]
         assert abs(force) <= 800.0 + 1e-9 and abs(force - last) <= 300.0 + 1e-9
         last = force
         forces.append(force)
@@ -181,12 +222,10 @@ def test_local_ecu_is_the_one_force_limiter() -> None:
 
 def test_local_reset_restarts_identically() -> None:
     f1, f2 = Frames(), Frames()
-    ecu = LocalEcu("FL", cal4(), wait_ns=0)
-    a = [ecu.step([f1.target(k, 0.2), f1.sensor(k, 0.05 * k, "FL")], k * CYCLE)
-         for k in range(8)]
+    ecu = LocalEcu("FL", cal4())
+    a = [run_cycle(ecu, cycle(f1, k, 0.2, "FL", sensor_acc=0.05 * k), k) for k in range(8)]
     ecu.reset()
-    b = [ecu.step([f2.target(k, 0.2), f2.sensor(k, 0.05 * k, "FL")], k * CYCLE)
-         for k in range(8)]
+    b = [run_cycle(ecu, cycle(f2, k, 0.2, "FL", sensor_acc=0.05 * k), k) for k in range(8)]
     assert a == b
 
 
@@ -222,17 +261,31 @@ def test_wheel_applies_commands_and_drops_to_zero_when_stale() -> None:
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:
     f = Frames()
     ecu = CenterEcu(cal4(), 60 / 3.6)
-    pv = f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0, "RoadY_FR": 0.0,
-                                        "RoadY_FL": 0.0, "CycleIndex": 7})
-    tx = ecu.step([pv], 0)
+
+    def preview(k: int) -> Decoded:
+        return f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0,
+                                              "RoadY_FR": 0.0, "RoadY_FL": 0.0,
+                                              "CycleIndex": k % 16})
+
+    def report(k: int, wheel: str) -> Decoded:
+        return f.make(f"LOCAL_{wheel}", f"LocalReport_{wheel}", {
+            "TargetCounter": 0, "ActualAccZ": 0.5, "ActualAccY": 0.0, "TrackingError": 0.0,
+            "CycleIndex": k % 16})
+
+    tx = ecu.step([preview(7)], 7 * CYCLE)
     assert [n for n, _ in tx] == ["CenterTargetsZ", "CenterTargetsY"]
     assert all(s["CycleIndex"] == 7 for _, s in tx)
-    assert ecu.faults(0) == 0b1111
-    rep = f.make("LOCAL_FL", "LocalReport_FL", {"TargetCounter": 0, "ActualAccZ": 0.0,
-                                                "ActualAccY": 0.0, "TrackingError": 0.0,
-                                                "CycleIndex": 7})
-    ecu.step([rep], 0)
-    assert ecu.faults(0) == 0b1101
+    assert ecu.faults(7 * CYCLE) == 0b1111
+    ecu.take_misses()
+    ecu.step([report(7, "FL")], 7 * CYCLE)
+    assert ecu.faults(7 * CYCLE) == 0b1101
+    # cycle 8 takes the reports of cycle 7: FL's is there, the others are missing
+    ecu.step([preview(8)], 8 * CYCLE)
+    assert sorted(ecu.take_misses()) == [(7, f"LocalReport_{w}") for w in ("FR", "RL", "RR")]
+    # a report of an older cycle is no report of the previous one
+    ecu.step([report(7, "FR")], 7 * CYCLE)
+    ecu.step([preview(9)], 9 * CYCLE)
+    assert (8, "LocalReport_FR") in ecu.take_misses()
 
 
 def test_centralized_runs_on_a_complete_cycle_set_only() -> None:
@@ -249,6 +302,12 @@ def test_centralized_runs_on_a_complete_cycle_set_only() -> None:
         return [d for d in frames if d.name != skip]
 
     assert len(ecu.step(cycle(0), 0)) == 4
-    assert ecu.step(cycle(1, skip="BodyImu2"), CYCLE) == []  # incomplete
+    assert ecu.step(cycle(1, skip="BodyImu2"), CYCLE) == []  # incomplete: it waits
+    assert ecu.deadline_ns() == CYCLE + ecu.give_up_ns == CYCLE + 9 * MS
+    assert ecu.step([], CYCLE + 9 * MS) == []  # given up: no command, the wheels hold
+    assert ecu.take_misses() == [(1, "BodyImu2")] and ecu.incomplete_cycles == 1
     tx = ecu.step(cycle(2), 2 * CYCLE)
-    assert [s["CycleIndex"] for _, s in tx] == [2] * 4 and ecu.incomplete_cycles == 1
+    assert [s["CycleIndex"] for _, s in tx] == [2] * 4
+    assert ecu.step(cycle(3, skip="WheelSensor_RL"), 3 * CYCLE) == []
+    assert len(ecu.step(cycle(4), 4 * CYCLE)) == 4  # cycle 4 gives 3 up, then runs
+    assert ecu.incomplete_cycles == 2

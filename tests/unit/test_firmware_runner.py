@@ -29,6 +29,8 @@ def _frames(k: int) -> list[can.Message]:
         for enc, name, sig in (
                 (center, "CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0, "AccZ_RR": 0.0,
                                             "AccZ_RL": 0.0, "CycleIndex": i % 16}),
+                (center, "CenterTargetsY", {"AccY_FR": 0.1, "AccY_FL": 0.0, "AccY_RR": 0.0,
+                                            "AccY_RL": 0.0, "CycleIndex": i % 16}),
                 (wheel, "WheelSensor_FR", {**SENSOR, "CycleIndex": i % 16})):
             fid, data = enc.encode(name, sig)
             out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
@@ -39,7 +41,7 @@ def test_runner_sends_what_the_ecu_computes_in_lockstep() -> None:
     cal = load_calibration(default_calibration_path("4wics"))
     with can.Bus(interface="virtual", channel="fw-runner") as plant, \
             can.Bus(interface="virtual", channel="fw-runner") as node_bus:
-        ecu = LocalEcu("FR", cal, wait_ns=None)
+        ecu = LocalEcu("FR", cal)
         io = FrameIO("local_fr", node_bus, ("LOCAL_FR",), ecu.rx_messages)
         runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=True)
         for msg in _frames(30):
@@ -52,15 +54,12 @@ def test_runner_sends_what_the_ecu_computes_in_lockstep() -> None:
             got.append(m)
     cmd_id = get_database().spec("LocalCmd_FR").frame_id
     cmds = [bytes(m.data) for m in got if m.arbitration_id == cmd_id]
-    # the same ECU stepped directly, encoded by the one codec
-    ecu, enc, decoder = LocalEcu("FR", cal, wait_ns=None), Encoder("LOCAL_FR"), Decoder()
+    # the same ECU stepped directly at each frame's cycle instant, encoded by the one codec
+    ecu, enc, decoder = LocalEcu("FR", cal), Encoder("LOCAL_FR"), Decoder()
     expect = []
-    cycle = -1
-    for msg in _frames(30):
+    for i, msg in enumerate(_frames(30)):
         d = decoder.decode(msg.arbitration_id, msg.data)
-        if d.name == "WheelSensor_FR":
-            cycle += 1
-        for name, sig in ecu.step([d], max(cycle, 0) * cal.control_period_ns):
+        for name, sig in ecu.step([d], i // 3 * cal.control_period_ns):
             fid, data = enc.encode(name, sig, strict=False)
             if fid == cmd_id:
                 expect.append(data)
@@ -68,7 +67,7 @@ def test_runner_sends_what_the_ecu_computes_in_lockstep() -> None:
     # status: at cycles 0 and 25 (every 25 cycles in lockstep)
     status_id = get_database().spec("Status_LOCAL_FR").frame_id
     assert sum(m.arbitration_id == status_id for m in got) == 2
-    assert io.rx.good == 60 and io.rx.frames == 60
+    assert io.rx.good == 90 and io.rx.frames == 90
 
 
 def test_startup_listen_refuses_a_twin_and_passes_a_quiet_bus() -> None:

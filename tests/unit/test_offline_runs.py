@@ -1,4 +1,4 @@
-"""Offline co-simulation: determinism, reductions vs passive, metrics, transport delay."""
+"""Offline co-simulation: determinism, reductions vs passive, metrics, D_apply, miss lists."""
 
 from __future__ import annotations
 
@@ -65,28 +65,52 @@ def test_metrics_keys_present(bump_runs: dict, road_runs: dict) -> None:
     assert result_metrics(bump_runs["passive"])["force_rms_N"] == 0.0
 
 
-def test_transport_delay_holds_the_previous_command() -> None:
-    base = run("bump", "4wics", 1.2)
-    late = run("bump", "4wics", 1.2, transport_delay_s=0.008)
+def test_commands_act_at_d_apply_and_until_then_the_previous_one() -> None:
+    base = run("bump", "4wics", 1.2, apply_delay_s=0.0)
+    late = run("bump", "4wics", 1.2)  # the calibration's D_apply: 10 ms
+    assert late.apply_delay_s == pytest.approx(0.01) and base.apply_delay_s == 0.0
     f = late.series["force_N"]
     assert f.shape == base.series["force_N"].shape
-    steps = 20
+    steps, d = 20, 10
     changed = 0
     for k in range(1, f.shape[0] // steps):
         s = k * steps
-        np.testing.assert_array_equal(f[s:s + 8], np.broadcast_to(f[s - 1], (8, 4)))
-        np.testing.assert_array_equal(f[s + 8:s + steps],
-                                      np.broadcast_to(f[s + 8], (steps - 8, 4)))
-        changed += int(np.any(f[s + 8] != f[s - 1]))
+        np.testing.assert_array_equal(f[s:s + d], np.broadcast_to(f[s - 1], (d, 4)))
+        np.testing.assert_array_equal(f[s + d:s + steps],
+                                      np.broadcast_to(f[s + d], (steps - d, 4)))
+        changed += int(np.any(f[s + d] != f[s - 1]))
     assert changed > 10
     assert not np.array_equal(base.series["driver"], late.series["driver"])
 
 
-def test_transport_delay_beyond_one_period_is_refused() -> None:
-    with pytest.raises(ValueError, match="transport delay"):
-        run("bump", "4wics", 0.2, transport_delay_s=0.03)
-    with pytest.raises(ValueError, match="transport delay"):
-        SimConfig(transport_delay_s=-0.001)
+def test_apply_delay_must_be_tick_aligned_and_within_a_period() -> None:
+    with pytest.raises(ValueError, match="apply delay longer"):
+        run("bump", "4wics", 0.2, apply_delay_s=0.03)
+    with pytest.raises(ValueError, match="whole number"):
+        run("bump", "4wics", 0.2, apply_delay_s=0.0105)
+    with pytest.raises(ValueError, match="apply delay"):
+        SimConfig(apply_delay_s=-0.001)
+
+
+def test_a_miss_list_changes_exactly_the_frames_after_it() -> None:
+    """Re-simulating with misses: the targets of cycle 20 do not reach local_fr; it holds
+    cycle 19's at its give-up instant, so its commands differ from cycle 20 on (its
+    state), nothing before; the same misses give the same bytes again."""
+    def frames(misses: tuple[tuple[str, int, str], ...]) -> dict[int, list[bytes]]:
+        out: dict[int, list[bytes]] = {}
+        run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=1.0,
+                              misses=misses),
+                    on_frame=lambda t, s, fid, data: out.setdefault(fid, []).append(data))
+        return out
+
+    miss = (("LOCAL_FR", 20, "CenterTargetsZ"), ("LOCAL_FR", 20, "CenterTargetsY"))
+    plain, missed, again = frames(()), frames(miss), frames(miss)
+    assert missed == again
+    cmd = 0x080  # LocalCmd_FR
+    diff = [k for k, (a, b) in enumerate(zip(plain[cmd], missed[cmd], strict=True)) if a != b]
+    assert diff and diff[0] == 20
+    for fid, sent in plain.items():  # one frame per cycle each: nothing before cycle 20
+        assert sent[:20] == missed[fid][:20], hex(fid)
 
 
 def test_cycle_hook_sees_every_cycle() -> None:
@@ -94,7 +118,9 @@ def test_cycle_hook_sees_every_cycle() -> None:
     res = run_offline(SimConfig(scenario="bump", controller="centralized", duration_s=1.0),
                       on_cycle=lambda k, m, f: seen.append((k, f)))
     assert [k for k, _ in seen] == list(range(50))
-    np.testing.assert_array_equal(res.series["force_N"][20 * 30], seen[30][1])
+    # cycle 30's forces act from t_30 + D_apply (10 ms)
+    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + 10], seen[30][1])
+    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + 9], seen[29][1])
 
 
 def test_blown_up_vehicle_is_a_clear_error() -> None:

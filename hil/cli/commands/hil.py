@@ -79,13 +79,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--rt-priority", type=int, default=RunConfig.realtime_priority, metavar="N",
                    help="realtime: SCHED_FIFO priority of the nodes where permitted, else "
                         f"normal scheduling (default {RunConfig.realtime_priority}; 0: off)")
-    p.add_argument("--target-wait-ms", type=float, default=RunConfig.target_wait_ms,
-                   metavar="MS", help="realtime: how long a local waits for its cycle's "
-                   f"center target before using the latest (default {RunConfig.target_wait_ms})")
     p.add_argument("--schedule", default=RunConfig.schedule, metavar="NAME",
                    help="realtime: time-triggered (the plant sends each frame at its DBC "
-                        "slot: body 0 ms, wheel sensors +2 ms) or burst (all at the control "
-                        "instant); default %(default)s")
+                        "release: body 0 ms, wheel sensors +2 ms) or burst (all at the "
+                        "control instant); default %(default)s. Either way every command "
+                        "acts at t_k + D_apply (the calibration's apply_delay_s)")
     p.add_argument("--topology", default="auto", metavar="NAME",
                    help="single (one bus), split (chassis bus + one bus per corner, each "
                         "message on its DBC bus; udp_multicast PORT..PORT+4, vcan0..vcan4) or "
@@ -138,7 +136,6 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         lockstep_timeout_ms=args.lockstep_timeout_ms,
         startup_timeout_s=args.startup_timeout,
         realtime_priority=args.rt_priority,
-        target_wait_ms=args.target_wait_ms,
         schedule=args.schedule,
         cpu_affinity=args.cpu_affinity,
         topology=args.topology,

@@ -3,10 +3,11 @@
 Feeds the frames NODE received, in log order, into its ECU application and compares
 what it sends with what the log holds (byte for byte, per message in order; Status
 frames excluded). Use: regression-test a firmware or calibration change against
-recorded runs (``--calibration FILE``). Exact on lockstep and ``fourwics sim --mcap``
-logs; on realtime logs the match rate is the result (node time is approximated by log
-time). Exit 0 when every frame matches, 1 with the first differences when not, 2 on
-bad input.
+recorded runs (``--calibration FILE``). Exact on every log of this tool: the ECUs run on
+logical execution time, so only the frames a node did not get in time matter, and a
+HIL run records those (RUN/nodes/NODE.stats.json beside RUN/run.mcap; without it they
+are judged from the log's receive times). Exit 0 when every frame matches, 1 with the
+first differences when not, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     rate = "-" if res.match_rate is None else f"{100 * res.match_rate:.2f} %"
     print(f"{args.node} ({res.clock} log): {res.frames_fed} frames fed, {res.matched} of "
           f"{res.compared} sent frames match ({rate})")
+    if res.misses_from:
+        print(f"  LET misses from {res.misses_from}: {res.misses} frames dropped")
+    elif res.clock == "realtime":
+        print("  no run record beside the log: LET misses judged from the log's times")
     for name, m in doc["messages"].items():
         extra = "".join(f", {v} only in the {k[5:]}" for k, v in m.items()
                         if k.startswith("only_") and v)

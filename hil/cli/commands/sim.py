@@ -43,8 +43,10 @@ def register(subparsers: Any) -> None:
                    help=f"{', '.join(CONTROLLERS)} (default %(default)s)")
     p.add_argument("--calibration", type=Path, metavar="FILE",
                    help="calibration JSON (default: the shipped one for the controller)")
-    p.add_argument("--transport-delay-ms", type=float, default=0.0, metavar="MS",
-                   help="delay from the control instant until the force acts (default 0)")
+    p.add_argument("--apply-delay-ms", type=float, metavar="MS",
+                   help="D_apply: a command of cycle k acts from t_k + MS (a whole number of "
+                        "1 ms plant ticks, at most one period; default: the calibration's "
+                        "apply_delay_s, as in the HIL)")
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="KG",
                    help="mass added to the simulated body at the seat position; the "
                         "controllers keep the nominal calibration (default 0)")
@@ -81,12 +83,12 @@ def _finite_option(value: float | None, name: str, unit: str, allow_zero: bool =
 
 
 def config_from_args(args: argparse.Namespace, controller: str,
-                     calibration: Path | None = None, transport_delay_ms: float = 0.0,
+                     calibration: Path | None = None, apply_delay_ms: float | None = None,
                      payload_kg: float = 0.0) -> SimConfig:
     """Validated :class:`SimConfig` from the command line (UserError on bad input)."""
     speed = _finite_option(args.speed, "speed", "km/h")
     duration = _finite_option(args.duration, "duration", "s")
-    delay = _finite_option(transport_delay_ms, "transport-delay-ms", "ms", allow_zero=True)
+    delay = _finite_option(apply_delay_ms, "apply-delay-ms", "ms", allow_zero=True)
     payload = _finite_option(payload_kg, "payload-kg", "kg", allow_zero=True)
     if calibration is not None and not calibration.is_file():
         raise UserError(f"calibration file not found: {calibration}")
@@ -95,7 +97,8 @@ def config_from_args(args: argparse.Namespace, controller: str,
     params = load_params(args.params)
     return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
                      duration_s=duration, seed=args.seed, params=params,
-                     calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3,
+                     calibration_path=calibration,
+                     apply_delay_s=None if delay is None else delay * 1e-3,
                      payload_kg=payload or 0.0)
 
 
@@ -186,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise UserError(f"unknown controller {args.controller!r}; choose from "
                         f"{', '.join(CONTROLLERS)}")
-    cfg = config_from_args(args, args.controller, args.calibration, args.transport_delay_ms,
+    cfg = config_from_args(args, args.controller, args.calibration, args.apply_delay_ms,
                            args.payload_kg)
     if args.json:
         check_output(args.json, "--json")

@@ -1,0 +1,138 @@
+"""Logical execution time in a run: its misses, its frames by cycle, and what the misses explain.
+
+A real-time run on LET computes what the offline runner computes from the same frames:
+every ECU steps cycle ``k``'s inputs at ``t_k`` and every command acts at ``t_k +
+D_apply``. It can only differ where a frame missed its instant (a counted miss: the
+receiver's fallback ran instead). So the report compares the commands and targets of
+the log, cycle by cycle, with the offline run (:func:`compare_frames`), and with the
+offline run re-simulated with exactly the run's misses (``SimConfig.misses``): that
+one must be equal everywhere.
+
+Misses are recorded by the nodes themselves (``NODE.stats.json`` ``let``, the plant's
+wheel ECUs in ``plant_result.json`` ``let``), with the frame's cycle and lateness (ms
+after the give-up instant; None: it never came).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from firmware_py.comm import codec
+from fourwics_contract import CYCLE_MOD, WHEELS
+from hil.analysis.timing import extract_raw
+from hil.mcap_log import FrameArrays
+
+# what the determinism check compares: the targets and every command
+COMPARED_MESSAGES = ("CenterTargetsZ", "CenterTargetsY", *(f"LocalCmd_{w}" for w in WHEELS),
+                     *(f"CentralCmd_{w}" for w in WHEELS))
+CYCLE_SIGNAL = "CycleIndex"
+
+
+@dataclass
+class OfflineTwin:
+    """The offline run of a HIL run's configuration (with or without its misses): its
+    50 Hz body samples (at each ``t_k``), its plant-rate metrics and its frames of
+    :data:`COMPARED_MESSAGES` by cycle."""
+
+    body: dict[str, np.ndarray]
+    plant_rate: dict[str, Any]
+    frames: dict[str, dict[int, bytes]] = field(default_factory=dict)
+    misses: tuple[tuple[str, int, str], ...] = ()
+
+
+def frame_cycles(index: np.ndarray, times_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
+    """The control cycle of each frame of one message (in send order) from its
+    CycleIndex: the first frame's cycle is its index (a run's first cycles), each next
+    one the cycle with its index nearest to the previous cycle plus the periods elapsed
+    (``period_ns`` None, lockstep: the next cycle with its index)."""
+    out = np.zeros(index.size, dtype=np.int64)
+    half = CYCLE_MOD // 2
+    prev = -1
+    for i in range(index.size):
+        ci = int(index[i])
+        if prev < 0:
+            k = ci
+        elif period_ns is None:
+            k = prev + (ci - prev - 1) % CYCLE_MOD + 1
+        else:
+            ref = prev + int(round((int(times_ns[i]) - int(times_ns[i - 1])) / period_ns))
+            k = ref + (ci - ref + half) % CYCLE_MOD - half
+        out[i] = k
+        prev = k
+    return out
+
+
+def frames_by_cycle(fa: FrameArrays, messages: Iterable[str] = COMPARED_MESSAGES,
+                    period_ns: int | None = None) -> dict[str, dict[int, bytes]]:
+    """``{message: {cycle: data}}`` of the logged frames of ``messages`` (cycles by
+    :func:`frame_cycles`; ``period_ns`` None for a lockstep log). A repeated cycle keeps
+    its first frame."""
+    db = codec.get_database()
+    out: dict[str, dict[int, bytes]] = {}
+    for name in messages:
+        spec = db.spec(name)
+        rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
+                              & ~fa.is_error_frame & (fa.length == spec.dlc))
+        if rows.size == 0:
+            continue
+        rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
+        data = fa.data[rows]
+        index = extract_raw(data, spec.message.get_signal_by_name(CYCLE_SIGNAL))
+        cycles = frame_cycles(index, fa.log_time_ns[rows], period_ns)
+        by: dict[int, bytes] = {}
+        for k, row in zip(cycles.tolist(), data, strict=True):
+            by.setdefault(k, bytes(row[:spec.dlc]))
+        out[name] = by
+    return out
+
+
+def compare_frames(run: Mapping[str, Mapping[int, bytes]],
+                   ref: Mapping[str, Mapping[int, bytes]]) -> dict[str, Any]:
+    """Cycle-by-cycle byte comparison over the cycles both have: per message the frames
+    compared, equal, and the first differing cycle; in all, the cycles with any
+    difference (``differing_cycles``) and the first one."""
+    per: dict[str, Any] = {}
+    differing: set[int] = set()
+    compared = equal = 0
+    for name in sorted(set(run) | set(ref)):
+        a, b = run.get(name, {}), ref.get(name, {})
+        common = sorted(set(a) & set(b))
+        diff = [k for k in common if a[k] != b[k]]
+        differing.update(diff)
+        only_run = len(set(a) - set(b))
+        only_ref = len(set(b) - set(a))
+        per[name] = {"compared": len(common), "equal": len(common) - len(diff),
+                     "first_difference": diff[0] if diff else None,
+                     "only_in_run": only_run, "only_in_offline": only_ref}
+        compared += len(common)
+        equal += len(common) - len(diff)
+    return {"compared": compared, "equal": equal,
+            "identical": compared > 0 and compared == equal,
+            "differing_cycles": len(differing),
+            "first_differing_cycle": min(differing) if differing else None,
+            "messages": per}
+
+
+def collect_misses(node_stats: Mapping[str, Mapping[str, Any] | None],
+                   plant_result: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    """Every LET miss of a run: ``{"node" (DBC node), "cycle", "frame", "lateness_ms"}``
+    from the controller nodes' stats and the plant's wheel ECUs, by cycle."""
+    out: list[dict[str, Any]] = []
+    sources = [*(s.get("let") if s else None for s in node_stats.values()),
+               *((plant_result or {}).get("let") or {}).get("wheels", {}).values()]
+    for let in sources:
+        if not let:
+            continue
+        for m in let.get("misses", []):
+            out.append({"node": let.get("node"), **m})
+    out.sort(key=lambda m: (m["cycle"], str(m["node"]), m["frame"]))
+    return out
+
+
+def miss_keys(misses: Iterable[Mapping[str, Any]]) -> tuple[tuple[str, int, str], ...]:
+    """The ``(receiver DBC node, cycle, message)`` of each miss (``SimConfig.misses``)."""
+    return tuple(sorted({(str(m["node"]), int(m["cycle"]), str(m["frame"])) for m in misses}))
