@@ -33,6 +33,15 @@ from plant_sim.loop import PlantResult
 FloatArray = NDArray[np.float64]
 
 BODY_SIGNALS: tuple[str, ...] = ("driver", "heave", "pitch", "roll", "lateral", "yaw")
+# body signal -> (message, DBC signal) the body ECU sends it in (the 50 Hz samples of a log)
+BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
+    "heave": ("BodyImu1", "AccZ"),
+    "lateral": ("BodyImu1", "AccY"),
+    "driver": ("BodyImu1", "DriverAccZ"),
+    "pitch": ("BodyImu2", "PitchAcc"),
+    "roll": ("BodyImu2", "RollAcc"),
+    "yaw": ("BodyImu2", "YawAcc"),
+}
 TABLE2_SIGNALS: tuple[str, ...] = ("driver", "heave", "pitch", "roll")
 TABLE2_CENTERS_HZ: tuple[int, ...] = tuple(range(1, 11))
 DEFAULT_PSD_RESOLUTION_HZ = 0.1  # Welch segment 1/0.1 = 10 s

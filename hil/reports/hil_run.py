@@ -38,7 +38,14 @@ from hil.analysis.let import (
     frames_by_cycle,
     miss_keys,
 )
-from hil.analysis.ride import BODY_SIGNALS, TABLE2_SIGNALS, band_rms, peak, rms
+from hil.analysis.ride import (
+    BODY_SIGNAL_SOURCES,
+    BODY_SIGNALS,
+    TABLE2_SIGNALS,
+    band_rms,
+    peak,
+    rms,
+)
 from hil.analysis.slots import slot_report
 from hil.analysis.timing import (
     TimingConfig,
@@ -58,15 +65,6 @@ from plant_sim.params import load_params
 # the body IMU frames' DBC cycle time (20 ms: 50 Hz)
 CONTROL_PERIOD_S = codec.get_database().spec("BodyImu1").cycle_time_ns / 1e9
 BODY_FS_HZ = 1.0 / CONTROL_PERIOD_S
-# body signal name -> (message, DBC signal)
-BODY_SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
-    "heave": ("BodyImu1", "AccZ"),
-    "lateral": ("BodyImu1", "AccY"),
-    "driver": ("BodyImu1", "DriverAccZ"),
-    "pitch": ("BodyImu2", "PitchAcc"),
-    "roll": ("BodyImu2", "RollAcc"),
-    "yaw": ("BodyImu2", "YawAcc"),
-}
 RIDE_GATED_SIGNALS = TABLE2_SIGNALS  # driver, heave, pitch, roll: the paper's Table 2
 
 

@@ -28,13 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
-from firmware_py.comm.codec import Decoded, Decoder, Encoder, get_database
+from firmware_py.comm.codec import Decoded, Decoder, Encoder, decode, get_database
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
 from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import VehicleMeasurements
 from hil.analysis.let import COMPARED_MESSAGES, OfflineTwin
-from hil.analysis.ride import plant_metrics
+from hil.analysis.ride import BODY_SIGNAL_SOURCES, plant_metrics
 from hil.rig.calibration import control_period_ns, controller_calibration, preview_lookahead_m
 from hil.rig.sensors import measurements, sensor_frames
 from hil.rig.wheels import WheelBank
@@ -378,44 +378,36 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     return m
 
 
-# the BodySensors field of each body signal of the HIL report
-OFFLINE_FIELDS: dict[str, str] = {
-    "heave": "acc_z_m_s2",
-    "lateral": "acc_y_m_s2",
-    "driver": "driver_acc_z_m_s2",
-    "pitch": "pitch_acc_rad_s2",
-    "roll": "roll_acc_rad_s2",
-    "yaw": "yaw_acc_rad_s2",
-}
-
-
 def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] = ()
                       ) -> OfflineTwin:
     """The offline twin of HIL run ``cfg`` (same scenario, seed, calibration and D_apply;
-    ``misses``: the run's LET misses, re-simulated): its 50 Hz body samples (values at
-    each t_k, named as :data:`OFFLINE_FIELDS`), plant-rate metrics and command and
-    target frames by cycle (what the HIL report compares with)."""
+    ``misses``: the run's LET misses, re-simulated): its 50 Hz body samples (the
+    BodyImu1/2 values of each t_k as sent, through the codec, named as
+    :data:`BODY_SIGNAL_SOURCES`), plant-rate metrics and command and target frames by cycle
+    (what the HIL report compares with)."""
     cal = (cfg.calibration_4wics if calibration_kind(cfg.controller) == "4wics"
            else cfg.calibration_centralized)
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
                     calibration_path=Path(cal) if cal else None, misses=misses)
-    samples: dict[str, list[float]] = {k: [] for k in OFFLINE_FIELDS}
+    samples: dict[str, list[float]] = {k: [] for k in BODY_SIGNAL_SOURCES}
     db = get_database()
     compared = {db.spec(m).frame_id: m for m in COMPARED_MESSAGES}
+    imu = {db.spec(m).frame_id: m for m in ("BodyImu1", "BodyImu2")}
     frames: dict[str, dict[int, bytes]] = {}
     period_ns = control_period_ns(controller_calibration(cfg.controller, sim.params,
                                                         sim.calibration_path))
-
-    def on_cycle(k: int, meas: Any, forces: Any) -> None:
-        for name, fld in OFFLINE_FIELDS.items():
-            samples[name].append(getattr(meas.body, fld))
 
     def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
         name = compared.get(fid)
         if name is not None:
             frames.setdefault(name, {}).setdefault(t_ns // period_ns, data)
+        elif fid in imu:  # the body samples as the HIL log holds them: through the codec
+            values = decode(fid, data).signals
+            for body, (message, signal) in BODY_SIGNAL_SOURCES.items():
+                if message == imu[fid]:
+                    samples[body].append(float(values[signal]))
 
-    res = run_offline(sim, on_cycle=on_cycle, on_frame=on_frame)
+    res = run_offline(sim, on_frame=on_frame)
     return OfflineTwin({k: np.asarray(v) for k, v in samples.items()}, result_metrics(res),
                        frames, misses)

@@ -113,11 +113,16 @@ class _Recorder(can.BusABC):
 
 def run_misses(path: Path, node: str) -> tuple[frozenset[tuple[int, str]], Path] | None:
     """The LET misses node ``node`` recorded in the run of log ``path`` (``(cycle,
-    message)``, from ``nodes/NODE.stats.json`` beside it); None without a record."""
-    stats = path.parent / "nodes" / f"{node}.stats.json"
-    try:
-        let = json.loads(stats.read_text()).get("let")
-    except (OSError, json.JSONDecodeError, AttributeError):
+    message)``, from ``nodes/NODE.stats.json`` beside it, or ``NODE.stats.json`` in its
+    folder); None without a record."""
+    for stats in (path.parent / "nodes" / f"{node}.stats.json",
+                  path.parent / f"{node}.stats.json"):
+        try:
+            let = json.loads(stats.read_text()).get("let")
+            break
+        except (OSError, json.JSONDecodeError, AttributeError):
+            continue
+    else:
         return None
     if not isinstance(let, dict):
         return None

@@ -132,17 +132,19 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
                                   (0x1ABCDEF, b"\x00", True), (0x0A0, b"\x00" * 8, False)]:
             bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext))
         time.sleep(0.2)
-        while bus.recv(0.05) is not None:  # the PASSIVE answers to the garbage sensor frames
+        while bus.recv(0.05) is not None:  # (before the first cycle: nothing to answer)
             pass
         wheel.reset()
         answers = []
+        t0 = time.time() + 0.05  # the cycles' instants: the node syncs on the frames
         for k in range(6):
+            time.sleep(max(t0 + 0.02 * k - time.time(), 0.0))
             tc = center.counters.peek("CenterTargetsZ")
-            tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
-                                                          "AccZ_RR": 0.0, "AccZ_RL": 0.0,
-                                                          "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False))
-            time.sleep(0.005)
+            for name, prefix in (("CenterTargetsZ", "AccZ"), ("CenterTargetsY", "AccY")):
+                tid, tdata = center.encode(name, {f"{prefix}_FR": 0.5, f"{prefix}_FL": 0.0,
+                                                  f"{prefix}_RR": 0.0, f"{prefix}_RL": 0.0,
+                                                  "CycleIndex": k})
+                bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False))
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
@@ -155,7 +157,6 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             assert cmd["CycleIndex"] == k == got["LocalReport_FR"].signals["CycleIndex"]
             assert got["LocalReport_FR"].signals["TargetCounter"] == tc
             assert (cmd["SensorCounter"], cmd["TargetCounter"]) == (sc, tc)
-            time.sleep(0.015)
         assert all(mode == Mode.ACTIVE for _, _, mode in answers)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
@@ -166,7 +167,7 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         bus.shutdown()
     stats = json.loads((tmp_path / "local_fr.stats.json").read_text())
     assert stats["rx"]["bad_crc"] >= 1 and stats["rx"]["bad_dlc"] >= 1
-    assert stats["cycles"] == 6
+    assert stats["cycles"] == 6 and stats["let"]["count"] == 0
 
 
 @pytest.mark.slow
@@ -270,9 +271,10 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
     assert codes == dict.fromkeys(codes, 0)
     res = _result(tmp_path)
     assert res["completed"] and res["cycles"] == 150
-    # every 1 ms step integrated; the deadlines are the 150 control instants and the end
+    # every 1 ms step integrated; each cycle's first frames sent at its instant
     assert res["steps"] == 3000
-    assert res["rate"]["cycles"] == 151
+    assert res["release"]["lateness_us"]["p50"] is not None
+    assert set(res["let"]["wheels"]) == {"WHEEL_FR", "WHEEL_FL", "WHEEL_RR", "WHEEL_RL"}
     report = analyze_file(tmp_path / "run.mcap").report
     assert report["log"]["closed_cleanly"]
     assert report["messages"]["BodyPreview"]["count"] == 150
@@ -285,8 +287,8 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
         "command_to_applied_p99_us": report["chains"]["command_to_applied"]["FR"]["p99_us"],
         "cpu_percent": {n: json.loads((tmp_path / f"{n}.stats.json").read_text())[
             "loop_cpu_percent"] for n in codes},
-        "replay_match_rate": {n: replay(tmp_path / "run.mcap", n).match_rate
-                              for n in ("center", "local_fr")},
     }
-    assert summary["replay_match_rate"]["center"] is not None
+    for node in ("center", "local_fr"):  # with the nodes' LET records: exact
+        rep = replay(tmp_path / "run.mcap", node)
+        assert rep.ok and rep.misses_from is not None, rep.as_dict()
     print(json.dumps(summary, indent=1))
