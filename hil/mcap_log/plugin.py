@@ -98,6 +98,8 @@ class MCAPReader(MessageReader):
                 dlc=fr.dlc,
                 data=fr.data,
                 channel=fr.channel,
+                is_fd=fr.is_fd,
+                bitrate_switch=fr.bitrate_switch,
                 check=False,
             )
 

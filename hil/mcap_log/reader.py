@@ -33,6 +33,7 @@ from hil.mcap_log.schemas import RAW_TOPIC
 
 __all__ = [
     "FrameArrays",
+    "FrameColumns",
     "McapFormatError",
     "RawFrame",
     "iter_frames",
@@ -54,6 +55,8 @@ class RawFrame:
     channel: str | int | None
     is_error_frame: bool = False
     is_remote_frame: bool = False
+    is_fd: bool = False
+    bitrate_switch: bool = False
 
 
 _JSON = json.JSONDecoder()
@@ -114,21 +117,27 @@ def _note_channel(body: bytes, raw_ids: set[int]) -> None:
 def iter_frames(path: str | Path, *, recover: bool = True) -> Generator[RawFrame, None, None]:
     """Yield the frames of ``/can/raw`` in file (receive) order.
 
-    ``recover=False`` raises McapFormatError on a file that was not closed cleanly.
+    A frame is CAN FD when the log says so (``is_fd``) or its payload is longer than 8
+    bytes (logs written before the flag was stored). ``recover=False`` raises
+    McapFormatError on a file that was not closed cleanly.
     Raises FileNotFoundError for a missing file, McapFormatError for a non-MCAP file.
     """
     status = ScanStatus()
     for log_time, publish_time, d in _raw_payloads(path, status, recover):
+        data = bytes.fromhex(d["data"])
+        fd = d.get("is_fd", len(data) > 8)
         yield RawFrame(
             log_time,
             publish_time,
             d["id"],
             d["is_extended"],
             d["dlc"],
-            bytes.fromhex(d["data"]),
+            data,
             d.get("channel"),
             d.get("is_error_frame", False),
             d.get("is_remote_frame", False),
+            fd,
+            d.get("bitrate_switch", fd),
         )
 
 
@@ -136,8 +145,9 @@ def iter_frames(path: str | Path, *, recover: bool = True) -> Generator[RawFrame
 class FrameArrays:
     """Column arrays of N frames (what the timing analysis works on).
 
-    ``data`` is ``uint8[N, width]`` zero padded (width >= 8); ``length`` holds the real
-    payload length in bytes. ``channel_index`` indexes ``channels``.
+    ``data`` is ``uint8[N, width]`` zero padded (width >= 8, up to 64 with CAN FD);
+    ``length`` holds the real payload length in bytes. ``channel_index`` indexes
+    ``channels``. ``is_fd``/``bitrate_switch`` default to all False.
     """
 
     log_time_ns: np.ndarray  # int64[N]
@@ -152,6 +162,14 @@ class FrameArrays:
     is_error_frame: np.ndarray  # bool[N]
     is_remote_frame: np.ndarray  # bool[N]
     status: ScanStatus = field(default_factory=ScanStatus)
+    is_fd: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # bool[N]
+    bitrate_switch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def __post_init__(self) -> None:
+        n = self.log_time_ns.shape[0]
+        for name in ("is_fd", "bitrate_switch"):
+            if getattr(self, name).shape[0] != n:
+                object.__setattr__(self, name, np.zeros(n, dtype=bool))
 
     def __len__(self) -> int:
         return int(self.log_time_ns.shape[0])
@@ -159,7 +177,7 @@ class FrameArrays:
     @staticmethod
     def from_frames(frames: Iterable[RawFrame]) -> FrameArrays:
         """Collect frames (any iterable of :class:`RawFrame`) into arrays."""
-        cols = _Columns()
+        cols = FrameColumns()
         for fr in frames:
             cols.add(
                 fr.log_time_ns,
@@ -171,12 +189,19 @@ class FrameArrays:
                 fr.channel,
                 fr.is_error_frame,
                 fr.is_remote_frame,
+                fr.is_fd,
+                fr.bitrate_switch,
             )
         return cols.build(ScanStatus())
 
 
-class _Columns:
-    """Append-only typed columns (compact: ~30 bytes a frame), turned into numpy at the end."""
+class FrameColumns:
+    """Append-only typed columns, turned into numpy at the end.
+
+    Compact: about 32 bytes a frame; the bytes of a payload beyond the first 8 (CAN FD)
+    are appended to one flat buffer, so a log of long frames costs its payload bytes,
+    not one Python object per frame.
+    """
 
     def __init__(self) -> None:
         self.log = array("q")
@@ -185,11 +210,15 @@ class _Columns:
         self.ext = array("B")
         self.dlc = array("B")
         self.length = array("B")
-        self.data = bytearray()  # 8 bytes a frame, zero padded
-        self.long: list[tuple[int, bytes]] = []  # (row, payload) of payloads over 8 bytes
+        self.data = bytearray()  # first 8 bytes a frame, zero padded
+        self.tail = bytearray()  # payload bytes beyond 8, frame after frame
+        self.tail_rows = array("q")  # row of each frame with a tail
+        self.tail_len = array("B")
         self.chan = array("l")
         self.err = array("B")
         self.rtr = array("B")
+        self.fd = array("B")
+        self.brs = array("B")
         self.channel_map: dict[str | int | None, int] = {}
 
     def add(
@@ -203,14 +232,19 @@ class _Columns:
         channel: str | int | None,
         err: bool,
         rtr: bool,
+        fd: bool = False,
+        brs: bool = False,
     ) -> None:
         n = len(data)
         if n > 8:
-            self.long.append((len(self.log), data))
-            data = data[:8]
+            self.tail_rows.append(len(self.log))
+            self.tail_len.append(min(n - 8, 255))
+            self.tail += data[8:]
+            self.data += data[:8]
         elif n < 8:
-            data = data + bytes(8 - n)
-        self.data += data
+            self.data += data + bytes(8 - n)
+        else:
+            self.data += data
         self.length.append(min(n, 255))
         self.log.append(log_time)
         self.pub.append(publish_time)
@@ -223,18 +257,28 @@ class _Columns:
         self.chan.append(ci)
         self.err.append(err)
         self.rtr.append(rtr)
+        self.fd.append(fd)
+        self.brs.append(brs)
+
+    def _payloads(self, n: int) -> np.ndarray:
+        narrow = np.frombuffer(bytes(self.data), dtype=np.uint8).reshape(n, 8)
+        if not self.tail_rows:
+            return narrow.copy()
+        lens = np.frombuffer(self.tail_len, dtype=np.uint8).astype(np.int64)
+        rows = np.frombuffer(self.tail_rows, dtype=np.int64)
+        flat = np.frombuffer(bytes(self.tail), dtype=np.uint8)
+        starts = np.concatenate(([0], np.cumsum(lens)[:-1]))
+        data = np.zeros((n, 8 + int(lens.max())), dtype=np.uint8)
+        data[:, :8] = narrow
+        for size in np.unique(lens):  # one gather per tail length (few with CAN FD)
+            sel = np.flatnonzero(lens == size)
+            for block in np.array_split(sel, max(1, sel.size // 262_144)):
+                idx = starts[block][:, None] + np.arange(int(size))
+                data[rows[block], 8 : 8 + int(size)] = flat[idx]
+        return data
 
     def build(self, status: ScanStatus) -> FrameArrays:
         n = len(self.log)
-        narrow = np.frombuffer(bytes(self.data), dtype=np.uint8).reshape(n, 8)
-        if self.long:
-            width = max(len(d) for _, d in self.long)
-            data = np.zeros((n, width), dtype=np.uint8)
-            data[:, :8] = narrow
-            for row, payload in self.long:
-                data[row, : len(payload)] = np.frombuffer(payload, dtype=np.uint8)
-        else:
-            data = narrow.copy()
         return FrameArrays(
             log_time_ns=np.frombuffer(self.log, dtype=np.int64).copy(),
             publish_time_ns=np.frombuffer(self.pub, dtype=np.int64).copy(),
@@ -242,32 +286,38 @@ class _Columns:
             is_extended=np.asarray(self.ext, dtype=bool).reshape(n),
             dlc=np.asarray(self.dlc, dtype=np.uint8).reshape(n),
             length=np.asarray(self.length, dtype=np.uint8).reshape(n),
-            data=data,
+            data=self._payloads(n),
             channel_index=np.asarray(self.chan, dtype=np.int32).reshape(n),
             channels=tuple(self.channel_map),
             is_error_frame=np.asarray(self.err, dtype=bool).reshape(n),
             is_remote_frame=np.asarray(self.rtr, dtype=bool).reshape(n),
             status=status,
+            is_fd=np.asarray(self.fd, dtype=bool).reshape(n),
+            bitrate_switch=np.asarray(self.brs, dtype=bool).reshape(n),
         )
 
 
 def read_frame_arrays(path: str | Path, *, recover: bool = True) -> FrameArrays:
     """Read all ``/can/raw`` frames of a log straight into :class:`FrameArrays` (fast path)."""
     status = ScanStatus()
-    cols = _Columns()
+    cols = FrameColumns()
     add = cols.add
     fromhex = bytes.fromhex
     for log_time, publish_time, d in _raw_payloads(path, status, recover):
+        data = fromhex(d["data"])
+        fd = d.get("is_fd", len(data) > 8)
         add(
             log_time,
             publish_time,
             d["id"],
             d["is_extended"],
             d["dlc"],
-            fromhex(d["data"]),
+            data,
             d.get("channel"),
             d.get("is_error_frame", False),
             d.get("is_remote_frame", False),
+            fd,
+            d.get("bitrate_switch", fd),
         )
     return cols.build(status)
 

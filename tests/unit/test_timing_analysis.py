@@ -71,7 +71,14 @@ def test_periods_jitter_losses_and_errors_are_recovered() -> None:
     assert m["jitter_ms"]["p99"] == pytest.approx(np.percentile(jit, 99))
     assert m["jitter_ms"]["max"] == pytest.approx(jit.max())
     # 3 drop runs + the late frame (32 ms gap at most 34): all over 30 ms.
-    assert m["deadline_misses"] == int(np.count_nonzero(dt_ms > 30.0)) == 4
+    assert m["gaps"] == int(np.count_nonzero(dt_ms > 30.0)) == 4
+    # a receive deadline 30 ms after each frame, then one per further 20 ms of silence
+    late_dt = dt_ms[dt_ms > 30.0]
+    assert m["deadline_misses"] == int(np.sum(np.floor((late_dt - 30.0) / 20.0) + 1))
+    assert m["deadline_misses"] >= len(dropped)  # every lost frame missed its deadline
+    assert m["longest_gap_ms"] == pytest.approx(dt_ms.max())
+    assert m["period_ms"]["p50"] == pytest.approx(np.percentile(dt_ms, 50))
+    assert m["period_ms"]["p99"] == pytest.approx(np.percentile(dt_ms, 99))
     assert m["lost_frames"] == len(dropped)
     assert m["counter_gaps"] == 3
     assert m["crc_errors"] == len(crc_bad)
