@@ -698,7 +698,7 @@ def analyze_log(
     :raises hil.logs.LogError: a file that cannot be read at all.
     """
     from hil.can.bus import bus_bitrate
-    from hil.logs import CanLog
+    from hil.logs import CanLog, apply_channel_map, log_channels
 
     log = CanLog(path)
     cfg = config or TimingConfig()
@@ -709,9 +709,13 @@ def analyze_log(
                 cfg = replace(cfg, bus_name=str(bus))
                 if cfg.bitrate_bps is None:
                     cfg = replace(cfg, bitrate_bps=bus_bitrate(str(bus)))
-    fa = log.read_arrays(channel_map)
+    fa = log.read_arrays()
+    in_log = log_channels(fa)
+    if channel_map:
+        fa = apply_channel_map(fa, channel_map)
     result = analyze_arrays(fa, config=cfg, networks=networks, chains=chains)
-    result.report["source"] = log.info.as_dict()
+    result.report["source"] = {**log.info.as_dict(), "channels_in_log": list(in_log),
+                               "channel_map": dict(channel_map or {})}
     if log.info.stopped_early:
         result.report["warnings"].insert(0, f"log incomplete: {log.info.stopped_early}")
     return result

@@ -215,6 +215,10 @@ class CanLog:
                     parts = line.split()
                     if not parts:
                         continue
+                    if not line.endswith("\n"):  # candump ends every line: this one is cut
+                        self.info.stopped_early = (f"the last line ({line_no}) is cut "
+                                                   "(no line end): skipped")
+                        break
                     try:
                         stamp, channel, frame = parts[0], parts[1], parts[2]
                         sec, _, frac = stamp[1:-1].partition(".")
@@ -245,9 +249,9 @@ class CanLog:
         except (OSError, EOFError) as exc:  # gzip stream cut short, read error
             self.info.stopped_early = f"read error after line {line_no}: {exc}"
         self.info.malformed_lines = bad
-        if bad and self.info.stopped_early is None:
-            self.info.stopped_early = (f"{bad} line{'s' if bad != 1 else ''} not in candump "
-                                       "-L form skipped (a cut last line is one)")
+        if bad:
+            note = f"{bad} line{'s' if bad != 1 else ''} not in candump -L form skipped"
+            self.info.stopped_early = "; ".join(filter(None, (self.info.stopped_early, note)))
 
     def _python_can_rows(self) -> Iterator[Row]:
         suffix = self.format.suffix
@@ -289,6 +293,29 @@ class CanLog:
                                        f"{type(exc).__name__}: {exc}".rstrip(": "))
         finally:
             reader.stop()
+        if self.info.stopped_early is None and not self.info.compressed:
+            self.info.stopped_early = self._cut_end(reader)
+
+    def _cut_end(self, reader: Any) -> str | None:
+        """Why the file looks cut at its end (python-can reads a cut file quietly)."""
+        size = self.path.stat().st_size
+        if self.format.name == "blf":
+            declared = int(getattr(reader, "file_size", 0) or 0)
+            if declared == 0:
+                return "the BLF header gives no file size: its writer did not close it"
+            if size < declared:
+                return f"the BLF file is cut: {size} of the {declared} bytes its header gives"
+            return None
+        if self.format.name not in ("asc", "trc", "csv") or size == 0:
+            return None
+        with self.path.open("rb") as f:
+            f.seek(max(0, size - 512))
+            tail = f.read()
+        if not tail.endswith(b"\n"):
+            return "the last line is cut (no line end)"
+        if self.format.name == "asc" and b"end triggerblock" not in tail.lower():
+            return "no 'End TriggerBlock' line: the file ends early"
+        return None
 
 
 def _python_can_reader(suffix: str) -> Any:

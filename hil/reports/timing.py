@@ -27,11 +27,20 @@ def _fmt(value: Any, digits: int = 2) -> str:
 
 
 def _problem_messages(report: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    return [
-        (name, m)
-        for name, m in sorted(report["messages"].items())
-        if (m["deadline_misses"] or 0) or m["lost_frames"] or m["crc_errors"] or m["dlc_errors"]
-    ]
+    keys = ("deadline_misses", "lost_frames", "crc_errors", "dlc_errors")
+    return [(name, m) for name, m in sorted(report["messages"].items())
+            if any(m.get(k) for k in keys)]
+
+
+def source_line(report: dict[str, Any]) -> str | None:
+    """Which reader read the log and whose clock its timestamps are (None: not known)."""
+    src = report.get("source")
+    if not src:
+        return None
+    res = src["timestamp_resolution_ns"]
+    shown = f"{res // 1000} us" if res >= 1000 else f"{res} ns"
+    return (f"{src['format']} read by {src['reader']}; timestamps: "
+            f"{src['timestamp_source']} (resolution {shown})")
 
 
 def summary_text(report: dict[str, Any], path: Path) -> str:
@@ -39,21 +48,32 @@ def summary_text(report: dict[str, Any], path: Path) -> str:
     lines = [
         f"{path}: {report['frames_total']} frames over {report['duration_s']:.1f} s, "
         f"{len(report['messages'])} messages, {report['unknown_frames']} unknown frames"
+        f" ({100 * report.get('unknown_share', 0.0):.1f} %)"
     ]
+    src = source_line(report)
+    if src:
+        lines.append(f"  {src}")
     log = report["log"]
-    if not log["closed_cleanly"]:
+    if not log["closed_cleanly"] and not report.get("source"):
         lines.append(f"  log was not closed cleanly: read {log['chunks']} complete chunks")
+    for w in report.get("warnings", []):
+        lines.append(f"  warning: {w}")
     problems = _problem_messages(report)
     if problems:
         lines.append("  messages with deadline misses / lost frames / CRC errors:")
         for name, m in problems:
             lines.append(
-                f"    {name:<18} misses {m['deadline_misses']:>5}  lost {m['lost_frames']:>5}"
-                f"  gaps {m['counter_gaps']:>4}  crc {m['crc_errors']:>4}"
-                f"  jitter p99 {_fmt(m['jitter_ms']['p99'])} ms"
+                f"    {name:<18} misses {_fmt(m['deadline_misses']):>5}  "
+                f"lost {_fmt(m['lost_frames']):>5}  gaps {_fmt(m.get('gaps')):>4}  "
+                f"crc {_fmt(m['crc_errors']):>4}  jitter p99 {_fmt(m['jitter_ms']['p99'])} ms"
             )
     else:
         lines.append("  no deadline misses, lost frames or CRC errors")
+    unchecked = sorted(n for n, m in report["messages"].items() if m.get("crc_errors") is None
+                       and m.get("crc"))
+    if unchecked:
+        lines.append(f"  CRC not checked ({len(unchecked)} messages): "
+                     f"{report['messages'][unchecked[0]]['crc']}")
     for chain, wheels in report["chains"].items():
         p99 = "  ".join(f"{w} {_fmt(r['p99_us'], 0)}" for w, r in wheels.items())
         unmatched = sum(r["unmatched"] for r in wheels.values())
@@ -81,35 +101,59 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
     out = [
         f"# Timing report: {title}",
         "",
-        f"- frames: {report['frames_total']} (unknown {report['unknown_frames']}, "
-        f"error frames {report['error_frames']})",
+        f"- frames: {report['frames_total']} (unknown {report['unknown_frames']} = "
+        f"{100 * report.get('unknown_share', 0.0):.1f} %, error frames "
+        f"{report['error_frames']}, CAN FD {report.get('fd_frames', 0)})",
         f"- duration: {report['duration_s']:.3f} s",
-        f"- log closed cleanly: {report['log']['closed_cleanly']}",
+        f"- log complete: {report['log']['closed_cleanly']}",
+    ]
+    src = source_line(report)
+    if src:
+        out.append(f"- {src}")
+    for bus, d in report.get("dbc", {}).items():
+        out.append(f"- DBC ({'every channel' if bus == '*' else bus}): {d['path']}")
+    out += [f"- **warning**: {w}" for w in report.get("warnings", [])]
+    out += [
         "",
         "## Messages",
         "",
-        "| message | count | nominal ms | period mean ms | std ms | jitter p50 ms "
-        "| jitter p99 ms | jitter max ms | deadline misses | lost | gaps | CRC err |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "Periods against the DBC's GenMsgCycleTime; gaps: inter-arrivals over "
+        f"{report['config'].get('gap_factor', 1.5)} periods; deadline misses: receive "
+        f"deadlines ({report['config']['deadline_factor']} periods after a frame, then one "
+        "per period) that passed without a frame; lost and counter gaps from the alive "
+        "counter; `-`: the DBC names no such signal.",
+        "",
+        "| message | count | nominal ms | period p50 ms | p99 ms | max ms | jitter p50 ms "
+        "| jitter p99 ms | jitter max ms | gaps | deadline misses | lost | counter gaps "
+        "| CRC err |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, m in sorted(report["messages"].items()):
         pm, jm = m["period_ms"], m["jitter_ms"]
         out.append(
             f"| {name} | {m['count']} | {_fmt(m['nominal_period_ms'], 0)} | "
-            f"{_fmt(pm['mean'], 3)} | {_fmt(pm['std'], 3)} | {_fmt(jm['p50'], 3)} | "
-            f"{_fmt(jm['p99'], 3)} | {_fmt(jm['max'], 3)} | {_fmt(m['deadline_misses'])} | "
-            f"{m['lost_frames']} | {m['counter_gaps']} | {m['crc_errors']} |"
+            f"{_fmt(pm.get('p50'), 3)} | {_fmt(pm.get('p99'), 3)} | {_fmt(pm['max'], 3)} | "
+            f"{_fmt(jm['p50'], 3)} | {_fmt(jm['p99'], 3)} | {_fmt(jm['max'], 3)} | "
+            f"{_fmt(m.get('gaps'))} | {_fmt(m['deadline_misses'])} | "
+            f"{_fmt(m['lost_frames'])} | {_fmt(m['counter_gaps'])} | {_fmt(m['crc_errors'])} |"
         )
-    out += [
+    if report.get("unknown_ids"):
+        top = sorted(report["unknown_ids"].items(), key=lambda kv: -kv[1])[:10]
+        out += ["", "Unknown ids (most frames first): "
+                + ", ".join(f"{k} ({v})" for k, v in top)]
+    if report["nodes"]:
+        out += [
         "",
         "`Status_<NODE>` is a 500 ms heartbeat on each node's wall clock (no event chain "
         "depends on it); the plant sends its own (WHEEL_x, BODY) between control cycles, so "
         "their period varies by a few 20 ms cycles. In lockstep runs periods are wall time "
         "of virtual-time cycles and say nothing about real-time behaviour.",
+        ]
+    out += [
         "",
         "## Event chains (latency, us)",
         "",
-        "| chain | wheel | count | unmatched | p50 | p99 | max |",
+        "| chain | instance | count | unmatched | p50 | p99 | max |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for chain, wheels in report["chains"].items():
@@ -118,14 +162,19 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 f"| {chain} | {w} | {r['count']} | {r['unmatched']} | {_fmt(r['p50_us'], 0)} "
                 f"| {_fmt(r['p99_us'], 0)} | {_fmt(r['max_us'], 0)} |"
             )
+    for sk in report.get("chains_skipped", []):
+        out.append(f"| {sk['chain']} | {sk['instance']} | - | - | - | - | {sk['reason']} |")
     out += schedule_lines(report.get("schedule", {}))
     bl = report["bus_load"]
     out += ["", "## Bus load", ""]
     for ch, c in bl.get("channels", {}).items():
+        rate = f"{c['bitrate_bps'] // 1000} kbit/s" if "bitrate_bps" in c else ""
+        if c.get("data_bitrate_bps"):
+            rate += f", FD data {c['data_bitrate_bps'] // 1000} kbit/s"
         out.append(
             f"- {ch}: mean {c['mean_percent']:.2f} %, max {c['max_percent']:.2f} % "
             f"(unstuffed mean {c['mean_percent_unstuffed']:.2f} %), "
-            f"{c['frames_per_s']:.0f} frames/s"
+            f"{c['frames_per_s']:.0f} frames/s at {rate} ({c.get('bitrate_source', '')})"
         )
     if report["nodes"]:
         out += [
