@@ -137,7 +137,9 @@ def parse_chains(doc: Mapping[str, Any], source: str) -> tuple[ChainSpec, ...]:
                          trig_sig, float(periods),
                          tuple((k, tuple(v)) for k, v in fe.items()))
         try:
-            spec.instances()
+            names = [n for _, trig, resp in spec.instances() for n in (*trig, resp)]
+            if any("{" in n or "}" in n for n in names):
+                raise ValueError("braces left in a name")
         except (KeyError, IndexError, ValueError) as exc:
             raise ChainFileError(f"{where}: a placeholder in a message name is not "
                                  f"declared in for_each ({exc})") from exc

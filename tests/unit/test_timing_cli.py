@@ -54,7 +54,11 @@ def test_cut_log_is_analysed_and_flagged(fourwics, log: Path, tmp_path: Path, ca
 def test_missing_and_non_mcap_files_exit_2(fourwics, tmp_path: Path, capsys) -> None:  # noqa: ANN001
     assert fourwics(["analyze", str(tmp_path / "nope.mcap")]) == 2
     assert "no such file" in capsys.readouterr().err
-    text = tmp_path / "log.asc"
+    fake = tmp_path / "log.mcap"
+    fake.write_text("date Mon Jan 1\n")
+    assert fourwics(["analyze", str(fake)]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+    text = tmp_path / "log.asc"  # an ASC header without frames
     text.write_text("date Mon Jan 1\n")
     assert fourwics(["analyze", str(text)]) == 2
-    assert "not an MCAP file" in capsys.readouterr().err
+    assert "no frame could be read" in capsys.readouterr().err
