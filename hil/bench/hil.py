@@ -9,22 +9,29 @@ udp_multicast port, and the load generator (:mod:`hil.harness.loadgen`) in anoth
 ``rate`` frames/s for ``seconds``; then frames sent vs frames in the MCAP (loss %).
 udp_multicast is lossy by design: the numbers say how lossy here.
 
-(b) ``fourwics analyze`` (as a subprocess, as a user runs it) on a synthetic log of
-``analyze_frames`` frames (3 M is about one hour of the 4WICS traffic), written by
-:func:`hil.bench.timing.generate_log`.
+(b) ``fourwics analyze`` (as a subprocess, as a user runs it) of a large synthetic log
+(``analyze_frames`` frames, default 2 M: the issue's one hour of a 500 kbit/s bus at
+30 % load; our 4WICS traffic at 29 % gives them in about 31 min), written by
+:func:`hil.bench.timing.generate_log` as MCAP and converted to candump ``.log``,
+``.blf``, ``.asc``, ``.trc``, ``.csv`` (python-can's writers) and ``.mf4``: wall and CPU
+time, peak memory (the child's maximum RSS) and the load average beside them.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from collections import Counter
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from firmware_py.comm import codec
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, open_bus, set_receive_buffer, udp_spec
@@ -36,7 +43,14 @@ from hil.harness.orchestrator import (
     start_child,
     stop_children,
 )
-from hil.mcap_log import CodecFrameDecoder, McapCanWriter, read_frame_arrays, seconds_to_ns
+from hil.logs import FORMATS
+from hil.mcap_log import (
+    CodecFrameDecoder,
+    McapCanWriter,
+    iter_frames,
+    read_frame_arrays,
+    seconds_to_ns,
+)
 from hil.runtime.config import RunConfig
 
 
@@ -134,28 +148,117 @@ def logger_throughput(rate_fps: float = 9000.0, seconds: float = 10.0, *,
         return result
 
 
-def analyze_big_log(n_frames: int = 3_000_000, directory: Path | None = None) -> dict[str, Any]:
-    """Benchmark (b): ``fourwics analyze`` on a synthetic log of ``n_frames`` frames."""
+LARGE_LOG_FORMATS = tuple(suffix[1:] for suffix in FORMATS)  # every format CanLog reads
+
+
+def _write_mf4(path: Path, fa: Any) -> None:
+    """The frames as an MF4 bus-logging file, in the layout python-can's MF4Writer
+    writes, but in one block (its writer takes ~0.3 ms a frame)."""
+    from asammdf import MDF, Signal
+    from asammdf.blocks.v4_blocks import SourceInformation
+    from asammdf.blocks.v4_constants import BUS_TYPE_CAN, SOURCE_BUS
+    from can.io.mf4 import STD_DTYPE
+    from can.util import len2dlc
+
+    n = len(fa)
+    rec = np.zeros(n, dtype=STD_DTYPE)
+    rec["CAN_DataFrame.BusChannel"] = fa.channel_index + 1
+    rec["CAN_DataFrame.ID"] = fa.arbitration_id
+    rec["CAN_DataFrame.IDE"] = fa.is_extended
+    rec["CAN_DataFrame.DataLength"] = fa.length
+    rec["CAN_DataFrame.DLC"] = [len2dlc(int(x)) for x in fa.length]
+    rec["CAN_DataFrame.DataBytes"][:, : fa.data.shape[1]] = fa.data
+    rec["CAN_DataFrame.EDL"] = fa.is_fd
+    rec["CAN_DataFrame.BRS"] = fa.bitrate_switch
+    t0_ns = int(fa.log_time_ns[0]) // 1000 * 1000
+    mdf = MDF(version="4.10")
+    mdf.header.start_time = datetime.fromtimestamp(t0_ns / 1e9, tz=UTC)
+    source = SourceInformation(source_type=SOURCE_BUS, bus_type=BUS_TYPE_CAN)
+    mdf.append(Signal(name="CAN_DataFrame", samples=rec,
+                      timestamps=(fa.log_time_ns - t0_ns) / 1e9, source=source))
+    mdf.save(str(path), overwrite=True, compression=0)
+    mdf.close()
+
+
+def write_formats(mcap: Path, formats: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Write the frames of ``mcap`` in each format beside it (python-can's writers; MF4
+    through :func:`_write_mf4`); returns path, size and write time per format."""
+    import can
+
+    out: dict[str, dict[str, Any]] = {}
+    for fmt in formats:
+        path = mcap.with_suffix(f".{fmt}")
+        t0 = time.perf_counter()
+        if fmt == "mcap":
+            pass
+        elif fmt == "mf4":
+            _write_mf4(path, read_frame_arrays(mcap))
+        else:
+            with can.Logger(str(path)) as logger:
+                for fr in iter_frames(mcap):
+                    logger.on_message_received(can.Message(
+                        timestamp=fr.log_time_ns / 1e9, arbitration_id=fr.arbitration_id,
+                        is_extended_id=fr.is_extended, data=fr.data, channel=fr.channel,
+                        is_fd=fr.is_fd, bitrate_switch=fr.bitrate_switch, check=False))
+        out[fmt] = {"path": path, "file_mb": path.stat().st_size / 1e6,
+                    "write_s": time.perf_counter() - t0}
+    return out
+
+
+def _analyze_child(path: Path, report: Path) -> tuple[float, int, float, str]:
+    """``fourwics analyze`` as a child process: (wall s, peak RSS bytes, CPU s, stderr)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "analyze", str(path), "--json",
+                             str(report)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode(errors="replace")
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"fourwics analyze {path.name} failed: {err.strip()}")
+    # ru_maxrss is in KiB on Linux
+    return wall, int(usage.ru_maxrss) * 1024, usage.ru_utime + usage.ru_stime, err
+
+
+def analyze_big_log(n_frames: int = 2_000_000, directory: Path | None = None,
+                    formats: tuple[str, ...] = LARGE_LOG_FORMATS) -> dict[str, Any]:
+    """Benchmark (b): ``fourwics analyze`` of a synthetic log of ``n_frames`` frames in
+    each of ``formats`` (wall time, CPU time, peak memory; load average beside it)."""
     from hil.bench.timing import generate_log
 
+    unknown = sorted(set(formats) - set(LARGE_LOG_FORMATS))
+    if unknown:
+        raise ValueError(f"unknown log formats {unknown}; choose from "
+                         f"{', '.join(LARGE_LOG_FORMATS)}")
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
-        path = Path(tmp) / "hour.mcap"
-        gen = generate_log(path, n_frames)
-        t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "hil.cli", "analyze", str(path), "--json",
-                               str(Path(tmp) / "report.json")], capture_output=True, text=True,
-                              check=False)
-        wall = time.perf_counter() - t0
-        if proc.returncode != 0:
-            raise RuntimeError(f"fourwics analyze failed: {proc.stderr}")
-        report = json.loads((Path(tmp) / "report.json").read_text())
-        return {
-            "frames": n_frames,
-            "log_duration_s": report["duration_s"],
-            "file_mb": gen["file_mb"],
-            "generate_s": gen["write_s"],
-            "analyze_wall_s": wall,
-            "analyze_frames_per_s": n_frames / wall,
-            "under_60_s": wall < 60.0,
-            "frames_analysed": report["frames_total"],
-        }
+        mcap = Path(tmp) / "hour.mcap"
+        gen = generate_log(mcap, n_frames)
+        files = write_formats(mcap, formats)
+        result: dict[str, Any] = {"frames": n_frames, "generate_s": gen["write_s"],
+                                  "formats": {}}
+        for fmt in formats:
+            load_before = os.getloadavg()
+            report_path = Path(tmp) / f"report_{fmt}.json"
+            wall, rss, cpu, _ = _analyze_child(files[fmt]["path"], report_path)
+            report = json.loads(report_path.read_text())
+            load = report["bus_load"]
+            result["log_duration_s"] = report["duration_s"]
+            result["bus_load_percent"] = load.get("mean_percent")
+            result["formats"][fmt] = {
+                "file_mb": files[fmt]["file_mb"],
+                "write_s": files[fmt]["write_s"],
+                "reader": report["source"]["reader"],
+                "analyze_wall_s": wall,
+                "analyze_cpu_s": cpu,
+                "peak_rss_mib": rss / 2**20,
+                "frames_per_s": n_frames / wall,
+                "frames_analysed": report["frames_total"],
+                "under_60_s": wall < 60.0,
+                "under_1_gib": rss < 2**30,
+                "load_average_1m": [load_before[0], os.getloadavg()[0]],
+            }
+            report_path.unlink()
+            if fmt != "mcap":
+                files[fmt]["path"].unlink()
+        return result

@@ -156,6 +156,8 @@ class CanLog:
                        fr.bitrate_switch)
         elif name == "candump":
             yield from self._candump_rows()
+        elif name == "mf4" and (blocks := self._mf4_blocks()) is not None:
+            yield from self._mf4_rows(blocks)
         else:
             yield from self._python_can_rows()
 
@@ -180,6 +182,8 @@ class CanLog:
                 self.info.stopped_early = (
                     f"the MCAP file was not closed cleanly: read its {fa.status.chunks} "
                     "complete chunks, the cut tail is missing")
+        elif self.format.name == "mf4" and (blocks := self._mf4_blocks()) is not None:
+            fa = self._mf4_arrays(blocks)
         else:
             cols = FrameColumns()
             add = cols.add
@@ -252,6 +256,68 @@ class CanLog:
         if bad:
             note = f"{bad} line{'s' if bad != 1 else ''} not in candump -L form skipped"
             self.info.stopped_early = "; ".join(filter(None, (self.info.stopped_early, note)))
+
+    def _mf4_blocks(self) -> Iterator[dict[str, np.ndarray]] | None:
+        try:
+            from hil.logs.mf4 import mf4_blocks
+
+            blocks = mf4_blocks(self.path)
+        except ImportError as exc:
+            raise LogError(f"reading .mf4 needs asammdf ({exc}); "
+                           "pip install 'fourwics[logs]'") from exc
+        except Exception as exc:  # asammdf raises many kinds on a foreign or cut file
+            raise LogError(f"{self.path} is not a readable MF4 file "
+                           f"({type(exc).__name__}: {exc})") from exc
+        if blocks is not None:
+            self.info.reader = "fourwics MF4 reader (asammdf, in blocks)"
+        return blocks
+
+    def _mf4_rows(self, blocks: Iterator[dict[str, np.ndarray]]) -> Iterator[Row]:
+        count = 0
+        try:
+            for b in blocks:
+                data = b["data"]
+                for t, arb, ide, n, row, ch, edl, brs in zip(
+                        b["t_ns"].tolist(), b["id"].tolist(), b["ide"].tolist(),
+                        b["length"].tolist(), data, b["channel"].tolist(), b["edl"].tolist(),
+                        b["brs"].tolist(), strict=True):
+                    yield (t, arb, ide, n, row[:n].tobytes(), ch, False, False, edl, brs)
+                count += len(data)
+        except Exception as exc:  # a cut or damaged file: keep what came before
+            self.info.stopped_early = (f"asammdf stopped after {count} frames: "
+                                       f"{type(exc).__name__}: {exc}".rstrip(": "))
+
+    def _mf4_arrays(self, blocks: Iterator[dict[str, np.ndarray]]) -> FrameArrays:
+        """The MF4 blocks straight into columns (no Python work per frame)."""
+        parts: list[dict[str, np.ndarray]] = []
+        try:
+            for b in blocks:
+                width = max(8, int(b["length"].max(initial=0)))
+                parts.append({**b, "data": np.ascontiguousarray(b["data"][:, :width])})
+        except Exception as exc:  # a cut or damaged file: keep what came before
+            self.info.stopped_early = (f"asammdf stopped after {sum(len(p['t_ns']) for p in parts)}"
+                                       f" frames: {type(exc).__name__}: {exc}".rstrip(": "))
+        if not parts:
+            raise LogError(f"{self.path}: no frame could be read ({self.info.stopped_early})")
+        width = max(p["data"].shape[1] for p in parts)
+        data = np.concatenate([np.pad(p["data"], ((0, 0), (0, width - p["data"].shape[1])))
+                               for p in parts])
+        cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "data"}
+        n = cat["t_ns"].size
+        chans, index = np.unique(cat["channel"], return_inverse=True)
+        length = cat["length"]
+        self.info.frames_read = n
+        return FrameArrays(
+            log_time_ns=cat["t_ns"], publish_time_ns=cat["t_ns"].copy(),
+            arbitration_id=cat["id"].astype(np.uint32), is_extended=cat["ide"],
+            dlc=np.minimum(length, 255).astype(np.uint8),
+            length=np.minimum(length, 255).astype(np.uint8), data=data,
+            channel_index=index.astype(np.int32).reshape(n),
+            channels=tuple(int(c) for c in chans),
+            is_error_frame=np.zeros(n, dtype=bool), is_remote_frame=np.zeros(n, dtype=bool),
+            status=ScanStatus(truncated=self.info.stopped_early is not None,
+                              finished=self.info.stopped_early is None),
+            is_fd=cat["edl"] | (length > 8), bitrate_switch=cat["brs"])
 
     def _python_can_rows(self) -> Iterator[Row]:
         suffix = self.format.suffix

@@ -2,7 +2,8 @@
 
 (a) logger throughput at ``--rate`` frames/s for ``--seconds`` (the logger node process
 and an in-process writer, see :mod:`hil.bench.hil`); (b) ``fourwics analyze`` of a
-synthetic log of ``--analyze-frames`` frames (3 M is about one hour of 4WICS traffic);
+synthetic log of ``--analyze-frames`` frames (default 2 M) in each of
+``--analyze-formats`` (MCAP, candump, BLF, ASC, TRC, MF4, CSV);
 (c) with ``--writer-frames N``: MCAP writer and analysis speed in-process
 (:mod:`hil.bench.timing`). Numbers as JSON on stdout (and ``--json OUT``).
 Timings are noisy on a shared machine: they are reported, never pass/fail.
@@ -36,8 +37,11 @@ def register(subparsers: Any) -> None:
                    help="which logger to load (default %(default)s; none: skip (a))")
     p.add_argument("--rcvbuf", type=int, default=4 << 20, metavar="BYTES",
                    help="receive buffer tried with the in-process logger (default 4 MiB)")
-    p.add_argument("--analyze-frames", type=int, default=3_000_000, metavar="N",
+    p.add_argument("--analyze-frames", type=int, default=2_000_000, metavar="N",
                    help="frames of the synthetic log for (b) (default %(default)s, 0: skip)")
+    p.add_argument("--analyze-formats", default="all", metavar="F,...|all",
+                   help="log formats analysed in (b): mcap,log,blf,asc,trc,mf4,csv "
+                        "(default %(default)s)")
     p.add_argument("--writer-frames", type=int, default=0, metavar="N",
                    help="frames for the in-process writer/analysis benchmark (c) (0: skip)")
     p.add_argument("--decoded-frames", type=int, default=100_000, metavar="N",
@@ -47,12 +51,18 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.bench import timing as timing_bench
-    from hil.bench.hil import analyze_big_log, logger_throughput
+    from hil.bench.hil import LARGE_LOG_FORMATS, analyze_big_log, logger_throughput
 
     if args.rate <= 0 or args.seconds <= 0:
         raise UserError("--rate and --seconds must be > 0")
     if min(args.analyze_frames, args.writer_frames, args.decoded_frames) < 0:
         raise UserError("frame counts must be >= 0")
+    formats = LARGE_LOG_FORMATS if args.analyze_formats == "all" else tuple(
+        f.strip().lstrip(".") for f in args.analyze_formats.split(",") if f.strip())
+    bad = sorted(set(formats) - set(LARGE_LOG_FORMATS))
+    if bad or not formats:
+        raise UserError(f"--analyze-formats: unknown {', '.join(bad) or '(none)'}; choose "
+                        f"from {', '.join(LARGE_LOG_FORMATS)}")
     if args.json:
         check_output(args.json, "--json")
     numbers: dict[str, Any] = {"logger_throughput": []}
@@ -74,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
         if args.analyze_frames > 0:
             bar.set_postfix_str("analyze")
-            numbers["analyze"] = analyze_big_log(args.analyze_frames)
+            numbers["analyze"] = analyze_big_log(args.analyze_frames, formats=formats)
             bar.update(1)
         if args.writer_frames > 0:
             bar.set_postfix_str("writer")
