@@ -1,0 +1,74 @@
+"""Our network with CAN FD frames (the planned 12-byte LocalCmd with a Mac, WheelSensor
+with a CycleCount): CRCs over every byte, counters, chains and FD bus load."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_py.comm import codec, e2e
+from hil.analysis.network import Network
+from hil.analysis.timing import analyze
+from hil.mcap_log import RawFrame
+
+MS = 1_000_000
+T0 = 1_700_000_000 * 10**9
+
+
+def fd_dbc(tmp_path: Path) -> Path:
+    """Our DBC with WheelSensor_FR and LocalCmd_FR as 12-byte frames."""
+    text = codec.DBC_PATH.read_text()
+    text = re.sub(r"BO_ 144 WheelSensor_FR: 8", "BO_ 144 WheelSensor_FR: 12", text)
+    text = re.sub(r"BO_ 128 LocalCmd_FR: 8", "BO_ 128 LocalCmd_FR: 12", text)
+    text = text.replace("BO_ 144 WheelSensor_FR: 12 WHEEL_FR\n", "BO_ 144 WheelSensor_FR: 12 "
+                        "WHEEL_FR\n SG_ CycleCount : 64|32@1+ (1,0) [0|4294967295] \"\" "
+                        "LOCAL_FR\n")
+    text = text.replace("BO_ 128 LocalCmd_FR: 12 LOCAL_FR\n", "BO_ 128 LocalCmd_FR: 12 "
+                        "LOCAL_FR\n SG_ Mac : 64|32@1+ (1,0) [0|4294967295] \"\" WHEEL_FR\n")
+    path = tmp_path / "fd.dbc"
+    path.write_text(text)
+    return path
+
+
+def test_fd_frames_of_our_network(tmp_path: Path) -> None:
+    path = fd_dbc(tmp_path)
+    db = codec.get_database(path)
+    assert db.spec("LocalCmd_FR").dlc == 12
+    rng = np.random.default_rng(0)
+    frames, latencies = [], []
+    for k in range(300):
+        t = T0 + k * 20 * MS
+        sig = {**codec.example_signals("WheelSensor_FR", 0.4), "CycleCount": k,
+               "AliveCounter": k % 16}
+        fid, data = codec.encode("WheelSensor_FR", sig, db=db)
+        frames.append(RawFrame(t, t, fid, False, 12, data, "chassis", is_fd=True,
+                               bitrate_switch=True))
+        lat = 3 * MS + int(rng.integers(0, 500_000))
+        cmd = {**codec.example_signals("LocalCmd_FR", 0.4), "AliveCounter": k % 16,
+               "SensorCounter": k % 16, "TargetCounter": 0, "Mac": 0xA5A5A5A5}
+        fid, data = codec.encode("LocalCmd_FR", cmd, db=db)
+        if k == 77:  # a flipped MAC bit: the E2E CRC covers the MAC bytes
+            data = data[:10] + bytes([data[10] ^ 0x10]) + data[11:]
+        else:
+            latencies.append(lat / 1e3)
+        frames.append(RawFrame(t + lat, t + lat, fid, False, 12, data, "chassis", is_fd=True,
+                               bitrate_switch=True))
+    net = Network.load(path)
+    assert net.fourwics
+    rep = analyze(frames, networks={None: net})
+    sensor, cmd = rep["messages"]["WheelSensor_FR"], rep["messages"]["LocalCmd_FR"]
+    assert sensor["crc_errors"] == 0 and sensor["lost_frames"] == 0 and sensor["dlc_errors"] == 0
+    assert cmd["crc_errors"] == 1 and cmd["lost_frames"] == 0
+    assert e2e.e2e_crc(net.by_name["LocalCmd_FR"].crc.data_id, frames[1].data, 0) == \
+        frames[1].data[0]
+    chain = rep["chains"]["sensor_to_command"]["FR"]
+    assert chain["count"] == 299 and chain["unmatched"] == 0
+    assert chain["p99_us"] == pytest.approx(np.percentile(latencies, 99))
+    load = rep["bus_load"]["channels"]["chassis"]
+    assert load["fd_frames"] == 600 and load["data_bitrate_bps"] == 2_000_000
+    # 12-byte FD frame with BRS: 34 nominal bits at 500 kbit/s, 153 data bits at 2 Mbit/s
+    busy_s = 600 * (34 / 500e3 + 153 / 2e6)
+    assert load["mean_percent"] == pytest.approx(100 * busy_s / rep["duration_s"])
