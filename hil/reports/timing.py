@@ -143,11 +143,11 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 + ", ".join(f"{k} ({v})" for k, v in top)]
     if report["nodes"]:
         out += [
-        "",
-        "`Status_<NODE>` is a 500 ms heartbeat on each node's wall clock (no event chain "
-        "depends on it); the plant sends its own (WHEEL_x, BODY) between control cycles, so "
-        "their period varies by a few 20 ms cycles. In lockstep runs periods are wall time "
-        "of virtual-time cycles and say nothing about real-time behaviour.",
+            "",
+            "`Status_<NODE>` is a 500 ms heartbeat on each node's wall clock (no event "
+            "chain depends on it); the plant sends its own (WHEEL_x, BODY) between control "
+            "cycles, so their period varies by a few 20 ms cycles. In lockstep runs periods "
+            "are wall time of virtual-time cycles and say nothing about real-time behaviour.",
         ]
     out += [
         "",
@@ -162,8 +162,12 @@ def markdown_report(report: dict[str, Any], *, title: str) -> str:
                 f"| {chain} | {w} | {r['count']} | {r['unmatched']} | {_fmt(r['p50_us'], 0)} "
                 f"| {_fmt(r['p99_us'], 0)} | {_fmt(r['max_us'], 0)} |"
             )
+    skipped: dict[str, list[str]] = {}
     for sk in report.get("chains_skipped", []):
-        out.append(f"| {sk['chain']} | {sk['instance']} | - | - | - | - | {sk['reason']} |")
+        skipped.setdefault(sk["chain"], []).append(f"{sk['instance']}: {sk['reason']}")
+    if skipped:
+        out += ["", "Not measured: " + "; ".join(
+            f"{chain} ({', '.join(items)})" for chain, items in skipped.items()) + "."]
     out += schedule_lines(report.get("schedule", {}))
     bl = report["bus_load"]
     out += ["", "## Bus load", ""]
