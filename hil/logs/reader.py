@@ -8,8 +8,9 @@ analysis works on). Both stream: the file is read once, front to back, never who
 
 Readers: our MCAP (``/can/raw``, integer ns), a parser of its own for candump ``-L``
 text (exact integer ns from the decimal text; python-can's reader gives float seconds
-and is ~5x slower), and python-can's readers for ``.blf``, ``.asc``, ``.trc``,
-``.mf4`` (needs asammdf) and ``.csv``. python-can gives float seconds; they are turned
+and is ~5x slower), MF4 bus-logging files in blocks (:mod:`hil.logs.mf4`, asammdf),
+and python-can's readers for ``.blf``, ``.asc``, ``.trc``, ``.csv`` and the MF4
+layouts the block reader does not take. python-can gives float seconds; they are turned
 into integer ns relative to the first frame and rounded to the format's resolution, so
 the float's rounding (~0.2 us at an epoch of 1.7e9 s) does not reach the figures.
 
