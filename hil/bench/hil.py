@@ -19,6 +19,7 @@ time, peak memory (the child's maximum RSS) and the load average beside them.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -193,6 +194,7 @@ def write_formats(mcap: Path, formats: tuple[str, ...]) -> dict[str, dict[str, A
             pass
         elif fmt == "mf4":
             _write_mf4(path, read_frame_arrays(mcap))
+            gc.collect()  # the arrays are gone before the analyses start
         else:
             with can.Logger(str(path)) as logger:
                 for fr in iter_frames(mcap):
@@ -205,10 +207,18 @@ def write_formats(mcap: Path, formats: tuple[str, ...]) -> dict[str, dict[str, A
     return out
 
 
-def _analyze_child(path: Path, report: Path) -> tuple[float, int, float, str]:
-    """``fourwics analyze`` as a child process: (wall s, peak RSS bytes, CPU s, stderr)."""
+# The child reports its own peak RSS: ru_maxrss of a child started from this (large)
+# process keeps this process's high-water mark across exec; VmHWM is the child's own.
+_CHILD = ("import sys; from hil.cli import main; code = main(sys.argv[1:]); "
+          "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+          "print('VmHWM_kB', hwm[0].split()[1] if hwm else 0, file=sys.stderr); "
+          "sys.exit(code)")
+
+
+def _analyze_child(path: Path, report: Path) -> tuple[float, int, float]:
+    """``fourwics analyze`` as a child process: (wall s, peak RSS bytes, CPU s)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "analyze", str(path), "--json",
+    proc = subprocess.Popen([sys.executable, "-c", _CHILD, "analyze", str(path), "--json",
                              str(report)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert proc.stderr is not None
     err = proc.stderr.read().decode(errors="replace")
@@ -217,8 +227,8 @@ def _analyze_child(path: Path, report: Path) -> tuple[float, int, float, str]:
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise RuntimeError(f"fourwics analyze {path.name} failed: {err.strip()}")
-    # ru_maxrss is in KiB on Linux
-    return wall, int(usage.ru_maxrss) * 1024, usage.ru_utime + usage.ru_stime, err
+    hwm = [line.split()[1] for line in err.splitlines() if line.startswith("VmHWM_kB")]
+    return wall, int(hwm[-1]) * 1024 if hwm else 0, usage.ru_utime + usage.ru_stime
 
 
 def analyze_big_log(n_frames: int = 2_000_000, directory: Path | None = None,
@@ -240,7 +250,7 @@ def analyze_big_log(n_frames: int = 2_000_000, directory: Path | None = None,
         for fmt in formats:
             load_before = os.getloadavg()
             report_path = Path(tmp) / f"report_{fmt}.json"
-            wall, rss, cpu, _ = _analyze_child(files[fmt]["path"], report_path)
+            wall, rss, cpu = _analyze_child(files[fmt]["path"], report_path)
             report = json.loads(report_path.read_text())
             load = report["bus_load"]
             result["log_duration_s"] = report["duration_s"]
