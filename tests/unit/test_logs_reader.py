@@ -59,8 +59,6 @@ FD_FORMATS = [".mcap", ".log", ".blf", ".asc", ".mf4", ".csv"]
 
 @pytest.mark.parametrize("suffix", FD_FORMATS + [".trc"])
 def test_every_format_reads_back_the_frames_written(tmp_path: Path, suffix: str) -> None:
-    if suffix == ".mf4":
-        pytest.importorskip("asammdf")
     fd = suffix != ".trc"  # python-can's TRC writer has no CAN FD, no remote frames
     msgs = [m for m in messages(fd) if fd or not m.is_remote_frame]
     log = CanLog(write(tmp_path / f"x{suffix}", msgs))
