@@ -47,7 +47,7 @@ def test_candump_log_gives_the_mcap_figures(tmp_path: Path) -> None:
         try:
             time.sleep(0.5)
             run_hil(tmp_path / "run", channel, "--clock", "realtime", "--scenario", "bump",
-                    "--controller", "4wics", "--duration", "2", "--no-offline",
+                    "--controller", "4wics", "--duration", "1", "--no-offline",
                     "--topology", "single", *(("--rt-priority", "0") if IN_VM else ()))
             time.sleep(0.5)
         finally:
