@@ -23,6 +23,11 @@ COMMAND_MODULES: tuple[str, ...] = (
     "firmware",  # deployable bundles of a controller node
 )
 
+# The commands that read or write MF4 logs. For the others asammdf (the `logs` extra) is
+# kept from loading: python-can imports it, and pandas with it, on `import can` when it
+# is installed - about 2 s more for every node process, minutes under emulation.
+MF4_COMMANDS = frozenset({"analyze", "bench_hil"})
+
 
 class UserError(Exception):
     """A problem with the user's input: printed as one line, exit code 2."""
@@ -94,7 +99,10 @@ def _command_module(argv: Sequence[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_in = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(_command_module(args_in))
+    module = _command_module(args_in)
+    if argv is None and module not in MF4_COMMANDS and "can" not in sys.modules:
+        sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]  # a process start
+    parser = build_parser(module)
     args = parser.parse_args(args_in)
     try:
         return int(args.func(args))

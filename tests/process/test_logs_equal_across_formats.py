@@ -99,3 +99,26 @@ def test_conversions_give_the_same_statistics(run_mcap: Path, suffix: str) -> No
     (ref_load,) = ref["bus_load"]["channels"].values()
     (got_load,) = got["bus_load"]["channels"].values()
     assert got_load["mean_percent"] == pytest.approx(ref_load["mean_percent"], rel=1e-6)
+
+
+def test_only_the_log_commands_load_asammdf(tmp_path: Path) -> None:
+    """python-can imports asammdf (and pandas) on ``import can`` when it is installed:
+    a node process must not pay for it; ``analyze`` of an MF4 file must have it."""
+    probe = ("import sys; sys.argv = ['fourwics', *sys.argv[1:]]; from hil.cli import main; "
+             "code = main(); print('asammdf', sys.modules.get('asammdf') is not None, "
+             "file=sys.stderr); sys.exit(code)")
+    dbc = subprocess.run([sys.executable, "-c", probe, "dbc"], capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert dbc.returncode == 0 and "asammdf False" in dbc.stderr, dbc.stderr
+    import can
+
+    mf4 = tmp_path / "x.mf4"
+    with can.Logger(str(mf4)) as logger:
+        for k in range(20):
+            logger.on_message_received(can.Message(timestamp=1.0 + k * 0.01, data=b"\x01",
+                                                   arbitration_id=0x100,
+                                                   is_extended_id=False))
+    ana = subprocess.run([sys.executable, "-c", probe, "analyze", str(mf4)],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert ana.returncode == 0 and "asammdf True" in ana.stderr, ana.stderr
+    assert "20 frames" in ana.stdout
