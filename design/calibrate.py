@@ -21,12 +21,15 @@ from design.full_vehicle import (
 from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
 from design.reference import ReferenceWeights, lateral_reference, lateral_reference_sigma
+from design.riccati import RESIDUAL_LIMIT
 from design.sampled import ControllerMatrices, FloatArray
 from firmware_py.calibration import CALIBRATION_DIR, FORMAT, SCHEMA_VERSION
 from firmware_py.signals import WHEELS
 from plant_sim.params import VehicleParams, fingerprint
 
-CALIBRATION_VERSION = "2.0.0"  # 2: preview feed-forward, step E, running bounds
+# 2: preview feed-forward, step E, running bounds; 2.1: every Riccati equation solved by
+# the residual-verified doubling solver, discrete H-infinity synthesis (issue 18)
+CALIBRATION_VERSION = "2.1.0"
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,15 @@ class DesignSettings:
 def _lti(c: ControllerMatrices) -> dict[str, Any]:
     return {"A": c.A.tolist(), "B": c.B.tolist(), "C": c.C.tolist(), "D": c.D.tolist(),
             "dt_s": c.dt_s}
+
+
+def riccati_check(residuals: dict[str, float]) -> dict[str, Any]:
+    """The calibration's ``design_check``: every Riccati equation's relative residual
+    (:func:`design.riccati.dare_residual`) and the worst, against the limit."""
+    return {"riccati_solver": "structure-preserving doubling (design.riccati), scaled",
+            "riccati_worst_relative_residual": max(residuals.values()),
+            "riccati_residual_limit": RESIDUAL_LIMIT,
+            "riccati_relative_residuals": dict(residuals)}
 
 
 def _weighted_split(G: FloatArray, weights: FloatArray) -> FloatArray:
@@ -142,6 +154,7 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     cal = _header(p, s, "4wics")
     local: dict[str, Any] = {}
     ctrls: list[ControllerMatrices] = []
+    residuals: dict[str, float] = {}
     for i, wheel in enumerate(WHEELS):
         qc = QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
                         p.k_u_N_m[i])
@@ -161,6 +174,7 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
                      comp_max_N=s.comp_max_N)
         local[wheel] = entry
         ctrls.append(ctrl)
+        residuals.update({f"{wheel}.{name}": r for name, r in ctrl.residuals})
     rho = decentralized_closed_loop_radius(p, ctrls, s.control_period_s, s.local.road_leak_1_s)
     if rho >= 1.0:
         raise RuntimeError(f"the four local layers destabilise the full vehicle "
@@ -174,6 +188,7 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
         raise RuntimeError(f"the step-E loop destabilises the coupled car (spectral radius "
                            f"{pd.step_e_spectral_radius:.4f})")
     cal["center"] = center
+    cal["design_check"] = riccati_check(residuals)
     return cal
 
 
@@ -182,6 +197,7 @@ def design_central(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     ctrl = design_centralized(p, s.central, s.control_period_s)
     cal["centralized"] = _lti(ctrl)
     cal["closed_loop_spectral_radius"] = ctrl.closed_loop_spectral_radius
+    cal["design_check"] = riccati_check(dict(ctrl.residuals))
     return cal
 
 

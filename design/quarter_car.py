@@ -18,13 +18,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
+from design.riccati import (
+    HinfPlant,
+    RiccatiError,
+    gamma_grid,
+    hinf_controller,
+    hinf_optimal_gamma,
+)
 from design.sampled import (
     ControllerMatrices,
     DiscreteLQGProblem,
     FloatArray,
+    checked,
     closed_loop_radius,
     sampled_cost,
     sampled_noise,
@@ -34,6 +41,7 @@ from design.sampled import (
 
 N_MEAS = 4  # sprung acc, unsprung acc, deflection, deflection rate
 IDX_R = 5
+GAMMA_PER_DECADE = 2000  # grid of the H-infinity level search (0.115 % apart)
 
 
 @dataclass(frozen=True)
@@ -119,55 +127,36 @@ def design_lqg(qc: QuarterCar, w: LocalWeights, dt_s: float) -> ControllerMatric
     return stable_lqg(lqg_problem(qc, w, dt_s), dt_s, "local LQG")
 
 
-def _d2w(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, T: float
-         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Inverse Tustin map ``z = (1 + sT/2)/(1 - sT/2)`` of a discrete system to the w-plane."""
-    n = A.shape[0]
-    inv = np.linalg.inv(np.eye(n) + A)
-    Aw = (2.0 / T) * inv @ (A - np.eye(n))
-    Bw = (2.0 / T) * inv @ B
-    Cw = 2.0 * C @ inv
-    Dw = D - C @ inv @ B
-    return Aw, Bw, Cw, Dw
+def hinf_plant(qc: QuarterCar, w: LocalWeights, dt_s: float, coupling_force_N: float = 50.0
+               ) -> HinfPlant:
+    """The front corner's discrete generalized plant in cost form (:class:`HinfPlant`).
 
-
-def _suboptimal_hinf(P: control.StateSpace, nmeas: int, ncon: int, margin: float
-                     ) -> tuple[control.StateSpace, float]:
-    """H-infinity controller at ``margin`` times the optimal gamma.
-
-    The optimum comes from ``control.hinfsyn``; where its gamma iteration fails
-    numerically (it starts from 1e100), a bisection over suboptimal syntheses
-    (SLICOT SB10AD, job 4) finds it instead.
+    States: the quarter car of :func:`lqg_problem` plus the held command (measurement
+    feedthrough). Disturbances ``w`` (each of unit size): the process noise (``Qn``'s
+    Cholesky factor, road and reference), a force of ``coupling_force_N`` on the sprung
+    mass (the coupling through the body that the decoupling neglects) and the five sensor
+    noises (``Rn``'s square roots). Performance: the sampled LQ cost of one period.
     """
-    from slycot import sb10ad
-
-    n, m, p = P.A.shape[0], P.B.shape[1], P.C.shape[0]
-
-    def synth(gamma: float) -> control.StateSpace | None:
-        try:
-            out = sb10ad(n, m, p, ncon, nmeas, gamma, P.A, P.B, P.C, P.D, job=4)
-        except Exception:  # slycot signals "no admissible controller" by raising
-            return None
-        return control.ss(out[1], out[2], out[3], out[4])
-
-    try:
-        _, _, gamma_opt, _ = control.hinfsyn(P, nmeas, ncon)
-    except Exception:
-        hi = 1.0
-        while synth(hi) is None:
-            hi *= 10.0
-            if hi > 1e12:
-                raise RuntimeError("no H-infinity controller exists for this plant") from None
-        lo = 0.0
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if synth(mid) is not None else (mid, hi)
-        gamma_opt = hi
-    gamma = margin * float(gamma_opt)
-    K = synth(gamma)
-    if K is None:
-        raise RuntimeError(f"H-infinity synthesis failed at gamma {gamma:.4g}")
-    return K, gamma
+    prob = lqg_problem(qc, w, dt_s)
+    n = prob.Ad.shape[0]
+    Ad = np.zeros((n + 1, n + 1))
+    Ad[:n, :n] = prob.Ad
+    Bu = np.vstack([prob.Bd, [[1.0]]])
+    Lq = np.linalg.cholesky(prob.Qn + 1e-12 * np.eye(n))
+    A_c, _, _ = continuous_model(qc, w.road_leak_1_s)
+    body_force = np.zeros((6, 1))
+    body_force[1, 0] = 1.0 / qc.m_s_kg
+    _, Bd_force = zoh(A_c, body_force, dt_s)
+    Cy = np.hstack([prob.Cy, prob.Dy])
+    ny = Cy.shape[0]
+    Bw = np.zeros((n + 1, n + 1 + ny))
+    Bw[:n, :n] = Lq
+    Bw[:n, n:n + 1] = Bd_force * coupling_force_N
+    Dyw = np.hstack([np.zeros((ny, n + 1)), np.diag(np.sqrt(np.diag(prob.Rn)))])
+    Q = np.zeros((n + 1, n + 1))
+    Q[:n, :n] = prob.Q
+    N = np.vstack([prob.N, [[0.0]]])
+    return HinfPlant(Ad, Bw, Bu, Q, N, prob.R, Cy, Dyw)
 
 
 def design_hinf(qc: QuarterCar, w: LocalWeights, dt_s: float,
@@ -175,61 +164,28 @@ def design_hinf(qc: QuarterCar, w: LocalWeights, dt_s: float,
                 ) -> tuple[ControllerMatrices, float]:
     """Discrete H-infinity output-feedback controller of one corner (used at the front).
 
-    The generalized plant is the sampled quarter car (ZOH, exact) with performance
-    outputs ``[sqrt(q_acc)(a_s - r), sqrt(q_travel) d, sqrt(q_tire)(z_u - z_r),
-    sqrt(r_force) u]`` and disturbances ``[road noise, reference noise, sensor noises]``;
-    an extra disturbance channel, a force of size ``coupling_force_N`` on the sprung
-    mass, stands for the coupling through the body that the decoupling neglects, so the
-    design is robust to it. It is mapped to the w-plane by the inverse Tustin transform
-    (which preserves the H-infinity norm), solved with ``control.hinfsyn`` and mapped back.
-    The controller is suboptimal by ``gamma_margin`` (better conditioned than the
-    optimum). Returns the controller and its gamma.
+    The generalized plant is :func:`hinf_plant` (the sampled quarter car, ZOH exact, with
+    the coupling force as an extra disturbance, so the design is robust to it). The
+    synthesis is discrete-time, on the residual-verified solver
+    (:func:`design.riccati.hinf_controller`, the central controller of the two-Riccati
+    solution): the optimal level ``gamma_opt`` is searched on a 0.1 % grid
+    (:func:`design.riccati.hinf_optimal_gamma`) and the controller is the central one at
+    ``gamma_margin * gamma_opt`` (suboptimal: better conditioned than the optimum).
+    Returns the controller and its gamma.
     """
     prob = lqg_problem(qc, w, dt_s)
-    n = prob.Ad.shape[0]
-    # augment with the held command (measurement feedthrough)
-    Ad = np.zeros((n + 1, n + 1))
-    Ad[:n, :n] = prob.Ad
-    Bu = np.vstack([prob.Bd, [[1.0]]])
-    Lq = np.linalg.cholesky(prob.Qn + 1e-12 * np.eye(n))
-    Bw_proc = np.vstack([Lq, np.zeros((1, n))])
-    # coupling force from the rest of the body (what the decoupling neglects), N
-    A_c, _, _ = continuous_model(qc, w.road_leak_1_s)
-    body_force = np.zeros((6, 1))
-    body_force[1, 0] = 1.0 / qc.m_s_kg
-    _, Bd_force = zoh(A_c, body_force, dt_s)
-    Bw_mass = np.vstack([Bd_force * coupling_force_N, [[0.0]]])
-    Cy = np.hstack([prob.Cy, prob.Dy])
-    Ln = np.sqrt(np.diag(prob.Rn))
-    ny = Cy.shape[0]
-    # performance outputs from the continuous-cost square root
-    Q = np.zeros((n + 1, n + 1))
-    Q[:n, :n] = prob.Q
-    Nfull = np.vstack([prob.N, [[0.0]]])
-    H = np.block([[Q, Nfull], [Nfull.T, prob.R]])
-    evals, evecs = np.linalg.eigh(0.5 * (H + H.T))
-    keep = evals > 1e-12 * evals.max()
-    Z = (evecs[:, keep] * np.sqrt(evals[keep])).T  # H = Z^T Z
-    Z = Z / np.abs(Z).max()  # uniform scaling (gamma scales with it) for conditioning
-    Cz = Z[:, : n + 1]
-    Dzu = Z[:, n + 1:]
-    nz = Cz.shape[0]
-    nwp = Bw_proc.shape[1] + 1
-    Bw = np.hstack([Bw_proc, Bw_mass, np.zeros((n + 1, ny))])
-    Dyw = np.hstack([np.zeros((ny, nwp)), np.diag(Ln)])
-    Dzw = np.zeros((nz, nwp + ny))
-    w_scale = 1.0 / max(np.abs(Bw).max(), np.abs(Dyw).max())  # uniform: gamma scales with it
-    Bw, Dyw = Bw * w_scale, Dyw * w_scale
-    Bfull = np.hstack([Bw, Bu])
-    Cfull = np.vstack([Cz, Cy])
-    Dfull = np.block([[Dzw, Dzu], [Dyw, np.zeros((ny, 1))]])
-    Aw, Bw_, Cw, Dw = _d2w(Ad, Bfull, Cfull, Dfull, dt_s)
-    P = control.ss(Aw, Bw_, Cw, Dw)
-    K, gamma = _suboptimal_hinf(P, ny, 1, gamma_margin)
-    Kd = control.sample_system(K, dt_s, method="tustin")
-    ctrl = ControllerMatrices(np.asarray(Kd.A), np.asarray(Kd.B), np.asarray(Kd.C),
-                              np.asarray(Kd.D), dt_s, 0.0)
+    plant = hinf_plant(qc, w, dt_s, coupling_force_N)
+    j_opt, _ = hinf_optimal_gamma(plant, GAMMA_PER_DECADE)
+    gamma = gamma_margin * gamma_grid(j_opt, GAMMA_PER_DECADE)
+    try:
+        K = hinf_controller(plant, gamma)
+    except RiccatiError as exc:
+        raise RuntimeError(f"H-infinity synthesis failed at gamma {gamma:.4g}: {exc}") from exc
+    x = checked(K.X, "H-infinity game equation")
+    pp = checked(K.P, "H-infinity estimator equation")
+    ctrl = ControllerMatrices(K.A, K.B, K.C, K.D, dt_s, 0.0)
     rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
     if rho >= 1.0:
         raise RuntimeError(f"local H-infinity closed loop unstable (spectral radius {rho:.4f})")
-    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho), float(gamma)
+    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho,
+                              (("hinf_x", x.residual), ("hinf_p", pp.residual))), gamma

@@ -2,7 +2,8 @@
 
 Everything here runs offline (design time). The result of a design is a discrete
 state-space controller ``x+ = Ac x + Bc v, u = Cc x + Dc v`` that the firmware runs
-with plain matrix-vector products.
+with plain matrix-vector products. Riccati equations go through :mod:`design.riccati`
+(residual-verified); python-control only builds and samples models.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import control
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
+
+from design.riccati import RESIDUAL_LIMIT, DareSolution, dlqr, kalman_predictor
 
 FloatArray = NDArray[np.float64]
 
@@ -89,13 +92,25 @@ class ControllerMatrices:
     D: FloatArray
     dt_s: float
     closed_loop_spectral_radius: float
+    # (equation name, relative residual) of every Riccati solution behind it
+    residuals: tuple[tuple[str, float], ...] = ()
+
+
+def checked(sol: DareSolution, what: str) -> DareSolution:
+    """``sol`` if its relative residual is within :data:`RESIDUAL_LIMIT`, else RuntimeError."""
+    if not sol.residual <= RESIDUAL_LIMIT:
+        raise RuntimeError(f"{what}: Riccati relative residual {sol.residual:.2e} above "
+                           f"{RESIDUAL_LIMIT:g}")
+    return sol
 
 
 def lqg_controller(prob: DiscreteLQGProblem, dt_s: float) -> ControllerMatrices:
-    """LQR (``dlqr``) plus a current-estimate Kalman filter (``dlqe``), merged into one block.
+    """LQR plus a current-estimate Kalman filter (:mod:`design.riccati`), merged into one
+    block.
 
     The plant is augmented with the held previous command so the acceleration
-    measurements' feedthrough is modelled exactly. Controller input ``v = y``.
+    measurements' feedthrough is modelled exactly. Controller input ``v = y``. The two
+    residuals are named ``lqr`` and ``kalman``.
     """
     n, m = prob.Bd.shape
     A = np.zeros((n + m, n + m))
@@ -104,14 +119,14 @@ def lqg_controller(prob: DiscreteLQGProblem, dt_s: float) -> ControllerMatrices:
     Q = np.zeros((n + m, n + m))
     Q[:n, :n] = prob.Q
     N = np.vstack([prob.N, np.zeros((m, m))])
-    K, _, _ = control.dlqr(A, B, Q, prob.R, N, method="scipy")
-    K = np.asarray(K)
+    lq = checked(dlqr(A, B, Q, prob.R, N), "LQ regulator")
+    K = lq.K
     Cy = np.hstack([prob.Cy, prob.Dy])
     Qn = np.zeros((n + m, n + m))
     Qn[:n, :n] = prob.Qn
     Qn[n:, n:] = 1e-12 * np.eye(m)  # the held command is known exactly
-    _, P, _ = control.dlqe(A, np.eye(n + m), Cy, Qn, prob.Rn, method="scipy")
-    P = np.asarray(P)  # a-priori covariance
+    kf = checked(kalman_predictor(A, Cy, Qn, prob.Rn), "Kalman filter")
+    P = kf.X  # a-priori covariance
     Mk = P @ Cy.T @ np.linalg.inv(Cy @ P @ Cy.T + prob.Rn)
     IminusMC = np.eye(n + m) - Mk @ Cy
     ABK = A - B @ K
@@ -120,7 +135,8 @@ def lqg_controller(prob: DiscreteLQGProblem, dt_s: float) -> ControllerMatrices:
     Cc = -K @ IminusMC
     Dc = -K @ Mk
     rho = float(max(abs(np.linalg.eigvals(A - B @ K))))
-    return ControllerMatrices(Ac, Bc, Cc, Dc, dt_s, rho)
+    return ControllerMatrices(Ac, Bc, Cc, Dc, dt_s, rho,
+                              (("lqr", lq.residual), ("kalman", kf.residual)))
 
 
 def closed_loop_radius(Ad: FloatArray, Bd: FloatArray, Cy: FloatArray, Dy: FloatArray,
@@ -146,4 +162,4 @@ def stable_lqg(prob: DiscreteLQGProblem, dt_s: float, what: str) -> ControllerMa
     rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
     if rho >= 1.0:
         raise RuntimeError(f"{what} closed loop unstable (spectral radius {rho:.4f})")
-    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho)
+    return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho, ctrl.residuals)
