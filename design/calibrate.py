@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,7 +19,7 @@ from design.full_vehicle import (
     decentralized_closed_loop_radius,
     design_centralized,
 )
-from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview
+from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview, fit_taps
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
 from design.reference import ReferenceWeights, lateral_reference, lateral_reference_sigma
 from design.riccati import RESIDUAL_LIMIT
@@ -30,6 +31,14 @@ from plant_sim.params import VehicleParams, fingerprint
 # 2: preview feed-forward, step E, running bounds; 2.1: every Riccati equation solved by
 # the residual-verified doubling solver, discrete H-infinity synthesis (issue 18)
 CALIBRATION_VERSION = "2.1.0"
+TAP_MASS_STEP = 0.1  # relative body-mass step of the taps' mass slope
+
+
+def with_mass(p: VehicleParams, m_c_kg: float) -> VehicleParams:
+    """The vehicle with the sprung-mass estimate ``m_c_kg`` (inertias scaled with it)."""
+    r = m_c_kg / p.m_c_kg
+    return dataclasses.replace(p, m_c_kg=m_c_kg, I_x_kgm2=p.I_x_kgm2 * r,
+                               I_y_kgm2=p.I_y_kgm2 * r, I_z_kgm2=p.I_z_kgm2 * r)
 
 
 @dataclass(frozen=True)
@@ -56,6 +65,8 @@ class DesignSettings:
     step_e_max_m_s2: float = 1.0  # bound of the step-E correction, per body channel (SI)
     preview_history: int = 128
     coupling_force_N: float = 50.0
+    # ship d(tap)/d(m_c) for the online rounds (two extra tap fits, about 10 s of design)
+    tap_mass_slope: bool = True
 
 
 def _lti(c: ControllerMatrices) -> dict[str, Any]:
@@ -150,8 +161,9 @@ def _jsonable(d: Any) -> Any:
     return d
 
 
-def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
-    cal = _header(p, s, "4wics")
+def design_locals(p: VehicleParams, s: DesignSettings
+                  ) -> tuple[dict[str, Any], list[ControllerMatrices], dict[str, float]]:
+    """The four local layers: calibration entries, controllers, Riccati residuals."""
     local: dict[str, Any] = {}
     ctrls: list[ControllerMatrices] = []
     residuals: dict[str, float] = {}
@@ -175,18 +187,47 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
         local[wheel] = entry
         ctrls.append(ctrl)
         residuals.update({f"{wheel}.{name}": r for name, r in ctrl.residuals})
+    return local, ctrls, residuals
+
+
+def local_loops(p: VehicleParams, s: DesignSettings, ctrls: list[ControllerMatrices]
+                ) -> list[LocalLoop]:
+    return [LocalLoop(c, p.decoupled_masses_kg[i], s.comp_gain, s.comp_leak)
+            for i, c in enumerate(ctrls)]
+
+
+def tap_mass_slope(p: VehicleParams, s: DesignSettings) -> dict[str, list[float]]:
+    """d(tap)/d(m_c) per kg: the taps re-fitted with the locals redesigned at ``m_c (1 -/+
+    TAP_MASS_STEP)``, central difference. An online redesign round updates the taps with
+    it (:func:`design.rounds.center_round`): a refit is a 30 s simulation of the coupled
+    car with one column per tap, about 1e9 flops."""
+    fits = []
+    for sign in (-1.0, 1.0):
+        pm = with_mass(p, p.m_c_kg * (1.0 + sign * TAP_MASS_STEP))
+        _, ctrls, _ = design_locals(pm, s)
+        fits.append(fit_taps(pm, local_loops(pm, s, ctrls), s.preview, s.design_speed_m_s,
+                             s.control_period_s, s.preview_lookahead_m, s.preview_history))
+    dm = 2.0 * TAP_MASS_STEP * p.m_c_kg
+    return {k: [(b - a) / dm for a, b in zip(fits[0][k], fits[1][k], strict=True)]
+            for k in fits[0]}
+
+
+def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
+    cal = _header(p, s, "4wics")
+    local, ctrls, residuals = design_locals(p, s)
     rho = decentralized_closed_loop_radius(p, ctrls, s.control_period_s, s.local.road_leak_1_s)
     if rho >= 1.0:
         raise RuntimeError(f"the four local layers destabilise the full vehicle "
                            f"(spectral radius {rho:.4f}); change the local weights")
     cal["local"] = local
     cal["full_vehicle_closed_loop_spectral_radius"] = rho
-    loops = [LocalLoop(c, p.decoupled_masses_kg[i], s.comp_gain, s.comp_leak)
-             for i, c in enumerate(ctrls)]
-    center, pd = center_calibration(p, s, loops)
+    center, pd = center_calibration(p, s, local_loops(p, s, ctrls))
     if pd.step_e_spectral_radius >= 1.0:
         raise RuntimeError(f"the step-E loop destabilises the coupled car (spectral radius "
                            f"{pd.step_e_spectral_radius:.4f})")
+    if s.tap_mass_slope:
+        center["preview"]["taps_mass_kg"] = p.m_c_kg
+        center["preview"]["taps_per_kg"] = tap_mass_slope(p, s)
     cal["center"] = center
     cal["design_check"] = riccati_check(residuals)
     return cal

@@ -1,153 +1,36 @@
-"""Online redesign rounds (paper Sect. 4.3): each layer re-derives its models and gains.
+"""Online redesign (paper Sect. 4.3): the problems the portable rounds solve, and what the
+rounds leave out.
 
-The paper times rounds in which every layer computes its model and its control law, and
-credits 4WICS's saving to the smaller models. Here one round, for a new sprung-mass
-estimate ``m_c``, is:
-
-* **center** (:func:`center_round`): the decoupled quarter masses ``m_ci`` (Eqs. 22-25),
-  the weighted least-norm force split (vertical and lateral) and the reference model of
-  the body, discretised (ZOH, matrix exponential);
-* **local** (:func:`local_round`): the 2-DOF quarter car with its ``m_ci``, discretised,
-  and its Riccati solutions: LQG (control and filter DAREs) at the rear, H-infinity at a
-  fixed gamma at the front (the two game-theoretic DAREs, the disturbance channel
-  entering with ``-gamma^2``);
-* **centralized** (:func:`centralized_round`): the same LQG work on the full 20-state
-  model with 20 measurements.
-
-numpy/scipy only, no python-control (its per-call overhead is not the algorithm's cost);
-this is design-side code and never runs in ``firmware_py``.
+The paper times rounds in which every layer computes its model and its control law for a
+new sprung-mass estimate, and credits 4WICS's saving to the smaller models. The rounds
+themselves are :mod:`design.rounds` (portable Python on :mod:`firmware_py.riccati`, the
+same solver for both architectures, runnable in MicroPython). This module makes their
+mass-independent inputs as plain data (``*_problem``, JSON-able), the mass sweep, and
+:func:`stale_taps_ablation`: what keeping the design's preview taps costs when the mass
+changes (the taps are a least-squares fit on a simulated design road, far more
+arithmetic than every Riccati equation of a round together).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
-from design.full_vehicle import CentralWeights, performance_outputs
-from design.full_vehicle import continuous_model as full_model
-from design.full_vehicle import measurement_model as full_measurements
-from design.quarter_car import LocalWeights, QuarterCar, measurement_model
-from design.quarter_car import continuous_model as quarter_model
-from design.reference import ReferenceWeights, reference_model
-from design.sampled import FloatArray
-from plant_sim.params import VehicleParams
-from plant_sim.vehicle import discretize
-
-HINF_GAMMA = 100.0  # fixed gamma of the online H-infinity rounds (the design margin is 1.5x
-# the optimum; online the paper fixes the level, so one value that is feasible over the
-# mass range is used)
-
-
-def with_mass(p: VehicleParams, m_c_kg: float) -> VehicleParams:
-    """The vehicle with the sprung-mass estimate ``m_c_kg`` (inertias scaled with it)."""
-    s = m_c_kg / p.m_c_kg
-    return dataclasses.replace(p, m_c_kg=m_c_kg, I_x_kgm2=p.I_x_kgm2 * s,
-                               I_y_kgm2=p.I_y_kgm2 * s, I_z_kgm2=p.I_z_kgm2 * s)
-
-
-@dataclass(frozen=True)
-class CenterRound:
-    masses_kg: FloatArray
-    split_z: FloatArray
-    split_y: FloatArray
-    reference_Ad: FloatArray
-    reference_Bd: FloatArray
-
-
-def center_round(p: VehicleParams, dt_s: float, rw: ReferenceWeights, speed_m_s: float
-                 ) -> CenterRound:
-    masses = np.array(p.decoupled_masses_kg)
-    W = np.diag(masses)
-    Gz = np.vstack([np.ones(4), p.corner_x_m, p.corner_y_m])
-    Gy = np.vstack([np.ones(4), p.corner_long_m])
-    split_z = W @ Gz.T @ np.linalg.inv(Gz @ W @ Gz.T) @ np.diag(
-        [p.m_c_kg, p.I_y_kgm2, p.I_x_kgm2])
-    split_y = W @ Gy.T @ np.linalg.inv(Gy @ W @ Gy.T) @ np.diag([p.m_c_kg, p.I_z_kgm2])
-    A, B, _, _ = reference_model(p, rw, speed_m_s)
-    Ad, Bd = discretize(A, B, dt_s)
-    return CenterRound(masses, split_z, split_y, Ad, Bd)
-
-
-def _lq_weights(A: FloatArray, B: FloatArray, Cz: FloatArray, Dz: FloatArray, dt_s: float,
-                r_force: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    Q = Cz.T @ Cz * dt_s
-    R = (Dz.T @ Dz + r_force * np.eye(B.shape[1])) * dt_s
-    N = Cz.T @ Dz * dt_s
-    return Q, R, N
-
-
-def local_round(qc: QuarterCar, w: LocalWeights, dt_s: float, strategy: str
-                ) -> tuple[FloatArray, FloatArray]:
-    """One local's model, discretisation and Riccati solutions; returns its gains."""
-    A, B, G = quarter_model(qc, w.road_leak_1_s)
-    Ad, BG = discretize(A, np.hstack([B, G]), dt_s)
-    Bd, Gd = BG[:, :1], BG[:, 1:]
-    Ad[5, 5] = w.ref_markov
-    Cz = np.zeros((3, 6))
-    Dz = np.zeros((3, 1))
-    qa = math.sqrt(w.q_acc)
-    Cz[0] = A[1] * qa
-    Cz[0, 5] = -qa
-    Dz[0] = B[1] * qa
-    Cz[1, 0], Cz[1, 2] = math.sqrt(w.q_travel), -math.sqrt(w.q_travel)
-    Cz[2, 2], Cz[2, 4] = math.sqrt(w.q_tire), -math.sqrt(w.q_tire)
-    Q, R, N = _lq_weights(A, B, Cz, Dz, dt_s, w.r_force)
-    Cy, _ = measurement_model(qc, w.road_leak_1_s)
-    Qn = Gd @ Gd.T * w.road_intensity_m2_s + 1e-10 * np.eye(6)
-    Qn[5, 5] += w.ref_noise_m_s2**2
-    Rn = np.diag([w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
-                  w.rate_noise_m_s**2, w.ref_meas_noise_m_s2**2])
-    if strategy == "lqg":
-        P = solve_discrete_are(Ad, Bd, Q, R, s=N)
-        K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad + N.T)
-        S = solve_discrete_are(Ad.T, Cy.T, Qn, Rn)
-        L = S @ Cy.T @ np.linalg.inv(Cy @ S @ Cy.T + Rn)
-        return K, L
-    if strategy == "hinf":
-        # game DAREs: the road/coupling disturbance enters with -gamma^2 in the weighting
-        Bw = np.hstack([Gd, np.zeros((6, 1))])
-        Bw[1, 1] = dt_s / qc.m_s_kg * 50.0  # a 50 N coupling force on the sprung mass
-        g2 = HINF_GAMMA**2
-        Bx = np.hstack([Bd, Bw])
-        Rx = np.zeros((3, 3))
-        Rx[0, 0] = R[0, 0]
-        Rx[1:, 1:] = -g2 * np.eye(2) * dt_s
-        Nx = np.hstack([N, np.zeros((6, 2))])
-        X = solve_discrete_are(Ad, Bx, Q, Rx, s=Nx)
-        K = np.linalg.solve(Rx + Bx.T @ X @ Bx, Bx.T @ X @ Ad + Nx.T)[:1]
-        Cyz = np.vstack([Cy, Cz])
-        Ry = np.zeros((Cyz.shape[0], Cyz.shape[0]))
-        Ry[:5, :5] = Rn
-        Ry[5:, 5:] = -g2 * np.eye(3)
-        Y = solve_discrete_are(Ad.T, Cyz.T, Qn, Ry)
-        L = Y @ Cy.T @ np.linalg.inv(Cy @ Y @ Cy.T + Rn)
-        return K, L
-    raise ValueError(f"unknown local strategy {strategy!r}")
-
-
-def centralized_round(p: VehicleParams, w: CentralWeights, dt_s: float
-                      ) -> tuple[FloatArray, FloatArray]:
-    """The full vehicle's model, discretisation and LQG Riccati solutions."""
-    A, B, G, Aq, Bq = full_model(p, w.road_leak_1_s)
-    n = A.shape[0]
-    Ad, BG = discretize(A, np.hstack([B, G]), dt_s)
-    Bd, Gd = BG[:, :4], BG[:, 4:]
-    Cz, Dz = performance_outputs(p, w, Aq, Bq)
-    Q, R, N = _lq_weights(A, B, Cz, Dz, dt_s, w.r_force)
-    P = solve_discrete_are(Ad, Bd, Q, R, s=N)
-    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad + N.T)
-    Cy, _ = full_measurements(p, w.road_leak_1_s)
-    Qn = Gd @ Gd.T * w.road_intensity_m2_s + 1e-10 * np.eye(n)
-    per_wheel = [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
-                 w.rate_noise_m_s**2]
-    Rn = np.diag(per_wheel * 4 + [w.acc_noise_m_s2**2] * 4)
-    S = solve_discrete_are(Ad.T, Cy.T, Qn, Rn)
-    L = S @ Cy.T @ np.linalg.inv(Cy @ S @ Cy.T + Rn)
-    return K, L
+from design.calibrate import DesignSettings, with_mass
+from design.quarter_car import GAMMA_PER_DECADE, LocalWeights, QuarterCar
+from design.sampled import ControllerMatrices
+from plant_sim.params import GRAVITY_M_S2, VehicleParams
+from plant_sim.vehicle import (
+    IDX_PHI,
+    IDX_THETA,
+    IDX_ZC,
+    IDX_ZP,
+    IDX_ZU,
+    N_DOF,
+    linear_vertical_model,
+)
 
 
 def mass_estimates(p: VehicleParams, rounds: int, spread: float = 0.2) -> list[float]:
@@ -159,3 +42,109 @@ def mass_estimates(p: VehicleParams, rounds: int, spread: float = 0.2) -> list[f
 def quarter_cars(p: VehicleParams) -> list[QuarterCar]:
     return [QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
                        p.k_u_N_m[i]) for i in range(4)]
+
+
+def local_weights(s: DesignSettings, wheel: int) -> LocalWeights:
+    return s.local_front if (wheel < 2 and s.local_front is not None) else s.local
+
+
+def local_problem(p: VehicleParams, s: DesignSettings, wheel: int) -> dict[str, Any]:
+    """Corner ``wheel``'s mass-independent data for :func:`design.rounds.local_round`."""
+    w = local_weights(s, wheel)
+    strategy = s.front_strategy if wheel < 2 else s.rear_strategy
+    return {"strategy": strategy, "dt_s": s.control_period_s, "m_u_kg": p.m_u_kg[wheel],
+            "k_m_N_m": p.k_m_N_m[wheel], "c_m_Ns_m": p.c_m_Ns_m[wheel],
+            "k_u_N_m": p.k_u_N_m[wheel], "leak_1_s": w.road_leak_1_s,
+            "ref_markov": w.ref_markov, "q_acc": w.q_acc, "q_travel": w.q_travel,
+            "q_tire": w.q_tire, "r_force": w.r_force,
+            "road_intensity_m2_s": w.road_intensity_m2_s, "ref_noise_m_s2": w.ref_noise_m_s2,
+            "meas_noise_var": [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2,
+                               w.defl_noise_m**2, w.rate_noise_m_s**2,
+                               w.ref_meas_noise_m_s2**2],
+            "coupling_force_N": s.coupling_force_N, "gamma_margin": 1.5,
+            "gamma_per_decade": GAMMA_PER_DECADE}
+
+
+def center_problem(p: VehicleParams, s: DesignSettings,
+                   preview: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The center's mass-independent data for :func:`design.rounds.center_round`;
+    ``preview`` is a calibration's ``center.preview`` (taps and their mass slope)."""
+    m = linear_vertical_model(p)
+    denom = p.wheelbase_m * p.track_m
+    fractions = [p.l_r_m * p.l_2_m / denom, p.l_r_m * p.l_1_m / denom,
+                 p.l_f_m * p.l_2_m / denom, p.l_f_m * p.l_1_m / denom]
+    weights = [-GRAVITY_M_S2, 0.0, 0.0, *(-GRAVITY_M_S2 * mu for mu in p.m_u_kg),
+               -GRAVITY_M_S2 * p.m_p_kg]
+    return {"m_c_kg": p.m_c_kg, "I_z_kgm2": p.I_z_kgm2, "mass_fractions": fractions,
+            "corner_long_m": list(p.corner_long_m), "K": m.K.tolist(),
+            "weights_per_mass": weights, "k_u_N_m": list(p.k_u_N_m), "idx_zu": list(IDX_ZU),
+            "bcd": p.tire.B * p.tire.C * p.tire.D, "speed_m_s": s.design_speed_m_s,
+            "dt_s": s.control_period_s, "preview": preview}
+
+
+def centralized_problem(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
+    """The full vehicle's mass-independent data for :func:`design.rounds.centralized_round`."""
+    m = linear_vertical_model(p)
+    w = s.central
+    per_wheel = [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
+                 w.rate_noise_m_s**2]
+    return {"n_dof": N_DOF, "m_c_kg": p.m_c_kg, "I_x_kgm2": p.I_x_kgm2, "I_y_kgm2": p.I_y_kgm2,
+            "other_masses_kg": [*p.m_u_kg, p.m_p_kg], "K": m.K.tolist(), "C": m.C.tolist(),
+            "S_wheel": m.S_wheel.tolist(), "S_susp": m.S_susp.tolist(),
+            "k_u_N_m": list(p.k_u_N_m), "leak_1_s": w.road_leak_1_s,
+            "corner_rows": m.corner_rows.tolist(), "travel_rows": m.travel_rows.tolist(),
+            "idx_zu": list(IDX_ZU), "idx_body": [IDX_ZC, IDX_THETA, IDX_PHI, IDX_ZP],
+            "idx_cost": [IDX_ZP, IDX_ZC, IDX_THETA, IDX_PHI],
+            "q_body": [w.q_driver, w.q_heave, w.q_pitch, w.q_roll], "q_travel": w.q_travel,
+            "q_tire": w.q_tire, "r_force": w.r_force,
+            "road_intensity_m2_s": w.road_intensity_m2_s,
+            "meas_noise_var": per_wheel * 4 + [w.acc_noise_m_s2**2] * 4,
+            "dt_s": s.control_period_s}
+
+
+def gamma_index(gamma: float, margin: float = 1.5, per_decade: int = GAMMA_PER_DECADE) -> int:
+    """The grid index of a design's optimal level (``gamma = margin * 10^(j / per_decade)``)."""
+    return int(round(math.log10(gamma / margin) * per_decade))
+
+
+def stale_taps_ablation(p: VehicleParams, s: DesignSettings, scales: tuple[float, ...] = (
+        0.8, 1.2), seed: int = 0, duration_s: float = 30.0) -> dict[str, Any]:
+    """What keeping the nominal preview taps costs when the body mass is ``scale * m_c``,
+    and what the round's linear schedule (``taps_per_kg``) costs.
+
+    For each scale: the four locals redesigned for that mass (what a round does), then the
+    ride on an evaluation road (ISO C at the design speed, ``seed``, not the design seed)
+    with the taps re-fitted for that mass (``fourwics design`` for that vehicle), the
+    nominal taps (stale) and the scheduled taps. Returns per scale the design cost (the
+    tap fit's objective: driver, heave, pitch, roll and weighted tire-load RMS ratios
+    squared, summed) and every RMS ratio, for each tap set, and the relative increase of
+    stale and scheduled over the refit.
+    """
+    from design.calibrate import design_4wics
+    from design.preview import LocalLoop, evaluate_taps
+    from design.rounds import center_round
+
+    nominal = design_4wics(p, s)["center"]["preview"]
+    cp = center_problem(p, s, nominal)
+    out: dict[str, Any] = {"road": f"ISO C at {s.design_speed_m_s * 3.6:.0f} km/h, seed "
+                                   f"{seed}, {duration_s:g} s", "scales": {}}
+    for scale in scales:
+        pm = with_mass(p, p.m_c_kg * scale)
+        cal = design_4wics(pm, s)
+        loops = []
+        for i, wheel in enumerate(("FR", "FL", "RR", "RL")):
+            c = cal["local"][wheel]["controller"]
+            ctrl = ControllerMatrices(np.array(c["A"]), np.array(c["B"]), np.array(c["C"]),
+                                      np.array(c["D"]), c["dt_s"], 0.0)
+            loops.append(LocalLoop(ctrl, pm.decoupled_masses_kg[i], s.comp_gain, s.comp_leak))
+        refit = cal["center"]["preview"]
+        scheduled = center_round(cp, pm.m_c_kg)["taps"]
+        fresh, stale, sched = evaluate_taps(
+            pm, loops, s.preview, s.design_speed_m_s, s.control_period_s,
+            s.preview_lookahead_m, s.preview_history, [refit, nominal, scheduled], seed,
+            duration_s)
+        out["scales"][f"{scale:g}"] = {
+            "m_c_kg": pm.m_c_kg, "refit": fresh, "stale": stale, "scheduled": sched,
+            "stale_relative_increase": {k: stale[k] / fresh[k] - 1.0 for k in fresh},
+            "scheduled_relative_increase": {k: sched[k] / fresh[k] - 1.0 for k in fresh}}
+    return out

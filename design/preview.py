@@ -275,10 +275,31 @@ def _ratios(gram: FloatArray, a: FloatArray, q_load: float) -> dict[str, float]:
     return out
 
 
-def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
-                   speed_m_s: float, period_s: float, lookahead_m: float, history: int
-                   ) -> PreviewDesign:
-    """Least-squares feed-forward taps, then the step-E gain over ``w.step_e_gains``."""
+@dataclass(frozen=True)
+class _Fit:
+    """The least-squares tap fit and what the step-E design reuses of it."""
+
+    loop: CoupledLoop
+    reg: FloatArray
+    names: list[tuple[str, int]]
+    h: FloatArray
+    gram: FloatArray
+    zdot: FloatArray
+    z0: FloatArray
+    q_tire: FloatArray
+    n_cyc: int
+
+    @property
+    def taps(self) -> dict[str, list[float]]:
+        taps: dict[str, list[float]] = {"front_own": [], "front_opp": [], "rear_own": [],
+                                        "rear_opp": []}
+        for (key, _), v in zip(self.names, self.h, strict=True):
+            taps[key].append(float(v))
+        return taps
+
+
+def _fit_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+              speed_m_s: float, period_s: float, lookahead_m: float, history: int) -> _Fit:
     loop = CoupledLoop(p, loops, period_s, w.plant_dt_s)
     n_cyc = int(round(w.design_duration_s / period_s))
     steps = loop.steps
@@ -312,12 +333,25 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     Hhh = Hhh + w.q_target * Rg
     ridge = w.ridge * float(np.mean(np.diag(Hhh)))
     h = -np.linalg.solve(Hhh + ridge * np.eye(n_taps), H[1:, 0])
+    return _Fit(loop, reg, names, h, gram, zdot, half.z_m[0], q_tire, n_cyc)
+
+
+def fit_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+             speed_m_s: float, period_s: float, lookahead_m: float, history: int
+             ) -> dict[str, list[float]]:
+    """Only the least-squares feed-forward taps of :func:`design_preview` (no step E)."""
+    return _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history).taps
+
+
+def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+                   speed_m_s: float, period_s: float, lookahead_m: float, history: int
+                   ) -> PreviewDesign:
+    """Least-squares feed-forward taps, then the step-E gain over ``w.step_e_gains``."""
+    fit = _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history)
+    loop, reg, h, gram, zdot, q_tire = fit.loop, fit.reg, fit.h, fit.gram, fit.zdot, fit.q_tire
     a = np.concatenate([[1.0], h])
     ff_ratio = _ratios(gram, a, w.q_tire_load)
-    taps: dict[str, list[float]] = {"front_own": [], "front_opp": [], "rear_own": [],
-                                    "rear_opp": []}
-    for (key, _), v in zip(names, h, strict=True):
-        taps[key].append(float(v))
+    taps = fit.taps
     # step E: one column per gain, with the feed-forward on
     gains = np.array(w.step_e_gains, dtype=np.float64)
     Kg = len(gains) + 1
@@ -328,7 +362,7 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     t2 = np.repeat(ff[:, :, None], Kg, axis=2)
     t2[:, :, 0] = 0.0  # column 0: locals only, for normalisation
     zd2 = np.repeat(zdot[:, :, None], Kg, axis=2)
-    z02 = np.repeat(half.z_m[0][:, None], Kg, axis=1)
+    z02 = np.repeat(fit.z0[:, None], Kg, axis=1)
     g_col = np.concatenate([[0.0], gains])
     gram2 = loop.simulate(z02, zd2, t2, e_gain=g_col, e_leak=w.step_e_leak)
     best_cost, best = np.inf, 0
@@ -350,3 +384,44 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     return PreviewDesign(front_tau, rear_tau, taps, gain, w.step_e_leak, rho, ff_ratio,
                          costs[best - 1], body_sigma,
                          {f"{g:g}": r for g, r in zip(gains, costs, strict=True)}, target_rms)
+
+
+def evaluate_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+                  speed_m_s: float, period_s: float, lookahead_m: float, history: int,
+                  tap_sets: Sequence[dict[str, list[float]]], seed: int, duration_s: float
+                  ) -> list[dict[str, float]]:
+    """Each tap set's ride on an ISO C road (``seed``) with the four ``loops``: RMS ratios
+    against zero targets (the locals alone) per output, and ``cost``, the fit's objective
+    without the target term (ride ratios squared plus the weighted tire-load ratios)."""
+    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s)
+    n_cyc = int(round(duration_s / period_s))
+    steps = loop.steps
+    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=duration_s, seed=seed,
+                     params=p)
+    n = n_cyc * steps
+    half = road.sample(0.5 * w.plant_dt_s, 2 * n + 1)
+    zdot = half.zdot_m_s[1::2]
+    preview = half.z_m[0:2 * n:2 * steps, :2]
+    if lookahead_m > 0.0:
+        preview = road.heights(half.t_s[0:2 * n:2 * steps] + lookahead_m / speed_m_s)[:, :2]
+    reg, names = regressors(preview, w, p, speed_m_s, period_s, lookahead_m, history)
+    K = 1 + len(tap_sets)
+    targets = np.zeros((n_cyc, 4, K))
+    for c, taps in enumerate(tap_sets, start=1):
+        h = np.array([taps[key][j] for key, j in names])
+        targets[:, :, c] = reg @ h
+    gram = loop.simulate(np.repeat(half.z_m[0][:, None], K, axis=1),
+                         np.repeat(zdot[:, :, None], K, axis=2), targets)
+    q_f = w.q_tire_load
+    q_r = w.q_tire_load if w.q_tire_load_rear is None else w.q_tire_load_rear
+    q_tire = (q_f, q_f, q_r, q_r)
+    out = []
+    for c in range(1, K):
+        e = np.zeros(K)
+        e[c] = 1.0
+        r = _ratios(gram, e, q_f)
+        r["cost"] = sum(r[s] ** 2 for s in RIDE) + sum(
+            q * r[f"tire_{x}"] ** 2 for q, x in zip(q_tire, ("FR", "FL", "RR", "RL"),
+                                                     strict=True))
+        out.append(r)
+    return out

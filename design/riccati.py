@@ -132,13 +132,15 @@ def sda(A: FloatArray, G: FloatArray, H: FloatArray, tol: float = 1e-15,
         except np.linalg.LinAlgError as exc:
             raise RiccatiError("doubling broke down (I + G H singular)") from exc
         V1, V2 = V[:, :n], V[:, n:]
-        Hn = _sym(Hk + Ak.T @ Hk @ V1)
-        Gk = _sym(Gk + Ak @ V2 @ Ak.T)
-        Ak = Ak @ V1
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence: checked below
+            Hn = _sym(Hk + Ak.T @ Hk @ V1)
+            Gk = _sym(Gk + Ak @ V2 @ Ak.T)
+            Ak = Ak @ V1
         if not np.all(np.isfinite(Hn)):
             raise RiccatiError("doubling diverged (non-finite iterate)")
-        nh = float(np.linalg.norm(Hn))
-        change = float(np.linalg.norm(Hn - Hk)) / nh if nh > 0.0 else 0.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            nh = float(np.linalg.norm(Hn))
+            change = float(np.linalg.norm(Hn - Hk)) / nh if nh > 0.0 else 0.0
         Hk = Hn
         if change <= tol or (change < 1e-10 and change >= last):
             if float(np.linalg.norm(Ak)) > STABLE_DECAY * a0:

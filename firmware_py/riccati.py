@@ -28,8 +28,13 @@ import math
 try:  # noqa: SIM105 - MicroPython may lack operator
     from operator import mul as _mul
 except ImportError:  # pragma: no cover
-    def _mul(a, b):  # type: ignore[misc]
+    def _mul(a, b):
         return a * b
+
+try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing
+    from typing import Optional  # noqa: F401
+except ImportError:  # pragma: no cover
+    pass
 
 RESIDUAL_LIMIT = 1e-10
 MAX_ITER = 100
@@ -458,7 +463,7 @@ def sda(A, G, H, tol=1e-15, max_iter=MAX_ITER):
 
 
 def solve_dare(A, B, Q, R, S=None, scale_problem=True):
-    # type: (list, list, list, list, object, bool) -> DareSolution
+    # type: (list, list, list, list, Optional[list], bool) -> DareSolution
     """Stabilizing solution of the control-form DARE by scaled SDA."""
     n, m = len(A), len(B[0])
     if S is None:
@@ -488,12 +493,19 @@ def solve_dare(A, B, Q, R, S=None, scale_problem=True):
     return DareSolution(X, K, dare_residual(A, B, Q, R, S, X), iters)
 
 
+def check_residual(residual, what):
+    # type: (float, str) -> float
+    """``residual`` if it is within RESIDUAL_LIMIT, else RiccatiError."""
+    if not residual <= RESIDUAL_LIMIT:
+        raise RiccatiError("%s: relative residual %.2e above %g"
+                           % (what, residual, RESIDUAL_LIMIT))
+    return residual
+
+
 def checked(sol, what):
     # type: (DareSolution, str) -> DareSolution
     """``sol`` if its residual is within RESIDUAL_LIMIT, else RiccatiError."""
-    if not sol.residual <= RESIDUAL_LIMIT:
-        raise RiccatiError("%s: relative residual %.2e above %g"
-                           % (what, sol.residual, RESIDUAL_LIMIT))
+    check_residual(sol.residual, what)
     return sol
 
 
@@ -531,12 +543,13 @@ def lqg_controller(Ad, Bd, Q, R, N, Qn, Cy, Dy, Rn):
     return Ac, Bc, Cc, Dc, (lq.residual, kf.residual)
 
 
-def hinf_controller(A, B1, B2, Q, N, R, C2, D21, gamma):
-    # type: (list, list, list, list, list, list, list, list, float) -> tuple
-    """Central discrete H-infinity controller at ``gamma`` for the plant in cost form
-    (:class:`design.riccati.HinfPlant`, :func:`design.riccati.hinf_controller`).
-    Returns ``(Ak, Bk, Ck, Dk, (X residual, P residual))``; RiccatiError when ``gamma`` is
-    not achievable."""
+def hinf_controller(plant, gamma):
+    # type: (tuple, float) -> tuple
+    """Central discrete H-infinity controller at ``gamma`` for ``plant = (A, B1, B2, Q, N,
+    R, C2, D21)`` in cost form (:class:`design.riccati.HinfPlant`,
+    :func:`design.riccati.hinf_controller`). Returns ``(Ak, Bk, Ck, Dk, (X residual,
+    P residual))``; RiccatiError when ``gamma`` is not achievable."""
+    A, B1, B2, Q, N, R, C2, D21 = plant
     n, nw = len(B1), len(B1[0])
     nu = len(B2[0])
     ny = len(C2)
@@ -612,7 +625,7 @@ def hinf_feasible(plant, j, per_decade):
     """Whether the level ``gamma_grid(j)`` is achievable for ``plant`` = ``(A, B1, B2, Q,
     N, R, C2, D21)``."""
     try:
-        hinf_controller(*plant, gamma_grid(j, per_decade))
+        hinf_controller(plant, gamma_grid(j, per_decade))
     except RiccatiError:
         return False
     return True

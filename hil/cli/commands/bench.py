@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.bench.compute import bench_steps, run_bench
+from hil.bench.online import DEFAULT_MPY_ROUNDS, DEFAULT_ROUNDS
 from hil.cli import UserError
 from hil.cli.commands.sim import write_json
 from hil.cli.progress import progress_bar
@@ -39,8 +40,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--online", action="store_true",
                    help="time online redesign rounds instead (paper Sect. 4.3: every layer "
                         "re-derives its models and Riccati solutions for a new sprung mass)")
-    p.add_argument("--rounds", type=int, default=200, metavar="N",
-                   help="online rounds (default %(default)s, the paper's)")
+    p.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS, metavar="N",
+                   help="online rounds on CPython (default %(default)s; totals are also "
+                        "given for the paper's 200)")
+    p.add_argument("--micropython-rounds", type=int, default=DEFAULT_MPY_ROUNDS, metavar="N",
+                   help="online rounds under MicroPython (WebAssembly, Node; default "
+                        "%(default)s, 0 = skip; a centralized round takes about 20 s there)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the results here")
     p.set_defaults(func=run)
 
@@ -116,26 +121,47 @@ def run_online(args: argparse.Namespace) -> int:
 
     if args.rounds < 1:
         raise UserError(f"--rounds must be at least 1, got {args.rounds}")
-    print(f"timing {args.rounds} online redesign rounds (center, four locals, centralized; "
-          "then the locals in four processes) ...", file=sys.stderr, flush=True)
-    o = run_online_bench(args.rounds, parallel=not args.no_parallel)
+    if args.micropython_rounds < 0:
+        raise UserError(f"--micropython-rounds must be >= 0, got {args.micropython_rounds}")
+    if args.json:
+        check_output(args.json, "--json")
+    print(f"timing {args.rounds} online redesign rounds on CPython (center, four locals, "
+          f"centralized; then the locals in four processes) and {args.micropython_rounds} "
+          "under MicroPython ...", file=sys.stderr, flush=True)
+    o = run_online_bench(args.rounds, parallel=not args.no_parallel,
+                         micropython_rounds=args.micropython_rounds)
     if args.json:
         write_json(args.json, {"format": "fourwics-bench", "online": o})
-    print(f"online redesign, median per round over {o['rounds']} rounds (us)")
-    for label, key in (("center (m_ci, split, reference)", "center_us"),
-                       ("slowest local (model, Riccati)", "local_us"),
-                       ("4 locals sequential", "locals_sequential_us"),
-                       ("4 locals in 4 processes", "locals_parallel_measured_us"),
-                       ("centralized (full model, Riccati)", "centralized_us")):
-        print(f"  {label:36s} {_us(o.get(key))}")
-    t = o["totals_for_200_rounds_s"]
-    pp = o["paper"]
-    print(f"(center + slowest local) / centralized {o['ratio_parallel']:.3f} (target <= 0.294), "
-          f"sequential {o['ratio_sequential']:.3f} (target <= 0.5), measured parallel "
-          f"{_ratio(o['ratio_parallel_measured'])}")
-    print(f"200 rounds: 4WICS {t['4wics_parallel']:.3f} s parallel / "
-          f"{t['4wics_sequential']:.3f} s sequential, centralized {t['centralized']:.3f} s; "
-          f"paper {pp['4wics_s']} s / {pp['traditional_s']} s (ratio {pp['ratio']:.3f}, MATLAB)")
+    fl, cp, mp_ = o["flops"], o["cpython"], o["micropython"]
+    print(f"online redesign, per round (medians; CPython over {o['rounds']} rounds, "
+          f"MicroPython over {0 if mp_ is None else mp_['rounds']}), solver: "
+          f"{o['architectures']['4wics']['solver']}")
+    print(f"  {'':30s} {'Mflop':>8s} {'CPython ms':>11s} {'MicroPython ms':>15s}")
+
+    def row(label: str, flops: float, key: str) -> None:
+        c = cp[key] / 1e3
+        m = "-" if mp_ is None else f"{mp_[key] / 1e3:15.1f}"
+        print(f"  {label:30s} {flops / 1e6:8.3f} {c:11.2f} {m:>15s}")
+
+    row("center", fl["center"], "center_us")
+    row("slowest local", max(fl["local"].values()), "slowest_local_us")
+    row("4WICS sequential", fl["sequential"], "sequential_us")
+    row("4WICS parallel (1 ECU/wheel)", fl["parallel"], "parallel_us")
+    row("centralized", fl["centralized"], "centralized_us")
+    r = o["ratios"]
+    mr = r["micropython"]
+    print(f"4WICS / centralized: flops sequential {r['flops']['sequential']:.3f}, parallel "
+          f"{r['flops']['parallel']:.3f}; CPython sequential {r['cpython']['sequential']:.3f}, "
+          f"parallel {r['cpython']['parallel']:.3f}, four processes "
+          f"{_ratio(r['cpython']['parallel_4proc'])} ({o['environment']['cpu_count']} cores)")
+    if mr is None:
+        print(f"MicroPython: {o['micropython_note']}")
+    else:
+        print(f"MicroPython: sequential {mr['sequential']:.3f} (target <= 0.5), parallel "
+              f"{mr['parallel']:.3f} (target <= 0.294); paper {o['paper']['ratio']:.3f} "
+              "(MATLAB)")
+    print(f"load average before/after: {o['environment']['load_average_before']} / "
+          f"{o['environment']['load_average_after']}")
     if args.json:
         print(f"wrote {args.json}")
     return 0
