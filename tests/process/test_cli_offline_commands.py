@@ -209,8 +209,12 @@ def test_design_prints_versions_and_radii(fourwics, tmp_path: Path, capsys, monk
     monkeypatch.setattr(design.calibrate, "write_calibrations", fake)
     assert fourwics(["design", "--out", str(tmp_path / "cal")]) == 0
     text = capsys.readouterr().out
-    assert "4wics-paper-2.0.0" in text and "centralized-paper-2.0.0" in text
+    from design.calibrate import CALIBRATION_VERSION
+
+    assert f"4wics-paper-{CALIBRATION_VERSION}" in text
+    assert f"centralized-paper-{CALIBRATION_VERSION}" in text
     assert text.count("closed-loop spectral radius") == 6
+    assert text.count("worst relative residual") == 2
     assert (tmp_path / "cal" / "4wics.json").is_file()
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from design.calibrate import CALIBRATION_VERSION
+
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,7 +45,7 @@ def test_wheel_runs_dbc_sim_and_hil_from_another_directory(tmp_path: Path) -> No
     _run([fourwics, "sim", "--scenario", "bump", "--duration", "0.5", "--quiet",
           "--json", "sim.json"], work)
     sim = json.loads((work / "sim.json").read_text())
-    assert sim["calibration_version"] == "4wics-paper-2.0.0"
+    assert sim["calibration_version"] == f"4wics-paper-{CALIBRATION_VERSION}"
     port = 30000 + (os.getpid() * 7) % 20000
     _run([fourwics, "hil", "--scenario", "bump", "--duration", "1", "--clock", "lockstep",
           "--bus", f"udp_multicast:239.74.163.2@{port}", "--out", "hil"], work, timeout=300)

@@ -114,6 +114,16 @@ def test_four_locals_are_stable_on_the_full_vehicle() -> None:
     assert 0.0 < data["full_vehicle_closed_loop_spectral_radius"] < 1.0
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_design_check_records_every_riccati_residual_within_the_limit(kind: str) -> None:
+    check = json.loads(default_calibration_path(kind).read_text())["design_check"]
+    residuals = check["riccati_relative_residuals"]
+    assert len(residuals) == (8 if kind == "4wics" else 2)  # two equations per controller
+    assert check["riccati_worst_relative_residual"] == max(residuals.values())
+    assert 0.0 < check["riccati_worst_relative_residual"] <= 1e-10
+    assert check["riccati_residual_limit"] == 1e-10
+
+
 def test_front_hinf_design_has_finite_gamma() -> None:
     data = json.loads(default_calibration_path("4wics").read_text())
     for wheel in ("FR", "FL"):

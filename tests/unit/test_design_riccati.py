@@ -11,59 +11,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from riccati_cases import design_equations, newton_refined, quarter, random_equations
 
 from design import riccati as ric
-from design.full_vehicle import CentralWeights
-from design.full_vehicle import lqg_problem as central_problem
-from design.quarter_car import LocalWeights, QuarterCar, hinf_plant, lqg_problem
-from design.sampled import DiscreteLQGProblem
-from plant_sim.params import PAPER
-
-
-def _augmented(prob: DiscreteLQGProblem) -> dict[str, tuple[np.ndarray, ...]]:
-    """The two equations of :func:`design.sampled.lqg_controller` (held command state)."""
-    n, m = prob.Bd.shape
-    A = np.zeros((n + m, n + m))
-    A[:n, :n] = prob.Ad
-    B = np.vstack([prob.Bd, np.eye(m)])
-    Q = np.zeros((n + m, n + m))
-    Q[:n, :n] = prob.Q
-    N = np.vstack([prob.N, np.zeros((m, m))])
-    C = np.hstack([prob.Cy, prob.Dy])
-    Qn = np.zeros((n + m, n + m))
-    Qn[:n, :n] = prob.Qn
-    Qn[n:, n:] = 1e-12 * np.eye(m)
-    return {"lqr": (A, B, Q, prob.R, N),
-            "kalman": (A.T, C.T, Qn, prob.Rn, np.zeros((n + m, C.shape[0])))}
-
-
-def _quarter(i: int) -> QuarterCar:
-    p = PAPER
-    return QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
-                      p.k_u_N_m[i])
-
-
-def design_equations() -> dict[str, tuple[np.ndarray, ...]]:
-    """Every Riccati equation of the shipped design (H-infinity at the shipped level)."""
-    eqs = {}
-    for name, eq in _augmented(lqg_problem(_quarter(2), LocalWeights(), 0.02)).items():
-        eqs[f"local {name}"] = eq
-    for name, eq in _augmented(central_problem(PAPER, CentralWeights(), 0.02)).items():
-        eqs[f"centralized {name}"] = eq
-    return eqs
-
-
-def newton_refined(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                   S: np.ndarray, X: np.ndarray, steps: int = 4) -> np.ndarray:
-    """Hewer's Newton iteration (Stein equations by scipy) started from ``X``."""
-    for _ in range(steps):
-        K = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A + S.T)
-        Ak = A - B @ K
-        X = sl.solve_discrete_lyapunov(Ak.T, Q - S @ K - K.T @ S.T + K.T @ R @ K)
-        X = 0.5 * (X + X.T)
-    return X
-
+from design.quarter_car import LocalWeights, hinf_plant
 
 EQS = design_equations()
 
@@ -104,31 +55,6 @@ def test_scipy_alone_leaves_large_residuals_on_the_control_equations() -> None:
     worst = max(ric.dare_residual(*EQS[k], sl.solve_discrete_are(*EQS[k][:4], s=EQS[k][4]))
                 for k in ("local lqr", "centralized lqr"))
     assert worst > 1e-6
-
-
-def _random_eq(draw: st.DrawFn, indefinite: bool) -> tuple[np.ndarray, ...]:
-    n = draw(st.integers(2, 8))
-    m = draw(st.integers(1, 3))
-    seed = draw(st.integers(0, 2**32 - 1))
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n))
-    A *= draw(st.floats(0.3, 1.6)) / max(abs(np.linalg.eigvals(A)))
-    B = rng.normal(size=(n, m))
-    C = rng.normal(size=(n, n))
-    Q = C.T @ C + 1e-3 * np.eye(n)
-    D = rng.normal(size=(m, m))
-    R = D.T @ D + np.eye(m)
-    S = 0.1 * rng.normal(size=(n, m))
-    if indefinite:  # a game: an extra disturbance column with -gamma^2
-        B = np.hstack([B, 0.3 * rng.normal(size=(n, 1))])
-        R = sl.block_diag(R, -25.0 * np.eye(1))
-        S = np.hstack([S, np.zeros((n, 1))])
-    return A, B, Q, R, S
-
-
-@st.composite
-def random_equations(draw: st.DrawFn, indefinite: bool = False) -> tuple[np.ndarray, ...]:
-    return _random_eq(draw, indefinite)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -173,7 +99,7 @@ def test_scaling_is_by_powers_of_two() -> None:
 
 @pytest.fixture(scope="module")
 def front() -> tuple[ric.HinfPlant, int]:
-    plant = hinf_plant(_quarter(0), LocalWeights(), 0.02)
+    plant = hinf_plant(quarter(0), LocalWeights(), 0.02)
     j, _ = ric.hinf_optimal_gamma(plant)
     return plant, j
 

@@ -64,6 +64,11 @@ def summarize(path: Path) -> list[str]:
     else:
         lines.append(f"  centralized LQG: closed-loop spectral radius "
                      f"{cal['closed_loop_spectral_radius']:.6f}")
+    rc = cal.get("design_check", {})
+    if "riccati_worst_relative_residual" in rc:
+        lines.append(f"  Riccati equations: {len(rc['riccati_relative_residuals'])}, worst "
+                     f"relative residual {rc['riccati_worst_relative_residual']:.1e} (limit "
+                     f"{rc['riccati_residual_limit']:g})")
     return lines
 
 

@@ -1,0 +1,82 @@
+"""``fourwics design`` in a fresh venv installed from the lock reproduces the shipped
+calibrations to 1e-9, and everything that venv holds is pinned by the lock.
+
+The venv gets the project's runtime install (``pip install -c requirements.lock ROOT``:
+the same pins as the README's dev install, without the dev tools); pip's cache makes a
+repeated install fast (about 30-60 s here, most of it unpacking numpy, scipy and
+matplotlib).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+LOCK = ROOT / "requirements.lock"
+
+
+def _run(cmd: list[str], cwd: Path, timeout: float = 900) -> str:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                          env={**env, "PIP_DISABLE_PIP_VERSION_CHECK": "1"})
+    assert proc.returncode == 0, f"{' '.join(cmd)}\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def _pins() -> dict[str, str]:
+    pins = {}
+    for line in LOCK.read_text().splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version, f"not pinned: {line}"
+            pins[name.lower().replace("_", "-")] = version
+    return pins
+
+
+def _max_diff(a: Any, b: Any, path: str = "") -> float:
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), path
+        return max((_max_diff(a[k], b[k], f"{path}.{k}") for k in a), default=0.0)
+    if isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), path
+        return max((_max_diff(x, y, path) for x, y in zip(a, b, strict=True)), default=0.0)
+    if isinstance(a, bool) or not isinstance(a, int | float):
+        assert a == b, path
+        return 0.0
+    return abs(float(a) - float(b))
+
+
+def test_fresh_venv_from_the_lock_reproduces_the_shipped_calibrations(tmp_path: Path) -> None:
+    pins = _pins()
+    for dep in ("numpy", "scipy", "control", "slycot", "pytest", "ruff", "mypy", "hypothesis"):
+        assert dep in pins, dep  # runtime and dev packages alike
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", str(venv)], tmp_path)
+    pip = str(venv / "bin" / "pip")
+    _run([pip, "install", "-q", "-c", str(LOCK), str(ROOT)], tmp_path)
+    frozen = _run([pip, "freeze", "--exclude-editable"], tmp_path).splitlines()
+    for line in frozen:
+        if line.startswith("fourwics"):  # the project itself (a local path)
+            continue
+        name, _, version = line.partition("==")
+        assert pins.get(name.lower().replace("_", "-")) == version, \
+            f"{line} is not what the lock pins"
+    out = tmp_path / "cal"
+    text = _run([str(venv / "bin" / "fourwics"), "design", "--out", str(out)], tmp_path)
+    assert "worst relative residual" in text
+    for kind in ("4wics", "centralized"):
+        new = json.loads((out / f"{kind}.json").read_text())
+        shipped = json.loads((ROOT / "firmware_py" / "calibration" / f"{kind}.json")
+                             .read_text())
+        assert _max_diff(new, shipped) <= 1e-9, kind
+        assert new["design_check"]["riccati_worst_relative_residual"] <= 1e-10
