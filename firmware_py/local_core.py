@@ -24,6 +24,12 @@ try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing (no
 except ImportError:  # pragma: no cover
     pass
 
+try:  # noqa: SIM105 - operator.mul: the fastest dot product in plain Python (map, no list)
+    from operator import mul as _mul
+except ImportError:  # pragma: no cover - a MicroPython build without operator
+    def _mul(a, b):
+        return a * b
+
 ACTIVE = 0  # Mode signal values (DBC value table)
 HOLD = 1
 DECAY = 2
@@ -65,15 +71,10 @@ class LawCore:
         lim = self.comp_max_N
         comp = lim if comp > lim else (-lim if comp < -lim else comp)
         self.compensation_N = comp
-        self.x = tuple([_dot(row, z) for row in self.AB])
-        force = _dot(self.CD0, z) + comp
+        self.x = tuple([sum(map(_mul, row, z)) for row in self.AB])
+        force = sum(map(_mul, self.CD0, z)) + comp
         self.last_target = target
         return force, error
-
-
-def _dot(row, z):
-    # type: (tuple, tuple) -> float
-    return sum([a * b for a, b in zip(row, z)])  # noqa: B905 - MicroPython's zip has no strict
 
 
 class GateCore:
