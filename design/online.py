@@ -148,3 +148,45 @@ def stale_taps_ablation(p: VehicleParams, s: DesignSettings, scales: tuple[float
             "stale_relative_increase": {k: stale[k] / fresh[k] - 1.0 for k in fresh},
             "scheduled_relative_increase": {k: sched[k] / fresh[k] - 1.0 for k in fresh}}
     return out
+
+
+def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_index_start: int,
+                 clock: Any) -> list[dict[str, Any]]:
+    """The same rounds with the design's numpy/scipy/python-control code (each layer timed on
+    its own with ``clock()``, ns): what the paper's comparison looks like on a desktop with
+    library calls whose fixed cost dominates small matrices."""
+    from design.full_vehicle import design_centralized
+    from design.quarter_car import design_lqg, hinf_plant
+    from design.reference import lateral_reference
+    from design.riccati import gamma_grid, hinf_controller, hinf_optimal_gamma
+
+    state = [gamma_index_start, gamma_index_start]
+    out = []
+    for m_c in m_cs:
+        pm = with_mass(p, m_c)
+        row: dict[str, Any] = {}
+        t0 = clock()
+        masses = np.array(pm.decoupled_masses_kg)
+        G = np.vstack([np.ones(4), pm.corner_long_m])
+        W = np.diag(masses)
+        W @ G.T @ np.linalg.inv(G @ W @ G.T) @ np.diag([pm.m_c_kg, pm.I_z_kgm2])
+        lateral_reference(pm, s.reference, s.design_speed_m_s, s.control_period_s)
+        row["center"] = [clock() - t0, 0]
+        loc = []
+        for i, qc in enumerate(quarter_cars(pm)):
+            w = local_weights(s, i)
+            t0 = clock()
+            if i < 2:
+                plant = hinf_plant(qc, w, s.control_period_s, s.coupling_force_N)
+                state[i], tests = hinf_optimal_gamma(plant, GAMMA_PER_DECADE, state[i])
+                hinf_controller(plant, 1.5 * gamma_grid(state[i], GAMMA_PER_DECADE))
+            else:
+                tests = 0
+                design_lqg(qc, w, s.control_period_s)
+            loc.append([clock() - t0, 0, tests])
+        row["locals"] = loc
+        t0 = clock()
+        design_centralized(pm, s.central, s.control_period_s)
+        row["centralized"] = [clock() - t0, 0]
+        out.append(row)
+    return out

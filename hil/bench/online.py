@@ -32,7 +32,8 @@ import statistics
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ DEFAULT_ROUNDS = 20
 DEFAULT_MPY_ROUNDS = 2
 TIMEOUT_S = 600.0
 WHEELS = ("FR", "FL", "RR", "RL")
+THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 SOLVER = "firmware_py.riccati: scaled structure-preserving doubling, pure Python"
 # Runs the rounds of inputs.jsonl ({"m_c": kg} per line) in MicroPython: outputs.jsonl
 # holds per round each layer's [us, flops] (and the matrices with "emit")
@@ -232,6 +234,43 @@ def time_rounds_micropython(probs: dict[str, Any], m_cs: Sequence[float],
     return rows, str(stats.get("implementation", "micropython"))
 
 
+def _numpy_child(m_cs: list[float], j0: int, results: Any) -> None:
+    from design.calibrate import DesignSettings
+    from design.online import numpy_rounds
+    from plant_sim.params import PAPER
+
+    results.put(numpy_rounds(PAPER, DesignSettings(), m_cs, j0, time.perf_counter_ns))
+
+
+def time_rounds_numpy(m_cs: list[float], j0: int) -> list[dict[str, Any]]:
+    """:func:`design.online.numpy_rounds` in a fresh process whose BLAS runs one thread
+    (threads contend on a shared machine; one ECU core has one)."""
+    ctx: Any = mp.get_context("spawn")
+    with _single_thread_blas():
+        q = ctx.Queue()
+        proc = ctx.Process(target=_numpy_child, args=(m_cs, j0, q), daemon=True)
+        proc.start()
+        rows: list[dict[str, Any]] = q.get(timeout=TIMEOUT_S)
+        proc.join(TIMEOUT_S)
+    return rows
+
+
+@contextmanager
+def _single_thread_blas() -> Iterator[None]:
+    """Children spawned inside inherit one-thread BLAS settings."""
+    old = {k: os.environ.get(k) for k in THREAD_ENV}
+    for k in THREAD_ENV:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _median(xs: Sequence[float]) -> float:
     return float(statistics.median(xs))
 
@@ -283,6 +322,7 @@ def run_online_bench(rounds: int = DEFAULT_ROUNDS, parallel: bool = True,
     rows = time_rounds_cpython(probs, m_cs)
     cpy = summarize(rows, 1e-3)
     fl = flop_counts(rows)
+    npy = summarize(time_rounds_numpy(m_cs, probs["gamma_index"][0]), 1e-3)
     four: dict[str, Any] = {"locals_4proc_us": None, "ratio_parallel_4proc": None}
     if parallel:
         span_us = _median(time_locals_4proc(probs, m_cs)) / 1e3
@@ -320,7 +360,8 @@ def run_online_bench(rounds: int = DEFAULT_ROUNDS, parallel: bool = True,
                           "parallel": cpy["ratio_parallel"],
                           "parallel_4proc": four["ratio_parallel_4proc"]},
               "micropython": None if mpy is None else {"sequential": mpy["ratio_sequential"],
-                                                       "parallel": mpy["ratio_parallel"]}}
+                                                       "parallel": mpy["ratio_parallel"]},
+              "numpy": {"sequential": npy["ratio_sequential"], "parallel": npy["ratio_parallel"]}}
     out: dict[str, Any] = {
         "rounds": rounds, "mass_range_kg": [min(m_cs), max(m_cs)],
         "what": "per round: center masses/split/lateral reference; locals: quarter car, ZOH, "
@@ -329,6 +370,8 @@ def run_online_bench(rounds: int = DEFAULT_ROUNDS, parallel: bool = True,
                 "preview taps kept (see stale_taps in the README)",
         "architectures": arch, "ratios": ratios, "flops": fl, "cpython": cpy,
         "micropython": mpy, "micropython_note": mpy_note,
+        "numpy": {"what": "the same rounds with the design's numpy/scipy/python-control code "
+                          "(design.online.numpy_rounds), one BLAS thread", **npy},
         # the keys of earlier versions (CPython, medians per round)
         "center_us": cpy["center_us"], "local_us": cpy["slowest_local_us"],
         "locals_sequential_us": cpy["sequential_us"] - cpy["center_us"],
