@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing as mp
+import os
+import queue
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +35,7 @@ from plant_sim.params import VehicleParams, fingerprint
 # the residual-verified doubling solver, discrete H-infinity synthesis (issue 18)
 CALIBRATION_VERSION = "2.1.0"
 TAP_MASS_STEP = 0.1  # relative body-mass step of the taps' mass slope
+DESIGN_TIMEOUT_S = 600.0
 
 
 def with_mass(p: VehicleParams, m_c_kg: float) -> VehicleParams:
@@ -242,13 +246,62 @@ def design_central(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     return cal
 
 
+BLAS_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _design_both(p: VehicleParams, s: DesignSettings, results: Any) -> None:
+    """Child of :func:`design_calibrations`: both designs, or the error's text."""
+    try:
+        results.put(("ok", design_4wics(p, s), design_central(p, s)))
+    except RuntimeError as exc:
+        results.put(("error", str(exc), None))
+
+
+def design_calibrations(p: VehicleParams, s: DesignSettings
+                        ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(4wics, centralized)`` calibrations, designed in a fresh process whose BLAS runs
+    one thread.
+
+    Why a process: multithreaded BLAS splits sums by the machine's core count, and the
+    preview taps (a least-squares fit with a condition number of about 1e4) move by about
+    1e-11 relative with the summation order, which is more than a reproduction to 1e-9
+    allows. One thread makes the result the same on machines with any number of cores
+    (OpenBLAS reads the setting when it loads, so it cannot be changed in this process
+    once numpy is imported).
+    """
+    ctx: Any = mp.get_context("spawn")
+    old = {k: os.environ.get(k) for k in BLAS_THREAD_ENV}
+    os.environ.update({k: "1" for k in BLAS_THREAD_ENV})
+    try:
+        q = ctx.Queue()
+        proc = ctx.Process(target=_design_both, args=(p, s, q), daemon=True)
+        proc.start()
+        try:
+            status, a, b = q.get(timeout=DESIGN_TIMEOUT_S)
+        except queue.Empty:
+            raise RuntimeError(f"the design process gave no result in {DESIGN_TIMEOUT_S:g} s "
+                               f"(exit code {proc.exitcode})") from None
+        proc.join(DESIGN_TIMEOUT_S)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if status != "ok":
+        raise RuntimeError(a)
+    return a, b
+
+
 def write_calibrations(p: VehicleParams, out_dir: Path = CALIBRATION_DIR,
                        s: DesignSettings | None = None) -> list[Path]:
-    """Design both controller kinds and write ``4wics.json`` and ``centralized.json``."""
+    """Design both controller kinds (:func:`design_calibrations`) and write ``4wics.json``
+    and ``centralized.json``."""
     s = s or DesignSettings()
+    cal4, calc = design_calibrations(p, s)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for kind, cal in (("4wics", design_4wics(p, s)), ("centralized", design_central(p, s))):
+    for kind, cal in (("4wics", cal4), ("centralized", calc)):
         path = out_dir / f"{kind}.json"
         path.write_text(json.dumps(cal, indent=1) + "\n")
         paths.append(path)

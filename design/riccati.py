@@ -206,6 +206,30 @@ def kalman_predictor(A: FloatArray, C: FloatArray, Qn: FloatArray, Rn: FloatArra
     return solve_dare(A.T, C.T, Qn, Rn, Sn)
 
 
+def solve_stein(A: FloatArray, Q: FloatArray, max_iter: int = 60) -> tuple[FloatArray, float]:
+    """``X = A'XA + Q`` for Schur-stable ``A`` (the discrete Lyapunov/Stein equation, e.g.
+    preview gains beside a Riccati solution) by doubling (Smith): ``X_k+1 = X_k + A_k' X_k
+    A_k``, ``A_k+1 = A_k^2``. Returns ``(X, relative residual)``; RiccatiError if ``A`` is
+    not stable or the residual exceeds :data:`RESIDUAL_LIMIT`."""
+    A = np.asarray(A, dtype=np.float64)
+    X = _sym(np.asarray(Q, dtype=np.float64))
+    Ak = A.copy()
+    for _ in range(max_iter):
+        with np.errstate(over="ignore", invalid="ignore"):
+            dX = Ak.T @ X @ Ak
+            X = _sym(X + dX)
+            Ak = Ak @ Ak
+        if not np.all(np.isfinite(X)):
+            break
+        if float(np.linalg.norm(dX)) <= 1e-17 * float(np.linalg.norm(X)):
+            nx = float(np.linalg.norm(X))
+            res = float(np.linalg.norm(X - A.T @ X @ A - Q)) / nx if nx > 0.0 else 0.0
+            if not res <= RESIDUAL_LIMIT:
+                raise RiccatiError(f"Stein equation: relative residual {res:.2e}")
+            return X, res
+    raise RiccatiError("Stein equation: A is not Schur stable (the doubling does not converge)")
+
+
 # -- H-infinity ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)

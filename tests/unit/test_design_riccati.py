@@ -89,6 +89,20 @@ def test_no_stabilizing_solution_is_refused() -> None:
         ric.solve_dare(A, B, np.eye(2), np.eye(1))
 
 
+def test_stein_equation_matches_scipy() -> None:
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    A *= 0.97 / max(abs(np.linalg.eigvals(A)))
+    Q = rng.normal(size=(6, 6))
+    Q = Q @ Q.T
+    X, res = ric.solve_stein(A, Q)
+    assert res <= ric.RESIDUAL_LIMIT
+    ref = sl.solve_discrete_lyapunov(A.T, Q)
+    assert np.linalg.norm(X - ref) <= 1e-8 * np.linalg.norm(ref)
+    with pytest.raises(ric.RiccatiError):
+        ric.solve_stein(1.01 * np.eye(2), np.eye(2))
+
+
 def test_scaling_is_by_powers_of_two() -> None:
     d, e, c = ric.scaling(*EQS["centralized lqr"])
     for v in [*d, *e, c]:
