@@ -13,6 +13,7 @@ arithmetic than every Riccati equation of a round together).
 
 from __future__ import annotations
 
+import gc
 import math
 from typing import Any
 
@@ -165,6 +166,7 @@ def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_i
     for m_c in m_cs:
         pm = with_mass(p, m_c)
         row: dict[str, Any] = {}
+        gc.collect()
         t0 = clock()
         masses = np.array(pm.decoupled_masses_kg)
         G = np.vstack([np.ones(4), pm.corner_long_m])
@@ -175,6 +177,7 @@ def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_i
         loc = []
         for i, qc in enumerate(quarter_cars(pm)):
             w = local_weights(s, i)
+            gc.collect()
             t0 = clock()
             if i < 2:
                 plant = hinf_plant(qc, w, s.control_period_s, s.coupling_force_N)
@@ -185,6 +188,7 @@ def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_i
                 design_lqg(qc, w, s.control_period_s)
             loc.append([clock() - t0, 0, tests])
         row["locals"] = loc
+        gc.collect()
         t0 = clock()
         design_centralized(pm, s.central, s.control_period_s)
         row["centralized"] = [clock() - t0, 0]

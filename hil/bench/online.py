@@ -23,6 +23,7 @@ than four waits for cores; ``environment.cpu_count`` says how many there were.
 
 from __future__ import annotations
 
+import gc
 import json
 import multiprocessing as mp
 import os
@@ -49,6 +50,7 @@ SOLVER = "firmware_py.riccati: scaled structure-preserving doubling, pure Python
 # Runs the rounds of inputs.jsonl ({"m_c": kg} per line) in MicroPython: outputs.jsonl
 # holds per round each layer's [us, flops] (and the matrices with "emit")
 MAIN_PY = '''\
+import gc
 import json
 import time
 
@@ -68,12 +70,14 @@ def main():
             continue
         m_c = json.loads(line)["m_c"]
         row = {}
+        gc.collect()  # each layer on its own: not the last one's garbage
         R.reset_flops()
         t0 = time.ticks_us()
         c = rounds.center_round(P["center"], m_c)
         row["center"] = [time.ticks_diff(time.ticks_us(), t0), R.flops()]
         loc = []
         for i in range(4):
+            gc.collect()
             R.reset_flops()
             t0 = time.ticks_us()
             o = rounds.local_round(P["local"][i], m_c * P["center"]["mass_fractions"][i],
@@ -83,6 +87,7 @@ def main():
             if P["emit"]:
                 row["local_%d" % i] = [o["A"], o["B"], o["C"], o["D"]]
         row["locals"] = loc
+        gc.collect()
         R.reset_flops()
         t0 = time.ticks_us()
         o = rounds.centralized_round(P["centralized"], m_c)
@@ -137,18 +142,21 @@ def time_rounds_cpython(probs: dict[str, Any], m_cs: Sequence[float]) -> list[di
     out = []
     for m_c in m_cs:
         row: dict[str, Any] = {}
+        gc.collect()  # each layer on its own: not the last one's garbage
         R.reset_flops()
         t0 = clock()
         rounds.center_round(probs["center"], m_c)
         row["center"] = [clock() - t0, R.flops()]
         loc = []
         for i in range(4):
+            gc.collect()
             R.reset_flops()
             t0 = clock()
             o = rounds.local_round(probs["local"][i],
                                    m_c * probs["center"]["mass_fractions"][i], state[i])
             loc.append([clock() - t0, R.flops(), o.get("gamma_tests", 0)])
         row["locals"] = loc
+        gc.collect()
         R.reset_flops()
         t0 = clock()
         rounds.centralized_round(probs["centralized"], m_c)
@@ -170,6 +178,7 @@ def _local_worker(index: int, probs: dict[str, Any], m_cs: list[float], barrier:
     starts, ends = [], []
     try:
         for m_c in m_cs:
+            gc.collect()
             barrier.wait(TIMEOUT_S)
             t0 = clock()
             rounds.local_round(q, m_c * frac, state)
