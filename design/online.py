@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from design.calibrate import DesignSettings, with_mass
-from design.quarter_car import GAMMA_PER_DECADE, LocalWeights, QuarterCar
+from design.quarter_car import GAMMA_MARGIN, GAMMA_PER_DECADE, LocalWeights, QuarterCar
 from design.sampled import ControllerMatrices
 from plant_sim.params import GRAVITY_M_S2, VehicleParams
 from plant_sim.vehicle import (
@@ -62,7 +62,7 @@ def local_problem(p: VehicleParams, s: DesignSettings, wheel: int) -> dict[str, 
             "meas_noise_var": [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2,
                                w.defl_noise_m**2, w.rate_noise_m_s**2,
                                w.ref_meas_noise_m_s2**2],
-            "coupling_force_N": s.coupling_force_N, "gamma_margin": 1.5,
+            "coupling_force_N": s.coupling_force_N, "gamma_margin": GAMMA_MARGIN,
             "gamma_per_decade": GAMMA_PER_DECADE}
 
 
@@ -103,7 +103,8 @@ def centralized_problem(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
             "dt_s": s.control_period_s}
 
 
-def gamma_index(gamma: float, margin: float = 1.5, per_decade: int = GAMMA_PER_DECADE) -> int:
+def gamma_index(gamma: float, margin: float = GAMMA_MARGIN,
+                per_decade: int = GAMMA_PER_DECADE) -> int:
     """The grid index of a design's optimal level (``gamma = margin * 10^(j / per_decade)``)."""
     return int(round(math.log10(gamma / margin) * per_decade))
 
@@ -182,7 +183,7 @@ def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_i
             if i < 2:
                 plant = hinf_plant(qc, w, s.control_period_s, s.coupling_force_N)
                 state[i], tests = hinf_optimal_gamma(plant, GAMMA_PER_DECADE, state[i])
-                hinf_controller(plant, 1.5 * gamma_grid(state[i], GAMMA_PER_DECADE))
+                hinf_controller(plant, GAMMA_MARGIN * gamma_grid(state[i], GAMMA_PER_DECADE))
             else:
                 tests = 0
                 design_lqg(qc, w, s.control_period_s)

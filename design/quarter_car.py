@@ -42,6 +42,7 @@ from design.sampled import (
 N_MEAS = 4  # sprung acc, unsprung acc, deflection, deflection rate
 IDX_R = 5
 GAMMA_PER_DECADE = 2000  # grid of the H-infinity level search (0.115 % apart)
+GAMMA_MARGIN = 1.5  # the controller's level over the optimal one
 
 
 @dataclass(frozen=True)
@@ -160,7 +161,7 @@ def hinf_plant(qc: QuarterCar, w: LocalWeights, dt_s: float, coupling_force_N: f
 
 
 def design_hinf(qc: QuarterCar, w: LocalWeights, dt_s: float,
-                coupling_force_N: float = 50.0, gamma_margin: float = 1.5
+                coupling_force_N: float = 50.0, gamma_margin: float = GAMMA_MARGIN
                 ) -> tuple[ControllerMatrices, float]:
     """Discrete H-infinity output-feedback controller of one corner (used at the front).
 

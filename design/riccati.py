@@ -219,10 +219,13 @@ def solve_stein(A: FloatArray, Q: FloatArray, max_iter: int = 60) -> tuple[Float
             dX = Ak.T @ X @ Ak
             X = _sym(X + dX)
             Ak = Ak @ Ak
-        if not np.all(np.isfinite(X)):
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Ak))):
             break
-        if float(np.linalg.norm(dX)) <= 1e-17 * float(np.linalg.norm(X)):
-            nx = float(np.linalg.norm(X))
+        with np.errstate(over="ignore", invalid="ignore"):
+            nd, nx = float(np.linalg.norm(dX)), float(np.linalg.norm(X))
+        if not math.isfinite(nx):
+            break
+        if nd <= 1e-17 * nx:
             res = float(np.linalg.norm(X - A.T @ X @ A - Q)) / nx if nx > 0.0 else 0.0
             if not res <= RESIDUAL_LIMIT:
                 raise RiccatiError(f"Stein equation: relative residual {res:.2e}")
