@@ -34,7 +34,9 @@ residuals of 1e-3 and 5e-2 on them) and it handles the indefinite H-infinity equ
 unchanged. Before iterating, the problem is **scaled** by powers of two (exact in binary
 floating point, so scaling adds no rounding): states ``x = D x~`` with ``d_i = (G_ii /
 H_ii)^(1/4)`` (balances the diagonal of the scaled ``G`` and ``H``), inputs so that ``R``
-has a unit diagonal, and the whole cost to unit size. See :func:`scaling`.
+has a unit diagonal, and the whole cost to unit size. See :func:`scaling`. A solution
+whose residual is above :data:`REFINE_ABOVE` (badly conditioned equations, none of the
+design's) gets one Newton step in defect form (:func:`_refined`).
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ SCALE_EXP_LIMIT = 60  # |log2| of a scale factor is clipped to this (no under/ov
 # loop's powers A_cl^(2^k) exactly when the solution is stabilizing
 STABLE_DECAY = 1e-6
 PSD_REL_TOL = 1e-9  # X >= 0 test: Cholesky of X + tol * max|X_ii| * I succeeds
+REFINE_ABOVE = 1e-11  # above this, one Newton step (the design's worst is 8e-13: untouched)
 
 
 class RiccatiError(ArithmeticError):
@@ -185,10 +188,53 @@ def solve_dare(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
         raise RiccatiError("R + B'XB is singular at the solution") from exc
     X = _sym(Xt * (1.0 / (c * d))[:, None] * (1.0 / d)[None, :])
     K = Kt * e[:, None] * (1.0 / d)[None, :]
+    res = dare_residual(A, B, Q, R, S, X)
+    if res > REFINE_ABOVE:  # ill-conditioned: one Newton step in defect form
+        X, K, res = _refined(A, B, Q, R, S, X, K, res)
     rho = float(max(abs(np.linalg.eigvals(A - B @ K))))
     if check_stabilizing and not rho < 1.0:
         raise RiccatiError(f"the solution is not stabilizing (spectral radius {rho:.6f})")
-    return DareSolution(X, K, dare_residual(A, B, Q, R, S, X), iters, rho)
+    return DareSolution(X, K, res, iters, rho)
+
+
+def _gain(A: FloatArray, B: FloatArray, R: FloatArray, S: FloatArray, X: FloatArray
+          ) -> FloatArray:
+    return np.asarray(np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A + S.T), dtype=np.float64)
+
+
+def _stein_doubling(A: FloatArray, Q: FloatArray, max_iter: int = 60) -> FloatArray | None:
+    """``X = A'XA + Q`` by doubling; None unless it converges (``A`` Schur stable)."""
+    X = _sym(Q)
+    Ak = A.copy()
+    for _ in range(max_iter):
+        with np.errstate(over="ignore", invalid="ignore"):
+            dX = Ak.T @ X @ Ak
+            X = _sym(X + dX)
+            Ak = Ak @ Ak
+            nd, nx = float(np.linalg.norm(dX)), float(np.linalg.norm(X))
+        if not (math.isfinite(nx) and np.all(np.isfinite(Ak))):
+            return None
+        if nd <= 1e-17 * nx:
+            return X
+    return None
+
+
+def _refined(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray, S: FloatArray,
+             X: FloatArray, K: FloatArray, res: float
+             ) -> tuple[FloatArray, FloatArray, float]:
+    """One Newton step ``X + D``, ``D - Acl' D Acl = rhs(X) - X`` (``Acl = A - B K``): on a
+    badly conditioned equation it takes the doubling's answer from about 1e-9 to 1e-12.
+    Kept only if it lowers the residual."""
+    L = B.T @ X @ A + S.T
+    defect = Q + A.T @ X @ A - L.T @ np.linalg.solve(R + B.T @ X @ B, L) - X
+    D = _stein_doubling(A - B @ K, defect)
+    if D is None:
+        return X, K, res
+    X2 = _sym(X + D)
+    res2 = dare_residual(A, B, Q, R, S, X2)
+    if not res2 < res:
+        return X, K, res
+    return X2, _gain(A, B, R, S, X2), res2
 
 
 def dlqr(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
@@ -206,31 +252,22 @@ def kalman_predictor(A: FloatArray, C: FloatArray, Qn: FloatArray, Rn: FloatArra
     return solve_dare(A.T, C.T, Qn, Rn, Sn)
 
 
-def solve_stein(A: FloatArray, Q: FloatArray, max_iter: int = 60) -> tuple[FloatArray, float]:
+def solve_stein(A: FloatArray, Q: FloatArray) -> tuple[FloatArray, float]:
     """``X = A'XA + Q`` for Schur-stable ``A`` (the discrete Lyapunov/Stein equation, e.g.
     preview gains beside a Riccati solution) by doubling (Smith): ``X_k+1 = X_k + A_k' X_k
     A_k``, ``A_k+1 = A_k^2``. Returns ``(X, relative residual)``; RiccatiError if ``A`` is
     not stable or the residual exceeds :data:`RESIDUAL_LIMIT`."""
     A = np.asarray(A, dtype=np.float64)
-    X = _sym(np.asarray(Q, dtype=np.float64))
-    Ak = A.copy()
-    for _ in range(max_iter):
-        with np.errstate(over="ignore", invalid="ignore"):
-            dX = Ak.T @ X @ Ak
-            X = _sym(X + dX)
-            Ak = Ak @ Ak
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Ak))):
-            break
-        with np.errstate(over="ignore", invalid="ignore"):
-            nd, nx = float(np.linalg.norm(dX)), float(np.linalg.norm(X))
-        if not math.isfinite(nx):
-            break
-        if nd <= 1e-17 * nx:
-            res = float(np.linalg.norm(X - A.T @ X @ A - Q)) / nx if nx > 0.0 else 0.0
-            if not res <= RESIDUAL_LIMIT:
-                raise RiccatiError(f"Stein equation: relative residual {res:.2e}")
-            return X, res
-    raise RiccatiError("Stein equation: A is not Schur stable (the doubling does not converge)")
+    Q = np.asarray(Q, dtype=np.float64)
+    X = _stein_doubling(A, Q)
+    if X is None:
+        raise RiccatiError("Stein equation: A is not Schur stable (the doubling does not "
+                           "converge)")
+    nx = float(np.linalg.norm(X))
+    res = float(np.linalg.norm(X - A.T @ X @ A - _sym(Q))) / nx if nx > 0.0 else 0.0
+    if not res <= RESIDUAL_LIMIT:
+        raise RiccatiError(f"Stein equation: relative residual {res:.2e}")
+    return X, res
 
 
 # -- H-infinity ---------------------------------------------------------------------------

@@ -41,6 +41,7 @@ MAX_ITER = 100
 SCALE_EXP_LIMIT = 60
 STABLE_DECAY = 1e-6  # ||A_k|| of the doubling at convergence, relative: a stabilizing solution
 PSD_REL_TOL = 1e-9  # X >= 0 test: Cholesky of X + tol * max|X_ii| * I
+REFINE_ABOVE = 1e-11  # above this, one Newton step (the design's worst is 8e-13: untouched)
 _FLOPS = [0]
 
 
@@ -490,7 +491,48 @@ def solve_dare(A, B, Q, R, S=None, scale_problem=True):
     X = sym([[Xt[i][j] / (c * d[i] * d[j]) for j in range(n)] for i in range(n)])
     K = [[Kt[i][j] * e[i] / d[j] for j in range(n)] for i in range(m)]
     _count(2 * n * n + 2 * m * n)
-    return DareSolution(X, K, dare_residual(A, B, Q, R, S, X), iters)
+    res = dare_residual(A, B, Q, R, S, X)
+    if res > REFINE_ABOVE:  # ill-conditioned: one Newton step in defect form
+        X, K, res = _refined(A, B, Q, R, S, X, K, res)
+    return DareSolution(X, K, res, iters)
+
+
+def stein_doubling(A, Q, max_iter=60):
+    # type: (list, list, int) -> Optional[list]
+    """``X = A'XA + Q`` by doubling (Smith); None unless it converges (``A`` stable)."""
+    X = sym(Q)
+    Ak = copy(A)
+    for _ in range(max_iter):
+        dX = matmul_tn(Ak, matmul(X, Ak))
+        X = sym(add(X, dX))
+        Ak = matmul(Ak, Ak)
+        if not (is_finite(X) and is_finite(Ak)):
+            return None
+        nx = norm_fro(X)
+        if not math.isfinite(nx):
+            return None
+        if norm_fro(dX) <= 1e-17 * nx:
+            return X
+    return None
+
+
+def _refined(A, B, Q, R, S, X, K, res):
+    # type: (list, list, list, list, list, list, list, float) -> tuple
+    """One Newton step (:func:`design.riccati._refined`), kept if it lowers the residual."""
+    XA = matmul(X, A)
+    L = add(matmul_tn(B, XA), transpose(S))
+    T = matmul_tn(L, solve(add(R, matmul_tn(B, matmul(X, B))), L))
+    defect = sub(add(sub(matmul_tn(A, XA), T), Q), X)
+    D = stein_doubling(sub(A, matmul(B, K)), defect)
+    if D is None:
+        return X, K, res
+    X2 = sym(add(X, D))
+    res2 = dare_residual(A, B, Q, R, S, X2)
+    if not res2 < res:
+        return X, K, res
+    K2 = solve(add(R, matmul_tn(B, matmul(X2, B))), add(matmul_tn(B, matmul(X2, A)),
+                                                        transpose(S)))
+    return X2, K2, res2
 
 
 def check_residual(residual, what):

@@ -5,7 +5,6 @@ MicroPython times; MicroPython computes the same controllers as CPython."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -56,15 +55,13 @@ def test_bench_online_refuses_bad_rounds() -> None:
     assert fourwics(["bench", "--online", "--micropython-rounds", "-1"]) == 2
 
 
-def test_rounds_under_micropython_equal_cpython(tmp_path: Path) -> None:
+def test_rounds_under_micropython_equal_cpython(tmp_path: Path, require) -> None:  # noqa: ANN001
     from hil.deploy.micropython import ensure_micropython
 
     try:
         ensure_micropython()
     except RuntimeError as exc:
-        if os.environ.get("FOURWICS_REQUIRE_MICROPYTHON"):
-            raise
-        pytest.skip(f"MicroPython (npm package) not available here: {exc}")
+        require("micropython", f"MicroPython (npm package) not available here: {exc}")
     probs = problems(emit=True)
     m = masses(6)[1]  # 17 % above the design mass: the front's level search moves
     rows, impl = time_rounds_micropython(probs, [m], tmp_path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sl
+from hypothesis import assume
 from hypothesis import strategies as st
 
 from design.full_vehicle import CentralWeights
@@ -78,6 +79,32 @@ def _random_eq(draw: st.DrawFn, indefinite: bool) -> tuple[np.ndarray, ...]:
     return A, B, Q, R, S
 
 
+def controllability_ratio(A: np.ndarray, B: np.ndarray) -> float:
+    """Smallest over largest singular value of ``[B, AB, ..., A^(n-1) B]``."""
+    n = A.shape[0]
+    sv = np.linalg.svd(np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)]),
+                       compute_uv=False)
+    return float(sv[-1] / sv[0])
+
+
 @st.composite
-def random_equations(draw: st.DrawFn, indefinite: bool = False) -> tuple[np.ndarray, ...]:
-    return _random_eq(draw, indefinite)
+def random_equations(draw: st.DrawFn, indefinite: bool = False,
+                     well_conditioned: bool = True) -> tuple[np.ndarray, ...]:
+    """Random stabilizable equations. ``well_conditioned``: the controllability ratio is at
+    least 1e-2; below it the solution itself is ill-determined (residuals of 1e-12 with
+    solutions 1e-6 apart, any solver), so only residuals can be compared there."""
+    eq = _random_eq(draw, indefinite)
+    if well_conditioned:
+        assume(controllability_ratio(eq[0], eq[1]) >= 1e-2)
+    return eq
+
+
+def weakly_controllable() -> tuple[np.ndarray, ...]:
+    """An 8-state equation with a controllability ratio of 1.2e-3 on which the doubling
+    alone leaves a residual of 1.6e-10 (found by search over seeds)."""
+    rng = np.random.default_rng(1015)
+    A = rng.normal(size=(8, 8))
+    A *= 1.5 / max(abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(8, 1))
+    C = rng.normal(size=(8, 8))
+    return A, B, C.T @ C + 1e-3 * np.eye(8), np.array([[11.0]]), 0.1 * rng.normal(size=(8, 1))

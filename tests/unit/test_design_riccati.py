@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 from hypothesis import HealthCheck, given, settings
-from riccati_cases import design_equations, newton_refined, quarter, random_equations
+from riccati_cases import (
+    design_equations,
+    newton_refined,
+    quarter,
+    random_equations,
+    weakly_controllable,
+)
 
 from design import riccati as ric
 from design.quarter_car import LocalWeights, hinf_plant
@@ -58,6 +64,16 @@ def test_scipy_alone_leaves_large_residuals_on_the_control_equations() -> None:
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_equations(well_conditioned=False))
+def test_random_stabilizable_equations_have_a_verified_residual(eq: tuple[np.ndarray, ...]
+                                                                ) -> None:
+    sol = ric.solve_dare(*eq)
+    assert sol.residual <= ric.RESIDUAL_LIMIT
+    assert sol.closed_loop_radius < 1.0
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.filter_too_much])
 @given(random_equations())
 def test_random_stabilizable_equations_match_scipy(eq: tuple[np.ndarray, ...]) -> None:
     A, B, Q, R, S = eq
@@ -67,7 +83,8 @@ def test_random_stabilizable_equations_match_scipy(eq: tuple[np.ndarray, ...]) -
     assert np.linalg.norm(ref - sol.X) <= 1e-8 * np.linalg.norm(sol.X)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.filter_too_much])
 @given(random_equations(indefinite=True))
 def test_random_indefinite_equations_match_scipy(eq: tuple[np.ndarray, ...]) -> None:
     A, B, Q, R, S = eq
@@ -80,6 +97,15 @@ def test_random_indefinite_equations_match_scipy(eq: tuple[np.ndarray, ...]) -> 
     sol = ric.solve_dare(A, B, Q, R, S)
     assert sol.residual <= ric.RESIDUAL_LIMIT
     assert np.linalg.norm(ref - sol.X) <= 1e-8 * np.linalg.norm(sol.X)
+
+
+def test_a_badly_conditioned_equation_gets_a_newton_step(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    eq = weakly_controllable()
+    refined = ric.solve_dare(*eq)
+    assert refined.residual <= 1e-11
+    monkeypatch.setattr(ric, "REFINE_ABOVE", 1.0)  # the doubling alone
+    assert ric.solve_dare(*eq).residual > ric.RESIDUAL_LIMIT
 
 
 def test_no_stabilizing_solution_is_refused() -> None:

@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 from hypothesis import HealthCheck, given, settings
-from riccati_cases import design_equations, newton_refined, random_equations
+from riccati_cases import (
+    design_equations,
+    newton_refined,
+    random_equations,
+    weakly_controllable,
+)
 from scipy.signal import cont2discrete
 
 from design import riccati as ric
@@ -50,7 +55,8 @@ def test_design_equations_match_the_numpy_solver_scipy_and_slicot(name: str) -> 
         assert np.linalg.norm(X - slicot) <= 1e-8 * np.linalg.norm(X)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.filter_too_much])
 @given(random_equations())
 def test_random_stabilizable_equations_match_scipy(eq: tuple[np.ndarray, ...]) -> None:
     A, B, Q, R, S = eq
@@ -60,7 +66,8 @@ def test_random_stabilizable_equations_match_scipy(eq: tuple[np.ndarray, ...]) -
     assert np.linalg.norm(arr(sol.X) - ref) <= 1e-8 * np.linalg.norm(ref)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.filter_too_much])
 @given(random_equations(indefinite=True))
 def test_random_indefinite_equations_match_the_numpy_solver(eq: tuple[np.ndarray, ...]
                                                             ) -> None:
@@ -73,6 +80,11 @@ def test_random_indefinite_equations_match_the_numpy_solver(eq: tuple[np.ndarray
         return
     sol = pr.solve_dare(lists(A), lists(B), lists(Q), lists(R), lists(S))
     assert np.linalg.norm(arr(sol.X) - ref.X) <= 1e-8 * np.linalg.norm(ref.X)
+
+
+def test_a_badly_conditioned_equation_gets_a_newton_step() -> None:
+    sol = pr.solve_dare(*(lists(M) for M in weakly_controllable()))
+    assert sol.residual <= 1e-11
 
 
 def test_no_stabilizing_solution_is_refused() -> None:
