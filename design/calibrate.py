@@ -6,7 +6,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import multiprocessing as mp
+import os
+import queue
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,15 +22,27 @@ from design.full_vehicle import (
     decentralized_closed_loop_radius,
     design_centralized,
 )
-from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview
+from design.preview import LocalLoop, PreviewDesign, PreviewWeights, design_preview, fit_taps
 from design.quarter_car import LocalWeights, QuarterCar, design_hinf, design_lqg
 from design.reference import ReferenceWeights, lateral_reference, lateral_reference_sigma
+from design.riccati import RESIDUAL_LIMIT
 from design.sampled import ControllerMatrices, FloatArray
 from firmware_py.calibration import CALIBRATION_DIR, FORMAT, SCHEMA_VERSION
 from firmware_py.signals import WHEELS
 from plant_sim.params import VehicleParams, fingerprint
 
-CALIBRATION_VERSION = "2.0.0"  # 2: preview feed-forward, step E, running bounds
+# 2: preview feed-forward, step E, running bounds; 2.1: every Riccati equation solved by
+# the residual-verified doubling solver, discrete H-infinity synthesis (issue 18)
+CALIBRATION_VERSION = "2.1.0"
+TAP_MASS_STEP = 0.1  # relative body-mass step of the taps' mass slope
+DESIGN_TIMEOUT_S = 600.0
+
+
+def with_mass(p: VehicleParams, m_c_kg: float) -> VehicleParams:
+    """The vehicle with the sprung-mass estimate ``m_c_kg`` (inertias scaled with it)."""
+    r = m_c_kg / p.m_c_kg
+    return dataclasses.replace(p, m_c_kg=m_c_kg, I_x_kgm2=p.I_x_kgm2 * r,
+                               I_y_kgm2=p.I_y_kgm2 * r, I_z_kgm2=p.I_z_kgm2 * r)
 
 
 @dataclass(frozen=True)
@@ -53,11 +69,22 @@ class DesignSettings:
     step_e_max_m_s2: float = 1.0  # bound of the step-E correction, per body channel (SI)
     preview_history: int = 128
     coupling_force_N: float = 50.0
+    # ship d(tap)/d(m_c) for the online rounds (two extra tap fits, about 10 s of design)
+    tap_mass_slope: bool = True
 
 
 def _lti(c: ControllerMatrices) -> dict[str, Any]:
     return {"A": c.A.tolist(), "B": c.B.tolist(), "C": c.C.tolist(), "D": c.D.tolist(),
             "dt_s": c.dt_s}
+
+
+def riccati_check(residuals: dict[str, float]) -> dict[str, Any]:
+    """The calibration's ``design_check``: every Riccati equation's relative residual
+    (:func:`design.riccati.dare_residual`) and the worst, against the limit."""
+    return {"riccati_solver": "structure-preserving doubling (design.riccati), scaled",
+            "riccati_worst_relative_residual": max(residuals.values()),
+            "riccati_residual_limit": RESIDUAL_LIMIT,
+            "riccati_relative_residuals": dict(residuals)}
 
 
 def _weighted_split(G: FloatArray, weights: FloatArray) -> FloatArray:
@@ -138,10 +165,12 @@ def _jsonable(d: Any) -> Any:
     return d
 
 
-def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
-    cal = _header(p, s, "4wics")
+def design_locals(p: VehicleParams, s: DesignSettings
+                  ) -> tuple[dict[str, Any], list[ControllerMatrices], dict[str, float]]:
+    """The four local layers: calibration entries, controllers, Riccati residuals."""
     local: dict[str, Any] = {}
     ctrls: list[ControllerMatrices] = []
+    residuals: dict[str, float] = {}
     for i, wheel in enumerate(WHEELS):
         qc = QuarterCar(p.decoupled_masses_kg[i], p.m_u_kg[i], p.k_m_N_m[i], p.c_m_Ns_m[i],
                         p.k_u_N_m[i])
@@ -161,19 +190,50 @@ def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
                      comp_max_N=s.comp_max_N)
         local[wheel] = entry
         ctrls.append(ctrl)
+        residuals.update({f"{wheel}.{name}": r for name, r in ctrl.residuals})
+    return local, ctrls, residuals
+
+
+def local_loops(p: VehicleParams, s: DesignSettings, ctrls: list[ControllerMatrices]
+                ) -> list[LocalLoop]:
+    return [LocalLoop(c, p.decoupled_masses_kg[i], s.comp_gain, s.comp_leak)
+            for i, c in enumerate(ctrls)]
+
+
+def tap_mass_slope(p: VehicleParams, s: DesignSettings) -> dict[str, list[float]]:
+    """d(tap)/d(m_c) per kg: the taps re-fitted with the locals redesigned at ``m_c (1 -/+
+    TAP_MASS_STEP)``, central difference. An online redesign round updates the taps with
+    it (:func:`design.rounds.center_round`): a refit is a 30 s simulation of the coupled
+    car with one column per tap, about 1e9 flops."""
+    fits = []
+    for sign in (-1.0, 1.0):
+        pm = with_mass(p, p.m_c_kg * (1.0 + sign * TAP_MASS_STEP))
+        _, ctrls, _ = design_locals(pm, s)
+        fits.append(fit_taps(pm, local_loops(pm, s, ctrls), s.preview, s.design_speed_m_s,
+                             s.control_period_s, s.preview_lookahead_m, s.preview_history))
+    dm = 2.0 * TAP_MASS_STEP * p.m_c_kg
+    return {k: [(b - a) / dm for a, b in zip(fits[0][k], fits[1][k], strict=True)]
+            for k in fits[0]}
+
+
+def design_4wics(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
+    cal = _header(p, s, "4wics")
+    local, ctrls, residuals = design_locals(p, s)
     rho = decentralized_closed_loop_radius(p, ctrls, s.control_period_s, s.local.road_leak_1_s)
     if rho >= 1.0:
         raise RuntimeError(f"the four local layers destabilise the full vehicle "
                            f"(spectral radius {rho:.4f}); change the local weights")
     cal["local"] = local
     cal["full_vehicle_closed_loop_spectral_radius"] = rho
-    loops = [LocalLoop(c, p.decoupled_masses_kg[i], s.comp_gain, s.comp_leak)
-             for i, c in enumerate(ctrls)]
-    center, pd = center_calibration(p, s, loops)
+    center, pd = center_calibration(p, s, local_loops(p, s, ctrls))
     if pd.step_e_spectral_radius >= 1.0:
         raise RuntimeError(f"the step-E loop destabilises the coupled car (spectral radius "
                            f"{pd.step_e_spectral_radius:.4f})")
+    if s.tap_mass_slope:
+        center["preview"]["taps_mass_kg"] = p.m_c_kg
+        center["preview"]["taps_per_kg"] = tap_mass_slope(p, s)
     cal["center"] = center
+    cal["design_check"] = riccati_check(residuals)
     return cal
 
 
@@ -182,16 +242,66 @@ def design_central(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     ctrl = design_centralized(p, s.central, s.control_period_s)
     cal["centralized"] = _lti(ctrl)
     cal["closed_loop_spectral_radius"] = ctrl.closed_loop_spectral_radius
+    cal["design_check"] = riccati_check(dict(ctrl.residuals))
     return cal
+
+
+BLAS_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _design_both(p: VehicleParams, s: DesignSettings, results: Any) -> None:
+    """Child of :func:`design_calibrations`: both designs, or the error's text."""
+    try:
+        results.put(("ok", design_4wics(p, s), design_central(p, s)))
+    except RuntimeError as exc:
+        results.put(("error", str(exc), None))
+
+
+def design_calibrations(p: VehicleParams, s: DesignSettings
+                        ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(4wics, centralized)`` calibrations, designed in a fresh process whose BLAS runs
+    one thread.
+
+    Why a process: multithreaded BLAS splits sums by the machine's core count, and the
+    preview taps (a least-squares fit with a condition number of about 1e4) move by about
+    1e-11 relative with the summation order, which is more than a reproduction to 1e-9
+    allows. One thread makes the result the same on machines with any number of cores
+    (OpenBLAS reads the setting when it loads, so it cannot be changed in this process
+    once numpy is imported).
+    """
+    ctx: Any = mp.get_context("spawn")
+    old = {k: os.environ.get(k) for k in BLAS_THREAD_ENV}
+    os.environ.update({k: "1" for k in BLAS_THREAD_ENV})
+    try:
+        q = ctx.Queue()
+        proc = ctx.Process(target=_design_both, args=(p, s, q), daemon=True)
+        proc.start()
+        try:
+            status, a, b = q.get(timeout=DESIGN_TIMEOUT_S)
+        except queue.Empty:
+            raise RuntimeError(f"the design process gave no result in {DESIGN_TIMEOUT_S:g} s "
+                               f"(exit code {proc.exitcode})") from None
+        proc.join(DESIGN_TIMEOUT_S)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if status != "ok":
+        raise RuntimeError(a)
+    return a, b
 
 
 def write_calibrations(p: VehicleParams, out_dir: Path = CALIBRATION_DIR,
                        s: DesignSettings | None = None) -> list[Path]:
-    """Design both controller kinds and write ``4wics.json`` and ``centralized.json``."""
+    """Design both controller kinds (:func:`design_calibrations`) and write ``4wics.json``
+    and ``centralized.json``."""
     s = s or DesignSettings()
+    cal4, calc = design_calibrations(p, s)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for kind, cal in (("4wics", design_4wics(p, s)), ("centralized", design_central(p, s))):
+    for kind, cal in (("4wics", cal4), ("centralized", calc)):
         path = out_dir / f"{kind}.json"
         path.write_text(json.dumps(cal, indent=1) + "\n")
         paths.append(path)
