@@ -4,6 +4,11 @@ The schema is ``dbc/fourwics.dbc`` (loaded and compiled once per path, cached at
 level). Every message carries an 8-bit ``CRC`` and a 4-bit ``AliveCounter`` signal;
 their bit positions come from the DBC, the E2E arithmetic from :mod:`firmware_py.comm.e2e`.
 
+Frames are packed and unpacked by the compiled plan of :mod:`firmware_py.comm.plan`
+(built from cantools' messages at load time, straight-line functions per message);
+``get_database(engine="cantools")`` runs the same API on cantools' own encode/decode,
+the reference the plan is tested against, byte for byte.
+
 Sending::
 
     enc = Encoder(node="LOCAL_FR")           # own counters, TX allowlist of LOCAL_FR
@@ -34,7 +39,9 @@ from typing import Any
 import cantools
 from cantools.database.can import Database, Message
 
-from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc, next_counter
+from firmware_py.comm import plan as rt
+from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc
+from firmware_py.comm.plan_build import RANGE_TOLERANCE, MessagePlan, Specialized, build_message
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -42,6 +49,7 @@ CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 DATA_ID_ATTRIBUTE = "E2EDataID"
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
+ENGINES = ("plan", "cantools")  # who packs the bits: the compiled plan, or cantools itself
 
 SignalValue = float | int
 
@@ -88,8 +96,9 @@ class DecodeStatus(enum.Enum):
     SKIPPED = "skipped"  # counter jumped: ``Decoded.lost`` frames were lost, data is new
 
 
-# Statuses whose signals are authentic, in range and new.
-_USABLE = frozenset({DecodeStatus.OK, DecodeStatus.SKIPPED})
+_OK = DecodeStatus.OK
+_SKIPPED = DecodeStatus.SKIPPED
+_REPEATED = DecodeStatus.REPEATED
 
 
 @dataclass(frozen=True)
@@ -112,7 +121,24 @@ class Decoded:
     @property
     def ok(self) -> bool:
         """True when the data is authentic, in range and new (OK or SKIPPED)."""
-        return self.status in _USABLE
+        status = self.status  # identity tests: no Enum.__hash__ on this hot path
+        return status is _OK or status is _SKIPPED
+
+
+_DECODED_FIELDS = ("name", "frame_id", "status", "signals", "counter", "lost", "out_of_range")
+_new_object = object.__new__
+_set_attribute = object.__setattr__
+
+
+def _decoded(name: str, frame_id: int, status: DecodeStatus, signals: dict[str, SignalValue],
+             counter: int, lost: int, out_of_range: tuple[str, ...]) -> Decoded:
+    # Decoded(...) of a good frame without the frozen dataclass __init__ (one
+    # object.__setattr__ per field, a third of a decode); equal in every respect
+    d = _new_object(Decoded)
+    _set_attribute(d, "__dict__", {"name": name, "frame_id": frame_id, "status": status,
+                                   "signals": signals, "counter": counter, "lost": lost,
+                                   "out_of_range": out_of_range})
+    return d
 
 
 class CodecError(ValueError):
@@ -178,6 +204,8 @@ class MessageSpec:
     app_signals: frozenset[str]
     comment: str
     message: Message = field(repr=False, compare=False)
+    # the compiled plan of the message (firmware_py.comm.plan layout)
+    plan: MessagePlan = field(repr=False, compare=False, default=())
 
     @property
     def cycle_time_ns(self) -> int:
@@ -185,12 +213,43 @@ class MessageSpec:
         return self.cycle_time_ms * 1_000_000
 
 
-class CanDatabase:
-    """The compiled DBC: message specs by name and by frame id."""
+class _Fast:
+    """Hot-path functions of one message: its straight-line plan functions, with the
+    codec's range policy (strict or saturating) for encoding."""
 
-    def __init__(self, db: Database, path: Path) -> None:
+    __slots__ = ("spec", "decode", "encode", "plan")
+
+    def __init__(self, spec: MessageSpec) -> None:
+        sigs = spec.plan[rt.M_SIGNALS]
+
+        def limit(index: int, value: float, strict: bool) -> float:
+            # called for a value outside [min - tol, max + tol] only
+            lo, hi = sigs[index][rt.S_MIN], sigs[index][rt.S_MAX]
+            if strict or math.isnan(value):
+                raise SignalRangeError(
+                    f"{spec.name}.{sigs[index][rt.S_NAME]} = {value} outside [{lo}, {hi}]")
+            return lo if value < lo else hi
+
+        fns = Specialized(spec.plan, limit)
+        self.spec = spec
+        self.plan = spec.plan
+        self.decode = fns.decode_dict
+        self.encode = fns.encode_dict
+
+
+class CanDatabase:
+    """The compiled DBC: message specs by name and by frame id.
+
+    ``engine``: ``"plan"`` (default) packs frames with the compiled plan, ``"cantools"``
+    with cantools' ``Message.encode``/``decode_simple`` (the reference; same bytes).
+    """
+
+    def __init__(self, db: Database, path: Path, engine: str = "plan") -> None:
+        if engine not in ENGINES:
+            raise ValueError(f"unknown codec engine {engine!r}; choose from {', '.join(ENGINES)}")
         self.db = db
         self.path = path
+        self.engine = engine
         specs = [_build_spec(m) for m in db.messages]
         self.by_name: dict[str, MessageSpec] = {s.name: s for s in specs}
         self.by_id: dict[int, MessageSpec] = {s.frame_id: s for s in specs}
@@ -200,12 +259,17 @@ class CanDatabase:
         # Hot-path tables: (spec, min/max per app signal) keyed by name.
         self._ranges: dict[str, tuple[tuple[str, float, float, float], ...]] = {
             s.name: tuple(
-                (g.name, g.minimum, g.maximum, g.scale * 1e-6)
+                (g.name, g.minimum, g.maximum, g.scale * RANGE_TOLERANCE)
                 for g in s.signals
                 if g.name not in (CRC_SIGNAL, COUNTER_SIGNAL)
             )
             for s in specs
         }
+        # plan engine: the fast paths by message name and frame id (empty for cantools)
+        self._fast: dict[str | int, _Fast] = {}
+        if engine == "plan":
+            for s in specs:
+                self._fast[s.name] = self._fast[s.frame_id] = _Fast(s)
 
     def spec(self, message: str | int) -> MessageSpec:
         """The spec of a message given by name or frame id (UnknownMessageError if absent)."""
@@ -297,11 +361,12 @@ def _build_spec(m: Message) -> MessageSpec:
         app_signals=frozenset(n for n in names if n not in (CRC_SIGNAL, COUNTER_SIGNAL)),
         comment=str(m.comment or ""),
         message=m,
+        plan=build_message(m, tolerance=RANGE_TOLERANCE),
     )
 
 
 @functools.lru_cache(maxsize=8)
-def _load(path: Path) -> CanDatabase:
+def _load(path: Path, engine: str = "plan") -> CanDatabase:
     if path == DBC_PATH and not path.is_file():
         # the package data is inside a zip archive (a firmware bundle): read it from there
         text = (importlib.resources.files("dbc") / DBC_PATH.name).read_text()
@@ -310,12 +375,13 @@ def _load(path: Path) -> CanDatabase:
         db = cantools.database.load_file(str(path), strict=True)
     if not isinstance(db, Database):
         raise ValueError(f"{path} is not a CAN database")
-    return CanDatabase(db, path)
+    return CanDatabase(db, path, engine)
 
 
-def get_database(path: str | Path | None = None) -> CanDatabase:
-    """The compiled DBC (``dbc/fourwics.dbc`` by default), loaded once per path."""
-    return _load(Path(path).resolve() if path is not None else DBC_PATH)
+def get_database(path: str | Path | None = None, *, engine: str = "plan") -> CanDatabase:
+    """The compiled DBC (``dbc/fourwics.dbc`` by default), loaded once per path and
+    engine (see :class:`CanDatabase`)."""
+    return _load(Path(path).resolve() if path is not None else DBC_PATH, engine)
 
 
 def counter_status(delta: int | None) -> str:
@@ -344,7 +410,7 @@ class TxCounters:
 
     def advance(self, name: str) -> None:
         """Count one transmitted frame of ``name``."""
-        self._next[name] = next_counter(self._next.get(name, 0))
+        self._next[name] = (self._next.get(name, 0) + 1) % COUNTER_MODULO  # next_counter
 
 
 class RxCounters:
@@ -387,8 +453,14 @@ def encode(
     saturated to the DBC [min, max]. NaN always raises. Raises :class:`CodecError`
     subclasses (ValueError) on misuse; never returns a partly filled frame.
     """
-    database = db if db is not None else get_database()
-    spec = database.spec(message)
+    return _encode(db if db is not None else get_database(), message, signals, counters,
+                   node, strict)
+
+
+def _encode(database: CanDatabase, message: str | int, signals: Mapping[str, SignalValue],
+            counters: TxCounters | None, node: str | None, strict: bool) -> tuple[int, bytes]:
+    fast = database._fast.get(message)
+    spec = fast.spec if fast is not None else database.spec(message)
     if node is not None and node not in spec.senders:
         raise NotSenderError(
             f"node {node} may not send {spec.name} (DBC sender: {', '.join(spec.senders)})"
@@ -405,10 +477,37 @@ def encode(
         if not 0 <= counter < COUNTER_MODULO:
             raise SignalRangeError(f"{spec.name}: AliveCounter {counter} not in 0..15")
     app = spec.app_signals
-    if given - {COUNTER_SIGNAL} != app:
-        missing = sorted(app - given)
-        unknown = sorted(given - app - {COUNTER_SIGNAL})
-        raise SignalSetError(f"{spec.name}: missing signals {missing}, unknown signals {unknown}")
+    if fast is not None and counters is not None and len(given) == len(app):
+        # same size: the signal set is right unless a name is missing, which the fast
+        # path reads (KeyError) before it checks any value
+        try:
+            data = fast.encode(signals, counter, strict)
+        except KeyError:
+            if set(given) != app:
+                raise _signal_set_error(spec, given, app) from None
+            raise
+    elif (given != app) if counters is not None else (given - {COUNTER_SIGNAL} != app):
+        raise _signal_set_error(spec, given, app)
+    elif fast is not None:
+        data = fast.encode(signals, counter, strict)
+    else:
+        data = _encode_reference(spec, database, signals, counter, strict)
+    if counters is not None:
+        counters.advance(spec.name)
+    return spec.frame_id, data
+
+
+def _signal_set_error(spec: MessageSpec, given: Iterable[str], app: frozenset[str]
+                      ) -> SignalSetError:
+    names = set(given)
+    missing = sorted(app - names)
+    unknown = sorted(names - app - {COUNTER_SIGNAL})
+    return SignalSetError(f"{spec.name}: missing signals {missing}, unknown signals {unknown}")
+
+
+def _encode_reference(spec: MessageSpec, database: CanDatabase,
+                      signals: Mapping[str, SignalValue], counter: int, strict: bool) -> bytes:
+    # the cantools engine: what the plan is checked against
     values: dict[str, SignalValue] = {CRC_SIGNAL: 0, COUNTER_SIGNAL: counter}
     for sig, lo, hi, tol in database.ranges(spec.name):
         value = signals[sig]
@@ -420,10 +519,7 @@ def encode(
     raw = spec.message.encode(values, scaling=True, padding=False, strict=False)
     index = spec.crc_byte_index
     crc = e2e_crc(spec.data_id, raw, index)
-    data = raw[:index] + bytes((crc,)) + raw[index + 1 :]
-    if counters is not None:
-        counters.advance(spec.name)
-    return spec.frame_id, data
+    return raw[:index] + bytes((crc,)) + raw[index + 1 :]
 
 
 def _decode_signals(msg: Message, data: bytes) -> dict[str, SignalValue]:
@@ -443,30 +539,51 @@ def decode(
     Checks in order: known id, DLC, CRC, physical ranges, then (with ``rx``) the alive
     counter sequence. ``rx`` is only updated by frames whose CRC is good.
     """
-    database = db if db is not None else get_database()
-    spec = database.by_id.get(frame_id)
+    return _decode(db if db is not None else get_database(), frame_id, data, rx)
+
+
+def _decode(database: CanDatabase, frame_id: int, data: bytes | bytearray,
+            rx: RxCounters | None) -> Decoded:
+    c = database._fast.get(frame_id)
+    spec = c.spec if c is not None else database.by_id.get(frame_id)
     if spec is None:
         return Decoded("", frame_id, DecodeStatus.UNKNOWN_ID)
     if len(data) != spec.dlc:
         return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
-    data = bytes(data)
-    if e2e_crc(spec.data_id, data, spec.crc_byte_index) != data[spec.crc_byte_index]:
-        return Decoded(spec.name, frame_id, DecodeStatus.BAD_CRC)
-    try:
-        signals = _decode_signals(spec.message, data)
-    except Exception:  # defensive: never raise into a control loop
-        return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
-    counter = int(signals[COUNTER_SIGNAL])
-    bad: list[str] = []
-    for sig, lo, hi, tol in database.ranges(spec.name):
-        if not lo - tol <= signals[sig] <= hi + tol:
-            bad.append(sig)
+    if c is not None:
+        try:
+            got = c.decode(data)
+        except Exception:  # defensive: never raise into a control loop
+            return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
+        if got is None:
+            return Decoded(spec.name, frame_id, DecodeStatus.BAD_CRC)
+        signals, n_bad = got
+        counter = signals[COUNTER_SIGNAL]
+        bad = rt.out_of_range(c.plan, list(signals.values())) if n_bad else []
+    else:
+        data = bytes(data)
+        if e2e_crc(spec.data_id, data, spec.crc_byte_index) != data[spec.crc_byte_index]:
+            return Decoded(spec.name, frame_id, DecodeStatus.BAD_CRC)
+        try:
+            signals = _decode_signals(spec.message, data)
+        except Exception:  # defensive: never raise into a control loop
+            return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
+        counter = int(signals[COUNTER_SIGNAL])
+        bad = [sig for sig, lo, hi, tol in database.ranges(spec.name)
+               if not lo - tol <= signals[sig] <= hi + tol]
     delta = rx.check(frame_id, counter) if rx is not None else None
-    status = DecodeStatus.OK if delta is None else DecodeStatus(counter_status(delta))
-    lost = delta - 1 if delta is not None and status is DecodeStatus.SKIPPED else 0
+    # counter_status(delta) as a status, without the Enum lookup by value
+    lost = 0
+    if delta is None or delta == 1:
+        status = _OK
+    elif delta == 0:
+        status = _REPEATED
+    else:
+        status, lost = _SKIPPED, delta - 1
     if bad:
-        status = DecodeStatus.OUT_OF_RANGE
-    return Decoded(spec.name, frame_id, status, signals, counter, lost, tuple(bad))
+        return _decoded(spec.name, frame_id, DecodeStatus.OUT_OF_RANGE, signals, counter, lost,
+                        tuple(bad))
+    return _decoded(spec.name, frame_id, status, signals, counter, lost, ())
 
 
 _STRICT_ERRORS: dict[DecodeStatus, type[CodecError]] = {
@@ -516,7 +633,7 @@ class Encoder:
         self, message: str | int, signals: Mapping[str, SignalValue], *, strict: bool = True
     ) -> tuple[int, bytes]:
         """See :func:`encode`; the AliveCounter comes from this encoder's counters."""
-        return encode(message, signals, self.counters, node=self.node, strict=strict, db=self.db)
+        return _encode(self.db, message, signals, self.counters, self.node, strict)
 
 
 class Decoder:
@@ -532,7 +649,7 @@ class Decoder:
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """See :func:`decode` (never raises)."""
-        return decode(frame_id, data, self.counters, db=self.db)
+        return _decode(self.db, frame_id, data, self.counters)
 
 
 def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:

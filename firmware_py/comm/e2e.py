@@ -16,23 +16,12 @@ The position of the CRC byte is not known here: the codec derives it from the DB
 
 from __future__ import annotations
 
-CRC8_POLY = 0x1D
-CRC8_INIT = 0xFF
-CRC8_XOR_OUT = 0xFF
+from firmware_py.comm.plan import CRC8_INIT, CRC8_POLY, CRC8_TABLE, CRC8_XOR_OUT
+
+__all__ = ["CRC8_INIT", "CRC8_POLY", "CRC8_XOR_OUT", "COUNTER_MODULO", "crc8_sae_j1850",
+           "e2e_crc", "counter_delta", "next_counter", "e2e_crc_tables"]
 COUNTER_MODULO = 16
-
-
-def _make_table(poly: int) -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return tuple(table)
-
-
-_TABLE = _make_table(CRC8_POLY)
+_TABLE = CRC8_TABLE  # the table of the compiled codec plan (one definition)
 
 
 def crc8_sae_j1850(data: bytes, init: int = CRC8_INIT) -> int:
