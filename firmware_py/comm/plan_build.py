@@ -95,8 +95,8 @@ def _raw_bounds(sig: tuple[Any, ...], raw_min: int, raw_max: int, lo: float, hi:
                 a = mid + 1
         return a
 
-    def phys(raw: int) -> float:  # int for integer conversions: compared exactly
-        return rt.physical(sig, raw)  # type: ignore[no-any-return]
+    def phys(raw: int) -> Any:  # int for integer conversions: compared exactly
+        return rt.physical(sig, raw)
 
     if phys(raw_max) >= phys(raw_min):  # increasing (or constant)
         a = first(lambda r: phys(r) >= lo)

@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import cantools
 import pytest
 
 from firmware_py.comm import codec
@@ -130,9 +129,8 @@ def _cases(plan: tuple[tuple[Any, ...], ...], seed: int = 0) -> list[dict[str, A
                                     s[rt.S_MAX], s[rt.S_MIN] + 0.3 * span]))
         if msg[rt.M_CRC_SIGNAL] >= 0:
             values[msg[rt.M_CRC_SIGNAL]] = 0
-        data = bytes(rng.randrange(256) for _ in range(msg[rt.M_LEN]))
+        data = bytearray(rng.randrange(256) for _ in range(msg[rt.M_LEN]))
         if msg[rt.M_CRC] >= 0 and rng.random() < 0.5:  # half of them with a good CRC
-            data = bytearray(data)
             data[msg[rt.M_CRC]] = rt.e2e_crc(msg, data)
         out.append({"m": m, "data": bytes(data).hex(), "values": [_bits(v) for v in values],
                     "wild": [_bits(v) for v in wild], "saturate": rng.random() < 0.5})
@@ -142,8 +140,7 @@ def _cases(plan: tuple[tuple[Any, ...], ...], seed: int = 0) -> list[dict[str, A
 @pytest.fixture(scope="module")
 def package(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, tuple[Any, ...]]:
     pkg = tmp_path_factory.mktemp("plan_mpy")
-    fd = cantools.database.load_file(str(FD_DBC), strict=True)
-    plan = pb.build_plan(codec.get_database().db) + pb.build_plan(fd)
+    plan = pb.build_plan(codec.get_database().db) + pb.build_plan(codec.get_database(FD_DBC).db)
     (pkg / "codec_plan.py").write_text(pb.emit_module(plan, source="two DBCs",
                                                       specialized=True, runtime="plan"))
     shutil.copyfile(rt.__file__, pkg / "plan.py")

@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import cantools
 import pytest
 from cantools.database.can import Database, Message
 from hypothesis import given, settings
@@ -33,7 +32,7 @@ FD_PATH = Path(__file__).resolve().parents[1] / "data" / "fd_test.dbc"
 FD_DBC = FD_PATH.read_text()
 
 
-FD_DB: Database = cantools.database.load_string(FD_DBC, database_format="dbc", strict=True)
+FD_DB: Database = codec.get_database(FD_PATH).db
 OURS: Database = codec.get_database().db
 CASES = [(m, pb.build_message(m)) for db in (OURS, FD_DB) for m in db.messages]
 IDS = [m.name for m, _ in CASES]
