@@ -29,11 +29,20 @@ Integration (``dt`` <= 1 ms, default 1 ms):
   exactly zero, never negative). The state of every wheel is decided at the start of each
   step, and the step is the exact zero-order-hold discretisation (matrix exponential) of
   that piecewise-linear mode, road inputs held over the step (sample them at mid-step).
-  Mode matrices are computed once and cached. The force is continuous at the switching
-  surfaces, so only the switching instant is quantised to the step (tests check 1 ms
-  against 0.1 ms). Blocks of steps in the nominal mode are propagated in one matrix
-  product. Every step spent in a bump stop or lifted off is counted per wheel
-  (``VehicleModel.events``) and flagged in the outputs.
+  The force is continuous at the switching surfaces, so only the switching instant is
+  quantised to the step (tests check 1 ms against 0.1 ms). Every step spent in a bump
+  stop or lifted off is counted per wheel (``VehicleModel.events``) and flagged in the
+  outputs.
+* Lifted blocks: within one mode the steps of a block are one matrix product, ``X = G
+  [x0, force, 1, w_0..w_n-1]`` with the lifted operator ``G`` of the mode (powers of the
+  step matrix, Toeplitz in the wheel inputs ``w``; built once per mode, lazily or by
+  :meth:`VehicleModel.warm_modes`). A block is integrated in the mode of its first step;
+  the mode condition is then evaluated at every step start of that trajectory, and at
+  the first step whose mode differs the block is cut and continued from there in the new
+  mode. So mode changes happen at the same tick as step-by-step integration, and a block
+  equals step-by-step integration up to rounding (about 1e-15 relative, tests check
+  1e-12). All plant-rate outputs of a block come from one product of the states with
+  the output map plus the road terms.
 * Lateral: linearly implicit trapezoidal rule (a second-order Rosenbrock step with the
   exact Jacobian of the Magic Formula forces), the vertical tire load taken at mid-step
   (mean of the loads at the start and the end of the step). A-stable, so the stiff
@@ -59,7 +68,9 @@ N_STATE = 2 * N_DOF
 IDX_ZC, IDX_THETA, IDX_PHI = 0, 1, 2
 IDX_ZU = (3, 4, 5, 6)
 IDX_ZP = 7
-MAX_BLOCK = 50  # steps propagated in one product; longer requests are split
+MAX_BLOCK = 20  # steps of one lifted product (a 50 Hz control period at 1 kHz); longer
+# requests are split
+NOMINAL: tuple[int, ...] = (0,) * 8  # mode key: no bump stop, every tire in contact
 
 
 @dataclass(frozen=True)
@@ -223,24 +234,34 @@ class VehicleModel:
         self._k_bs = params.bump_stop_k_N_m
         self._travel_limit = params.travel_limit_m
         self._Minv = np.linalg.inv(self.model.M)
-        self._P, self._Hu, self._Hw = self._block_operators(MAX_BLOCK)
-        self._zu = list(IDX_ZU)
         m = self.model
-        # output maps: obs rows give travel, travel rate, z_u, z_u' from the state; the
-        # accelerations [q'' (8), corner accelerations (4)] are acc_x x + acc_u u + acc_w w
+        # outputs of the states at the instants of a block (rows of ``_state_out``):
+        # travel (4), travel rate (4), z_u (4), k_u z_u + c_u z_u' (4, the state's part of
+        # the tire load), and the accelerations [q'' (8), corner accelerations (4)] as far
+        # as they follow from the state (12); the road and force parts come separately
         zero = np.zeros((4, N_DOF))
         wheel_rows = m.S_wheel.T
-        self._obs = np.block([[m.travel_rows, zero], [zero, m.travel_rows],
-                              [wheel_rows, zero], [zero, wheel_rows]])
         out = np.vstack([np.eye(N_DOF), m.corner_rows])  # (12, 8) over q''
         self._acc_x = out @ m.A[N_DOF:]
         self._acc_u = out @ self._Minv @ m.S_susp
         self._acc_w = out @ self._Minv @ m.S_wheel
-        self._zud = [N_DOF + i for i in IDX_ZU]
+        self._state_out = np.vstack([
+            np.hstack([m.travel_rows, zero]), np.hstack([zero, m.travel_rows]),
+            np.hstack([wheel_rows, zero]),
+            np.hstack([self._k_u[:, None] * wheel_rows, self._c_u[:, None] * wheel_rows]),
+            self._acc_x]).T  # (16, 28)
+        # inputs of a step [z (4), z' (4), actuator force (4)] -> the road force on each
+        # wheel (4) and the accelerations of the road and actuator forces (12)
+        gain = np.vstack([np.diag(self._k_u), np.diag(self._c_u)])  # (8, 4)
+        self._input_out = np.vstack([np.hstack([gain, gain @ self._acc_w.T]),
+                                     np.hstack([np.zeros((4, 4)), self._acc_u.T])])  # (12, 16)
         self._modes: dict[tuple[int, ...], tuple[FloatArray, FloatArray, FloatArray,
                                                  FloatArray]] = {}
+        self._lifted: dict[tuple[int, ...], FloatArray] = {}
+        self._key = NOMINAL  # mode of the last integrated step
         # lateral: v_y' = -v r + sum(Fy)/m_c, r' = sum(X_i Fy_i)/I_z (Eqs. 2, 5)
         self._X = tuple(float(x) for x in params.corner_long_m)
+        self._X_row = np.array(self._X)[None, :]
         self.events = EventCounters()
         self.x = np.zeros(N_STATE)
         self.lat = [0.0, 0.0]
@@ -249,46 +270,54 @@ class VehicleModel:
         """Back to static equilibrium at rest; event counters cleared."""
         self.x = np.zeros(N_STATE)
         self.lat = [0.0, 0.0]
+        self._key = NOMINAL
         self.events.reset()
 
     def warm_modes(self) -> None:
-        """Discretise every lift-off and bump-stop mode now (cached), not at first use.
+        """Discretise and lift every lift-off and bump-stop mode now (cached), not at first
+        use.
 
-        A mode met for the first time costs an ``expm`` (5-8 ms here), which would stall
-        a real-time 1 ms tick.
+        A mode met for the first time costs an ``expm`` (5-8 ms here) and its lifted
+        operator, which would stall a real-time 1 ms tick.
         """
         for lifted in itertools.product((0, 1), repeat=4):
-            self._mode((0, 0, 0, 0, *lifted))
+            self._lifted_operator((0, 0, 0, 0, *lifted))
         for side in itertools.product((-1, 0, 1), repeat=4):
-            self._mode((*side, 0, 0, 0, 0))
+            self._lifted_operator((*side, 0, 0, 0, 0))
 
-    def _block_operators(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Block operators for up to ``n`` steps: ``vec(X) = P x0 + Hu u + Hw vec(w)``.
+    def _lifted_operator(self, key: tuple[int, ...]) -> FloatArray:
+        """``G`` (``MAX_BLOCK * 16`` rows) of mode ``key``: the states after steps
+        ``0..n-1`` are ``G[:16 n, :21 + 4 n] @ [x0, force, 1, w_0, .., w_n-1]`` with the
+        road force ``w_k`` on each wheel (N) held over step ``k`` (cached).
 
-        ``X`` stacks the states after each step, ``u`` is the actuator force held over the
-        block and ``w`` (n, 4) the road force on each wheel per step. ``P`` stacks
-        ``A^(k+1)``, ``Hu`` the sums ``sum_j<=k A^j B_susp`` and ``Hw`` is block
-        lower-triangular Toeplitz with blocks ``A^(k-j) B_wheel``; block row ``k`` depends
-        on ``k`` only, so the leading rows/columns serve a shorter block.
+        Columns: ``A^(k+1)`` (x0), ``sum_i<=k A^i B_susp`` (force), the same sums over the
+        mode's constant inputs (bump-stop preload, the weight a lifted wheel no longer
+        has on its tire), and the lower-triangular Toeplitz blocks ``A^(k-j) B_wheel`` with
+        the columns of lifted wheels zero; block row ``k`` depends on ``k`` only, so the
+        leading rows and columns serve any shorter block.
         """
-        Bs = self.Bd @ self.model.S_susp
-        Bw = self.Bd @ self.model.S_wheel
-        P = np.empty((n * N_STATE, N_STATE))
-        Hu = np.empty((n * N_STATE, 4))
-        Hw = np.zeros((n * N_STATE, n * 4))
-        impulse = []
-        p = np.eye(N_STATE)
-        acc = np.zeros((N_STATE, 4))
-        for k in range(n):
-            impulse.append(p @ Bw)  # A^k B_wheel
-            acc = acc + p @ Bs
-            p = self.Ad @ p
-            P[k * N_STATE:(k + 1) * N_STATE] = p  # A^(k+1)
-            Hu[k * N_STATE:(k + 1) * N_STATE] = acc
-        for k in range(n):
-            for j in range(k + 1):
-                Hw[k * N_STATE:(k + 1) * N_STATE, j * 4:(j + 1) * 4] = impulse[k - j]
-        return P, Hu, Hw
+        G = self._lifted.get(key)
+        if G is not None:
+            return G
+        Ad, Bs, Bw, const = self._mode(key)
+        up = np.array(key[4:], dtype=bool)
+        v_const = Bs @ const + Bw @ np.where(up, -self.static_load_N, 0.0)
+        Bw = np.where(up[None, :], 0.0, Bw)
+        n = MAX_BLOCK
+        powers = [np.eye(N_STATE)]  # A^0 .. A^n
+        for _ in range(n):
+            powers.append(Ad @ powers[-1])
+        pw = np.array(powers)
+        G = np.zeros((n * N_STATE, 21 + 4 * n))
+        G[:, :16] = pw[1:].reshape(n * N_STATE, N_STATE)
+        G[:, 16:20] = np.cumsum(pw[:-1] @ Bs, axis=0).reshape(n * N_STATE, 4)
+        G[:, 20] = np.cumsum(pw[:-1] @ v_const, axis=0).reshape(n * N_STATE)
+        impulse = np.concatenate([pw[:-1] @ Bw, np.zeros((1, N_STATE, 4))])  # A^i B_wheel
+        lag = np.subtract.outer(np.arange(n), np.arange(n))  # k - j
+        lag[lag < 0] = n  # the zero block
+        G[:, 21:] = impulse[lag].transpose(0, 2, 1, 3).reshape(n * N_STATE, 4 * n)
+        self._lifted[key] = G
+        return G
 
     def _mode(self, key: tuple[int, ...]) -> tuple[FloatArray, FloatArray, FloatArray,
                                                    FloatArray]:
@@ -338,7 +367,7 @@ class VehicleModel:
         (they are held over the step). Non-finite or mis-shaped inputs raise ValueError.
         """
         force = np.asarray(force_N, dtype=float)
-        if force.shape != (4,) or not np.all(np.isfinite(force)):
+        if force.shape != (4,) or not np.isfinite(force).all():
             raise ValueError(f"actuator force must be 4 finite values (N), got {force_N!r}")
         roads = [np.asarray(r, dtype=float) for r in (road_z_m, road_zdot_m_s, road_ydot_m_s)]
         n = roads[0].shape[0] if roads[0].ndim == 2 else 0
@@ -346,7 +375,7 @@ class VehicleModel:
             if r.ndim != 2 or r.shape != (n, 4) or n < 1:
                 raise ValueError(f"{name} must have shape (n >= 1, 4) like road_z_m, "
                                  f"got {r.shape}")
-            if not np.all(np.isfinite(r)):
+            if not np.isfinite(r).all():
                 raise ValueError(f"{name} is not finite")
         z, zdot, ydot = roads
         parts = [
@@ -362,43 +391,69 @@ class VehicleModel:
     def _advance_block(self, force: FloatArray, z: FloatArray, zdot: FloatArray,
                        ydot: FloatArray) -> StepOutputs:
         n = z.shape[0]
-        road_force = z * self._k_u + zdot * self._c_u  # (n, 4) up on the wheel
-        # nominal attempt: all n steps in one product, valid up to the first step that
-        # starts outside the nominal mode
-        x0 = self.x
-        rows = n * N_STATE
-        X = (self._P[:rows] @ x0 + self._Hu[:rows] @ force
-             + self._Hw[:rows, : n * 4] @ road_force.reshape(-1)).reshape(n, N_STATE)
-        Y = np.vstack([x0, X]) @ self._obs.T  # travel, rate, z_u, z_u' at n + 1 instants
-        static = self.static_load_N
-        travel0 = Y[:-1, 0:4]
-        load0 = static + self._k_u * (z - Y[:-1, 8:12]) + self._c_u * (zdot - Y[:-1, 12:16])
-        bump = np.abs(travel0) > self._travel_limit
-        lifted = load0 < 0.0
-        if bump.any() or lifted.any():
-            k0 = int(np.flatnonzero(bump.any(axis=1) | lifted.any(axis=1))[0])
-            start = x0 if k0 == 0 else X[k0 - 1]
-            X[k0:], bump[k0:], lifted[k0:] = self._stepwise(start, force, road_force[k0:],
-                                                           z[k0:], zdot[k0:])
-            Y = np.vstack([x0, X]) @ self._obs.T
-            load0 = (static + self._k_u * (z - Y[:-1, 8:12])
-                     + self._c_u * (zdot - Y[:-1, 12:16]))
-            for i in range(4):
-                self.events.bump_stop_steps[i] += int(bump[:, i].sum())
-                self.events.lift_off_steps[i] += int(lifted[:, i].sum())
+        limit = self._travel_limit
+        forces = np.empty((n, 4))
+        forces[:] = force
+        road = np.concatenate((z, zdot, forces), axis=1) @ self._input_out  # (n, 16)
+        road_force = road[:, :4]  # up on each wheel through the tire (N)
+        road_load = road_force + self.static_load_N  # tire load of a wheel at rest
+        X = np.empty((n + 1, N_STATE))  # the states at the n + 1 instants of the block
+        X[0] = self.x
+        w = road_force.ravel()
+        head = np.concatenate((force, (1.0,)))
+        s, key = 0, self._key
+        bump = lifted = None  # (n, 4) flags, only once a step is outside the nominal mode
+        while True:
+            m = n - s
+            G = self._lifted_operator(key)
+            X[s + 1:] = (G[:N_STATE * m, :21 + 4 * m]
+                         @ np.concatenate((X[s], head, w[4 * s:]))).reshape(m, N_STATE)
+            Y = X[s:] @ self._state_out  # (m + 1, 28) from step s's start on
+            travel0 = Y[:-1, 0:4]
+            load0 = road_load[s:] - Y[:-1, 12:16]
+            if key == NOMINAL and np.abs(travel0).max() <= limit and load0.min() >= 0.0:
+                break  # the whole stretch in the nominal mode
+            # the mode of every step, decided at its start on this trajectory
+            modes = np.concatenate(((travel0 > limit).astype(np.int8) - (travel0 < -limit),
+                                    load0 < 0.0), axis=1)
+            change = (modes != np.array(key, dtype=np.int8)).any(axis=1)
+            if change[0]:  # the block starts in another mode than the last step's
+                key = tuple(int(v) for v in modes[0])
+                continue
+            cut = int(change.argmax()) if change.any() else m
+            if key != NOMINAL:
+                if bump is None or lifted is None:
+                    bump, lifted = np.zeros((n, 4), dtype=bool), np.zeros((n, 4), dtype=bool)
+                bump[s:s + cut] = np.array(key[:4]) != 0
+                lifted[s:s + cut] = np.array(key[4:], dtype=bool)
+                for i in range(4):
+                    self.events.bump_stop_steps[i] += cut * (key[i] != 0)
+                    self.events.lift_off_steps[i] += cut * key[4 + i]
+            if cut == m:
+                break
+            s += cut
+            key = tuple(int(v) for v in modes[cut])
+        self._key = key
         self.x = X[-1].copy()
+        if s:  # the stretch was cut: the outputs over the whole block
+            Y = X @ self._state_out
+            load0 = road_load - Y[:-1, 12:16]
+        if bump is None or lifted is None:
+            bump, lifted = np.zeros((n, 4), dtype=bool), np.zeros((n, 4), dtype=bool)
         # accelerations at the end of each step from the nonlinear forces at that state
         travel = Y[1:, 0:4]
-        zu = Y[1:, 8:12]
-        raw_end = static + self._k_u * (z - zu) + self._c_u * (zdot - Y[1:, 12:16])
-        end_load = np.maximum(raw_end, 0.0)
-        limit = self._travel_limit
-        acc = X @ self._acc_x.T + self._acc_u @ force + (
-            road_force + (end_load - raw_end)) @ self._acc_w.T
-        if np.any(np.abs(travel) > limit):
+        raw_end = road_load - Y[1:, 12:16]
+        acc = Y[1:, 16:] + road[:, 4:]
+        if raw_end.min() < 0.0:  # a tire that would pull: its load is zero
+            end_load = np.maximum(raw_end, 0.0)
+            acc += (end_load - raw_end) @ self._acc_w.T
+        else:
+            end_load = raw_end
+        if np.abs(travel).max() > limit:
             excess = np.maximum(travel - limit, 0.0) + np.minimum(travel + limit, 0.0)
             acc -= self._k_bs * excess @ self._acc_u.T
-        lateral, yaw = self._advance_lateral(np.maximum(load0, 0.0), end_load, ydot)
+        mid = (0.5 * (np.maximum(load0, 0.0) + end_load)).tolist()
+        lateral, yaw, corner = self._advance_lateral(mid, ydot)
         return StepOutputs(
             heave=acc[:, IDX_ZC],
             pitch=acc[:, IDX_THETA],
@@ -410,118 +465,100 @@ class VehicleModel:
             unsprung_acc=acc[:, 3:7],
             travel_m=travel,
             travel_rate_m_s=Y[1:, 4:8],
-            tire_deflection_m=z - zu,
+            tire_deflection_m=z - Y[1:, 8:12],
             tire_load_N=end_load,
-            force_N=np.broadcast_to(force, (n, 4)).copy(),
+            force_N=forces,
             bump_stop=bump,
             lift_off=lifted,
-            corner_lateral=lateral[:, None] + yaw[:, None] * np.asarray(
-                self.params.corner_long_m)[None, :],
+            corner_lateral=corner,
         )
 
-    def _tire_load(self, X: FloatArray, z: FloatArray, zdot: FloatArray) -> FloatArray:
-        """Linear tire load (N, compression positive; < 0 means the tire would pull)."""
-        return (self.static_load_N + self._k_u * (z - X[:, self._zu])
-                + self._c_u * (zdot - X[:, self._zud]))
+    def _advance_lateral(self, mid_load: list[list[float]], ydot: FloatArray
+                         ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Lateral/yaw steps; returns the accelerations at mid-step of each step and the
+        corner lateral accelerations ``lateral + X_i yaw`` (n, 4).
 
-    def _stepwise(self, x0: FloatArray, force: FloatArray, road_force: FloatArray,
-                  z: FloatArray, zdot: FloatArray
-                  ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
-        """Step-by-step integration, the piecewise-linear mode chosen at each step start."""
-        n = z.shape[0]
-        X = np.empty((n, N_STATE))
-        bump = np.zeros((n, 4), dtype=bool)
-        lifted = np.zeros((n, 4), dtype=bool)
-        x = x0.copy()
-        limit = self._travel_limit
-        rows = self.model.travel_rows
-        static = self.static_load_N
-        k_u, c_u, zu, zud = self._k_u, self._c_u, self._zu, self._zud
-        for k in range(n):
-            travel = rows @ x[:N_DOF]
-            side = (travel > limit).astype(int) - (travel < -limit).astype(int)
-            load = static + k_u * (z[k] - x[zu]) + c_u * (zdot[k] - x[zud])
-            up = load < 0.0
-            key = (*side.tolist(), *up.astype(int).tolist())
-            Ad, Bs, Bw, const = self._mode(key)
-            x = Ad @ x + Bs @ (force + const) + Bw @ np.where(up, -static, road_force[k])
-            X[k] = x
-            bump[k] = side != 0
-            lifted[k] = up
-        return X, bump, lifted
-
-    def _advance_lateral(self, start_load: FloatArray, end_load: FloatArray,
-                         ydot: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Lateral/yaw steps; returns the accelerations at mid-step of each step.
-
+        ``mid_load``: the vertical tire load of each wheel at mid-step (N, per step).
         Lateral: ``a_y = sum(Fy) / m_c`` (body-frame lateral acceleration,
         ``v_y' + v r``); yaw: ``r' = sum(X_i Fy_i) / I_z``. The Magic Formula is inlined
         (the test oracle: ``tests/unit/test_vehicle_tire.py``): this loop is the plant's cost.
+        It stays a scalar loop: each step starts from the state the previous one left
+        (the slip, hence the nonlinear tire force and its Jacobian, depends on it), so the
+        steps of a block cannot be lifted into one product, and numpy over the four
+        wheels of one step costs more in calls than the unrolled arithmetic.
         """
         tire = self.params.tire
         B, Cc, D, E = tire.B, tire.C, tire.D, tire.E
         v = self.speed_m_s
         h = self.dt_s
-        X0, X1, X2, X3 = self._X
+        # left and right wheels of an axle share their longitudinal position
+        Xf, Xr = self._X[0], self._X[2]
+        Xf2, Xr2 = Xf * Xf, Xr * Xr
         m = self.params.m_c_kg
         iz = self.params.I_z_kgm2
         vy, r = self.lat
-        n = start_load.shape[0]
+        n = len(mid_load)
         if vy == 0.0 and r == 0.0 and not ydot.any():
-            return np.zeros(n), np.zeros(n)  # at rest and not excited: Fy = 0 exactly
-        lat_acc = [0.0] * n
-        yaw_acc = [0.0] * n
-        mid = (0.5 * (start_load + end_load)).tolist()
-        ydots = ydot.tolist()
+            zero = np.zeros(n)  # at rest and not excited: Fy = 0 exactly
+            return zero, zero.copy(), np.zeros((n, 4))
+        lat_acc: list[float] = []
+        yaw_acc: list[float] = []
         atan, sin, cos = math.atan, math.sin, math.cos
         one_e = 1.0 - E
         inv_v = 1.0 / v
+        neg_d = -D
+        hh = 0.5 * h
         # dFy/dv_y = c_g cos(u) / (1 + phi^2) (1 - E + E / (1 + ba^2)) Fz
         c_g = -D * Cc * B / v
-        for k in range(n):
-            lk = mid[k]
-            yk = ydots[k]
+        for (l0, l1, l2, l3), (y0, y1, y2, y3) in zip(mid_load, ydot.tolist(), strict=True):
             # forces Fy_i and slopes g_i = dFy_i/dv_y at the step start, mid-step load
             # (unrolled over the four wheels for speed)
-            ba = B * (vy + X0 * r - yk[0]) * inv_v
+            front = vy + Xf * r
+            rear = vy + Xr * r
+            ba = B * (front - y0) * inv_v
             phi = ba - E * (ba - atan(ba))
             u = Cc * atan(phi)
-            fy0 = -D * sin(u) * lk[0]
-            g0 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[0]
-            ba = B * (vy + X1 * r - yk[1]) * inv_v
+            fy0 = neg_d * sin(u) * l0
+            g0 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * l0
+            ba = B * (front - y1) * inv_v
             phi = ba - E * (ba - atan(ba))
             u = Cc * atan(phi)
-            fy1 = -D * sin(u) * lk[1]
-            g1 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[1]
-            ba = B * (vy + X2 * r - yk[2]) * inv_v
+            fy1 = neg_d * sin(u) * l1
+            g1 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * l1
+            ba = B * (rear - y2) * inv_v
             phi = ba - E * (ba - atan(ba))
             u = Cc * atan(phi)
-            fy2 = -D * sin(u) * lk[2]
-            g2 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[2]
-            ba = B * (vy + X3 * r - yk[3]) * inv_v
+            fy2 = neg_d * sin(u) * l2
+            g2 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * l2
+            ba = B * (rear - y3) * inv_v
             phi = ba - E * (ba - atan(ba))
             u = Cc * atan(phi)
-            fy3 = -D * sin(u) * lk[3]
-            g3 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * lk[3]
-            sf = fy0 + fy1 + fy2 + fy3
-            sxf = X0 * fy0 + X1 * fy1 + X2 * fy2 + X3 * fy3
-            sg = g0 + g1 + g2 + g3
-            sxg = X0 * g0 + X1 * g1 + X2 * g2 + X3 * g3
-            sxxg = X0 * X0 * g0 + X1 * X1 * g1 + X2 * X2 * g2 + X3 * X3 * g3
+            fy3 = neg_d * sin(u) * l3
+            g3 = c_g * cos(u) / (1.0 + phi * phi) * (one_e + E / (1.0 + ba * ba)) * l3
+            # axle sums: sum Fy, sum X Fy, sum g, sum X g, sum X^2 g
+            ff, fr, gf, gr = fy0 + fy1, fy2 + fy3, g0 + g1, g2 + g3
+            sf = ff + fr
+            sxf = Xf * ff + Xr * fr
+            sg = gf + gr
+            sxg = Xf * gf + Xr * gr
+            sxxg = Xf2 * gf + Xr2 * gr
             f0 = -v * r + sf / m
             f1 = sxf / iz
             # (I - h/2 J) delta = h f, J = d(f0, f1)/d(v_y, r)
-            a00 = 1.0 - 0.5 * h * sg / m
-            a01 = -0.5 * h * (-v + sxg / m)
-            a10 = -0.5 * h * sxg / iz
-            a11 = 1.0 - 0.5 * h * sxxg / iz
+            a00 = 1.0 - hh * sg / m
+            a01 = -hh * (-v + sxg / m)
+            a10 = -hh * sxg / iz
+            a11 = 1.0 - hh * sxxg / iz
             det = a00 * a11 - a01 * a10
             d0 = h * (a11 * f0 - a01 * f1) / det
             d1 = h * (a00 * f1 - a10 * f0) / det
             vy += d0
             r += d1
             # mid-step forces, linearised: Fy_i + g_i (d0 + X_i d1) / 2 (error O(dt^2))
-            lat_acc[k] = (sf + 0.5 * (sg * d0 + sxg * d1)) / m
-            yaw_acc[k] = (sxf + 0.5 * (sxg * d0 + sxxg * d1)) / iz
+            la = (sf + 0.5 * (sg * d0 + sxg * d1)) / m
+            ya = (sxf + 0.5 * (sxg * d0 + sxxg * d1)) / iz
+            lat_acc.append(la)
+            yaw_acc.append(ya)
         self.lat = [vy, r]
-        return np.array(lat_acc), np.array(yaw_acc)
+        lateral, yaw = np.array((lat_acc, yaw_acc))
+        return lateral, yaw, lateral[:, None] + yaw[:, None] * self._X_row
