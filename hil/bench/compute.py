@@ -25,8 +25,9 @@ instances and time each step with ``time.perf_counter_ns``:
 Medians (and p99) over the cycles, in microseconds. The ratios put
 ``center + locals`` over ``centralized`` next to the paper's 5.8 ms / 19.8 ms (a 70.6 %
 reduction, MATLAB). The offline runner speed (wall time of 60 s of simulated C-road
-with 4WICS) and the share of the 20 ms period one 4WICS cycle takes are reported with
-their targets. This module reads clocks and starts processes; firmware never does.
+with 4WICS, in process), the share of the 20 ms period one 4WICS cycle takes and the
+codec's time per frame on its plan and on cantools (``codec``, :mod:`hil.bench.codec`)
+are reported with their targets. This module reads clocks and starts processes; firmware never does.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from firmware_py.controllers.centralized import CentralInputs, CentralizedContro
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import median, percentile
+from hil.bench.codec import PLAN_TARGET_US, RATIO_TARGET, codec_frame_bench
 from hil.rig.calibration import control_period_ns, controller_calibration
 from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams
@@ -54,7 +56,7 @@ from plant_sim.params import PAPER, VehicleParams
 PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MATLAB)
 PAPER_TRADITIONAL_MS = 3.954 / 200 * 1e3  # and 3.954 s for the traditional control
 PAPER_REDUCTION_PERCENT = 70.6
-RUNNER_TARGET_S = 2.0  # 60 s of simulated C-road with 4WICS
+RUNNER_TARGET_S = 0.6  # 60 s of simulated C-road with 4WICS: 100x real time
 CYCLE_TARGET_PERCENT = 1.0  # one 4WICS cycle as a share of the 20 ms control period
 BARRIER_TIMEOUT_S = 30.0
 
@@ -282,16 +284,19 @@ def runner_wall_times(repeats: int = 3, seed: int = 0,
     return walls
 
 
-def bench_steps(parallel: bool = True, runner_repeats: int = 3) -> int:
+def bench_steps(parallel: bool = True, runner_repeats: int = 3, codec_rounds: int = 30
+                ) -> int:
     """How many times :func:`run_bench` calls ``on_step`` (for a progress bar)."""
-    return 2 + int(parallel) + runner_repeats
+    return 2 + int(parallel) + runner_repeats + int(codec_rounds > 0)
 
 
 def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int = 3,
-              seed: int = 0, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
+              seed: int = 0, on_step: Callable[[str], None] | None = None,
+              codec_rounds: int = 30) -> dict[str, Any]:
     """The whole benchmark as a JSON-ready dict (see the module docstring).
 
-    ``on_step(label)`` is called before each of the :func:`bench_steps` phases.
+    ``on_step(label)`` is called before each of the :func:`bench_steps` phases;
+    ``codec_rounds`` samples per message for the codec figures (0: skip them).
     """
     step = on_step or (lambda label: None)
     step("recording measurements")
@@ -344,11 +349,21 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
     walls = runner_wall_times(runner_repeats, seed, step) if runner_repeats > 0 else []
     out["runner_60s_c_road_4wics_wall_s"] = median(walls) if walls else None
     out["runner_wall_s_all"] = walls
+    if codec_rounds > 0:
+        step("codec, plan against cantools")
+        out["codec"] = codec_frame_bench(codec_rounds)
+    codec_figures = out.get("codec")
     out["targets"] = {
-        "runner_60s_under_2s": {
-            "measured": out["runner_60s_c_road_4wics_wall_s"], "threshold": "< 2 s",
+        "runner_60s_at_100x_real_time": {
+            "measured": out["runner_60s_c_road_4wics_wall_s"], "threshold": "<= 0.6 s",
             "pass": None if not walls else out["runner_60s_c_road_4wics_wall_s"]
-            < RUNNER_TARGET_S},
+            <= RUNNER_TARGET_S},
+        "codec_frame_3us_and_0.3x_cantools": {
+            "measured": None if codec_figures is None else codec_figures["plan_us"],
+            "threshold": f"<= {PLAN_TARGET_US:g} us and <= {RATIO_TARGET:g} x cantools",
+            "pass": None if codec_figures is None else bool(
+                codec_figures["plan_us"] <= PLAN_TARGET_US
+                and codec_figures["ratio"] <= RATIO_TARGET)},
         "cycle_under_1_percent_of_period": {
             "measured": out["cycle_share_of_period_percent"], "threshold": "< 1 %",
             "pass": out["cycle_share_of_period_percent"] < CYCLE_TARGET_PERCENT},
@@ -375,4 +390,9 @@ DEFINITIONS = {
     "centralized_us": "one step of the centralized LQG (24 states, 20 measurements)",
     "hierarchical_us": "one whole 4WICS cycle in one process (center + four locals + glue)",
     "ratio_4wics_to_centralized": "(center_us + locals_parallel_us) / centralized_us",
+    "codec.plan_us": "one frame encoded (range policy, counter, CRC) and decoded (CRC, "
+                     "counter and range checks) by the codec on its compiled plan, median per "
+                     "message averaged over every DBC message",
+    "codec.cantools_us": "the same through cantools' encode/decode (the reference engine), "
+                         "same run",
 }

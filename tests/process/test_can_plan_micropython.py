@@ -25,7 +25,7 @@ import pytest
 from firmware_py.comm import codec
 from firmware_py.comm import plan as rt
 from firmware_py.comm import plan_build as pb
-from hil.target.micropython import ensure_micropython, run_micropython
+from hil.deploy.micropython import ensure_micropython, run_micropython
 
 pytestmark = [pytest.mark.process]
 FD_DBC = Path(__file__).resolve().parents[1] / "data" / "fd_test.dbc"

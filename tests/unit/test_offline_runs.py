@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from firmware_py.calibration import default_calibration_path, load_calibration
+from firmware_py.comm.codec import message_names
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 from hil.bench.compute import HierarchicalController, record_measurements, run_bench
 from hil.reports.offline import compare_report, run_compare
@@ -129,7 +130,7 @@ def test_recorded_measurements_and_bench_numbers() -> None:
     rec = record_measurements(30)
     assert len(rec.measurements) == 30
     assert any(m.wheels[0].sprung_acc_m_s2 != 0.0 for m in rec.measurements)
-    r = run_bench(40, parallel=True, runner_repeats=0)
+    r = run_bench(40, parallel=True, runner_repeats=0, codec_rounds=1)
     for key in ("center_us", "local_us", "locals_sequential_us", "locals_parallel_us",
                 "centralized_us", "center_p99_us", "locals_parallel_p99_us",
                 "ratio_4wics_to_centralized", "ratio_4wics_sequential_to_centralized"):
@@ -138,7 +139,13 @@ def test_recorded_measurements_and_bench_numbers() -> None:
         (r["center_us"] + r["locals_parallel_us"]) / r["centralized_us"])
     assert r["locals_ideal_parallel_us"] <= r["locals_sequential_us"] * 1.5
     assert r["center_us"] < 50_000  # very loose: a cycle is 20 ms
-    assert r["targets"]["runner_60s_under_2s"]["pass"] is None  # not measured here
+    assert r["targets"]["runner_60s_at_100x_real_time"]["pass"] is None  # not measured here
+    c = r["codec"]  # the codec figures: every DBC message, both engines
+    assert set(c["messages"]) == set(message_names())
+    assert c["plan_us"] > 0.0 and c["cantools_us"] > 0.0
+    assert c["ratio"] == pytest.approx(c["plan_us"] / c["cantools_us"])
+    assert c["ratio"] < 1.0  # very loose: the plan is the faster engine
+    assert isinstance(r["targets"]["codec_frame_3us_and_0.3x_cantools"]["pass"], bool)
 
 
 def test_locals_only_ablation_zeroes_the_center_targets() -> None:

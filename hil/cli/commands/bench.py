@@ -33,6 +33,9 @@ def register(subparsers: Any) -> None:
                    help="control cycles to time (default %(default)s = 40 s of C-road)")
     p.add_argument("--runner-repeats", type=int, default=3, metavar="N",
                    help="60 s C-road runs for the runner speed (default %(default)s, 0 = skip)")
+    p.add_argument("--codec-rounds", type=int, default=30, metavar="N",
+                   help="timing samples per DBC message for the codec figures (default "
+                        "%(default)s, 0 = skip)")
     p.add_argument("--no-parallel", action="store_true",
                    help="skip the four-process parallel measurement")
     p.add_argument("--seed", type=int, default=0, help="road seed (default 0)")
@@ -57,12 +60,15 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--cycles must be at least 10, got {args.cycles}")
     if args.runner_repeats < 0:
         raise UserError(f"--runner-repeats must be >= 0, got {args.runner_repeats}")
+    if args.codec_rounds < 0:
+        raise UserError(f"--codec-rounds must be >= 0, got {args.codec_rounds}")
     if args.json:
         check_output(args.json, "--json")  # before minutes of work, not after
     print(f"recording {args.cycles} cycles of C-road with 4WICS and timing the controllers "
           "...", file=sys.stderr, flush=True)
     parallel = not args.no_parallel
-    with progress_bar(bench_steps(parallel, args.runner_repeats), "bench", "step") as bar:
+    with progress_bar(bench_steps(parallel, args.runner_repeats, args.codec_rounds), "bench",
+                      "step") as bar:
         begun: list[str] = []
 
         def step(label: str) -> None:  # a phase begins: the one before it is done
@@ -71,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(label)
 
         r = run_bench(args.cycles, parallel=parallel, runner_repeats=args.runner_repeats,
-                      seed=args.seed, on_step=step)
+                      seed=args.seed, on_step=step, codec_rounds=args.codec_rounds)
         bar.update(1)
     if args.json:
         write_json(args.json, r)
@@ -93,6 +99,15 @@ def run(args: argparse.Namespace) -> int:
           f"{_pct(red['sequential'])}, ideal parallel {_pct(red['ideal_parallel'])}; paper "
           f"{paper['reduction_percent']:.1f} % ({paper['4wics_ms_per_cycle']:.2f} ms vs "
           f"{paper['traditional_ms_per_cycle']:.2f} ms per cycle, MATLAB)")
+    c = r.get("codec")
+    if c is not None:
+        print(f"codec, one frame encoded + decoded with E2E, mean over {len(c['messages'])} "
+              f"messages: plan {c['plan_us']:.2f} us, cantools {c['cantools_us']:.2f} us "
+              f"(ratio {c['ratio']:.2f})")
+    w = r["runner_60s_c_road_4wics_wall_s"]
+    if w is not None:
+        print(f"offline runner, 60 s of C-road with 4WICS in process: {w:.2f} s "
+              f"({60.0 / w:.0f}x real time)")
     for key, tg in r["targets"].items():
         status = "SKIP" if tg["pass"] is None else ("PASS" if tg["pass"] else "FAIL")
         m = tg["measured"]
