@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from firmware_py.comm import codec
+from firmware_py.comm import codec, plan
 from firmware_py.comm.codec import CanDatabase, DecodeStatus
 
 
@@ -75,8 +75,7 @@ class CodecFrameDecoder:
         if crc_ok:
             values = dict(result.signals)
         else:
-            spec = self._db.spec(arbitration_id)
-            values = dict(spec.message.decode_simple(bytes(data), decode_choices=False))
+            values = plan.decode(self._db.spec(arbitration_id).plan, data)  # no checks
         counter = values.get(codec.COUNTER_SIGNAL)
         return DecodedFrame(
             result.name,

@@ -4,8 +4,9 @@ Used by the HIL controller node (:mod:`hil.nodes.controller`), the deployed firm
 bundle (:mod:`hil.deploy.main`) and process replay (:mod:`hil.sim.replay`); shipped in
 the bundle, so it needs only python-can and :mod:`firmware_py`.
 
-* :class:`FrameIO`: the bus and codec of one process. Every frame is decoded with the
-  project codec and accounted by outcome, never raising into the loop (malformed
+* :class:`FrameIO`: the bus and codec of one process. A frame of a message the process
+  does not receive is dropped by its ID, before decoding; every other frame is decoded
+  with the project codec and accounted by outcome, never raising into the loop (malformed
   frames are counted and logged, a few at a time); frames are encoded with one
   :class:`~firmware_py.comm.codec.Encoder` per DBC node hosted (their TX allowlists),
   sent as CAN FD when longer than 8 bytes, stamped with the wall clock (what
@@ -198,18 +199,18 @@ class FrameIO:
             self.rx.foreign += 1
             self._note_bad("foreign", msg)
             return None
-        if msg.arbitration_id in self._own_ids and msg.arbitration_id not in self._rx_ids:
-            self.rx.own += 1  # e.g. the passive plant, which filters nothing
+        if msg.arbitration_id not in self._rx_ids:  # by ID, before any decoding
+            if msg.arbitration_id in self._own_ids:
+                self.rx.own += 1  # e.g. the passive plant, which filters nothing
+            else:
+                self.rx.foreign += 1
+                self._note_bad("foreign", msg)
             return None
         try:
             d = self.decoder.decode(msg.arbitration_id, msg.data)
         except Exception as exc:  # the codec never raises; belt and braces for the loop
             self.rx.bad_dlc += 1
             self._note_bad("undecodable", msg, str(exc))
-            return None
-        if d.status is DecodeStatus.UNKNOWN_ID or d.name not in self.monitored:
-            self.rx.foreign += 1
-            self._note_bad("foreign", msg)
             return None
         if d.ok:
             self.rx.good += 1
