@@ -1,4 +1,6 @@
-"""Sweep outputs: ``sweep.csv``, the 4WICS ratios per condition (``sweep.md``) and heatmaps.
+"""Sweep outputs: ``sweep.csv`` (and ``sweep.parquet`` with the same columns when pyarrow is
+installed, the ``parquet`` extra), the 4WICS ratios per condition (``sweep.md``) and
+heatmaps.
 
 The figure of merit is the driver RMS acceleration (``rms.driver``, m/s^2, what
 ``fourwics sim`` reports). For each condition (road, speed, payload) and seed the
@@ -35,18 +37,40 @@ def csv_columns() -> list[str]:
             + [f"bump_stop_steps_{w}" for w in WHEELS])
 
 
+def table_rows(rows: Sequence[dict[str, Any]]) -> list[list[Any]]:
+    """The rows flattened in :func:`csv_columns` order (``rms_driver``,
+    ``lift_off_steps_FR``, ...)."""
+    out = []
+    for r in rows:
+        dtlr = r["dynamic_tire_load_ratio"]
+        out.append([r["road"], r["speed_kmh"], r["payload_kg"], r["seed"], r["controller"],
+                    r["duration_s"], *(r["rms"].get(s) for s in RMS_SIGNALS),
+                    r["weighted_rms_driver"], r["max_travel_m"],
+                    *(dtlr[k] for k in WHEELS), *r["lift_off_steps"], *r["bump_stop_steps"]])
+    return out
+
+
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    """One line per row, nested metrics flattened (``rms_driver``, ``lift_off_steps_FR``)."""
+    """One line per row, nested metrics flattened (see :func:`table_rows`)."""
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(csv_columns())
-        for r in rows:
-            dtlr = r["dynamic_tire_load_ratio"]
-            w.writerow([r["road"], r["speed_kmh"], r["payload_kg"], r["seed"], r["controller"],
-                        r["duration_s"], *(r["rms"].get(s) for s in RMS_SIGNALS),
-                        r["weighted_rms_driver"], r["max_travel_m"],
-                        *(dtlr[k] for k in WHEELS), *r["lift_off_steps"],
-                        *r["bump_stop_steps"]])
+        w.writerows(table_rows(rows))
+
+
+def write_parquet(path: Path, rows: Sequence[dict[str, Any]]) -> bool:
+    """The CSV's columns and rows as a Parquet file; False (nothing written) without
+    pyarrow (``pip install -e ".[parquet]"``)."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return False
+    columns = list(zip(*table_rows(rows), strict=True)) or [()] * len(csv_columns())
+    table = pa.table({name: list(values) for name, values in zip(csv_columns(), columns,
+                                                                 strict=True)})
+    pq.write_table(table, path)
+    return True
 
 
 def ratios(rows: Sequence[dict[str, Any]], baseline: str, subject: str = SUBJECT

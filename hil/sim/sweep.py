@@ -38,7 +38,7 @@ from typing import Any, Protocol
 
 from firmware_py.calibration import CALIBRATION_DIR
 from hil.reports.sim import sim_report
-from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps
+from hil.reports.sweep import sweep_markdown, write_csv, write_heatmaps, write_parquet
 from hil.sim import offline
 from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams, fingerprint
@@ -480,8 +480,9 @@ def run_sweep(grid: SweepGrid, out: Path, workers: int, client: Any = None, *,
               progress: Callable[[int, int], Progress] | None = None) -> dict[str, Any]:
     """Run the cases of ``grid`` not yet stored in ``out/cases/`` (on ``client``, a Dask
     client connected to ``scheduler``, else a pool of ``workers``), then write
-    ``sweep.json``, ``sweep.csv``, ``sweep.md`` and (``figures``) the heatmaps; the
-    document of ``sweep.json`` with ``figures`` (the PNG paths). ``progress(total,
+    ``sweep.json``, ``sweep.csv`` (and ``sweep.parquet`` when pyarrow is installed),
+    ``sweep.md`` and (``figures``) the heatmaps; the document of ``sweep.json`` with
+    ``figures`` (the PNG paths) and ``parquet`` (whether it was written). ``progress(total,
     done)``: a progress bar, updated per case. OSError when ``out`` cannot be written;
     :class:`SweepInterrupted` on Ctrl-C.
     """
@@ -533,6 +534,7 @@ def run_sweep(grid: SweepGrid, out: Path, workers: int, client: Any = None, *,
                "failed": [{"case": c.args(), "error": e} for c, e in failed]}
     (out / "sweep.json").write_text(json.dumps(doc_out, indent=1, allow_nan=False) + "\n")
     write_csv(out / "sweep.csv", rows)
+    parquet = write_parquet(out / "sweep.parquet", rows)
     pngs = write_heatmaps(rows, grid_dict, out) if figures else []
     (out / "sweep.md").write_text(sweep_markdown(rows, grid_dict, stats, pngs))
-    return {**doc_out, "figures": pngs}
+    return {**doc_out, "figures": pngs, "parquet": parquet}

@@ -68,6 +68,13 @@ def test_pool_equals_serial_and_outputs_are_complete(tmp_path: Path, capsys) -> 
         ("iso-C", 0.0, 0, "passive"), ("iso-C", 0.0, 0, "4wics"), ("iso-C", 0.0, 1, "passive")]
     csv_lines = (b / "sweep.csv").read_text().splitlines()
     assert len(csv_lines) == 1 + len(rb) and csv_lines[0].startswith("road,speed_kmh,")
+    try:  # the parquet extra (in dev): the same columns and rows as the CSV
+        import pyarrow.parquet as pq
+    except ImportError:
+        assert not (b / "sweep.parquet").exists()
+    else:
+        table = pq.read_table(b / "sweep.parquet")
+        assert ",".join(table.column_names) == csv_lines[0] and table.num_rows == len(rb)
     # sweep.md: median over seeds of the 4WICS / passive driver RMS ratio
     by = {(r["road"], r["payload_kg"], r["seed"], r["controller"]): r["rms"]["driver"]
           for r in rb}

@@ -6,7 +6,8 @@ kept in ``DIR/cases/`` (one file per case, written atomically), so a rerun of th
 command skips the finished cases and an interrupted sweep loses nothing.
 
 Writes ``DIR/sweep.json`` ({"rows": [...]}, one row per case in grid order),
-``DIR/sweep.csv`` (the same rows flattened), ``DIR/sweep.md`` (per road, speed and
+``DIR/sweep.csv`` (the same rows flattened; ``DIR/sweep.parquet`` too, same columns,
+when pyarrow is installed: the ``parquet`` extra), ``DIR/sweep.md`` (per road, speed and
 payload: median and spread over seeds of the driver RMS ratios 4WICS/passive and
 4WICS/centralized) and heatmaps ``DIR/heatmap_vs_BASELINE_payload_KGkg.png``.
 
@@ -135,8 +136,8 @@ def _run(args: argparse.Namespace, grid: SweepGrid, workers: int, client: Any) -
     print(f"{doc['cases_total']} cases: {doc['cases_run']} run, {doc['cases_skipped']} "
           f"already done, {len(failed)} failed, in {doc['wall_time_s']:.1f} s wall, "
           f"{doc['cases_cpu_time_s']:.1f} s CPU in the cases ({doc['engine']})")
-    print(f"wrote {out / 'sweep.json'}, sweep.csv, sweep.md and {len(doc['figures'])} "
-          "heatmaps")
+    print(f"wrote {out / 'sweep.json'}, sweep.csv, {'sweep.parquet, ' if doc['parquet'] else ''}"
+          f"sweep.md and {len(doc['figures'])} heatmaps")
     if failed:
         print(f"fourwics sweep: {len(failed)} case(s) failed, e.g. {failed[0]['case']}: "
               f"{failed[0]['error']}", file=sys.stderr)
