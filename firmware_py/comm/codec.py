@@ -41,13 +41,18 @@ from cantools.database.can import Database, Message
 
 from firmware_py.comm import plan as rt
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc
-from firmware_py.comm.plan_build import RANGE_TOLERANCE, MessagePlan, Specialized, build_message
+from firmware_py.comm.plan_build import (
+    COUNTER_SIGNAL,
+    CRC_SIGNAL,
+    DATA_ID_ATTRIBUTE,
+    RANGE_TOLERANCE,
+    CodecFunctions,
+    MessagePlan,
+    build_message,
+)
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
-CRC_SIGNAL = "CRC"
-COUNTER_SIGNAL = "AliveCounter"
-DATA_ID_ATTRIBUTE = "E2EDataID"
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
 ENGINES = ("plan", "cantools")  # who packs the bits: the compiled plan, or cantools itself
 
@@ -125,7 +130,6 @@ class Decoded:
         return status is _OK or status is _SKIPPED
 
 
-_DECODED_FIELDS = ("name", "frame_id", "status", "signals", "counter", "lost", "out_of_range")
 _new_object = object.__new__
 _set_attribute = object.__setattr__
 
@@ -230,11 +234,11 @@ class _Fast:
                     f"{spec.name}.{sigs[index][rt.S_NAME]} = {value} outside [{lo}, {hi}]")
             return lo if value < lo else hi
 
-        fns = Specialized(spec.plan, limit)
+        fns = CodecFunctions(spec.plan, limit)
         self.spec = spec
         self.plan = spec.plan
-        self.decode = fns.decode_dict
-        self.encode = fns.encode_dict
+        self.decode = fns.decode
+        self.encode = fns.encode
 
 
 class CanDatabase:
@@ -265,11 +269,16 @@ class CanDatabase:
             )
             for s in specs
         }
-        # plan engine: the fast paths by message name and frame id (empty for cantools)
+        # plan engine: the fast paths by message name and frame id, compiled at first use
+        # (a process compiles the messages it sends or receives only); cantools: none
         self._fast: dict[str | int, _Fast] = {}
-        if engine == "plan":
-            for s in specs:
-                self._fast[s.name] = self._fast[s.frame_id] = _Fast(s)
+
+    def _fast_path(self, spec: MessageSpec) -> _Fast | None:
+        """The compiled fast path of ``spec`` (None on the cantools engine)."""
+        if self.engine != "plan":
+            return None
+        fast = self._fast[spec.name] = self._fast[spec.frame_id] = _Fast(spec)
+        return fast
 
     def spec(self, message: str | int) -> MessageSpec:
         """The spec of a message given by name or frame id (UnknownMessageError if absent)."""
@@ -460,7 +469,11 @@ def encode(
 def _encode(database: CanDatabase, message: str | int, signals: Mapping[str, SignalValue],
             counters: TxCounters | None, node: str | None, strict: bool) -> tuple[int, bytes]:
     fast = database._fast.get(message)
-    spec = fast.spec if fast is not None else database.spec(message)
+    if fast is None:
+        spec = database.spec(message)
+        fast = database._fast_path(spec)
+    else:
+        spec = fast.spec
     if node is not None and node not in spec.senders:
         raise NotSenderError(
             f"node {node} may not send {spec.name} (DBC sender: {', '.join(spec.senders)})"
@@ -545,9 +558,14 @@ def decode(
 def _decode(database: CanDatabase, frame_id: int, data: bytes | bytearray,
             rx: RxCounters | None) -> Decoded:
     c = database._fast.get(frame_id)
-    spec = c.spec if c is not None else database.by_id.get(frame_id)
-    if spec is None:
-        return Decoded("", frame_id, DecodeStatus.UNKNOWN_ID)
+    if c is None:
+        found = database.by_id.get(frame_id)
+        if found is None:
+            return Decoded("", frame_id, DecodeStatus.UNKNOWN_ID)
+        spec = found
+        c = database._fast_path(spec)
+    else:
+        spec = c.spec
     if len(data) != spec.dlc:
         return Decoded(spec.name, frame_id, DecodeStatus.BAD_DLC)
     if c is not None:

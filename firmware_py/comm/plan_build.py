@@ -300,8 +300,8 @@ def specialized_source(msg: MessagePlan, suffix: str, *, codec: bool = False) ->
     ``decode_<suffix>(d, out) -> bad`` (:func:`plan.decode_into`) and
     ``encode_<suffix>(values, buf) -> buf`` (:func:`plan.encode_into`).
 
-    ``codec`` adds the project codec's fast paths: ``decode_dict_<suffix>(d)`` (None on
-    a bad CRC, else ``(signals dict, bad)``) and ``encode_dict_<suffix>(signals,
+    ``codec``: the project codec's fast paths instead, ``decode_dict_<suffix>(d)`` (None
+    on a bad CRC, else ``(signals dict, bad)``) and ``encode_dict_<suffix>(signals,
     counter, strict) -> bytes``, which applies the range policy of :func:`plan.limit`
     to the application signals through ``_limit(index, value, strict)`` (it raises or
     returns the saturated value) before packing; the counter is an int in its range. It
@@ -320,15 +320,16 @@ def specialized_source(msg: MessagePlan, suffix: str, *, codec: bool = False) ->
             for i in cover[k:k + 8]:
                 expr = f"_T[{expr} ^ d[{i}]]"
             crc_lines.append(f"    c = {expr}")
-    out = [f"def crc_{suffix}(d):"]
-    out += crc_lines + ["    return c ^ 255"] if crc_signal >= 0 else ["    return -1"]
     body = _decode_lines(msg, suffix)
-    out += ["", "", f"def decode_{suffix}(d, out):", *body]
-    out += [f"    out[{i}] = v{i}" for i in range(len(sigs))] + ["    return bad"]
-    out += ["", "", f"def encode_{suffix}(v, buf):"]
-    out += _encode_lines(msg, suffix, lambda i: f"v[{i}]")
-    if codec:
-        out += ["", "", f"def decode_dict_{suffix}(d):"]
+    if not codec:
+        out = [f"def crc_{suffix}(d):"]
+        out += crc_lines + ["    return c ^ 255"] if crc_signal >= 0 else ["    return -1"]
+        out += ["", "", f"def decode_{suffix}(d, out):", *body]
+        out += [f"    out[{i}] = v{i}" for i in range(len(sigs))] + ["    return bad"]
+        out += ["", "", f"def encode_{suffix}(v, buf):"]
+        out += _encode_lines(msg, suffix, lambda i: f"v[{i}]")
+    else:
+        out = [f"def decode_dict_{suffix}(d):"]
         if crc_signal >= 0:
             out += crc_lines + [f"    if c ^ 255 != d[{msg[rt.M_CRC]}]:", "        return None"]
         items = ", ".join(f"{s[rt.S_NAME]!r}: v{i}" for i, s in enumerate(sigs))
@@ -358,30 +359,38 @@ def _overflow(name: str, raw: int) -> None:
     raise OverflowError(f"signal {name}: integer value {raw} out of range")
 
 
-def _no_limit(index: int, value: float, strict: bool) -> float:
-    raise ValueError(f"signal {index}: value {value} out of range")
+def _compile(msg: MessagePlan, source: str, **names: Any) -> dict[str, Any]:
+    ns: dict[str, Any] = {"_T": rt.CRC8_TABLE, "_overflow": _overflow,
+                          "_physical": rt.physical, "_raw_of": rt.raw_of, "_bits": rt.bits_of,
+                          "_Sm": msg[rt.M_SIGNALS], **names}
+    exec(compile(source, f"<plan of {msg[rt.M_NAME]}>", "exec"), ns)
+    return ns
 
 
 class Specialized:
-    """The compiled straight-line functions of one message (see
-    :func:`specialized_source`)."""
+    """The compiled straight-line ``crc``, ``decode`` (into a list) and ``encode`` (into a
+    bytearray) of one message (see :func:`specialized_source`)."""
 
-    __slots__ = ("crc", "decode", "encode", "decode_dict", "encode_dict")
+    __slots__ = ("crc", "decode", "encode")
 
-    def __init__(self, msg: MessagePlan,
-                 limit: Callable[[int, float, bool], float] = _no_limit) -> None:
-        ns: dict[str, Any] = {"_T": rt.CRC8_TABLE, "_overflow": _overflow,
-                              "_physical": rt.physical, "_raw_of": rt.raw_of,
-                              "_bits": rt.bits_of, "_limit": limit,
-                              "_Sm": msg[rt.M_SIGNALS]}
-        source = specialized_source(msg, "m", codec=True)
-        exec(compile(source, f"<plan of {msg[rt.M_NAME]}>", "exec"), ns)
+    def __init__(self, msg: MessagePlan) -> None:
+        ns = _compile(msg, specialized_source(msg, "m"))
         self.crc: Callable[[Any], int] = ns["crc_m"]
         self.decode: Callable[[Any, list[Any]], int] = ns["decode_m"]
         self.encode: Callable[[Any, Any], Any] = ns["encode_m"]
-        self.decode_dict: Callable[[Any], tuple[dict[str, Any], int] | None] = (
-            ns["decode_dict_m"])
-        self.encode_dict: Callable[[Any, int, bool], bytes] = ns["encode_dict_m"]
+
+
+class CodecFunctions:
+    """The project codec's compiled ``decode`` (to a dict) and ``encode`` (from one, with
+    the range policy ``limit(index, value, strict)``) of one message (see
+    :func:`specialized_source` with ``codec=True``)."""
+
+    __slots__ = ("decode", "encode")
+
+    def __init__(self, msg: MessagePlan, limit: Callable[[int, float, bool], float]) -> None:
+        ns = _compile(msg, specialized_source(msg, "m", codec=True), _limit=limit)
+        self.decode: Callable[[Any], tuple[dict[str, Any], int] | None] = ns["decode_dict_m"]
+        self.encode: Callable[[Any, int, bool], bytes] = ns["encode_dict_m"]
 
 
 # -- portable module ---------------------------------------------------------------------

@@ -321,3 +321,17 @@ def test_emitted_module_reproduces_the_plan_and_its_functions(tmp_path: Path) ->
                    if i != crc_signal)
         if crc_signal >= 0:
             assert crc(want) == want[mp[rt.M_CRC]] == out[crc_signal]
+
+
+def test_lookup_helpers_of_the_runtime() -> None:
+    plan = pb.build_plan(OURS)
+    assert rt.by_id(plan)[0x80][rt.M_NAME] == "LocalCmd_FR"
+    msg = rt.by_name(plan)["LocalCmd_FR"]
+    assert msg[rt.M_ID] == 0x80 and msg[rt.M_LEN] == 8 and msg[rt.M_CRC] == 0
+    i = rt.signal_index(msg, "ForceCmd")
+    assert msg[rt.M_SIGNALS][i][rt.S_NAME] == "ForceCmd" and i == 3
+    assert msg[rt.M_SIGNALS][msg[rt.M_COUNTER]][rt.S_NAME] == "AliveCounter"
+    with pytest.raises(ValueError, match="no signal"):
+        rt.signal_index(msg, "Nope")
+    with pytest.raises(ValueError, match="not given"):
+        rt.encode(msg, {"AliveCounter": 1})
