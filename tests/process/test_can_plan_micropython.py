@@ -4,19 +4,19 @@ CAN FD test DBC) with the portable runtime gives, under MicroPython's WebAssembl
 values (float bits), out-of-range counts, CRCs, encoded bytes (runtime and straight-line
 functions) and the saturation policy.
 
-Skips when Node or the npm package is missing, unless ``FOURWICS_REQUIRE_MICROPYTHON``
-is set (CI), like the portable local ECU test.
+Skips when Node or the npm package is missing, unless ``FOURWICS_REQUIRE`` lists
+``micropython`` (CI), like the portable local ECU test.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
 import struct
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -159,13 +159,13 @@ def _cpython(pkg: Path, inputs: list[dict[str, Any]], work: Path) -> list[Any]:
 
 
 def test_plan_on_micropython_equals_cpython(package: tuple[Path, tuple[Any, ...]],
-                                           tmp_path: Path) -> None:
+                                           tmp_path: Path,
+                                           require: Callable[[str, str | None], None]) -> None:
     try:
         cache = ensure_micropython()
     except RuntimeError as exc:
-        if os.environ.get("FOURWICS_REQUIRE_MICROPYTHON"):
-            raise
-        pytest.skip(f"MicroPython (npm package) not available here: {exc}")
+        require("micropython", f"MicroPython (npm package) not available here: {exc}")
+        return
     pkg, plan = package
     inputs = _cases(plan)
     want = _cpython(pkg, inputs, tmp_path)
