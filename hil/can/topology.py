@@ -110,7 +110,8 @@ def topology_specs(base: str, db: CanDatabase | None = None) -> dict[str, str]:
 
 
 class MultiBus(can.BusABC):
-    """Several python-can buses as one: receive from all, send on the message's bus.
+    """Several python-can buses as one: receive from all, in receive-time order, and
+    send on the message's bus.
 
     ``buses``: ``{bus name: bus}``; ``route``: frame id -> bus name (ids not in it go on
     the first bus). A received frame's ``channel`` is its bus name.
@@ -124,8 +125,10 @@ class MultiBus(can.BusABC):
         self._first = next(iter(buses))
         self._route = route
         self._names = {id(b): n for n, b in buses.items()}
-        self._pending: list[tuple[str, can.BusABC]] = []
-        self._fds: dict[int, tuple[str, can.BusABC]] | None = {}
+        # one frame read ahead per bus: frames leave in receive-time order across the
+        # buses (a backlog read bus by bus in turns would reorder cycles)
+        self._heads: dict[str, Any] = {}
+        self._fds: dict[int, str] | None = {}
         for n, b in buses.items():
             try:
                 fd = b.fileno()
@@ -134,31 +137,46 @@ class MultiBus(can.BusABC):
             if fd is None or fd < 0:
                 self._fds = None  # e.g. python-can virtual: poll instead
                 break
-            self._fds[fd] = (n, b)
+            self._fds[fd] = n
         self.channel_info = "multi: " + ", ".join(buses)
         super().__init__(channel=",".join(buses), **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.buses[self._route.get(msg.arbitration_id, self._first)].send(msg, timeout)
 
-    def _ready(self, timeout: float | None) -> list[tuple[str, can.BusABC]]:
-        if self._fds is None:
-            return list(self.buses.items())
-        r, _, _ = select.select(list(self._fds), [], [], timeout)
-        return [self._fds[fd] for fd in r]
+    def _fill(self, timeout: float | None, stamped: bool) -> None:
+        """Take the head frame of every bus that has one queued and no head yet (waiting
+        up to ``timeout`` s when no bus has a head)."""
+        wait = 0.0 if self._heads else timeout
+        if self._fds is None:  # polling buses
+            ready = [n for n in self.buses if n not in self._heads]
+        else:
+            fds = [fd for fd, n in self._fds.items() if n not in self._heads]
+            if not fds:
+                return
+            r, _, _ = select.select(fds, [], [], wait)
+            ready = [self._fds[fd] for fd in r]
+        for name in ready:
+            bus = self.buses[name]
+            got = bus.recv_stamped(0.0) if stamped else bus.recv(0.0)  # type: ignore[attr-defined]
+            if got is not None:
+                self._heads[name] = got
+        if not self._heads and self._fds is None and wait:  # wait a little, once
+            time.sleep(min(wait, 0.001))
+
+    def _pop(self, stamped: bool) -> Any:
+        """The head with the earliest receive time (None: no head)."""
+        if not self._heads:
+            return None
+        heads = self._heads
+        name = min(heads, key=lambda n: heads[n][1] if stamped else heads[n].timestamp)
+        got = heads.pop(name)
+        (got[0] if stamped else got).channel = name
+        return got
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        if not self._pending:
-            self._pending = self._ready(timeout)
-        while self._pending:
-            name, bus = self._pending.pop(0)
-            msg = bus.recv(0.0)
-            if msg is not None:
-                msg.channel = name
-                return msg, True  # each child filtered already
-        if self._fds is None and timeout:  # polling buses: wait a little, once
-            time.sleep(min(timeout, 0.001))
-        return None, False
+        self._fill(timeout, stamped=False)
+        return self._pop(stamped=False), True  # each child filtered already
 
     @property
     def stamped(self) -> bool:
@@ -173,15 +191,9 @@ class MultiBus(can.BusABC):
     def recv_stamped(self, timeout: float | None
                      ) -> tuple[can.Message, float, float | None] | None:
         """Like :meth:`hil.can.udp_stamped.UdpStampedBus.recv_stamped`, from any bus."""
-        if not self._pending:
-            self._pending = self._ready(timeout)
-        while self._pending:
-            name, bus = self._pending.pop(0)
-            got = bus.recv_stamped(0.0)  # type: ignore[attr-defined]
-            if got is not None:
-                got[0].channel = name
-                return got
-        return None
+        self._fill(timeout, stamped=True)
+        got: tuple[can.Message, float, float | None] | None = self._pop(stamped=True)
+        return got
 
     def fileno(self) -> int:
         raise NotImplementedError("a MultiBus has several sockets")

@@ -130,9 +130,12 @@ def run_misses(path: Path, node: str) -> tuple[frozenset[tuple[int, str]], Path]
 
 
 def _frames(path: Path) -> Iterator[tuple[int, int, bytes]]:
-    for f in iter_frames(path):
-        if not (f.is_extended or f.is_error_frame or f.is_remote_frame):
-            yield f.log_time_ns, f.arbitration_id, f.data
+    """The log's frames by receive time (a log written bus by bus in turns may hold a
+    later cycle's frame of one bus before an earlier one of another)."""
+    frames = [(f.log_time_ns, f.arbitration_id, f.data) for f in iter_frames(path)
+              if not (f.is_extended or f.is_error_frame or f.is_remote_frame)]
+    frames.sort(key=lambda f: f[0])
+    yield from frames
 
 
 def replay(path: str | Path, node: str, calibration: str | Path | None = None

@@ -95,3 +95,31 @@ def test_multibus_routes_by_message_and_names_the_channel() -> None:
     finally:
         for b in (plant, local_fr, logger):
             b.shutdown()
+
+
+class _Queued(can.BusABC):
+    """A bus holding queued frames (receive times set), no socket: the MultiBus polls it."""
+
+    def __init__(self, stamps_ms: list[float]) -> None:
+        self.queue = [can.Message(arbitration_id=i, timestamp=t / 1e3, data=b"")
+                      for i, t in enumerate(stamps_ms)]
+        super().__init__(channel="queued")
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.pop(0) if self.queue else None), False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise NotImplementedError
+
+
+def test_multibus_merges_a_backlog_in_receive_time_order() -> None:
+    # a node that read late finds a backlog on both buses: taken bus by bus in turns,
+    # the sensor frame of cycle 2 (42 ms) would come before the targets of cycle 1
+    sensors = _Queued([2.0, 22.0, 42.0])
+    targets = _Queued([4.6, 6.6, 20.7, 20.9, 40.5])
+    bus = MultiBus({"corner_FR": sensors, "chassis": targets}, {})
+    got = []
+    while (msg := bus.recv(0.0)) is not None:
+        got.append((round(msg.timestamp * 1e3, 1), msg.channel))
+    assert [t for t, _ in got] == sorted(t for t, _ in got) and len(got) == 8
+    assert got[:3] == [(2.0, "corner_FR"), (4.6, "chassis"), (6.6, "chassis")]
