@@ -41,6 +41,7 @@ from hil.harness.run_folder import (
     MCAP_NAME,
     NODE_DIR,
     RUN_CONFIG_NAME,
+    TIMER_FLOOR_NAME,
     TRANSPORT_FLOOR_NAME,
     RunFolderError,
     check_run_folder,
@@ -89,6 +90,7 @@ class OrchestratorOptions:
     node_bus: tuple[tuple[str, str], ...] = ()
     schedule: RunSchedule | None = None
     transport_floor_pings: int = 200  # before the run (0: skip), see hil.harness.transport_floor
+    timer_floor_wakeups: int = 2000  # before the run (0: skip), see hil.harness.timer_floor
 
 
 @dataclass
@@ -571,6 +573,27 @@ def measure_floor(cfg: RunConfig, pings: int) -> dict[str, Any]:
     return floor
 
 
+def measure_timer(cfg: RunConfig, wakeups: int) -> dict[str, Any]:
+    """The host's timer floor (:mod:`hil.harness.timer_floor`) at the run's priority,
+    written to ``NODES/timer_floor.json`` before any node starts."""
+    from hil.harness.timer_floor import measure_timer_floor
+
+    floor = measure_timer_floor(cfg.realtime_priority if cfg.clock == "realtime" else 0,
+                                wakeups)
+    (Path(cfg.out_dir) / TIMER_FLOOR_NAME).write_text(json.dumps(floor, indent=1) + "\n")
+    return floor
+
+
+def timer_text(floor: dict[str, Any]) -> str:
+    """One line: the timer floor's p50/p99 (or why there is none)."""
+    lat = floor.get("latency_us")
+    if not lat or lat.get("p99") is None:
+        return f"not measured ({floor.get('error', 'no wake-ups')})"
+    fifo = "SCHED_FIFO" if floor.get("sched_fifo") else "normal priority"
+    return (f"wake-up latency p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us "
+            f"({floor['wakeups']} wake-ups, {fifo})")
+
+
 def floor_text(floor: dict[str, Any]) -> str:
     """One line: the floor's one-hop p50/p99 (or why there is none)."""
     hop = floor.get("one_hop_us")
@@ -630,6 +653,9 @@ def run_hil(
         if opts.transport_floor_pings > 0:
             floor = measure_floor(cfg, opts.transport_floor_pings)
             on_event(f"transport floor: {floor_text(floor)}")
+        if opts.timer_floor_wakeups > 0 and cfg.clock == "realtime":
+            timer = measure_timer(cfg, opts.timer_floor_wakeups)
+            on_event(f"timer floor: {timer_text(timer)}")
         logger = children["logger"] = start_child("logger", cfg, opts)
         on_event(f"started logger (pid {logger.pid}) on {cfg.bus}")
         deadline = time.monotonic() + opts.logger_ready_timeout_s

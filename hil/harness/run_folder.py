@@ -31,12 +31,13 @@ NODE_DIR = "nodes"
 RUN_CONFIG_NAME = "run_config.json"
 PROCESSES_NAME = "processes.json"
 TRANSPORT_FLOOR_NAME = "transport_floor.json"  # hil.harness.transport_floor, before the run
+TIMER_FLOOR_NAME = "timer_floor.json"  # hil.harness.timer_floor, before the run
 # top-level files of a run, and the markers that say a folder holds one
 TOP_FILES = (MCAP_NAME, REPORT_JSON, REPORT_MD)
 # node internals by pattern (in nodes/, and at the top level in the old flat layout)
 NODE_PATTERNS = ("*.ready", "*.stats.json", "*.stats.json.tmp", "*.log", "plant.progress",
                  "plant_result.json", "plant_result.json.tmp", RUN_CONFIG_NAME,
-                 PROCESSES_NAME, TRANSPORT_FLOOR_NAME, ".write-probe-*",
+                 PROCESSES_NAME, TRANSPORT_FLOOR_NAME, TIMER_FLOOR_NAME, ".write-probe-*",
                  f"*.{RUN_CONFIG_NAME}", "*.faults.json", "faults_*.json")
 LEGACY_LOG_DIR = "logs"  # the old layout's stdout/stderr folder
 

@@ -311,6 +311,10 @@ class PlantNode(NodeBase):
 
     # -- main loops --------------------------------------------------------------------
     def loop(self) -> int:
+        if not self.lockstep:
+            # before the first status: a warm-up between status frames (seconds under
+            # load) was a gap in Status_BODY/WHEEL_x, counted as deadline misses
+            self.loop_.warm_up()
         if not self.wait_for_nodes():
             return 0
         self.started = True
@@ -323,7 +327,6 @@ class PlantNode(NodeBase):
         cycle = PlantCycle(self.loop_, self, self.apply_ticks)
         every = lockstep_status_cycles(self.period_ns)
         if not self.lockstep:
-            self.loop_.warm_up()
             self._t0_ns = time.time_ns() + START_MARGIN_NS
         for k in range(self.n_cycles):
             if self.stop.requested or not cycle.run_cycle(k):

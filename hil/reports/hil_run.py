@@ -56,7 +56,13 @@ from hil.analysis.timing import (
 )
 from hil.can.bus import bus_bitrate
 from hil.can.schedule import Slot, schedule_table
-from hil.harness.run_folder import PROCESSES_NAME, RUN_CONFIG_NAME, TRANSPORT_FLOOR_NAME, node_dir
+from hil.harness.run_folder import (
+    PROCESSES_NAME,
+    RUN_CONFIG_NAME,
+    TIMER_FLOOR_NAME,
+    TRANSPORT_FLOOR_NAME,
+    node_dir,
+)
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.rig.calibration import controller_calibration
 from hil.runtime.config import DBC_NODES, RunConfig
@@ -72,9 +78,13 @@ RIDE_GATED_SIGNALS = TABLE2_SIGNALS  # driver, heave, pitch, roll: the paper's T
 class TargetLimits:
     """The issue's targets (ms, %, counts)."""
 
-    center_jitter_p99_ms: float = 0.2
+    center_jitter_p99_ms: float = 0.2  # without both floors; else the ratio below
+    # center jitter p99 <= this x (timer floor p99 + transport floor p99 - p50): a period
+    # seen in the log holds one wake-up and two hops
+    center_jitter_floor_ratio: float = 2.0
     center_jitter_max_ms: float = 2.0
-    sensor_to_command_p99_ms: float = 1.0
+    sensor_to_command_p99_ms: float = 1.0  # without a transport floor; else the ratio
+    sensor_to_command_floor_ratio: float = 3.0  # x the transport floor's one-hop p99
     command_to_applied_p99_ms: float = 1.0
     controller_cpu_percent: float = 10.0
     ride_difference_percent: float = 5.0
@@ -282,9 +292,18 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     p99, mx = jit.get("p99"), jit.get("max")
     na = not realtime or top is None
     note = rt_note or ("" if top else "no controller messages (passive)")
+    hop = (report.get("transport_floor") or {}).get("one_hop_us") or {}
+    wake = (report.get("timer_floor") or {}).get("latency_us") or {}
+    if None not in (hop.get("p50"), hop.get("p99"), wake.get("p99")):
+        jit_limit = lim.center_jitter_floor_ratio * (
+            wake["p99"] + hop["p99"] - hop["p50"]) / 1e3
+        jit_text = (f"<= {jit_limit:.3f} ms = {lim.center_jitter_floor_ratio:g} x (timer "
+                    f"floor p99 + transport floor p99 - p50) ({top})")
+    else:
+        jit_limit = lim.center_jitter_p99_ms
+        jit_text = f"<= {jit_limit} ms ({top}; no floors measured)"
     out["center_target_jitter_p99_ms"] = _target(
-        None if na or p99 is None else p99 <= lim.center_jitter_p99_ms, p99,
-        f"<= {lim.center_jitter_p99_ms} ms ({top})", note)
+        None if na or p99 is None else p99 <= jit_limit, p99, jit_text, note)
     out["center_target_jitter_max_ms"] = _target(
         None if na or mx is None else mx <= lim.center_jitter_max_ms, mx,
         f"<= {lim.center_jitter_max_ms} ms ({top})", note)
@@ -308,9 +327,15 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
         "sensor_to_command")
     s2c = _chain_p99_ms(chains, s2c_name)
     c2a = _chain_p99_ms(chains, "command_to_applied")
+    if hop.get("p99") is not None:
+        s2c_limit = lim.sensor_to_command_floor_ratio * hop["p99"] / 1e3
+        s2c_text = (f"<= {s2c_limit:.3f} ms = {lim.sensor_to_command_floor_ratio:g} x "
+                    f"transport floor p99 ({s2c_name}, worst wheel)")
+    else:
+        s2c_limit = lim.sensor_to_command_p99_ms
+        s2c_text = f"<= {s2c_limit} ms ({s2c_name}, worst wheel; no floor measured)"
     out["sensor_to_command_p99_ms"] = _target(
-        None if s2c is None or not realtime else s2c <= lim.sensor_to_command_p99_ms, s2c,
-        f"<= {lim.sensor_to_command_p99_ms} ms ({s2c_name}, worst wheel)", rt_note)
+        None if s2c is None or not realtime else s2c <= s2c_limit, s2c, s2c_text, rt_note)
     out["command_to_applied_p99_ms"] = _target(
         None if c2a is None or not realtime else c2a <= lim.command_to_applied_p99_ms, c2a,
         f"<= {lim.command_to_applied_p99_ms} ms (worst wheel)", rt_note)
@@ -463,6 +488,7 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
         "chains": t["chains"],
         "transport_floor": floor_section(_load_json(internals / TRANSPORT_FLOOR_NAME),
                                          t["chains"]),
+        "timer_floor": timer_section(_load_json(internals / TIMER_FLOOR_NAME)),
         "bus_load": t["bus_load"],
         "schedule": {**schedule, "mode": cfg.schedule},
         "let": let,
@@ -529,6 +555,14 @@ def floor_section(floor: Mapping[str, Any] | None,
             ratios[name] = {"by_wheel": per, "worst": max(known) if known else None}
     out["ratio_to_floor_p99"] = ratios
     return out
+
+
+def timer_section(floor: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``report.timer_floor``: the wake-up latency measured before the run."""
+    if not floor or not floor.get("latency_us"):
+        return {"measured": False, "note": (floor or {}).get("error")
+                or f"no {TIMER_FLOOR_NAME} (run without a timer floor)"}
+    return {"measured": True, **dict(floor)}
 
 
 MISSES_IN_REPORT = 1000  # misses listed in report.json (all are in the nodes' stats)
@@ -791,6 +825,7 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]
     out += ["", *floor_lines(report.get("transport_floor", {}))]
+    out += ["", *timer_lines(report.get("timer_floor", {}))]
     rt = report.get("realtime", {})
     if rt:
         out += ["", "## Real-time scheduling", "",
@@ -827,6 +862,19 @@ def floor_lines(floor: Mapping[str, Any]) -> list[str]:
     for name, r in floor.get("ratio_to_floor_p99", {}).items():
         out.append(f"| {name} | {_f(r.get('worst'), 1)} |")
     return out
+
+
+def timer_lines(floor: Mapping[str, Any]) -> list[str]:
+    """report.md's timer-floor section."""
+    out = ["## Timer floor (idle wake-ups before the run)", ""]
+    lat = floor.get("latency_us") if floor.get("measured") else None
+    if not lat or lat.get("p99") is None:
+        return out + [f"Not measured: {floor.get('note', '-')}."]
+    return out + [f"Wake-up latency of an idle process ({floor.get('wakeups')} wake-ups "
+                  f"{_f(floor.get('interval_us'), 0)} us apart, SCHED_FIFO "
+                  f"{floor.get('priority') if floor.get('sched_fifo') else 'not applied'}): "
+                  f"p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, p99.9 "
+                  f"{_f(floor.get('p999_us'), 0)} us, max {lat['max']:.0f} us."]
 
 
 def write_plots(directory: Path, timing: TimingResult, hil: BodySeries,

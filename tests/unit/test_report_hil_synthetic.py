@@ -210,3 +210,26 @@ def test_run_verdict_and_a_run_without_a_log(tmp_path: Path) -> None:
     md = (tmp_path / "report.md").read_text().splitlines()
     assert md[2] == "**Run CRASHED: the targets are not met**: logger exited with code 1."
     assert "| logger | 1 |" in md
+
+
+def test_jitter_and_latency_targets_are_ratios_to_the_floors_measured() -> None:
+    report = {
+        "messages": {"CenterTargetsZ": {"jitter_ms": {"p99": 0.5, "max": 1.5}}},
+        "chains": {"sensor_to_command": {"FR": {"p99_us": 1100.0}}},
+        "transport_floor": {"measured": True, "one_hop_us": {"p50": 250.0, "p99": 400.0}},
+        "timer_floor": {"measured": True, "latency_us": {"p50": 40.0, "p99": 120.0}},
+    }
+    t = evaluate_targets(report, _cfg())
+    # 2 x (120 + 400 - 250) us = 0.54 ms; 3 x 400 us = 1.2 ms
+    assert t["center_target_jitter_p99_ms"]["pass"] is True
+    assert "0.540 ms" in t["center_target_jitter_p99_ms"]["limit"]
+    assert t["sensor_to_command_p99_ms"]["pass"] is True
+    assert "1.200 ms" in t["sensor_to_command_p99_ms"]["limit"]
+    report["timer_floor"]["latency_us"]["p99"] = 60.0  # 0.42 ms: the 0.5 ms fails
+    report["transport_floor"]["one_hop_us"]["p99"] = 350.0  # 1.05 ms: 1.1 ms fails
+    t = evaluate_targets(report, _cfg())
+    assert t["center_target_jitter_p99_ms"]["pass"] is False
+    assert t["sensor_to_command_p99_ms"]["pass"] is False
+    del report["timer_floor"]  # without both floors: the absolute 0.2 ms
+    assert "no floors" in evaluate_targets(report, _cfg())["center_target_jitter_p99_ms"][
+        "limit"]
