@@ -215,3 +215,36 @@ def test_node_kernel_filter_passes_only_its_messages(channel: str) -> None:
     finally:
         bus.shutdown()
         tx.shutdown()
+
+
+def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
+        channel: str, tmp_path: Path) -> None:
+    """Logical execution time on SocketCAN: the commands and targets of a real-time run
+    equal the offline run's cycle by cycle; where the (emulated) host missed instants,
+    the offline run re-simulated with exactly those misses equals the run everywhere."""
+    from hil.analysis.let import collect_misses, compare_frames, frames_by_cycle, miss_keys
+    from hil.mcap_log import read_frame_arrays
+
+    duration, period_ns = 6.0, 20_000_000
+    run_hil(tmp_path, channel, "--scenario", "c-road", "--controller", "4wics",
+            "--duration", str(duration))
+    nodes = tmp_path / "nodes"
+    stats = {p.name.split(".")[0]: json.loads(p.read_text())
+             for p in nodes.glob("*.stats.json")}
+    misses = collect_misses(stats, json.loads((nodes / "plant_result.json").read_text()))
+    run = frames_by_cycle(read_frame_arrays(tmp_path / "run.mcap"), period_ns=period_ns)
+    db = get_database()
+    frames: dict[int, dict[int, bytes]] = {}
+
+    def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
+        frames.setdefault(fid, {}).setdefault(t_ns // period_ns, data)
+
+    run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=duration,
+                          misses=miss_keys(misses)), on_frame=on_frame)
+    ref = {n: frames.get(db.spec(n).frame_id, {}) for n in run}
+    cmp = compare_frames(run, ref)
+    assert cmp["identical"] and cmp["compared"] >= 6 * int(duration / 0.02 - 1), cmp
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["let"]["miss_count"] == len(misses) and report["let"]["explained"] is True
+    if not IN_VM:  # a host with vcan0 up and no emulation: no misses at all
+        assert not misses, misses[:5]
