@@ -44,17 +44,24 @@ class OfflineTwin:
     misses: tuple[tuple[str, int, str], ...] = ()
 
 
-def frame_cycles(index: np.ndarray, times_ns: np.ndarray, period_ns: int | None) -> np.ndarray:
+def frame_cycles(index: np.ndarray, times_ns: np.ndarray, period_ns: int | None,
+                 t0_ns: int | None = None) -> np.ndarray:
     """The control cycle of each frame of one message (in send order) from its
-    CycleIndex: the first frame's cycle is its index (a run's first cycles), each next
-    one the cycle with its index nearest to the previous cycle plus the periods elapsed
-    (``period_ns`` None, lockstep: the next cycle with its index)."""
+    CycleIndex. With the instant of cycle 0 (``t0_ns``, real time): the latest cycle with
+    the index at or before the cycle its log time falls in, rounded to the nearest
+    instant (a frame is never sent before its cycle; up to 15 periods late). Without it
+    the first frame's cycle is its index (a run's first cycles), each next one the cycle
+    with its index nearest to the previous cycle plus the periods elapsed (``period_ns``
+    None, lockstep: the next cycle with its index)."""
     out = np.zeros(index.size, dtype=np.int64)
     half = CYCLE_MOD // 2
     prev = -1
     for i in range(index.size):
         ci = int(index[i])
-        if prev < 0:
+        if period_ns is not None and t0_ns is not None:
+            ref = (int(times_ns[i]) - t0_ns + period_ns // 2) // period_ns
+            k = ref - (ref - ci) % CYCLE_MOD
+        elif prev < 0:
             k = ci
         elif period_ns is None:
             k = prev + (ci - prev - 1) % CYCLE_MOD + 1
@@ -66,12 +73,26 @@ def frame_cycles(index: np.ndarray, times_ns: np.ndarray, period_ns: int | None)
     return out
 
 
+def cycle_zero_ns(fa: FrameArrays, period_ns: int) -> int | None:
+    """The log time of cycle 0's instant: the plant's first ``BodyPreview`` frame (sent at
+    its cycle's instant, in the run's first cycles) less its cycle index's periods."""
+    spec = codec.get_database().spec("BodyPreview")
+    rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
+                          & ~fa.is_error_frame & (fa.length == spec.dlc))
+    if rows.size == 0:
+        return None
+    first = rows[np.argmin(fa.log_time_ns[rows])]
+    index = extract_raw(fa.data[first:first + 1], spec.message.get_signal_by_name(CYCLE_SIGNAL))
+    return int(fa.log_time_ns[first]) - int(index[0]) * period_ns
+
+
 def frames_by_cycle(fa: FrameArrays, messages: Iterable[str] = COMPARED_MESSAGES,
                     period_ns: int | None = None) -> dict[str, dict[int, bytes]]:
     """``{message: {cycle: data}}`` of the logged frames of ``messages`` (cycles by
-    :func:`frame_cycles`; ``period_ns`` None for a lockstep log). A repeated cycle keeps
-    its first frame."""
+    :func:`frame_cycles`, real time from cycle 0's instant, :func:`cycle_zero_ns`;
+    ``period_ns`` None for a lockstep log). A repeated cycle keeps its first frame."""
     db = codec.get_database()
+    t0_ns = None if period_ns is None else cycle_zero_ns(fa, period_ns)
     out: dict[str, dict[int, bytes]] = {}
     for name in messages:
         spec = db.spec(name)
@@ -82,7 +103,7 @@ def frames_by_cycle(fa: FrameArrays, messages: Iterable[str] = COMPARED_MESSAGES
         rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
         data = fa.data[rows]
         index = extract_raw(data, spec.message.get_signal_by_name(CYCLE_SIGNAL))
-        cycles = frame_cycles(index, fa.log_time_ns[rows], period_ns)
+        cycles = frame_cycles(index, fa.log_time_ns[rows], period_ns, t0_ns)
         by: dict[int, bytes] = {}
         for k, row in zip(cycles.tolist(), data, strict=True):
             by.setdefault(k, bytes(row[:spec.dlc]))

@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 
 from firmware_py.calibration import default_calibration_path, load_calibration
@@ -171,3 +172,17 @@ def test_miss_record_merges_a_give_up_with_the_late_frame_and_is_bounded(
     monkeypatch.setattr("hil.runtime.ecu_runner.MAX_MISS_RECORDS", 2)
     rec.missing(6, "WheelSensor_FR")
     assert rec.as_dict()["count"] == 3 and rec.as_dict()["not_recorded"] == 1
+
+
+def test_log_cycles_from_cycle_zero_survive_a_node_that_missed_its_first_turns() -> None:
+    from hil.analysis.let import frame_cycles
+
+    t0 = 5 * T + 300_000  # cycle 0's instant in the log's clock
+    # a node whose first frame is of cycle 17 (index 1), then 18, a late 19 (12 ms), 21
+    ks = [17, 18, 19, 21]
+    index = np.array([k % 16 for k in ks])
+    times = np.array([t0 + k * T + off for k, off in zip(ks, (2 * MS, 2 * MS, 12 * MS,
+                                                            2 * MS), strict=True)])
+    assert frame_cycles(index, times, T, t0).tolist() == ks
+    assert frame_cycles(index, times, T).tolist()[0] == 1  # without t0: its index
+    assert frame_cycles(index, times, None).tolist() == [1, 2, 3, 5]  # lockstep order
