@@ -25,7 +25,12 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm import codec, e2e
-from firmware_py.comm.busload import worst_case_frame_bits
+from firmware_py.comm.busload import (
+    FD_LENGTHS,
+    data_bitrate_bps,
+    fd_frame_bits,
+    worst_case_frame_bits,
+)
 from firmware_py.comm.codec import CanDatabase, MessageSpec
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.analysis.chains import ChainResult, chain_latencies, latency_summary
@@ -252,21 +257,46 @@ def _message_stats(
 # -- bus load ------------------------------------------------------------------------
 
 
-def frame_bits(dlc: np.ndarray, is_extended: np.ndarray, is_remote: np.ndarray) -> np.ndarray:
-    """Worst-case bits on the wire of classic CAN frames (stuffing and intermission in)."""
-    n = np.minimum(np.where(is_remote, 0, dlc.astype(np.int64)), 8)
+def frame_bits(dlc: np.ndarray, is_extended: np.ndarray, is_remote: np.ndarray,
+               data_ratio: float | None = None) -> np.ndarray:
+    """Worst-case bits on the wire of CAN frames (stuffing and intermission in); a frame
+    longer than 8 bytes is CAN FD with bit rate switch, its data phase counted as the
+    nominal-rate bit times it takes (``data_ratio`` = nominal / data bit rate, default
+    the DBC's)."""
+    raw = np.where(is_remote, 0, dlc.astype(np.int64))
+    n = np.minimum(raw, 8)
     std_table = np.array([worst_case_frame_bits(k) for k in range(9)], dtype=np.int64)
     # 29-bit frame: 67 + 8 n bits unstuffed incl. intermission, 54 + 8 n of them stuffable.
     ext = 67 + 8 * n + (54 + 8 * n - 1) // 4
-    return np.where(is_extended, ext, std_table[n])
+    out = np.where(is_extended, ext, std_table[n]).astype(np.float64)
+    fd = raw > 8
+    if np.any(fd):
+        if data_ratio is None:
+            db = codec.get_database()
+            data_ratio = db.bitrate_bps / data_bitrate_bps(db)
+        lengths = np.array([k for k in FD_LENGTHS if k > 8])
+        fd_bits = {k: a + b * data_ratio for k in lengths for a, b in (fd_frame_bits(k),)}
+        sizes = lengths[np.searchsorted(lengths, np.minimum(raw[fd], 64))]
+        out[fd] = [fd_bits[k] for k in sizes]
+    return out
 
 
 def unstuffed_frame_bits(
     dlc: np.ndarray, is_extended: np.ndarray, is_remote: np.ndarray
 ) -> np.ndarray:
-    """Bits on the wire without any stuff bits (the lower bound)."""
-    n = np.minimum(np.where(is_remote, 0, dlc.astype(np.int64)), 8)
-    return np.where(is_extended, 67, 47) + 8 * n
+    """Bits on the wire without any dynamic stuff bits (the lower bound; CAN FD's fixed
+    stuff bits are always there), FD data phases as nominal-rate bit times."""
+    raw = np.where(is_remote, 0, dlc.astype(np.int64))
+    n = np.minimum(raw, 8)
+    out = (np.where(is_extended, 67, 47) + 8 * n).astype(np.float64)
+    fd = raw > 8
+    if np.any(fd):
+        db = codec.get_database()
+        ratio = db.bitrate_bps / data_bitrate_bps(db)
+        m = raw[fd]
+        crc = np.where(m <= 16, 17, 21)
+        out[fd] = 29 + (5 + 8 * m + 4 + crc + 1 + (4 + crc) // 4 + 1) * ratio
+    return out
 
 
 def _bus_load(

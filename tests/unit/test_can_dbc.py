@@ -6,7 +6,13 @@ import cantools
 import pytest
 
 from firmware_py.comm import codec
-from firmware_py.comm.busload import CONFIGURATIONS, bus_load, worst_case_frame_bits
+from firmware_py.comm.busload import (
+    CONFIGURATIONS,
+    bus_load,
+    data_bitrate_bps,
+    fd_frame_bits,
+    worst_case_frame_bits,
+)
 
 WHEELS = ("FR", "FL", "RR", "RL")
 DB = cantools.database.load_file(str(codec.DBC_PATH), strict=True)
@@ -42,11 +48,17 @@ for w in WHEELS:
         "SensorCounter": None,
         "Mode": None,
     }
-    EXPECTED[f"CentralCmd_{w}"] = {"ForceCmd": (-5000, 5000), "SensorCounter": None, "Mode": None}
+    EXPECTED[f"LocalCmd_{w}"]["Mac"] = None
+    EXPECTED[f"CentralCmd_{w}"] = {"ForceCmd": (-5000, 5000), "SensorCounter": None, "Mode": None,
+                                   "Mac": None}
+    EXPECTED[f"WheelSensor_{w}"]["CycleCount"] = None
     EXPECTED[f"WheelStatus_{w}"] = {
         "AppliedForce": (-5000, 5000),
         "CmdCounter": None,
         "Faults": None,
+        "MacRejects": None,
+        "CmdRejects": None,
+        "LimitedCmds": None,
     }
     EXPECTED[f"LocalReport_{w}"] = {
         "ActualAccZ": None,
@@ -54,6 +66,12 @@ for w in WHEELS:
         "TrackingError": None,
         "TargetCounter": None,
     }
+for name in ("CenterTargetsZ", "CenterTargetsY"):
+    EXPECTED[name].update({f"Mac_{w}": None for w in WHEELS})
+EXPECTED["BodyPreview"]["CycleCount"] = None
+# CAN FD frames (more than 8 bytes): the contract's lengths
+FD_LENGTH = {**{f"{p}_{w}": 12 for p in ("LocalCmd", "CentralCmd", "WheelSensor") for w in WHEELS},
+             "CenterTargetsZ": 20, "CenterTargetsY": 20, "BodyPreview": 12}
 SENDERS = [
     "CENTER",
     *(f"LOCAL_{w}" for w in WHEELS),
@@ -91,7 +109,9 @@ def test_message_set_and_signals() -> None:
 
 @pytest.mark.parametrize("msg", DB.messages, ids=lambda m: m.name)
 def test_message_rules(msg: cantools.database.can.Message) -> None:
-    assert msg.length == 8 and not msg.is_extended_frame and msg.frame_id <= 0x7FF
+    assert msg.length == FD_LENGTH.get(msg.name, 8)
+    assert msg.is_fd == (msg.length > 8)
+    assert not msg.is_extended_frame and msg.frame_id <= 0x7FF
     assert msg.cycle_time in (20, 500)
     assert msg.comment
     assert "LOGGER" in msg.receivers and "LOGGER" not in msg.senders
@@ -115,8 +135,24 @@ def test_message_rules(msg: cantools.database.can.Message) -> None:
         mask = sum(1 << b for b in bits)
         assert used & mask == 0, f"{msg.name}.{sig.name} overlaps"
         used |= mask
-    assert used < 1 << 64
+    assert used < 1 << (8 * msg.length)
 
+
+def test_macs_per_receiving_node_and_freshness_counts() -> None:
+    by = {m.name: m for m in DB.messages}
+    for w in WHEELS:
+        for name in (f"LocalCmd_{w}", f"CentralCmd_{w}"):
+            mac = by[name].get_signal_by_name("Mac")
+            assert (mac.start, mac.length) == (64, 32)
+            assert mac.dbc.attributes["SecOCReceiver"].value == f"WHEEL_{w}"
+    for name in ("CenterTargetsZ", "CenterTargetsY"):
+        for i, w in enumerate(WHEELS):  # one 24-bit MAC per receiving local (pair keys)
+            mac = by[name].get_signal_by_name(f"Mac_{w}")
+            assert (mac.start, mac.length) == (64 + 24 * i, 24)
+            assert mac.dbc.attributes["SecOCReceiver"].value == f"LOCAL_{w}"
+    for name in ("BodyPreview", *(f"WheelSensor_{w}" for w in WHEELS)):
+        cc = by[name].get_signal_by_name("CycleCount")
+        assert (cc.start, cc.length, cc.is_signed) == (64, 32, False)
 
 def test_cycle_times_and_priorities() -> None:
     by = {m.name: m for m in DB.messages}
@@ -171,19 +207,34 @@ def test_frame_bits_formula() -> None:
     assert worst_case_frame_bits(0) == 47 + 8
     with pytest.raises(ValueError):
         worst_case_frame_bits(9)
+    # CAN FD, counted by hand: 17 arbitration + 4 stuff + 12 tail bits at the nominal
+    # rate; ESI+DLC 5, data, dynamic stuff (one per 4 bits over SOF..data minus the 4
+    # above), stuff count 4, CRC-17/21 with 6/7 fixed stuff bits, CRC delimiter 1
+    assert fd_frame_bits(12) == (33, 5 + 96 + (117 // 4 - 4) + 4 + 17 + 6 + 1)
+    assert fd_frame_bits(20) == (33, 5 + 160 + (181 // 4 - 4) + 4 + 21 + 7 + 1)
+    with pytest.raises(ValueError):
+        fd_frame_bits(10)
+    assert DB.dbc.attributes["BusType"].value == "CAN FD"
+    assert data_bitrate_bps(codec.get_database()) == 2_000_000
 
 
 def test_bus_load_per_configuration() -> None:
-    # Independent count from the brief: 20 ms frames and 500 ms status frames.
-    def expected(n20: int, n500: int) -> float:
-        return 135 * (n20 * 50 + n500 * 2) / 500_000
+    # Independent count: 20 ms frames (classic 8-byte, FD 12- and 20-byte) and 500 ms
+    # status frames; classic 135 bits at 500 kbit/s, FD 33 bits there plus the data
+    # phase at 2 Mbit/s (154 bits for 12 bytes, 239 for 20)
+    classic, fd12, fd20 = 135 / 500e3, 33 / 500e3 + 154 / 2e6, 33 / 500e3 + 239 / 2e6
+
+    def expected(n8: int, n12: int, n20: int, n500: int) -> float:
+        return 50 * (n8 * classic + n12 * fd12 + n20 * fd20) + 2 * n500 * classic
 
     four = bus_load("4wics")
     central = bus_load("centralized")
     every = bus_load("all")
-    assert four.load == pytest.approx(expected(21, 10))
-    assert central.load == pytest.approx(expected(15, 6))
-    assert every.load == pytest.approx(expected(25, 11))
+    # 4WICS: LocalCmd, WheelSensor x4 and BodyPreview FD12; CenterTargetsZ/Y FD20;
+    # WheelStatus, LocalReport x4 and BodyImu1/2 classic
+    assert four.load == pytest.approx(expected(10, 9, 2, 10))
+    assert central.load == pytest.approx(expected(6, 9, 0, 6))
+    assert every.load == pytest.approx(expected(10, 13, 2, 11))
     assert four.load < 0.30 and central.load < 0.30
     assert not any(n.startswith("CentralCmd") for n in four.messages)
     assert not any(

@@ -91,9 +91,10 @@ def test_deadline_factor_is_a_parameter() -> None:
 
 
 def test_bus_load_windows_per_channel() -> None:
-    frames = [frame("WheelSensor_FR", i, T0 + i * MS) for i in range(1000)]  # 1000 in s 0
-    frames += [frame("WheelSensor_FR", i, T0 + 1000 * MS + 2 * i * MS) for i in range(500)]
-    frames.append(frame("WheelSensor_FR", 0, T0 + 2500 * MS))  # trailing partial window
+    # WheelStatus_FR: a classic 8-byte frame
+    frames = [frame("WheelStatus_FR", i, T0 + i * MS) for i in range(1000)]  # 1000 in s 0
+    frames += [frame("WheelStatus_FR", i, T0 + 1000 * MS + 2 * i * MS) for i in range(500)]
+    frames.append(frame("WheelStatus_FR", 0, T0 + 2500 * MS))  # trailing partial window
     frames += [frame("BodyImu1", i, T0 + 10 * i * MS, channel="body") for i in range(100)]
     bl = analyze(frames)["bus_load"]
     bits = 135  # worst case of an 8-byte 11-bit frame (design notes)
@@ -109,6 +110,11 @@ def test_bus_load_windows_per_channel() -> None:
     assert chassis["mean_percent_unstuffed"] == pytest.approx(
         100 * 1501 * unstuffed / (500_000 * 2.5)
     )
+    # a 12-byte CAN FD frame: 33 bits at 500 kbit/s and 154 at 2 Mbit/s, worst case
+    fd = analyze([frame("WheelSensor_FR", i, T0 + i * MS) for i in range(1000)]
+                 + [frame("WheelSensor_FR", 0, T0 + 1000 * MS)])["bus_load"]
+    assert fd["channels"]["chassis"]["series_percent"][0] == pytest.approx(
+        100 * 1000 * (33 + 154 / 4) / 500_000, abs=1e-3)
 
 
 def test_node_status_summary() -> None:

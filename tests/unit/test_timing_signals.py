@@ -20,13 +20,13 @@ BO_ 100 Big: 8 X
 """
 
 
-def _random_payloads(n: int, seed: int) -> np.ndarray:
-    return np.random.default_rng(seed).integers(0, 256, size=(n, 8), dtype=np.uint8)
+def _random_payloads(n: int, seed: int, width: int = 8) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(n, width), dtype=np.uint8)
 
 
 def test_extract_raw_matches_cantools_for_every_dbc_signal() -> None:
-    data = _random_payloads(300, 1)
     for spec in codec.get_database().messages:
+        data = _random_payloads(300, 1, spec.dlc)  # 8 bytes, or CAN FD 12 and 20
         for sig in spec.message.signals:
             got = extract_raw(data, sig)
             want = [spec.message.decode(bytes(row), decode_choices=False, scaling=False)[sig.name]
@@ -46,7 +46,7 @@ def test_extract_raw_handles_big_endian_signals() -> None:
 def test_vectorised_crc_agrees_with_codec_e2e() -> None:
     rng = np.random.default_rng(3)
     for spec in codec.get_database().messages:
-        data = _random_payloads(64, spec.frame_id)
+        data = _random_payloads(64, spec.frame_id, spec.dlc)
         good = rng.random(64) < 0.5
         for i in np.flatnonzero(good):  # give half of the rows their correct CRC
             data[i, spec.crc_byte_index] = e2e.e2e_crc(

@@ -9,7 +9,13 @@ from typing import Any
 
 import cantools
 
-from firmware_py.comm.busload import CONFIGURATIONS, bus_load, worst_case_frame_bits
+from firmware_py.comm.busload import (
+    CONFIGURATIONS,
+    bus_load,
+    data_bitrate_bps,
+    fd_frame_bits,
+    worst_case_frame_bits,
+)
 from firmware_py.comm.codec import CanDatabase, get_database
 from hil.cli import UserError
 
@@ -37,6 +43,7 @@ def table(db: CanDatabase) -> dict[str, Any]:
             "sender": ",".join(s.senders),
             "receivers": list(s.receivers),
             "dlc": s.dlc,
+            "fd": bool(s.message.is_fd),
             "cycle_ms": s.cycle_time_ms,
             "e2e_data_id": f"0x{s.data_id:04X}",
         }
@@ -54,7 +61,11 @@ def table(db: CanDatabase) -> dict[str, Any]:
     return {
         "dbc": str(db.path),
         "bitrate_bps": db.bitrate_bps,
+        "data_bitrate_bps": data_bitrate_bps(db),
         "worst_case_bits_per_8_byte_frame": worst_case_frame_bits(8),
+        # CAN FD with bit rate switch: (bits at the nominal rate, bits at the data rate)
+        "worst_case_fd_bits": {str(n): list(fd_frame_bits(n)) for n in
+                               sorted({s.dlc for s in db.messages if s.message.is_fd})},
         "messages": messages,
         "bus_load": loads,
     }
@@ -78,16 +89,19 @@ def render(data: dict[str, Any], as_json: bool = False) -> str:
     if as_json:
         return json.dumps(data, indent=2)
     lines = [
-        f"{data['dbc']}  ({data['bitrate_bps'] // 1000} kbit/s, classic CAN, 11-bit ids)",
-        f"{'ID':>5}  {'Message':<18} {'Sender':<9} {'DLC':>3} {'Cycle':>6}  Receivers",
+        f"{data['dbc']}  ({data['bitrate_bps'] // 1000} kbit/s arbitration, "
+        f"{data['data_bitrate_bps'] // 1000} kbit/s CAN FD data phase, 11-bit ids)",
+        f"{'ID':>5}  {'Message':<18} {'Sender':<9} {'DLC':>3} {'FD':>3} {'Cycle':>6}  Receivers",
     ]
     for m in data["messages"]:
         lines.append(
             f"{m['id']:>5}  {m['name']:<18} {m['sender']:<9} {m['dlc']:>3} "
-            f"{m['cycle_ms']:>4}ms  {', '.join(m['receivers'])}"
+            f"{'yes' if m['fd'] else '-':>3} {m['cycle_ms']:>4}ms  {', '.join(m['receivers'])}"
         )
     bits = data["worst_case_bits_per_8_byte_frame"]
-    lines.append(f"\nBus load (worst case {bits} bits/frame):")
+    fd = ", ".join(f"FD {n} bytes {a}+{b}" for n, (a, b) in data["worst_case_fd_bits"].items())
+    lines.append(f"\nBus load (worst case: classic 8 bytes {bits} bits; {fd} bits at the "
+                 "nominal + data rate):")
     for name, load in data["bus_load"].items():
         lines.append(
             f"  {name:<12} {load['messages']:>3} messages  {load['frames_per_s']:>7.1f} frames/s"
