@@ -34,7 +34,9 @@ from typing import Any
 import cantools
 from cantools.database.can import Database, Message
 
+from firmware_py.comm.auth import Auth
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc, next_counter
+from firmware_py.comm.secoc import Freshness, KeyRing
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -68,12 +70,14 @@ class NodeState(enum.IntEnum):
 class WheelFault(enum.IntFlag):
     """``Faults`` bits of WheelStatus_x (and Status_WHEEL_x)."""
 
-    COMMAND_TIMEOUT = 0x01
-    CRC_ERROR = 0x02
-    COUNTER_ERROR = 0x04
-    FORCE_SATURATED = 0x08
+    COMMAND_TIMEOUT = 0x01  # stale or invalid command: zero force
+    CRC_ERROR = 0x02  # a command frame with a bad CRC, length or range
+    COUNTER_ERROR = 0x04  # repeated or skipped alive counter
+    FORCE_SATURATED = 0x08  # a command clamped by the wheel's limits
     BUMP_STOP = 0x10
     WHEEL_LIFT_OFF = 0x20
+    MAC_ERROR = 0x40  # a command whose MAC (or freshness value) did not verify
+    COMMAND_REJECTED = 0x80  # an authentic command the wheel's gate did not apply
 
 
 class DecodeStatus(enum.Enum):
@@ -83,6 +87,7 @@ class DecodeStatus(enum.Enum):
     UNKNOWN_ID = "unknown_id"  # frame id not in the DBC
     BAD_DLC = "bad_dlc"  # data length differs from the DBC length
     BAD_CRC = "bad_crc"  # E2E CRC mismatch: signals not trustworthy, not returned
+    BAD_MAC = "bad_mac"  # CRC good, but a MAC this node verifies (or its FV) failed
     OUT_OF_RANGE = "out_of_range"  # CRC good but a physical value is outside [min, max]
     REPEATED = "repeated"  # same alive counter as the previous frame: no new data
     SKIPPED = "skipped"  # counter jumped: ``Decoded.lost`` frames were lost, data is new
@@ -129,6 +134,10 @@ class BadDlcError(CodecError):
 
 class BadCrcError(CodecError):
     """E2E CRC mismatch."""
+
+
+class BadMacError(CodecError):
+    """A MAC (SecOC authenticator) or its freshness value did not verify."""
 
 
 class CounterError(CodecError):
@@ -473,6 +482,7 @@ _STRICT_ERRORS: dict[DecodeStatus, type[CodecError]] = {
     DecodeStatus.UNKNOWN_ID: UnknownMessageError,
     DecodeStatus.BAD_DLC: BadDlcError,
     DecodeStatus.BAD_CRC: BadCrcError,
+    DecodeStatus.BAD_MAC: BadMacError,
     DecodeStatus.OUT_OF_RANGE: SignalRangeError,
     DecodeStatus.REPEATED: CounterError,
     DecodeStatus.SKIPPED: CounterError,
@@ -499,40 +509,74 @@ def decode_strict(
 
 
 class Encoder:
-    """Sender-side codec state of one node: its alive counters and TX allowlist."""
+    """Sender-side codec state of one node: its alive counters and TX allowlist.
 
-    def __init__(self, node: str | None = None, *, db: CanDatabase | None = None) -> None:
+    ``keys``: the node's pair keys (:class:`~firmware_py.comm.secoc.KeyRing`); MAC
+    signals are then filled (zeros without keys), see :mod:`firmware_py.comm.auth`.
+    ``freshness``: the node's freshness manager, shared with its :class:`Decoder`.
+    """
+
+    def __init__(self, node: str | None = None, *, db: CanDatabase | None = None,
+                 keys: KeyRing | None = None, freshness: Freshness | None = None) -> None:
         self.db = db if db is not None else get_database()
         self.node = node
         self.counters = TxCounters()
         if node is not None:
             self.db.tx_allowlist(node)  # validates the node name early
+        self.auth = Auth(self.db, keys, (), freshness)
+        self._mac_signals = {p.name: tuple(m.signal for m in p.slots)
+                             for p in self.auth.plans.values()}
 
     def reset(self) -> None:
-        """Restart all alive counters at 0."""
+        """Restart all alive counters at 0 (and forget the cycle count)."""
         self.counters.reset()
+        self.auth.freshness.reset()
 
     def encode(
         self, message: str | int, signals: Mapping[str, SignalValue], *, strict: bool = True
     ) -> tuple[int, bytes]:
-        """See :func:`encode`; the AliveCounter comes from this encoder's counters."""
-        return encode(message, signals, self.counters, node=self.node, strict=strict, db=self.db)
+        """See :func:`encode`; the AliveCounter comes from this encoder's counters, the
+        MACs from its keys (the application gives no MAC signal)."""
+        name = message if isinstance(message, str) else self.db.spec(message).name
+        macs = self._mac_signals.get(name)
+        if macs:
+            signals = {**{m: 0 for m in macs}, **signals}
+        frame_id, data = encode(message, signals, self.counters, node=self.node, strict=strict,
+                                db=self.db)
+        self.auth.observe(frame_id, signals)
+        return frame_id, self.auth.protect(frame_id, data)
 
 
 class Decoder:
-    """Receiver-side codec state of one node: the per-message alive counters."""
+    """Receiver-side codec state of one node: the per-message alive counters.
 
-    def __init__(self, *, db: CanDatabase | None = None) -> None:
+    ``keys``: check the MACs addressed to ``nodes`` (default: every receiver the ring
+    holds keys for); a failure is :attr:`DecodeStatus.BAD_MAC`, counted in
+    ``auth.mac_failures``, and leaves the counters alone. Without keys MACs are not
+    judged (tools, the logger, ``analyze``). ``freshness``: shared with the node's
+    :class:`Encoder` (the cycle count it sends or receives).
+    """
+
+    def __init__(self, *, db: CanDatabase | None = None, keys: KeyRing | None = None,
+                 nodes: Iterable[str] = (), freshness: Freshness | None = None) -> None:
         self.db = db if db is not None else get_database()
         self.counters = RxCounters()
+        self.auth = Auth(self.db, keys, nodes, freshness)
 
     def reset(self) -> None:
-        """Forget all counters."""
+        """Forget all counters and the cycle count."""
         self.counters.reset()
+        self.auth.freshness.reset()
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
-        """See :func:`decode` (never raises)."""
-        return decode(frame_id, data, self.counters, db=self.db)
+        """See :func:`decode` (never raises); MACs first when this node verifies them."""
+        auth = self.auth
+        if auth.verify and frame_id in auth.verify and auth.check(frame_id, bytes(data)) is False:
+            return Decoded(self.db.by_id[frame_id].name, frame_id, DecodeStatus.BAD_MAC)
+        d = decode(frame_id, data, self.counters, db=self.db)
+        if d.ok and frame_id in auth.counting:
+            auth.observe(frame_id, d.signals)
+        return d
 
 
 def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:

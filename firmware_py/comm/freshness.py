@@ -3,7 +3,8 @@
 Each monitored message has a :class:`MessageHealth`: it keeps the last good frame,
 error counts and a ``valid`` flag. A message is *stale* when no good frame arrived for
 ``missed_cycles`` DBC cycle times (plus a jitter margin), and *invalid* when stale or
-after ``max_consecutive_bad`` bad frames in a row (CRC, DLC, range, repeated counter).
+after ``max_consecutive_bad`` bad frames in a row (CRC, DLC, range, repeated counter,
+MAC).
 
 Good frames are those with :attr:`Decoded.ok` (status OK or SKIPPED). A SKIPPED frame
 refreshes the message but counts a counter jump; a REPEATED frame carries no new data
@@ -74,6 +75,7 @@ class MessageHealth:
         self.crc_failures = 0
         self.dlc_errors = 0
         self.range_errors = 0
+        self.mac_failures = 0  # MAC or freshness value did not verify
         self.counter_jumps = 0  # repeated or skipped counters
         self.lost_frames = 0  # sum of frames missing in skipped sequences
         self.consecutive_bad = 0
@@ -100,6 +102,8 @@ class MessageHealth:
             self.range_errors += 1
         elif status is DecodeStatus.REPEATED:
             self.counter_jumps += 1
+        elif status is DecodeStatus.BAD_MAC:
+            self.mac_failures += 1
 
     def age_ns(self, now_ns: int) -> int | None:
         """Time since the last good frame (None if never received)."""

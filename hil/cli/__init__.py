@@ -17,7 +17,7 @@ from collections.abc import Sequence
 COMMAND_MODULES: tuple[str, ...] = (
     "sim", "compare", "tradeoff", "bench", "design",  # offline
     "sweep", "bench_sweep",  # offline runs over a grid of conditions
-    "dbc",  # the CAN contract
+    "dbc", "keys",  # the CAN contract, its SecOC keys
     "hil", "node", "analyze", "replay", "loadgen", "bench_hil",  # HIL runtime, logs
     "faults",  # fault campaign and fuzzing
     "firmware",  # deployable bundles of a controller node

@@ -1,4 +1,5 @@
-"""Rule: CAN frame bytes are packed only by firmware_py/comm/codec.py and e2e.py."""
+"""Rule: CAN frame bytes are packed only by firmware_py/comm/codec.py and e2e.py (and the
+codec's MAC step, auth.py with secoc.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,10 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 SCANNED = ("firmware_py", "plant_sim", "hil")
-ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py")}
+ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py"),
+           # the codec's MAC step (fills and checks the MAC bytes the DBC places) and its
+           # HMAC-SHA256 arithmetic
+           Path("firmware_py/comm/auth.py"), Path("firmware_py/comm/secoc.py")}
 # Reviewed exemptions: files that pack bytes that are not CAN frames (reason required).
 EXEMPT: dict[Path, str] = {
     Path("hil/mcap_log/records.py"): "MCAP container record framing (opcode/length/u64 times)",
