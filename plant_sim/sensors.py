@@ -16,18 +16,19 @@ SensorFrame = tuple[str, str, dict[str, SignalValue]]  # (DBC sender, message, s
 
 
 def sensor_frames(meas: VehicleMeasurements, cycle: int) -> list[SensorFrame]:
-    """The frames of control cycle ``cycle``: BodyPreview, WheelSensor_FR..RL, BodyImu1/2."""
+    """The frames of control cycle ``cycle``: BodyPreview, WheelSensor_FR..RL, BodyImu1/2
+    (``CycleCount``: the full cycle number, the freshness value of the answers)."""
     ci = cycle % CYCLE_MOD
     pv = meas.preview
     out: list[SensorFrame] = [("BODY", "BodyPreview", {
         "RoadZ_FR": pv.z_fr_m, "RoadZ_FL": pv.z_fl_m, "RoadY_FR": pv.y_fr_m,
-        "RoadY_FL": pv.y_fl_m, "CycleIndex": ci})]
+        "RoadY_FL": pv.y_fl_m, "CycleIndex": ci, "CycleCount": cycle})]
     for i, w in enumerate(WHEELS):
         s = meas.wheels[i]
         out.append((f"WHEEL_{w}", f"WheelSensor_{w}", {
             "SprungAcc": s.sprung_acc_m_s2, "UnsprungAcc": s.unsprung_acc_m_s2,
             "SuspDefl": s.susp_defl_m, "SuspDeflRate": s.susp_defl_rate_m_s,
-            "SprungAccY": s.sprung_acc_y_m_s2, "CycleIndex": ci}))
+            "SprungAccY": s.sprung_acc_y_m_s2, "CycleIndex": ci, "CycleCount": cycle}))
     b = meas.body
     out.append(("BODY", "BodyImu1", {"AccZ": b.acc_z_m_s2, "AccY": b.acc_y_m_s2,
                                      "DriverAccZ": b.driver_acc_z_m_s2, "CycleIndex": ci}))

@@ -12,9 +12,11 @@
   - otherwise ACTIVE. Output is clamped to ``force_limit_N`` and its change limited
     to ``force_rate_limit_N_per_s``.
 
-* :class:`WheelSafetyGate` (wheel ECU): applies the last valid command; stale or invalid
-  command (see :class:`~firmware_py.comm.freshness.FreshnessConfig`, 3 missed 20 ms
-  cycles by default) or Mode PASSIVE -> zero force.
+* :class:`WheelGuard` (wheel ECU, actuator side, independent of the local's gate):
+  rejects commands that do not answer the wheel's latest sensor frame, clamps force,
+  force rate and the force each Mode allows (PASSIVE: zero); stale or invalid command
+  (see :class:`~firmware_py.comm.freshness.FreshnessConfig`, 3 missed 20 ms cycles by
+  default) -> zero force.
 
 * :func:`missing_report_faults` (center): bit i set when LocalReport of wheel i
   (FR, FL, RR, RL) is missing; goes into ``Status_CENTER.Faults``.
@@ -23,10 +25,12 @@
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Optional  # noqa: F401 - type comments of the portable WheelGuard
 
-from firmware_py.comm.codec import DecodeStatus, Mode, WheelFault
+from firmware_py.comm.codec import Mode
 from firmware_py.comm.freshness import MessageHealth
 from firmware_py.local_core import GateCore
 
@@ -109,40 +113,123 @@ class LocalSafetyGate:
         return GateOutput(Mode(mode), force, limited)
 
 
-@dataclass(frozen=True)
-class WheelGateOutput:
-    """Wheel ECU gate result: force to apply (N) and the CAN-side fault bits."""
-
-    force_N: float  # noqa: N815
-    passive: bool
-    faults: WheelFault
-    cmd_counter: int | None  # AliveCounter of the applied command (None if passive)
+# WheelGuard verdicts (portable: plain ints)
+APPLIED = 0  # within the limits, applied as commanded
+CLAMPED = 1  # applied, clamped to the limits (a violation, counted)
+REJECTED = 2  # not applied, the force stays (a violation, counted)
 
 
-class WheelSafetyGate:
-    """Zero force unless the command message is valid and not PASSIVE."""
+class WheelGuard:
+    """The wheel ECU's own command gate, independent of the local's (actuator side).
 
-    def __init__(self, force_signal: str = "ForceCmd") -> None:
-        self.force_signal = force_signal
+    Portable (no dataclasses, enums or typing at runtime). Limits (N, N/s) come from
+    the calibration; times are the wheel ECU's ns. :meth:`sensor` records the wheel's
+    own sensor frame as it goes out (its CycleIndex and AliveCounter); a command is
+
+    * **rejected** (not applied, force unchanged) when it does not answer the latest
+      sensor frame (its ``CycleIndex`` and ``SensorCounter``), answers a frame another
+      command already answered, or carries a non-finite force: it acts on a state that
+      is gone (a late, replayed or foreign command) or is garbage;
+    * **clamped** (applied within the limits) when it asks more than the actuator may do:
+      ``|F| <= force_max_N``; ``|F - F_applied| <= force_rate_max_N_s * dt``, ``dt`` the
+      time between the sensor frames the two commands answer (the first command after a
+      reset: ``nominal_cycle_ns``); the force its ``Mode`` allows: ACTIVE and HOLD the
+      full range, DECAY between zero and the applied force (a decay never grows),
+      PASSIVE zero (at once, not rate limited: zero is the safe state). A command that
+      asks too much is still a fresh, authentic request, so the nearest safe force is
+      applied rather than the stale one.
+
+    :meth:`tick` drops the force to zero when no command was accepted for
+    ``timeout_ns`` (stale) or ``max_bad`` bad frames came in a row (invalid).
+    """
+
+    def __init__(self, force_max_N, force_rate_max_N_s, nominal_cycle_ns, timeout_ns,
+                 max_bad=3):
+        # type: (float, float, int, int, int) -> None
+        if not (force_max_N > 0 and force_rate_max_N_s > 0 and nominal_cycle_ns > 0
+                and timeout_ns > 0 and max_bad > 0):
+            raise ValueError("wheel limits, cycle, timeout and max_bad must be > 0")
+        self.force_max_N = float(force_max_N)
+        self.force_rate_max_N_s = float(force_rate_max_N_s)
+        self.nominal_cycle_ns = int(nominal_cycle_ns)
+        self.timeout_ns = int(timeout_ns)
+        self.max_bad = int(max_bad)
         self.reset()
 
-    def reset(self) -> None:
-        """No state beyond the command health; present for a uniform interface."""
+    def reset(self):
+        # type: () -> None
+        self.force_N = 0.0  # applied force, N
+        self.sensor_index = None  # type: Optional[int]
+        self.sensor_counter = None  # type: Optional[int]
+        self.sensor_ns = 0  # when the latest own sensor frame went out
+        self.answered = False  # the latest sensor frame has its command
+        self.applied_sensor_ns = None  # type: Optional[int]
+        self.accepted_ns = None  # type: Optional[int]
+        self.bad_in_row = 0
 
-    def update(self, command: MessageHealth, now_ns: int) -> WheelGateOutput:
-        """Gate for the command health ``command`` (LocalCmd_x or CentralCmd_x) at ``now_ns``."""
-        faults = WheelFault(0)
-        if command.stale(now_ns):
-            faults |= WheelFault.COMMAND_TIMEOUT
-        status = command.last_status
-        if status in (DecodeStatus.BAD_CRC, DecodeStatus.BAD_DLC):
-            faults |= WheelFault.CRC_ERROR
-        elif status in (DecodeStatus.REPEATED, DecodeStatus.SKIPPED):
-            faults |= WheelFault.COUNTER_ERROR
-        last = command.last_good
-        if not command.valid(now_ns) or last is None or last.signals["Mode"] == Mode.PASSIVE:
-            return WheelGateOutput(0.0, True, faults, None)
-        return WheelGateOutput(float(last.signals[self.force_signal]), False, faults, last.counter)
+    def sensor(self, cycle_index, counter, now_ns):
+        # type: (int, int, int) -> None
+        """The wheel's own sensor frame (CycleIndex, AliveCounter) went out at ``now_ns``."""
+        self.sensor_index = int(cycle_index)
+        self.sensor_counter = int(counter)
+        self.sensor_ns = now_ns
+        self.answered = False
+
+    def bad_frame(self):
+        # type: () -> None
+        """A command frame the codec rejected (CRC, DLC, range, repeated, MAC)."""
+        self.bad_in_row += 1
+
+    def allowed(self, mode):
+        # type: (int) -> tuple
+        """The force band ``(low, high)`` N that ``mode`` allows now."""
+        if mode == 3:  # PASSIVE
+            return 0.0, 0.0
+        if mode == 2:  # DECAY: towards zero only
+            f = self.force_N
+            return (f, 0.0) if f < 0 else (0.0, f)
+        return -self.force_max_N, self.force_max_N
+
+    def command(self, force_N, mode, cycle_index, sensor_counter, now_ns):
+        # type: (float, int, int, int, int) -> tuple
+        """Judge one authentic command; returns ``(verdict, applied force N)``."""
+        self.bad_in_row = 0
+        if (self.sensor_index is None or self.answered or cycle_index != self.sensor_index
+                or sensor_counter != self.sensor_counter or not math.isfinite(force_N)):
+            return REJECTED, self.force_N
+        lo, hi = self.allowed(mode)
+        if mode == 3:
+            force = 0.0
+        else:
+            last = self.applied_sensor_ns
+            dt_ns = self.nominal_cycle_ns if last is None else self.sensor_ns - last
+            step = self.force_rate_max_N_s * dt_ns / NS_PER_S
+            f0 = self.force_N
+            force = min(max(force_N, lo, f0 - step), hi, f0 + step)
+        verdict = APPLIED if force == force_N else CLAMPED
+        self.force_N = force
+        self.answered = True
+        self.applied_sensor_ns = self.sensor_ns
+        self.accepted_ns = now_ns
+        return verdict, force
+
+    def stale_at_ns(self):
+        # type: () -> Optional[int]
+        """The first time (ns) the applied nonzero force's command is stale (None: none)."""
+        if self.force_N == 0.0 or self.accepted_ns is None:
+            return None
+        return self.accepted_ns + self.timeout_ns + 1
+
+    def tick(self, now_ns):
+        # type: (int) -> bool
+        """Zero force when the command is stale or invalid; True if it dropped now."""
+        if self.force_N == 0.0:
+            return False
+        stale = self.accepted_ns is None or now_ns - self.accepted_ns > self.timeout_ns
+        if stale or self.bad_in_row >= self.max_bad:
+            self.force_N = 0.0
+            return True
+        return False
 
 
 def missing_report_faults(report_valid: Sequence[bool]) -> int:

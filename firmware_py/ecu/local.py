@@ -8,7 +8,8 @@ runner's wall-time timeout); then the latest target is used. After three waits i
 that ended without the target, the timed wait is dropped (e.g. a center restart) until
 a target arrives in time again.
 
-Safety: :class:`~firmware_py.comm.safety.LocalSafetyGate` (stale/invalid target ->
+Safety: :class:`~firmware_py.comm.safety.LocalSafetyGate` (stale/invalid target, stale
+after 2 missed cycles, see :data:`TARGET_MISSED_CYCLES` ->
 HOLD -> DECAY -> PASSIVE; the one magnitude and rate limiter, limits from the
 calibration). A bad sensor frame is skipped while the sensor message is still valid;
 once it is invalid (3 bad in a row, or stale) a PASSIVE zero-force command goes out.
@@ -21,7 +22,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from firmware_py.calibration import Calibration
-from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState
+from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState, get_database
+from firmware_py.comm.freshness import FreshnessConfig, MessageHealth
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.ecu.base import CYCLE_MOD, Ecu, Tx, cycle_index, wheel_sensors
@@ -31,6 +33,13 @@ from firmware_py.signals import WHEELS
 TARGETS_Z = "CenterTargetsZ"
 TARGETS_Y = "CenterTargetsY"
 MAX_MISSES_IN_ROW = 3  # timed waits that ended without the target before waiting stops
+# The targets go stale after 2 missed cycles (+ the jitter margin: 45 ms at 20 ms), not
+# the default 3: the local runs on its sensor frames, so a stale target is seen at the
+# next sensor cycle after the timeout. With 2 cycles that is the third cycle without a
+# target, 40 ms after the first missing one (3 cycles would give 60 ms plus jitter: a
+# killed center would miss the 60 ms safe-state target).
+TARGET_MISSED_CYCLES = 2
+STATUS_PERIOD_NS = get_database().spec("Status_LOCAL_FR").cycle_time_ns
 
 
 class LocalEcu(Ecu):
@@ -46,6 +55,9 @@ class LocalEcu(Ecu):
         if wait_ns is not None and wait_ns < 0:
             raise ValueError(f"wait_ns must be >= 0 or None, got {wait_ns}")
         super().__init__(f"LOCAL_{w}")
+        targets = FreshnessConfig(missed_cycles=TARGET_MISSED_CYCLES)
+        for name in (TARGETS_Z, TARGETS_Y):
+            self.health[name] = MessageHealth.for_message(name, targets)
         self.wheel = w
         self.index = WHEELS.index(w)
         self.wait_ns = wait_ns
@@ -73,6 +85,8 @@ class LocalEcu(Ecu):
         self.target_waits = 0
         self.target_wait_timeouts = 0
         self.passive_commands = 0
+        self.bad_frames = 0  # frames the codec rejected (CRC, DLC, range, counter, MAC)
+        self._bad_ns: int | None = None  # when the last one came
 
     # -- pairing -----------------------------------------------------------------------
     def _target_ready(self, sensor: Decoded) -> bool:
@@ -111,6 +125,9 @@ class LocalEcu(Ecu):
                 d = Decoded(d.name, d.frame_id, DecodeStatus.OUT_OF_RANGE)
             if not self.accept(d, now_ns):
                 continue
+            if not d.ok:
+                self.bad_frames += 1
+                self._bad_ns = now_ns
             if d.name == self.sensor_msg:
                 if self._pending is not None:  # a new cycle before the old one's target
                     self.target_wait_timeouts += 1
@@ -172,12 +189,15 @@ class LocalEcu(Ecu):
                                "CycleIndex": cycle})
 
     def faults(self, now_ns: int) -> int:
-        """Bit 0 target stale, 1 sensor stale, 2 wheel status stale, 3 force limited."""
+        """Bit 0 target stale, 1 sensor stale, 2 wheel status stale, 3 force limited, 4 a
+        bad frame received within the last Status period."""
         h = self.health
+        bad = self._bad_ns is not None and now_ns - self._bad_ns <= STATUS_PERIOD_NS
         return (int(not h[TARGETS_Z].valid(now_ns)) | int(not h[self.sensor_msg].valid(now_ns)) << 1
-                | int(not h[self.status_msg].valid(now_ns)) << 2 | int(self.limited) << 3)
+                | int(not h[self.status_msg].valid(now_ns)) << 2 | int(self.limited) << 3
+                | int(bad) << 4)
 
     def counters(self) -> dict[str, int]:
         return {"cycles": self.cycles, "target_waits": self.target_waits,
                 "target_wait_timeouts": self.target_wait_timeouts,
-                "passive_commands": self.passive_commands}
+                "passive_commands": self.passive_commands, "bad_frames": self.bad_frames}

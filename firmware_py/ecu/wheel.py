@@ -1,23 +1,45 @@
-"""Wheel ECU: the actuator's command gate and the ``WheelStatus_x`` content.
+"""Wheel ECU: the actuator's own command gate and the ``WheelStatus_x`` content.
 
-Applies the last valid command (``LocalCmd_x`` or ``CentralCmd_x``, per the controller
-configuration) through :class:`~firmware_py.comm.safety.WheelSafetyGate`: stale or
-invalid, or Mode PASSIVE -> zero force. Every good command is answered at once with
-``WheelStatus_x`` (CmdCounter = the command's AliveCounter, its CycleIndex, the applied
-force, the fault bits). A step without frames re-checks staleness: the force drops to
-zero the first time the command is stale (:meth:`WheelEcu.stale_at_ns` says when).
-The actuator's own sensed events (bump stop, lift-off) come in via :attr:`event_faults`.
+Obeys ``LocalCmd_x`` or ``CentralCmd_x`` (per the controller configuration) through
+:class:`~firmware_py.comm.safety.WheelGuard`, which is independent of the sender's gate:
+a command must answer the wheel's latest own ``WheelSensor_x`` frame (its CycleIndex and
+AliveCounter = the command's SensorCounter), else it is rejected; force, force rate and
+the force its Mode allows (PASSIVE: zero) are clamped to the calibration's limits.
+Frames the codec rejects (CRC, DLC, range, repeated counter, MAC) are counted; stale or
+invalid command -> zero force.
+
+The wheel ECU sees its own sensor frame: it receives the decoded ``WheelSensor_x`` it
+sent (the offline bus delivers it, the plant node hands it over after sending), so
+every command can be checked against the measurement it claims to answer.
+
+Every applied command is answered at once with ``WheelStatus_x``: CmdCounter = the
+command's AliveCounter, its CycleIndex, the applied force, the fault bits latched since
+the previous WheelStatus and the violation counters (mod 64). ``Status_WHEEL_x.Faults``
+(:meth:`WheelEcu.faults`) holds the same bits, each for one Status period after its
+event. A step without frames re-checks staleness (:meth:`WheelEcu.stale_at_ns` says when
+the force drops). The actuator's own sensed events (bump stop, lift-off) come in via
+:attr:`event_faults`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from firmware_py.comm.codec import Decoded, NodeState, WheelFault, get_database
-from firmware_py.comm.safety import WheelSafetyGate
+from firmware_py.calibration import ForceLimits
+from firmware_py.comm.codec import Decoded, DecodeStatus, NodeState, WheelFault, get_database
+from firmware_py.comm.freshness import FreshnessConfig
+from firmware_py.comm.safety import APPLIED, CLAMPED, WheelGuard
 from firmware_py.ecu.base import Ecu, Tx, cycle_index
 from firmware_py.ecu.table import transmitting_dbc_nodes
 from firmware_py.signals import WHEELS
+
+STATUS_PERIOD_NS = get_database().spec("Status_WHEEL_FR").cycle_time_ns
+COUNT_MOD = 64  # WheelStatus violation counters are 6 bits
+_BAD_STATUS = {DecodeStatus.BAD_CRC: WheelFault.CRC_ERROR,
+               DecodeStatus.BAD_DLC: WheelFault.CRC_ERROR,
+               DecodeStatus.OUT_OF_RANGE: WheelFault.CRC_ERROR,
+               DecodeStatus.REPEATED: WheelFault.COUNTER_ERROR,
+               DecodeStatus.BAD_MAC: WheelFault.MAC_ERROR}
 
 
 def command_message(wheel: str, controller: str) -> str | None:
@@ -36,63 +58,113 @@ def command_message(wheel: str, controller: str) -> str | None:
 
 class WheelEcu(Ecu):
     """Wheel ``wheel`` (FR, FL, RR, RL) commanded by ``controller`` (4wics, centralized,
-    passive: no command, zero force)."""
+    passive: no command, zero force), with the actuator ``limits`` of the controller's
+    calibration (required unless passive) and its control period ``period_ns``."""
 
-    def __init__(self, wheel: str, controller: str) -> None:
+    def __init__(self, wheel: str, controller: str, limits: ForceLimits | None = None,
+                 period_ns: int | None = None) -> None:
         w = wheel.upper()
         if w not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels: {', '.join(WHEELS)}")
         self.cmd_msg = command_message(w, controller)
-        super().__init__(f"WHEEL_{w}", (self.cmd_msg,) if self.cmd_msg else ())
+        self.sensor_msg = f"WheelSensor_{w}"
+        super().__init__(f"WHEEL_{w}", (self.cmd_msg, self.sensor_msg) if self.cmd_msg
+                         else (self.sensor_msg,))
+        if self.cmd_msg is not None and limits is None:
+            raise ValueError(f"WHEEL_{w} under {controller!r} needs the calibration's "
+                             "actuator limits")
         self.wheel = w
-        self.gate = WheelSafetyGate()
+        cfg = FreshnessConfig()
+        period = period_ns or get_database().spec(self.sensor_msg).cycle_time_ns
+        self.limits = limits
+        self.guard = WheelGuard(limits.force_max_N if limits else 1.0,
+                                limits.force_rate_max_N_s if limits else 1.0, period,
+                                self.health[self.cmd_msg].timeout_ns if self.cmd_msg
+                                else cfg.timeout_ns(period), cfg.max_consecutive_bad)
         self.reset()
 
     def reset(self) -> None:
         super().reset()
-        self.gate.reset()
-        self.force_N = 0.0  # applied force, N
-        self.gate_faults = WheelFault(0)
+        self.guard.reset()
+        self.gate_faults = WheelFault(0)  # COMMAND_TIMEOUT while the command is stale
         self.event_faults = WheelFault(0)  # set by the actuator's sensing (plant)
+        self._latched = WheelFault(0)  # events since the last WheelStatus
+        self._last_event_ns: dict[WheelFault, int] = {}  # for Status_WHEEL_x.Faults
         self.applied = 0
-        self.bad_commands = 0
+        self.bad_commands = 0  # frames the codec rejected
+        self.mac_rejects = 0
+        self.cmd_rejects = 0
+        self.limited = 0
         self.timeouts = 0
         self.state = NodeState.RUNNING
 
+    @property
+    def force_N(self) -> float:  # noqa: N802 - N, as the signal
+        """The applied force (N)."""
+        return self.guard.force_N
+
+    def _event(self, bit: WheelFault, now_ns: int) -> None:
+        self._latched |= bit
+        self._last_event_ns[bit] = now_ns
+
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
+        g = self.guard
         for d in rx:
-            if d.name != self.cmd_msg or not self.accept(d, now_ns):
+            if not self.accept(d, now_ns):
+                continue
+            if d.name == self.sensor_msg:
+                if d.ok:
+                    g.sensor(int(d.signals["CycleIndex"]), d.counter or 0, now_ns)
                 continue
             if not d.ok:
                 self.bad_commands += 1
+                g.bad_frame()
+                if d.status is DecodeStatus.BAD_MAC:
+                    self.mac_rejects += 1
+                self._event(_BAD_STATUS.get(d.status, WheelFault.CRC_ERROR), now_ns)
                 continue
-            g = self.gate.update(self.health[d.name], now_ns)
-            self.gate_faults = g.faults
-            self.force_N = g.force_N
+            if d.status is DecodeStatus.SKIPPED:
+                self._event(WheelFault.COUNTER_ERROR, now_ns)
+            s = d.signals
+            verdict, force = g.command(float(s["ForceCmd"]), int(s["Mode"]),
+                                       int(s["CycleIndex"]), int(s["SensorCounter"]), now_ns)
+            if verdict not in (APPLIED, CLAMPED):
+                self.cmd_rejects += 1
+                self._event(WheelFault.COMMAND_REJECTED, now_ns)
+                continue
+            if verdict == CLAMPED:
+                self.limited += 1
+                self._event(WheelFault.FORCE_SATURATED, now_ns)
+            self.gate_faults = WheelFault(0)
             self.applied += 1
             tx.append((f"WheelStatus_{self.wheel}", {
-                "CmdCounter": d.counter or 0, "AppliedForce": g.force_N,
-                "Faults": int(g.faults | self.event_faults),
-                "CycleIndex": cycle_index(d) or 0}))
-        if self.cmd_msg is not None and self.force_N != 0.0:
-            h = self.health[self.cmd_msg]
-            if h.stale(now_ns):
-                g = self.gate.update(h, now_ns)
-                self.force_N = g.force_N
-                self.gate_faults = g.faults
-                self.timeouts += 1
+                "CmdCounter": d.counter or 0, "AppliedForce": force,
+                "Faults": int(self._latched | self.event_faults),
+                "CycleIndex": cycle_index(d) or 0,
+                "MacRejects": self.mac_rejects % COUNT_MOD,
+                "CmdRejects": self.cmd_rejects % COUNT_MOD,
+                "LimitedCmds": self.limited % COUNT_MOD}))
+            self._latched = WheelFault(0)
+        if self.cmd_msg is not None and g.tick(now_ns):
+            self.gate_faults = WheelFault.COMMAND_TIMEOUT
+            self.timeouts += 1
         return tx
 
     def stale_at_ns(self) -> int | None:
         """The first time (ns) the current nonzero force's command is stale (None: no force)."""
-        if self.cmd_msg is None or self.force_N == 0.0:
-            return None
-        h = self.health[self.cmd_msg]
-        return None if h.last_good_ns is None else h.last_good_ns + h.timeout_ns + 1
+        return None if self.cmd_msg is None else self.guard.stale_at_ns()
 
     def faults(self, now_ns: int) -> int:
-        return int(self.gate_faults)
+        """``Status_WHEEL_x.Faults``: the timeout while stale, and every event bit
+        (CRC, counter, clamp, MAC, rejected) for one Status period after it happened."""
+        bits = self.gate_faults
+        for bit, t in self._last_event_ns.items():
+            if now_ns - t <= STATUS_PERIOD_NS:
+                bits |= bit
+        return int(bits)
 
     def counters(self) -> dict[str, int]:
-        return {"applied": self.applied, "bad": self.bad_commands, "timeouts": self.timeouts}
+        return {"applied": self.applied, "bad": self.bad_commands, "timeouts": self.timeouts,
+                "mac_rejected": self.mac_rejects, "rejected": self.cmd_rejects,
+                "limited": self.limited}

@@ -10,13 +10,16 @@ import math
 import pytest
 
 from firmware_py.comm import codec
-from firmware_py.comm.codec import Decoder, Encoder, Mode, WheelFault
+from firmware_py.comm.codec import Decoder, Encoder, Mode
 from firmware_py.comm.freshness import MessageHealth
 from firmware_py.comm.safety import (
+    APPLIED,
+    CLAMPED,
+    REJECTED,
     DecayShape,
     LocalGateConfig,
     LocalSafetyGate,
-    WheelSafetyGate,
+    WheelGuard,
     center_report_faults,
     missing_report_faults,
 )
@@ -94,40 +97,62 @@ def _cmd(enc: Encoder, force: float, mode: Mode = Mode.ACTIVE) -> tuple[int, byt
     )
 
 
-def test_wheel_gate_zero_within_three_cycles_of_loss() -> None:
-    enc, dec = Encoder("LOCAL_RR"), Decoder()
-    health = MessageHealth.for_message("LocalCmd_RR")
-    gate = WheelSafetyGate()
-    assert gate.update(health, 0).passive  # nothing received yet
+def _guard(rate: float = 200_000.0) -> WheelGuard:
+    return WheelGuard(3000.0, rate, CYCLE, 65 * MS)
+
+
+def test_wheel_guard_applies_only_commands_answering_its_latest_sensor_frame() -> None:
+    g = _guard()
+    assert g.command(500.0, Mode.ACTIVE, 0, 0, 0) == (REJECTED, 0.0)  # no sensor frame yet
+    g.sensor(5, 9, 0)
+    assert g.command(500.0, Mode.ACTIVE, 4, 9, MS) == (REJECTED, 0.0)  # older cycle
+    assert g.command(500.0, Mode.ACTIVE, 5, 8, MS) == (REJECTED, 0.0)  # other sensor frame
+    assert g.command(math.nan, Mode.ACTIVE, 5, 9, MS) == (REJECTED, 0.0)
+    assert g.command(500.0, Mode.ACTIVE, 5, 9, MS) == (APPLIED, 500.0)
+    assert g.command(700.0, Mode.ACTIVE, 5, 9, 2 * MS) == (REJECTED, 500.0)  # answered
+    g.sensor(6, 10, CYCLE)
+    assert g.command(700.0, Mode.ACTIVE, 6, 10, CYCLE + MS) == (APPLIED, 700.0)
+
+
+def test_wheel_guard_clamps_force_rate_and_mode() -> None:
+    g = _guard(rate=10_000.0)  # 200 N per 20 ms cycle
+    g.sensor(0, 0, 0)
+    assert g.command(4321.0, Mode.ACTIVE, 0, 0, 0) == (CLAMPED, 200.0)  # first: nominal dt
+    g.sensor(1, 1, 2 * CYCLE)  # a sensor frame was lost: dt 40 ms
+    assert g.command(4321.0, Mode.ACTIVE, 1, 1, 2 * CYCLE) == (CLAMPED, 600.0)
+    g = _guard()
+    for k, (want, mode) in enumerate([(4321.0, Mode.ACTIVE), (-5000.0, Mode.HOLD)]):
+        g.sensor(k, k, k * 10 * CYCLE)
+        assert g.command(want, mode, k, k, k * 10 * CYCLE)[1] == math.copysign(3000.0, want)
+    g.sensor(2, 2, 21 * CYCLE)
+    assert g.command(-1000.0, Mode.DECAY, 2, 2, 21 * CYCLE) == (APPLIED, -1000.0)
+    g.sensor(3, 3, 22 * CYCLE)  # a decay never grows, nor changes sign
+    assert g.command(-1500.0, Mode.DECAY, 3, 3, 22 * CYCLE) == (CLAMPED, -1000.0)
+    g.sensor(4, 4, 23 * CYCLE)
+    assert g.command(200.0, Mode.DECAY, 4, 4, 23 * CYCLE) == (CLAMPED, 0.0)
+    g = _guard(rate=1.0)
+    g.sensor(0, 0, 0)
+    g.force_N = 2500.0
+    assert g.command(2500.0, Mode.PASSIVE, 0, 0, 0) == (CLAMPED, 0.0)  # at once, not rate
+
+
+def test_wheel_guard_zero_within_three_cycles_of_loss_or_three_bad_frames() -> None:
+    g = _guard()
     last = 0
     for k in range(5):
         last = k * CYCLE
-        health.update(dec.decode(*_cmd(enc, 800.0)), last)
-        out = gate.update(health, last + MS)
-        assert out.force_N == pytest.approx(800.0) and not out.passive and out.faults == 0
-    assert out.cmd_counter == 4
+        g.sensor(k, k, last)
+        assert g.command(800.0, Mode.ACTIVE, k, k, last + MS)[1] == 800.0
+        assert not g.tick(last + MS)
     first_missing = last + CYCLE
-    # Still applied while only one or two frames are missing.
-    assert gate.update(health, last + 2 * CYCLE).force_N == pytest.approx(800.0)
-    # Zero force at the latest 3 cycles after the first missing command.
-    out = gate.update(health, first_missing + 3 * CYCLE)
-    assert out.force_N == 0.0 and out.passive and out.faults & WheelFault.COMMAND_TIMEOUT
-
-
-def test_wheel_gate_invalid_and_passive_commands() -> None:
-    enc, dec = Encoder("LOCAL_RR"), Decoder()
-    health = MessageHealth.for_message("LocalCmd_RR")
-    gate = WheelSafetyGate()
-    health.update(dec.decode(*_cmd(enc, 500.0)), 0)
-    fid, data = _cmd(enc, 500.0)
-    for k in range(3):  # three corrupted frames in a row -> invalid before the timeout
-        health.update(dec.decode(fid, bytes([data[0] ^ 0x55]) + data[1:]), (k + 1) * MS)
-    out = gate.update(health, 4 * MS)
-    assert out.passive and out.force_N == 0.0 and out.faults & WheelFault.CRC_ERROR
-    health.update(dec.decode(*_cmd(enc, 500.0, Mode.PASSIVE)), 5 * MS)
-    assert gate.update(health, 6 * MS).force_N == 0.0
-    health.update(dec.decode(*_cmd(enc, 500.0, Mode.DECAY)), 7 * MS)
-    assert gate.update(health, 8 * MS).force_N == pytest.approx(500.0)
+    assert g.stale_at_ns() == last + MS + 65 * MS + 1
+    assert not g.tick(last + 2 * CYCLE) and g.force_N == 800.0  # one or two missing
+    assert g.tick(first_missing + 3 * CYCLE) and g.force_N == 0.0
+    g.sensor(9, 9, 9 * CYCLE)
+    g.command(800.0, Mode.ACTIVE, 9, 9, 9 * CYCLE)
+    for _ in range(3):  # three corrupted frames in a row: invalid before the timeout
+        g.bad_frame()
+    assert g.tick(9 * CYCLE + MS) and g.force_N == 0.0
 
 
 def test_center_missing_report_bits() -> None:

@@ -15,7 +15,15 @@ from firmware_py.calibration import (
     default_calibration_path,
     load_calibration,
 )
-from firmware_py.comm.codec import Decoded, Decoder, Encoder, Mode, NodeState, WheelFault
+from firmware_py.comm.codec import (
+    Decoded,
+    Decoder,
+    DecodeStatus,
+    Encoder,
+    Mode,
+    NodeState,
+    WheelFault,
+)
 from firmware_py.ecu import CenterEcu, CentralizedEcu, LocalEcu, WheelEcu
 from firmware_py.ecu.table import NODE_NAMES, controller_nodes
 
@@ -44,7 +52,7 @@ class Frames:
     def sensor(self, k: int, acc: float = 0.0, wheel: str = "FR") -> Decoded:
         return self.make(f"WHEEL_{wheel}", f"WheelSensor_{wheel}", {
             "SprungAcc": acc, "UnsprungAcc": 0.0, "SuspDefl": 0.0, "SuspDeflRate": 0.0,
-            "SprungAccY": 0.0, "CycleIndex": k % 16})
+            "SprungAccY": 0.0, "CycleIndex": k % 16, "CycleCount": k})
 
     def target(self, k: int, acc: float = 0.0) -> Decoded:
         return self.make("CENTER", "CenterTargetsZ", {
@@ -127,9 +135,9 @@ def test_local_lost_target_holds_then_decays_then_goes_passive() -> None:
         cmd = cmd_of(ecu.step([f.sensor(k)], k * CYCLE))
         assert cmd["Mode"] == Mode.ACTIVE
     modes = []
-    for k in range(5, 30):  # targets stop; stale 65 ms after the last one (80 ms)
+    for k in range(5, 30):  # targets stop; stale 45 ms after the last one: at 60 ms
         modes.append(Mode(cmd_of(ecu.step([f.sensor(k)], k * CYCLE))["Mode"]))
-    assert modes[:3] == [Mode.ACTIVE] * 3
+    assert modes[:3] == [Mode.ACTIVE, Mode.ACTIVE, Mode.HOLD]  # 40 ms after the first miss
     assert Mode.HOLD in modes and Mode.DECAY in modes and modes[-1] is Mode.PASSIVE
     order = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] is not m]
     assert order == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY, Mode.PASSIVE]
@@ -147,7 +155,8 @@ def test_local_garbage_and_stale_sensor() -> None:
     enc = f.enc["WHEEL_FR"]
     fid, data = enc.encode("WheelSensor_FR", {"SprungAcc": 0.0, "UnsprungAcc": 0.0,
                                               "SuspDefl": 0.0, "SuspDeflRate": 0.0,
-                                              "SprungAccY": 0.0, "CycleIndex": 4})
+                                              "SprungAccY": 0.0, "CycleIndex": 4,
+                                              "CycleCount": 4})
     bad = f.dec.decode(fid, bytes([data[0] ^ 0x55]) + data[1:])
     assert not bad.ok
     # one bad frame while the sensor message is still valid: the cycle is skipped
@@ -190,40 +199,76 @@ def test_local_reset_restarts_identically() -> None:
     assert a == b
 
 
-def _cmd(f: Frames, k: int, force: float, mode: Mode = Mode.ACTIVE) -> Decoded:
+def _cmd(f: Frames, k: int, force: float, mode: Mode = Mode.ACTIVE,
+         sensor_counter: int | None = None) -> Decoded:
     return f.make("LOCAL_RR", "LocalCmd_RR", {"ForceCmd": force, "TargetCounter": 0,
-                                               "SensorCounter": 0, "Mode": int(mode),
+                                               "SensorCounter": k % 16 if sensor_counter is None
+                                               else sensor_counter, "Mode": int(mode),
                                                "CycleIndex": k % 16})
 
 
-def test_wheel_applies_commands_and_drops_to_zero_when_stale() -> None:
+def _wheel(controller: str = "4wics") -> WheelEcu:
+    return WheelEcu("RR", controller, cal4().limits, CYCLE)
+
+
+def test_wheel_applies_commands_answering_its_sensor_frames_and_drops_to_zero_when_stale(
+        ) -> None:
     f = Frames()
-    ecu = WheelEcu("RR", "4wics")
+    ecu = _wheel()
     for k in range(5):
-        tx = ecu.step([_cmd(f, k, 800.0)], k * CYCLE)
+        ecu.step([f.sensor(k, wheel="RR")], k * CYCLE)  # its own frame, AliveCounter k
+        tx = ecu.step([_cmd(f, k, 800.0)], k * CYCLE + MS)
         assert tx[0][0] == "WheelStatus_RR" and tx[0][1]["CycleIndex"] == k
         assert tx[0][1]["AppliedForce"] == pytest.approx(800.0)
-    last = 4 * CYCLE
+    last = 4 * CYCLE + MS
     assert ecu.stale_at_ns() == last + 65 * MS + 1
     ecu.step([], last + 65 * MS)
     assert ecu.force_N == pytest.approx(800.0)
     ecu.step([], last + 65 * MS + 1)
     assert ecu.force_N == 0.0 and ecu.faults(last + 66 * MS) & WheelFault.COMMAND_TIMEOUT
     assert ecu.timeouts == 1
+    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)
     ecu.step([_cmd(f, 9, 300.0, Mode.PASSIVE)], 9 * CYCLE)
     assert ecu.force_N == 0.0
     assert WheelEcu("RR", "passive").step([_cmd(f, 10, 300.0)], 0) == []
     # the command message comes from the node table: who transmits in that configuration
-    assert WheelEcu("FL", "centralized").cmd_msg == "CentralCmd_FL"
+    assert WheelEcu("FL", "centralized", cal4().limits).cmd_msg == "CentralCmd_FL"
     with pytest.raises(ValueError, match="unknown controller"):
         WheelEcu("FL", "lqr")
+    with pytest.raises(ValueError, match="actuator limits"):
+        WheelEcu("FL", "4wics")
+
+
+def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -> None:
+    f = Frames()
+    ecu = _wheel()
+    ecu.step([f.sensor(0, wheel="RR")], 0)
+    assert ecu.step([_cmd(f, 0, 900.0, sensor_counter=3)], MS) == []  # not its frame
+    assert ecu.step([_cmd(f, 1, 900.0)], MS) == []  # a later cycle than it measured
+    assert ecu.force_N == 0.0 and ecu.cmd_rejects == 2
+    assert ecu.faults(MS) & WheelFault.COMMAND_REJECTED
+    tx = ecu.step([_cmd(f, 0, 4321.0)], 2 * MS)  # the calibrated limit is 3000 N
+    assert ecu.force_N == 3000.0 and ecu.limited == 1
+    st = tx[0][1]
+    assert st["AppliedForce"] == 3000.0 and st["CmdRejects"] == 2 and st["LimitedCmds"] == 1
+    assert st["Faults"] & WheelFault.COMMAND_REJECTED and st["Faults"] & WheelFault.FORCE_SATURATED
+    ecu.step([f.sensor(1, wheel="RR")], CYCLE)
+    st = ecu.step([_cmd(f, 1, 3000.0)], CYCLE + MS)[0][1]
+    assert not st["Faults"] & (WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
+    # the Status frame keeps an event bit for one Status period (500 ms)
+    assert ecu.faults(CYCLE + 400 * MS) & WheelFault.FORCE_SATURATED
+    assert not ecu.faults(3 * MS + 501 * MS) & WheelFault.FORCE_SATURATED
+    bad = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_MAC)
+    ecu.step([bad], CYCLE + 2 * MS)
+    assert ecu.mac_rejects == 1 and ecu.force_N == 3000.0  # a rejected frame changes nothing
+    assert ecu.faults(CYCLE + 3 * MS) & WheelFault.MAC_ERROR
 
 
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:
     f = Frames()
     ecu = CenterEcu(cal4(), 60 / 3.6)
     pv = f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0, "RoadY_FR": 0.0,
-                                        "RoadY_FL": 0.0, "CycleIndex": 7})
+                                        "RoadY_FL": 0.0, "CycleIndex": 7, "CycleCount": 7})
     tx = ecu.step([pv], 0)
     assert [n for n, _ in tx] == ["CenterTargetsZ", "CenterTargetsY"]
     assert all(s["CycleIndex"] == 7 for _, s in tx)
