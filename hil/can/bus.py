@@ -211,6 +211,8 @@ def open_bus(
                 f"'ip link add {channel} type vcan' not done); {_FALLBACK_HINT}"
             )
     args = {**resolved.kwargs, **kwargs}
+    if resolved.interface == "socketcan":
+        args.setdefault("fd", True)  # the DBC's 12- and 20-byte frames are CAN FD (mtu 72)
     try:
         bus = can.Bus(
             interface=resolved.interface,

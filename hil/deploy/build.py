@@ -28,6 +28,7 @@ from hil.deploy.manifest import (
     DBC_NAME,
     FORMAT,
     FORMAT_VERSION,
+    KEYS_NAME,
     MANIFEST_NAME,
     sha256,
 )
@@ -96,13 +97,18 @@ def source_files() -> dict[str, bytes]:
 
 
 def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None = None,
-                 params: str | None = None, controller: str | None = None) -> BuildResult:
+                 params: str | None = None, controller: str | None = None,
+                 keys: str | Path | None = None) -> BuildResult:
     """Write ``out_dir/NAME.pyz`` for controller node ``name``; ValueError for bad input.
 
     ``calibration``: the file to freeze in (default: the shipped one of the node's kind),
     checked against the vehicle ``params`` (None: the paper set) whose fingerprint the
-    bundle carries; ``controller``: the configuration (default: the node's first).
+    bundle carries; ``controller``: the configuration (default: the node's first);
+    ``keys``: the key file whose keys of this node's pairs are provisioned (None: the
+    public development set, named so in the manifest).
     """
+    from firmware_py.comm.keys import key_file_data, load_keys
+    from firmware_py.comm.secoc import key_check_value
     from plant_sim.params import fingerprint, load_params
 
     spec = node(name)
@@ -120,8 +126,11 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
     cal = load_calibration(cal_path, expected_fingerprint=fp)
     if cal.kind != kind:
         raise ValueError(f"{cal_path}: node {name} needs a {kind!r} calibration, got {cal.kind!r}")
+    ring = load_keys(keys, spec.dbc_nodes)  # KeyFileError (ValueError): one line
     files = source_files()
     files[CALIBRATION_NAME] = cal_path.read_bytes()
+    files[KEYS_NAME] = (json.dumps(key_file_data(
+        {p: k.key for p, k in ring.keys.items()}, ring.name), indent=1) + "\n").encode()
     parts = {k: sha256(v) for k, v in sorted(files.items())}
     manifest: dict[str, Any] = {
         "format": FORMAT,
@@ -140,6 +149,8 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
                         "vehicle_name": cal.vehicle_name, "source": cal_path.name,
                         "sha256": parts[CALIBRATION_NAME]},
         "dbc": {"file": DBC_PATH.name, "sha256": parts[DBC_NAME]},
+        "keys": {"name": ring.name, "pairs": [f"{a}->{b}" for a, b in ring.pairs()],
+                 "kcv": [key_check_value(ring.keys[p].key) for p in ring.pairs()]},
         "vehicle_fingerprint": fp,
         "vehicle_name": vehicle.name,
         "parts": parts,

@@ -19,7 +19,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from hil.deploy.manifest import CALIBRATION_NAME, BundleError, verify
+from hil.deploy.manifest import CALIBRATION_NAME, KEYS_NAME, BundleError, verify
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -104,6 +104,16 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
     except (ValueError, KeyError) as exc:
         return _fail(node, f"calibration: {exc}")
+    from firmware_py.comm.keys import KeyFileError, keys_from_data
+
+    try:  # the node's pair keys, each checked against its KCV: one line if any is wrong
+        with zipfile.ZipFile(archive) as z:
+            key_data = json.loads(z.read(KEYS_NAME)) if KEYS_NAME in z.namelist() else None
+        if key_data is None:
+            raise KeyFileError("bundle has no keys.json (rebuild with --keys FILE)")
+        keys = keys_from_data(key_data, "bundle keys", (ecu.dbc_node,))
+    except (KeyFileError, ValueError) as exc:
+        return _fail(node, f"keys: {exc}")
     filters = EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
     try:
         bus = open_bus(args.bus, can_filters=filters)
@@ -114,7 +124,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         bus_owner_check(bus, ecu.dbc_node, listen)
         bus.set_filters(EcuRunner.filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
         runner = EcuRunner(ecu, bus, cal.control_period_ns, lockstep=args.clock == "lockstep",
-                           lockstep_wait_s=args.lockstep_timeout_ms / 2e3)
+                           lockstep_wait_s=args.lockstep_timeout_ms / 2e3, keys=keys)
 
         def _stop(signum: int, frame: FrameType | None) -> None:
             runner.stop_requested = True

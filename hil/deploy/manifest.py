@@ -17,6 +17,7 @@ from typing import Any
 
 MANIFEST_NAME = "MANIFEST.json"
 CALIBRATION_NAME = "calibration.json"
+KEYS_NAME = "keys.json"  # the node's SecOC pair keys (fourwics-keys format)
 DBC_NAME = "dbc/fourwics.dbc"
 FORMAT = "fourwics-firmware-bundle"
 FORMAT_VERSION = 1

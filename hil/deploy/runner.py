@@ -31,6 +31,7 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
+from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu, Tx
 from hil.runtime.clock import Clock, MonotonicClock
 from hil.runtime.rate import Rate
@@ -111,7 +112,8 @@ class EcuRunner:
     """One ECU application on one bus (``lockstep``: ECU time from trigger frames)."""
 
     def __init__(self, ecu: Ecu, bus: can.BusABC, period_ns: int, *, lockstep: bool,
-                 lockstep_wait_s: float = 0.1, clock: Clock | None = None) -> None:
+                 lockstep_wait_s: float = 0.1, clock: Clock | None = None,
+                 keys: KeyRing | None = None) -> None:
         self.ecu = ecu
         self.bus = bus
         self.period_ns = period_ns
@@ -120,8 +122,9 @@ class EcuRunner:
         self.clock = clock or MonotonicClock()
         self.trigger = getattr(ecu, "trigger", "")
         db = get_database()
-        self.encoder = Encoder(ecu.dbc_node)
-        self.decoder = Decoder()
+        fresh = Freshness()  # the node's SecOC freshness manager (encoder and decoder)
+        self.encoder = Encoder(ecu.dbc_node, keys=keys, freshness=fresh)
+        self.decoder = Decoder(keys=keys, nodes=(ecu.dbc_node,), freshness=fresh)
         self.monitored = frozenset(ecu.rx_messages)
         self.rx_ids = frozenset(db.spec(n).frame_id for n in self.monitored)
         self.own_ids = frozenset(db.spec(n).frame_id for n in db.tx_allowlist(ecu.dbc_node))
@@ -184,9 +187,10 @@ class EcuRunner:
             self.encode_errors += 1
             log.error("cannot encode %s: %s", name, exc)
             return
+        fd = len(data) > 8  # CAN FD frames, with bit rate switch
         try:
             self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
-                                      timestamp=time.time()))
+                                      timestamp=time.time(), is_fd=fd, bitrate_switch=fd))
         except (can.CanError, OSError) as exc:
             log.warning("send %s failed: %s", name, exc)
             return

@@ -50,7 +50,13 @@ RECOVER_LIMIT_MS = 200.0  # frame faults: back to control within 10 cycles of th
 RESTART_RECOVER_LIMIT_MS = 10000.0  # a restarted Python node: start-up, 1.5-9 s loaded here
 CYCLE_S = 0.02
 WHEELS = ("FR", "FL", "RR", "RL")
-_COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR)
+_COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR
+                   | WheelFault.MAC_ERROR | WheelFault.COMMAND_REJECTED)
+LOG_LOSS_LIMIT_S = 0.1  # a killed logger loses at most this much of the frames before it
+# WheelStatus_x violation counters (6 bits, mod 64): the wheel ECU's own account
+WHEEL_COUNTERS = {"mac_rejected": "MacRejects", "gate_rejected": "CmdRejects",
+                  "clamped": "LimitedCmds"}
+WHEEL_COUNT_MOD = 64
 
 
 @dataclass(frozen=True)
@@ -273,6 +279,25 @@ def _first(ts: list[float], vs: list[Any], after: float, pred: Callable[[Any], b
     return None
 
 
+def wheel_counts(view: LogView, start: float, end: float,
+                 wheels: Sequence[str] = WHEELS) -> dict[str, int]:
+    """What the wheel ECUs counted in ``[start, end)``: MACs that failed, commands their
+    gate rejected, commands it clamped (the WheelStatus counters' increments, mod 64:
+    the log has a WheelStatus frame per applied command, far fewer than 64 events apart)."""
+    out = dict.fromkeys(WHEEL_COUNTERS, 0)
+    for w in wheels:
+        name = f"WheelStatus_{w}"
+        for key, signal in WHEEL_COUNTERS.items():
+            ts, vs = view.series(name, signal)
+            before = [v for t, v in zip(ts, vs, strict=True) if t < start]
+            last = int(before[-1]) if before else 0
+            for t, v in zip(ts, vs, strict=True):
+                if start <= t < end:
+                    out[key] += (int(v) - last) % WHEEL_COUNT_MOD
+                    last = int(v)
+    return out
+
+
 def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dict[str, Any],
           events: list[dict[str, Any]], outcome_crashed: list[str],
           run_dir: Path, analyze_ok: bool | None) -> dict[str, Any]:
@@ -330,6 +355,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             spoof_frames += 1
     if spec.kind == "spoof":
         injected = spoof_frames
+    # the wheel ECUs' own counts (the log's decoder has no keys: MAC failures and the
+    # gate's verdicts are only known to the wheels, which report them in WheelStatus)
+    counts = wheel_counts(view, start, win_end)
+    rejected += counts["mac_rejected"] + counts["gate_rejected"]
     # applied force and command mode of the affected wheel
     tf, force = view.series(f"WheelStatus_{w}", "AppliedForce")
     tm, mode = view.series(f"LocalCmd_{w}", "Mode")
@@ -337,8 +366,8 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     if spec.kind == "spoof":
         spoof_applied = sum(1 for t, f in zip(tf, force, strict=True)
                             if start <= t < win_end and abs(f - spec.force_N) < 0.5)
-        rejected += max(spoof_frames - spoof_applied, 0)
         checks["no_spoofed_command_applied"] = spoof_applied == 0
+        checks["spoofed_frames_rejected"] = counts["mac_rejected"] >= spoof_frames > 0
     # safe state, timed from the fault's onset on the bus: the first affected frame that
     # did not arrive intact (the one due a cycle after the last good one before the fault)
     onset = start if case.clock == "lockstep" else fault_onset(view, case, start, win_end)
@@ -369,8 +398,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
                                    and time_to_recover <= case.recover_limit_ms)
     if case.needs_rejects:  # bad frames rejected, or at least their counter jumps counted
         checks["detected_and_counted"] = rejected + flagged > 0
-    if spec.kind == "replay":  # an authentic old frame must not be applied as new
-        checks["no_stale_command_applied"] = injected - rejected <= 0
+    if spec.kind == "replay":  # an authentic old frame must not be applied as new: the
+        # wheel rejects every one (its MAC's freshness value is an old cycle's)
+        checks["no_stale_command_applied"] = (
+            injected > 0 and counts["mac_rejected"] + counts["gate_rejected"] >= injected)
     # other wheels keep controlling: ACTIVE commands applied with force through the fault
     if not case.all_wheels:
         others = [x for x in WHEELS if x != w] if case.on_wheel else list(WHEELS)
@@ -389,12 +420,14 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
                                 if start - 0.2 <= t < win_end + 0.5)])
     checks["travel_within_0.1m"] = travel <= TRAVEL_LIMIT_M
     # frames lost in the log
+    log_tail_ms = None
     if spec.kind == "kill" and spec.node == "logger":
         last = (view.log_ns[-1] - view.t0_ns) / 1e9 if view.log_ns else 0.0
         tail_s = max(start - last, 0.0)
+        log_tail_ms = round(tail_s * 1e3, 1)
         rate = len(view.t) / max(last, 1e-9)
         lost += round(tail_s * rate)
-        checks["log_tail_within_one_chunk"] = tail_s <= 1.0 + 0.1  # writer flush interval
+        checks["log_tail_within_100ms"] = tail_s <= LOG_LOSS_LIMIT_S
         checks["analyze_reads_log"] = bool(analyze_ok)
     else:
         checks["no_frames_lost"] = lost == 0
@@ -409,8 +442,12 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         "time_to_safe_ms": time_to_safe if case.needs_safe else None,
         "onset_s": round(onset, 3), "safe_evidence": evidence,
         "time_to_recover_ms": time_to_recover,
-        "max_travel_m": round(travel, 4), "frames_lost": lost, "crashed_nodes": crashed,
-        "spoofed_applied": spoof_applied, "checks": checks, "pass": all(checks.values()),
+        "max_travel_m": round(travel, 4), "frames_lost": lost, "log_tail_ms": log_tail_ms,
+        "crashed_nodes": crashed,
+        "spoofed_applied": spoof_applied, "mac_rejected": counts["mac_rejected"],
+        "limit_violations": counts["gate_rejected"] + counts["clamped"],
+        "wheel_gate": {"rejected": counts["gate_rejected"], "clamped": counts["clamped"]},
+        "checks": checks, "pass": all(checks.values()),
     }
 
 
@@ -460,7 +497,9 @@ def _failed_row(pf: PlannedFault, run_dir: Path, why: str) -> dict[str, Any]:
             "end_s": None, "injected": 0, "rejected": 0, "flagged": 0, "status_faults": 0,
             "time_to_safe_ms": None, "time_to_recover_ms": None, "onset_s": None,
             "max_travel_m": None, "frames_lost": 0, "crashed_nodes": [],
-            "spoofed_applied": 0, "checks": {"run_completed": False}, "pass": False,
+            "spoofed_applied": 0, "mac_rejected": 0, "limit_violations": 0,
+            "wheel_gate": {"rejected": 0, "clamped": 0},
+            "checks": {"run_completed": False}, "pass": False,
             "error": why}
 
 
@@ -537,14 +576,15 @@ def markdown(data: dict[str, Any]) -> str:
              f"restart: a Python node's start-up), travel within +/-{TRAVEL_LIMIT_M} m. "
              f"Freshness timeout {data['freshness_timeout_ms']:g} ms after the last good "
              "frame.", "",
-             "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) "
-             "| time to recover (ms) | max travel (m) | frames lost | crashed | pass "
-             "| failed checks |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| fault | clock | injected | rejected | MAC rejected | limit violations | flagged "
+             "| Status faults | time to safe (ms) | time to recover (ms) | max travel (m) "
+             "| frames lost | crashed | pass | failed checks |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["faults"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
         lines.append(
             f"| {r['fault']} | {r['clock']} | {r['injected']} | {r['rejected']} | "
+            f"{r.get('mac_rejected', 0)} | {r.get('limit_violations', 0)} | "
             f"{r['flagged']} | {r['status_faults']} | "
             f"{_fmt(r['time_to_safe_ms'])} | {_fmt(r['time_to_recover_ms'])} | "
             f"{_fmt(r['max_travel_m'])} | {r['frames_lost']} | "

@@ -75,7 +75,10 @@ def _copy(msg: can.Message, data: bytes | bytearray | None = None,
         is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
         is_error_frame=msg.is_error_frame, channel=msg.channel,
         dlc=len(msg.data) if data is None else len(data),
-        data=bytes(msg.data if data is None else data), is_fd=msg.is_fd)
+        data=bytes(msg.data if data is None else data),
+        # a frame longer than 8 bytes can only be FD; a shortened FD frame stays FD
+        is_fd=msg.is_fd or len(msg.data if data is None else data) > 8,
+        bitrate_switch=msg.bitrate_switch)
 
 
 def flip_bits(data: bytes, n: int, rng: random.Random) -> bytes:

@@ -27,13 +27,13 @@ from firmware_py.comm.codec import (
     CanDatabase,
     Decoder,
     DecodeStatus,
+    decode,
+    encode,
     get_database,
 )
 from firmware_py.comm.e2e import e2e_crc
 from firmware_py.ecu.base import Ecu
 from firmware_py.signals import WHEELS
-
-DBC_FORCE_LIMIT_N = 6000.0  # ForceCmd / AppliedForce range in the DBC
 
 
 class FuzzTarget(Protocol):
@@ -69,11 +69,14 @@ class CodecTarget:
 class EcuTarget:
     """Any ECU application (:class:`firmware_py.ecu.base.Ecu`): each frame is decoded,
     accepted and stepped like the node runner does; every signal it sends must be finite,
-    and ``ForceCmd``/``AppliedForce`` within ``force_limit_N``."""
+    ``ForceCmd``/``AppliedForce`` within ``force_limit_N`` and a signal named in
+    ``limits`` within its bound."""
 
-    def __init__(self, name: str, ecu: Ecu, force_limit_N: float) -> None:
+    def __init__(self, name: str, ecu: Ecu, force_limit_N: float,
+                 limits: dict[str, float] | None = None) -> None:
         self.name = name
         self.ecu = ecu
+        self.limits = dict(limits or {})
         db = get_database()
         self.rx_ids: tuple[int, ...] = tuple(db.spec(n).frame_id for n in ecu.rx_messages)
         self.decoder = Decoder()
@@ -91,15 +94,42 @@ class EcuTarget:
         for _msg, sig in tx:
             for k, v in sig.items():
                 limit = self.limit_N if k in ("ForceCmd", "AppliedForce") else math.inf
-                out.append((k, float(v), limit))
+                out.append((k, float(v), self.limits.get(k, limit)))
         return out
 
 
-def wheel_target(wheel: str) -> EcuTarget:
-    """The wheel ECU of ``wheel`` under 4WICS commands."""
-    from firmware_py.ecu.wheel import WheelEcu
+class WheelTarget(EcuTarget):
+    """A wheel ECU under 4WICS commands. Its applied force must stay within the
+    calibration's actuator limit (not the DBC's wider signal range). Half of the
+    authentic-looking commands are re-stamped to answer the wheel's latest sensor frame
+    (CycleIndex, SensorCounter), so the limits, not only the freshness check, see them."""
 
-    return EcuTarget(f"wheel_{wheel.lower()}", WheelEcu(wheel, "4wics"), DBC_FORCE_LIMIT_N)
+    def __init__(self, wheel: str) -> None:
+        from firmware_py.ecu.wheel import WheelEcu
+
+        cal = load_calibration(default_calibration_path("4wics"))
+        ecu = WheelEcu(wheel, "4wics", cal.limits, cal.control_period_ns)
+        super().__init__(f"wheel_{wheel.lower()}", ecu, cal.limits.force_max_N)
+        db = get_database()
+        self.cmd_id = db.spec(f"LocalCmd_{wheel}").frame_id
+        self.sensor_id = db.spec(f"WheelSensor_{wheel}").frame_id
+        self.rng = random.Random(self.cmd_id)
+        self.latest: tuple[int, int] | None = None  # (CycleIndex, AliveCounter)
+
+    def feed(self, frame_id: int, data: bytes, now_ns: int) -> list[tuple[str, float, float]]:
+        d = decode(frame_id, data)
+        if frame_id == self.sensor_id and d.ok:
+            self.latest = (int(d.signals["CycleIndex"]), d.counter or 0)
+        elif frame_id == self.cmd_id and d.ok and self.latest and self.rng.random() < 0.5:
+            sig = {k: v for k, v in d.signals.items() if k != "CRC"}  # its AliveCounter too
+            sig["CycleIndex"], sig["SensorCounter"] = self.latest
+            frame_id, data = encode(frame_id, sig)
+        return super().feed(frame_id, data, now_ns)
+
+
+def wheel_target(wheel: str) -> EcuTarget:
+    """The wheel ECU of ``wheel`` under 4WICS commands (:class:`WheelTarget`)."""
+    return WheelTarget(wheel)
 
 
 def local_target(wheel: str) -> EcuTarget:
@@ -112,11 +142,15 @@ def local_target(wheel: str) -> EcuTarget:
 
 
 def center_target(speed_m_s: float = 60 / 3.6) -> EcuTarget:
-    """The center ECU (its targets must be finite; the encoder saturates their range)."""
+    """The center ECU: its targets must be finite and within the range the DBC declares
+    for them (``AccZ_x`` +/-20, ``AccY_x`` +/-10 m/s^2: what a local may receive)."""
     from firmware_py.ecu.center import CenterEcu
 
     cal = load_calibration(default_calibration_path("4wics"))
-    return EcuTarget("center", CenterEcu(cal, speed_m_s), math.inf)
+    db = get_database()
+    limits = {sig: max(abs(lo), abs(hi)) for name in ("CenterTargetsZ", "CenterTargetsY")
+              for sig, lo, hi, _tol in db.ranges(name) if sig.startswith("Acc")}
+    return EcuTarget("center", CenterEcu(cal, speed_m_s), math.inf, limits)
 
 
 def default_targets() -> list[FuzzTarget]:
@@ -145,10 +179,10 @@ class FrameSource:
             n = r.randint(0, 8)
             return r.getrandbits(11), r.randbytes(n)
         spec = r.choice(self.aim) if r.random() < 0.5 else r.choice(self.specs)
-        data = r.randbytes(8)
-        if kind < 0.4:  # wrong length
-            n = r.choice([k for k in range(9) if k != spec.dlc])
-            return spec.frame_id, data[:n]
+        data = r.randbytes(max(spec.dlc, 8))
+        if kind < 0.4:  # wrong length (a classic or an FD length)
+            n = r.choice([k for k in (*range(9), 12, 16, 20) if k != spec.dlc])
+            return spec.frame_id, r.randbytes(n)
         if kind >= 2 / 3:  # authentic-looking: valid E2E CRC over random signals
             i = spec.crc_byte_index
             data = data[:i] + bytes((e2e_crc(spec.data_id, data, i),)) + data[i + 1:]

@@ -41,7 +41,9 @@ def spoof_frames(names: Sequence[str], force_N: float, encoder: Encoder) -> list
         if "Mode" in sig:
             sig["Mode"] = 0  # ACTIVE
         fid, data = encoder.encode(name, sig)
-        out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        fd = len(data) > 8
+        out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                               bitrate_switch=fd))
     return out
 
 

@@ -50,7 +50,8 @@ def frame_templates(names: Sequence[str] | None = None) -> list[tuple[str, list[
         frames = []
         for k in range(codec.COUNTER_MODULO):
             fid, data = codec.encode(spec.name, {**base, codec.COUNTER_SIGNAL: k}, db=db)
-            frames.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            frames.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                      is_fd=len(data) > 8, bitrate_switch=len(data) > 8))
         out.append((spec.name, frames))
     return out
 

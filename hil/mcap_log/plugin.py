@@ -98,6 +98,8 @@ class MCAPReader(MessageReader):
                 dlc=fr.dlc,
                 data=fr.data,
                 channel=fr.channel,
+                is_fd=len(fr.data) > 8,
+                bitrate_switch=len(fr.data) > 8,
                 check=False,
             )
 

@@ -47,6 +47,7 @@ def raw_schema() -> bytes:
             "id": {"type": "integer", "description": "Arbitration id (11 or 29 bit)."},
             "is_extended": {"type": "boolean", "description": "29-bit identifier."},
             "dlc": {"type": "integer", "description": "Data length code (bytes)."},
+            "is_fd": {"type": "boolean", "description": "CAN FD frame (more than 8 bytes)."},
             "data": {
                 "type": "string",
                 "description": "Payload bytes as a lower-case hex string, 2 chars a byte.",
@@ -101,6 +102,7 @@ def raw_payload(
     channel_json: str,
     is_error_frame: bool,
     is_remote_frame: bool,
+    is_fd: bool = False,
 ) -> bytes:
     """Serialise one frame as a ``/can/raw`` JSON message.
 
@@ -110,7 +112,9 @@ def raw_payload(
     ext = "true" if is_extended else "false"
     err = "true" if is_error_frame else "false"
     rtr = "true" if is_remote_frame else "false"
+    fd = "true" if is_fd else "false"
     return (
         f'{{"id":{arbitration_id},"is_extended":{ext},"dlc":{dlc},"data":"{data.hex()}",'
-        f'"channel":{channel_json},"is_error_frame":{err},"is_remote_frame":{rtr}}}'
+        f'"channel":{channel_json},"is_error_frame":{err},"is_remote_frame":{rtr},'
+        f'"is_fd":{fd}}}'
     ).encode()

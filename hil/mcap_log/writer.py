@@ -205,6 +205,7 @@ class McapCanWriter:
             channel=msg.channel,
             is_error_frame=bool(msg.is_error_frame),
             is_remote_frame=bool(msg.is_remote_frame),
+            is_fd=bool(msg.is_fd),
         )
 
     def write_frame(
@@ -219,8 +220,10 @@ class McapCanWriter:
         channel: str | int | None = None,
         is_error_frame: bool = False,
         is_remote_frame: bool = False,
+        is_fd: bool | None = None,
     ) -> None:
-        """Log one frame. ``publish_time_ns`` (send time) defaults to ``log_time_ns``.
+        """Log one frame. ``publish_time_ns`` (send time) defaults to ``log_time_ns``;
+        ``is_fd`` defaults to a payload longer than 8 bytes.
 
         Unknown or malformed frames go to ``/can/raw`` only and are counted in
         :attr:`stats`; they never raise. Frames after :meth:`close` are dropped (counted).
@@ -239,7 +242,8 @@ class McapCanWriter:
             if cj is None:
                 cj = self._channel_json[channel] = json.dumps(channel)
             payload = raw_payload(
-                arbitration_id, is_extended, n_dlc, data, cj, is_error_frame, is_remote_frame
+                arbitration_id, is_extended, n_dlc, data, cj, is_error_frame, is_remote_frame,
+                len(data) > 8 if is_fd is None else is_fd,
             )
             self._mcap.add_message(
                 self._raw_channel, log_time_ns, payload, pub, self._raw_seq & 0xFFFFFFFF
@@ -314,6 +318,18 @@ class McapCanWriter:
             self._chunk_start_ns = None
 
     # -- lifecycle -------------------------------------------------------------------
+
+    def flush_if_older(self, now_ns: int) -> bool:
+        """Close the chunk being filled if its first frame is ``flush_interval_s`` older
+        than ``now_ns`` (same clock as the log times): a quiet bus loses no more either.
+        True if it flushed."""
+        with self._lock:
+            start = self._chunk_start_ns
+            if self._closed or start is None or now_ns - start < self._flush_interval_ns:
+                return False
+            self._mcap.flush()
+            self._chunk_start_ns = None
+            return True
 
     def flush(self) -> None:
         """Close the chunk being filled and hand it to the OS now."""

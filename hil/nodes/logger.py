@@ -31,7 +31,7 @@ from hil.can.topology import MultiBus, open_process_bus
 from hil.can.udp_stamped import STAMPED_INTERFACE, UdpStampedBus
 from hil.mcap_log import CodecFrameDecoder, McapCanWriter, seconds_to_ns
 from hil.runtime.config import RunConfig
-from hil.runtime.node import POLL_S, NodeBase, NodeIO
+from hil.runtime.node import NodeBase, NodeIO
 from plant_sim.params import fingerprint, load_params
 
 log = logging.getLogger("fourwics.logger")
@@ -41,6 +41,11 @@ MCAP_FILE = "run.mcap"
 
 LOGGER_RCVBUF_BYTES = 8 << 20  # requested socket receive buffer (bytes)
 DRAIN_LIMIT_S = 10.0  # longest time spent logging the queue after a stop request
+# a chunk is handed to the OS at least every 50 ms of log time (and after 50 ms without
+# frames), so a killed logger loses at most ~50 ms of frames plus what its socket
+# still held (the campaign measures it against 100 ms)
+FLUSH_INTERVAL_S = 0.05
+IDLE_POLL_S = 0.025  # a quiet receive returns this often to flush an old chunk
 
 
 class FrameSource:
@@ -134,7 +139,8 @@ class LoggerNode(NodeBase):
         meta["bus_resolved"] = str(resolved)
         meta["publish_time"] = ("sender timestamp" if self.source.carries_send_time
                                 else "equals log_time")
-        self.writer = McapCanWriter(self.path, metadata=meta, decoder=CodecFrameDecoder())
+        self.writer = McapCanWriter(self.path, metadata=meta, decoder=CodecFrameDecoder(),
+                                    flush_interval_s=FLUSH_INTERVAL_S)
 
     def loop(self) -> int:
         assert self.writer is not None and self.source is not None
@@ -142,9 +148,11 @@ class LoggerNode(NodeBase):
         src, writer = self.source, self.writer
         try:
             while not self.stop.requested:
-                got = src.recv(POLL_S)
+                got = src.recv(IDLE_POLL_S)
                 if got is not None:
                     self._write(got)
+                else:
+                    writer.flush_if_older(time.time_ns())
             # lose no data: what is queued in the socket when the stop comes is logged too
             deadline = time.monotonic() + DRAIN_LIMIT_S
             while time.monotonic() < deadline and (got := src.recv(0.0)) is not None:

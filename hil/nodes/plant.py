@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.comm.codec import Decoded, NodeState, decode
 from firmware_py.ecu import CYCLE_MOD, WheelEcu, cycle_index
 from firmware_py.ecu.table import node
 from firmware_py.signals import WHEELS, VehicleMeasurements
@@ -83,9 +83,12 @@ class PlantNode(NodeBase):
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
         self.n_steps = self.loop_.n_steps
-        self.wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
+        cal = setup.calibration
+        self.wheels = [WheelEcu(w, cfg.controller, cal.limits if cal else None, self.period_ns)
+                       for w in WHEELS]
         self.cmd_msgs = tuple(w.cmd_msg for w in self.wheels if w.cmd_msg is not None)
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
+        self._sensor_index = {w.sensor_msg: i for i, w in enumerate(self.wheels)}
         self.expected = cfg.controller_nodes
         self.cycle = -1
         self.answered = [True] * 4
@@ -204,10 +207,20 @@ class PlantNode(NodeBase):
             if off:
                 self._later.append((off, name, signals))
             else:
-                self.io.send(name, signals)
+                self._send_sensor(name, signals)
         self.answered = [not self.cmd_msgs] * 4
         if k % 10 == 0:  # every 0.2 s of simulated time
             self._progress(k)
+
+    def _send_sensor(self, name: str, signals: dict[str, float]) -> None:
+        """Send a sensor frame; a wheel ECU sees its own ``WheelSensor_x`` as it went out
+        (the frame its commands must answer)."""
+        if self.io.send(name, signals) is None or self.io.last_sent is None:
+            return
+        i = self._sensor_index.get(name)
+        if i is not None:
+            now = self._wall_tick() * PLANT_DT_NS if self._t0_ns is not None else self.now_ns()
+            self.wheels[i].step([decode(*self.io.last_sent)], now)
 
     def _record_body(self, k: int, meas: VehicleMeasurements) -> None:
         b = meas.body
@@ -271,7 +284,7 @@ class PlantNode(NodeBase):
                     return False
             while self._later and self._later[0][0] == off:
                 _off, name, signals = self._later.pop(0)
-                self.io.send(name, signals)
+                self._send_sensor(name, signals)
         return True
 
     # -- main loops --------------------------------------------------------------------

@@ -48,6 +48,7 @@ class RunConfig:
     # resolved before the nodes start): split where the bus allows, single otherwise
     topology: str = "single"
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
+    keys_path: str | None = None  # SecOC key file (firmware_py.comm.keys); None: development
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):

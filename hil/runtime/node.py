@@ -39,6 +39,8 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
+from firmware_py.comm.keys import load_keys
+from firmware_py.comm.secoc import Freshness, KeyRing
 from hil.analysis.stats import p50_p99_max
 from hil.can.topology import open_process_bus
 from hil.runtime.affinity import parse_affinity
@@ -71,6 +73,7 @@ class RxCounts:
     own: int = 0  # this node's own frames looped back (udp_multicast, no bus filter)
     bad_dlc: int = 0
     bad_crc: int = 0
+    bad_mac: int = 0
     out_of_range: int = 0
     repeated: int = 0
     skipped: int = 0
@@ -88,6 +91,7 @@ class TxCounts:
 _STATUS_FIELD = {
     DecodeStatus.BAD_DLC: "bad_dlc",
     DecodeStatus.BAD_CRC: "bad_crc",
+    DecodeStatus.BAD_MAC: "bad_mac",
     DecodeStatus.OUT_OF_RANGE: "out_of_range",
     DecodeStatus.REPEATED: "repeated",
 }
@@ -97,20 +101,25 @@ class NodeIO:
     """Bus and codec of one node process (message health is the ECU's job).
 
     ``rx_messages``: the DBC messages the node listens to (bus filter; others are counted
-    as foreign and dropped).
+    as foreign and dropped). ``keys``: the SecOC keys of the node's DBC nodes (MACs
+    filled and checked; the encoders and the decoder share one freshness manager);
+    None: no MAC (the logger).
     """
 
-    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str]) -> None:
+    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str],
+                 keys: KeyRing | None = None) -> None:
         if node not in DBC_NODES:
             raise ValueError(f"unknown node {node!r}; nodes: {', '.join(DBC_NODES)}")
         self.node = node
         self.bus = bus
-        self.decoder = Decoder()
+        fresh = Freshness()
+        self.decoder = Decoder(keys=keys, nodes=DBC_NODES[node], freshness=fresh)
         self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
+        self.last_sent: tuple[int, bytes] | None = None  # the last frame sent (id, data)
         db = get_database()
         for dbc_node in DBC_NODES[node]:
-            enc = Encoder(dbc_node)
+            enc = Encoder(dbc_node, keys=keys, freshness=fresh)
             for name in db.tx_allowlist(dbc_node):
                 self._owner[name] = enc
         self._own_ids = frozenset(db.spec(n).frame_id for n in self._owner)
@@ -121,13 +130,14 @@ class NodeIO:
 
     @classmethod
     def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
-             filtered: bool = True, topology: str = "single") -> NodeIO:
+             filtered: bool = True, topology: str = "single",
+             keys: KeyRing | None = None) -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything);
         ``topology`` split: the node's buses of :mod:`hil.can.topology`."""
         names = sorted(set(rx_messages))
         filters = get_database().filters_for(names) if filtered and names else None
         bus = open_process_bus(spec, node, topology, filters)
-        return cls(node, bus, names)
+        return cls(node, bus, names, keys)
 
     def _note_bad(self, kind: str, msg: can.Message, detail: str = "") -> None:
         n = self._bad_logged.get(kind, 0) + 1
@@ -198,9 +208,11 @@ class NodeIO:
             if self.tx.encode_errors <= _LOG_FIRST:
                 log.error("%s: cannot encode %s: %s", self.node, message, exc)
             return None
+        self.last_sent = (fid, data)
+        fd = len(data) > 8  # CAN FD frames, with bit rate switch
         try:
             self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
-                                      timestamp=time.time()))
+                                      timestamp=time.time(), is_fd=fd, bitrate_switch=fd))
         except (can.CanError, OSError) as exc:
             self.tx.bus_errors += 1
             if self.tx.bus_errors <= _LOG_FIRST:
@@ -345,8 +357,10 @@ class NodeBase:
         }
 
     def open(self, spec: str | None = None) -> None:
+        # the node's SecOC keys (a missing or wrong key refuses the start, one line)
+        keys = load_keys(self.cfg.keys_path, DBC_NODES[self.name])
         self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
-                              filtered=self.filtered, topology=self.cfg.topology)
+                              filtered=self.filtered, topology=self.cfg.topology, keys=keys)
 
     def run(self) -> int:
         """Open the bus, signal readiness, run :meth:`loop`, clean up; the exit code."""

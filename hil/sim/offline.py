@@ -24,6 +24,8 @@ from numpy.typing import NDArray
 
 from firmware_py.calibration import Calibration, default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder
+from firmware_py.comm.keys import development_keys, load_keys
+from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu, WheelEcu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
 from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
@@ -67,6 +69,7 @@ class SimConfig:
     params: VehicleParams = PAPER
     calibration_path: Path | None = None
     payload_kg: float = 0.0
+    keys_path: Path | None = None  # SecOC key file (None: the development set)
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS and not self.scenario.startswith(("csv:", "iso-")):
@@ -127,12 +130,18 @@ def controller_ecus(controller: str, cal: Calibration | None, speed_m_s: float
 class CodecBus:
     """Zero-delay CAN in one process: frames encoded by their sender's codec, decoded
     once, delivered in send order (breadth first) to every ECU that monitors the
-    message, like a lossless bus. ``hook`` sees every frame sent."""
+    message, like a lossless bus. ``hook`` sees every frame sent. ``keys``: the MACs
+    the senders fill (default: the development set, as the HIL's); every node sees the
+    same cycle count on a lossless bus, so one freshness manager serves them all and the
+    receivers' MAC checks are left to the HIL."""
 
-    def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None) -> None:
+    def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None,
+                 keys: KeyRing | None = None) -> None:
         self.ecus = ecus
         self.hook = hook
-        self.decoder = Decoder()
+        self.keys = keys if keys is not None else development_keys()
+        self.freshness = Freshness()
+        self.decoder = Decoder(freshness=self.freshness)
         self._encoders: dict[str, Encoder] = {}
         self._routes: dict[str, list[Ecu]] = {}
         self._queue: deque[Decoded] = deque()
@@ -148,7 +157,8 @@ class CodecBus:
             return  # nobody would see it: skip the codec
         enc = self._encoders.get(sender)
         if enc is None:
-            enc = self._encoders[sender] = Encoder(sender)
+            enc = self._encoders[sender] = Encoder(sender, keys=self.keys,
+                                                   freshness=self.freshness)
         fid, data = enc.encode(message, signals, strict=False)
         if self.hook is not None:
             self.hook(now_ns, sender, fid, data)
@@ -219,9 +229,10 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     n_cycles = int(round(duration / period_s))
     loop = PlantLoop(plant_params, road, n_cycles, steps_per_cycle, cfg.plant_dt_s,
                      preview_lookahead_m(cal))
-    wheels = [WheelEcu(w, cfg.controller) for w in WHEELS]
+    wheels = [WheelEcu(w, cfg.controller, cal.limits if cal else None, period_ns=round(
+        period_s * 1e9)) for w in WHEELS]
     ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
-    bus = CodecBus([*ecus, *wheels], on_frame)
+    bus = CodecBus([*ecus, *wheels], on_frame, load_keys(cfg.keys_path))
     compute_ns: list[int] = []
     period_ns = round(period_s * 1e9)
     for k in range(n_cycles):
@@ -287,6 +298,7 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
 
     cal = None if cfg.calibration_path is None else str(cfg.calibration_path)
     run = RunConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
+                    keys_path=None if cfg.keys_path is None else str(cfg.keys_path),
                     duration_s=cfg.resolved_duration_s, seed=cfg.seed, clock="lockstep",
                     bus="offline", params_path=params_path,
                     calibration_4wics=cal if cfg.controller == "4wics" else None,

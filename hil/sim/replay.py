@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.comm.codec import Decoder, Encoder, get_database
+from firmware_py.comm.keys import load_keys
+from firmware_py.comm.secoc import Freshness
 from firmware_py.ecu.table import calibration_kind
 from firmware_py.ecu.table import node as node_spec
 from hil.mcap_log import iter_frames, read_metadata
@@ -119,7 +121,12 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
     rx_ids = {db.spec(n).frame_id for n in ecu.rx_messages}
     tx_names = {n for n in db.tx_allowlist(dbc_node) if not n.startswith("Status_")}
     tx_ids = {db.spec(n).frame_id: n for n in tx_names}
-    decoder, encoder = Decoder(), Encoder(dbc_node)
+    # the run's keys (MACs are part of the bytes compared); one freshness manager: the
+    # replayed node learns the cycle count from the frames it is fed, as it did live
+    keys = load_keys(cfg.keys_path, (dbc_node,))
+    fresh = Freshness()
+    decoder = Decoder(keys=keys, nodes=(dbc_node,), freshness=fresh)
+    encoder = Encoder(dbc_node, keys=keys, freshness=fresh)
     logged: dict[str, list[bytes]] = {n: [] for n in tx_names}
     sent: dict[str, list[bytes]] = {n: [] for n in tx_names}
     lockstep = cfg.clock == "lockstep"

@@ -28,6 +28,8 @@ for ((i = 0; i < count; i++)); do
     if [ ! -e "/sys/class/net/vcan$i" ]; then
         ip link add dev "vcan$i" type vcan || fail "ip link add vcan$i failed"
     fi
+    # mtu 72: CAN FD frames (the DBC's 12- and 20-byte commands, targets and sensors)
+    ip link set "vcan$i" mtu 72 || fail "ip link set vcan$i mtu 72 (CAN FD) failed"
     ip link set up "vcan$i" || fail "ip link set up vcan$i failed"
 done
 echo "FOURWICS_VM_VCAN_READY interfaces=$count uptime_s=$(cut -d' ' -f1 /proc/uptime)"

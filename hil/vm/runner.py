@@ -130,6 +130,9 @@ def prepare_host_vcan(count: int, logger: Logger = log) -> bool:
             ["ip", "link", "add", "dev", name, "type", "vcan"]
         ):
             return False
+        # mtu 72: CAN FD (the DBC's frames longer than 8 bytes)
+        if not _quiet(["ip", "link", "set", name, "mtu", "72"]):
+            return False
         if not _quiet(["ip", "link", "set", "up", name]):
             return False
     logger(f"loaded vcan on the host, {count} interface(s) up: running directly on the host")

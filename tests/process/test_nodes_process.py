@@ -15,6 +15,8 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, frame_id_of
+from firmware_py.comm.keys import development_keys
+from firmware_py.comm.secoc import Freshness
 from hil.analysis.timing import analyze_file
 from hil.can.bus import open_bus, udp_spec
 from hil.mcap_log import iter_frames, read_metadata
@@ -124,7 +126,10 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             time.sleep(0.05)
         dec = Decoder()
         assert _recv_named(bus, dec, {"Status_LOCAL_FR"}, 5.0), "no status from local_fr"
-        wheel, center = Encoder("WHEEL_FR"), Encoder("CENTER")
+        # the fake center and wheel hold the development keys the node uses by default
+        keys, fresh = development_keys(), Freshness()
+        wheel = Encoder("WHEEL_FR", keys=keys, freshness=fresh)
+        center = Encoder("CENTER", keys=keys, freshness=fresh)
         # garbage first: bad CRC, bad DLC, unknown and extended ids, out-of-range value
         fid, data = wheel.encode("WheelSensor_FR", example_signals("WheelSensor_FR"))
         for arb, payload, ext in [(fid, bytes([data[0] ^ 0x55]) + data[1:], False),
@@ -138,16 +143,19 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         answers = []
         for k in range(6):
             tc = center.counters.peek("CenterTargetsZ")
+            fresh.observe(k)  # the cycle the targets answer (the preview's CycleCount)
             tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
                                                           "AccZ_RR": 0.0, "AccZ_RL": 0.0,
                                                           "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False))
+            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False,
+                                 is_fd=True))
             time.sleep(0.005)
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
-                "SuspDeflRate": 0.05, "SprungAccY": 0.0, "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False))
+                "SuspDeflRate": 0.05, "SprungAccY": 0.0, "CycleIndex": k, "CycleCount": k})
+            bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False,
+                                 is_fd=True))
             got = _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
             assert "LocalCmd_FR" in got, f"no LocalCmd_FR for cycle {k}"
             cmd = got["LocalCmd_FR"].signals

@@ -72,7 +72,8 @@ def test_auto_topology_is_split_where_the_bus_has_five_buses() -> None:
 
 def _frame(sender: str, name: str, signals: dict[str, float]) -> can.Message:
     fid, data = Encoder(sender).encode(name, signals, strict=False)
-    return can.Message(arbitration_id=fid, data=data, is_extended_id=False)
+    return can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                       is_fd=len(data) > 8)
 
 
 def test_multibus_routes_by_message_and_names_the_channel() -> None:
@@ -83,7 +84,7 @@ def test_multibus_routes_by_message_and_names_the_channel() -> None:
     try:
         assert isinstance(plant, MultiBus) and set(local_fr.buses) == {"chassis", "corner_FR"}
         sig = {"SprungAcc": 0.0, "UnsprungAcc": 0.0, "SuspDefl": 0.0, "SuspDeflRate": 0.0,
-               "SprungAccY": 0.0, "CycleIndex": 0}
+               "SprungAccY": 0.0, "CycleIndex": 0, "CycleCount": 0}
         plant.send(_frame("WHEEL_FL", "WheelSensor_FL", sig))  # not local_fr's corner
         plant.send(_frame("WHEEL_FR", "WheelSensor_FR", sig))
         got = local_fr.recv(1.0)

@@ -120,7 +120,7 @@ def test_bitflip_breaks_the_crc_and_replay_repeats_old_counters() -> None:
 def test_wrong_dlc_and_unknown_ids() -> None:
     dec = Decoder()
     _, out = _run("dlc:ids=LocalCmd_FR", 5)
-    assert all(len(m.data) == 7 for _, m in out)
+    assert all(len(m.data) == 11 for _, m in out)  # the DBC length minus one
     assert all(dec.decode(m.arbitration_id, m.data).status is DecodeStatus.BAD_DLC
                for _, m in out)
     eng = FaultEngine([parse_spec("unknown:hz=100,start=0,dur=1")])

@@ -28,7 +28,7 @@ def _frames(k: int) -> list[can.Message]:
         for enc, name, sig in (
                 (center, "CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0, "AccZ_RR": 0.0,
                                             "AccZ_RL": 0.0, "CycleIndex": i % 16}),
-                (wheel, "WheelSensor_FR", {**SENSOR, "CycleIndex": i % 16})):
+                (wheel, "WheelSensor_FR", {**SENSOR, "CycleIndex": i % 16, "CycleCount": i})):
             fid, data = enc.encode(name, sig)
             out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     return out

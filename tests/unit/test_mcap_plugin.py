@@ -25,6 +25,8 @@ def _messages(n: int) -> list[can.Message]:
                 data=data,
                 is_extended_id=False,
                 channel="wheel_rl",
+                is_fd=len(data) > 8,
+                bitrate_switch=len(data) > 8,
             )
         )
     out.append(can.Message(timestamp=1_765_000_001.0, arbitration_id=0x1FFFFFFF,

@@ -51,7 +51,8 @@ def test_round_trip_raw_fields_and_times(tmp_path: Path) -> None:
     assert len(got) == len(frames) + 1
     for i, (fid, data) in enumerate(frames):
         expect_pub = T0 + i * 1_000_000 - (150_000 if i % 3 == 0 else 0)
-        assert got[i] == RawFrame(T0 + i * 1_000_000, expect_pub, fid, False, 8, data, "chassis")
+        assert got[i] == RawFrame(T0 + i * 1_000_000, expect_pub, fid, False, len(data), data,
+                                  "chassis")
     assert got[-1] == RawFrame(T0 + 10**9, T0 + 10**9, 0x1ABCDE, True, 2, b"\x01\x02", 1)
     arrays = read_frame_arrays(path)
     assert arrays.log_time_ns.tolist() == [f.log_time_ns for f in got]

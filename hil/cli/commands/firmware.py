@@ -40,6 +40,9 @@ def register(subparsers: Any) -> None:
                    help="calibration JSON to freeze in (default: the shipped one)")
     b.add_argument("--params", metavar="FILE",
                    help="vehicle parameters the calibration must be for (default: the paper set)")
+    b.add_argument("--keys", type=Path, metavar="FILE",
+                   help="SecOC key file whose keys of this node's pairs are provisioned "
+                        "(default: the public development set; `fourwics keys` makes one)")
     b.add_argument("--micropython", action="store_true",
                    help="local nodes: write DIR/NODE_mpy/ and DIR/golden/NODE.jsonl")
     b.add_argument("--golden-steps", type=int, default=2000, metavar="N",
@@ -58,6 +61,10 @@ def register(subparsers: Any) -> None:
 def run_build(args: argparse.Namespace) -> int:
     if args.calibration is not None and not args.calibration.is_file():
         raise UserError(f"no such calibration: {args.calibration}")
+    if args.keys is not None:
+        from firmware_py.comm.keys import load_keys
+
+        load_keys(args.keys)  # KeyFileError (ValueError): one line, exit 2
     if args.micropython:
         from hil.deploy.micropython import build_micropython
 
@@ -70,10 +77,11 @@ def run_build(args: argparse.Namespace) -> int:
         return 0
     from hil.deploy.build import build_bundle
 
-    res = build_bundle(args.node, args.out, args.calibration, args.params)
+    res = build_bundle(args.node, args.out, args.calibration, args.params, keys=args.keys)
     m = res.manifest
     print(f"wrote {res.path} ({res.size_bytes / 1024:.1f} KiB): calibration "
           f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
+          f"keys {m['keys']['name']!r} ({len(m['keys']['pairs'])} pairs), "
           f"commit {m['git_commit'][:12]}")
     return 0
 

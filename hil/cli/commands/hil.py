@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from firmware_py.ecu.table import calibration_kind
+from firmware_py.ecu.table import calibration_kind, transmitting_dbc_nodes
 from hil.cli import UserError
 from hil.cli.commands.sim import SCENARIO_HELP
 from hil.cli.progress import progress_bar
@@ -67,6 +67,8 @@ def register(subparsers: Any) -> None:
                    help="a controller node run outside this command (repeatable)")
     p.add_argument("--params", metavar="FILE", help="vehicle parameter overrides (JSON)")
     p.add_argument("--calibration", metavar="FILE", help="controller calibration JSON")
+    p.add_argument("--keys", metavar="FILE",
+                   help="SecOC key file of every node (default: the public development set)")
     p.add_argument("--startup-timeout", type=float, default=RunConfig.startup_timeout_s,
                    metavar="S", help="seconds the plant waits for every controller's (and "
                    "--external node's) first status frame (default %(default)g)")
@@ -127,6 +129,10 @@ def build_config(args: argparse.Namespace) -> RunConfig:
     cal = args.calibration
     if cal is not None and not Path(cal).is_file():
         raise UserError(f"no such calibration file: {cal}")
+    if args.keys is not None:
+        from firmware_py.comm.keys import load_keys
+
+        load_keys(args.keys, transmitting_dbc_nodes(args.controller))  # one line, exit 2
     return RunConfig(
         scenario=args.scenario, controller=args.controller, speed_kmh=args.speed,
         duration_s=duration, seed=args.seed, clock=args.clock, bus=args.bus,
@@ -142,6 +148,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         schedule=args.schedule,
         cpu_affinity=args.cpu_affinity,
         topology=args.topology,
+        keys_path=None if args.keys is None else str(Path(args.keys).resolve()),
     )
 
 

@@ -66,6 +66,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE",
                    help="paper (Table 1, default), paper-loaded (Table 1 + four 75 kg "
                         "occupants) or a JSON file of overrides")
+    p.add_argument("--keys", type=Path, metavar="FILE",
+                   help="SecOC key file the senders' MACs use (default: the development set)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -93,7 +95,13 @@ def config_from_args(args: argparse.Namespace, controller: str,
     if calibration is not None and controller == "passive":
         raise UserError("the passive controller takes no --calibration")
     params = load_params(args.params)
+    keys = getattr(args, "keys", None)
+    if keys is not None:
+        from firmware_py.comm.keys import load_keys
+
+        load_keys(keys)  # KeyFileError (ValueError): one line, exit 2
     return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
+                     keys_path=keys,
                      duration_s=duration, seed=args.seed, params=params,
                      calibration_path=calibration, transport_delay_s=(delay or 0.0) * 1e-3,
                      payload_kg=payload or 0.0)
