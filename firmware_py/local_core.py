@@ -149,6 +149,8 @@ class GateCore:
         last = self.force_N
         force = min(max(wanted, last - step), last + step)
         force = min(max(force, -fmax), fmax)
+        if mode == DECAY:  # monotone: towards zero from the last force, never past it
+            force = min(max(force, min(last, 0.0)), max(last, 0.0))
         limited = limited or (force != wanted and mode == ACTIVE)
         self.mode = mode
         self.force_N = force

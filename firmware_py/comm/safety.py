@@ -8,7 +8,9 @@
   - target invalid -> HOLD (request passes, the controller keeps the last target) for
     ``hold_time_ns``, then DECAY: the request is scaled by an envelope falling from 1
     to 0 over ``decay_time_ns`` (linear, or exponential with time constant
-    ``decay_time_ns / 5``), then PASSIVE (zero) until the target is valid again;
+    ``decay_time_ns / 5``) and never past the last force (the decay is monotone: its
+    magnitude never grows, its sign never changes), then PASSIVE (zero) until the target
+    is valid again;
   - otherwise ACTIVE. Output is clamped to ``force_limit_N`` and its change limited
     to ``force_rate_limit_N_per_s``.
 

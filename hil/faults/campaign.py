@@ -12,7 +12,12 @@ Per fault (a row of ``faults.json``):
 * ``injected``: frames the injector changed, or rogue frames sent, or 1 per kill;
 * ``rejected``: frames of the affected messages (and foreign ids) in the log, within
   the fault window, that a receiver's codec rejects (unknown id, DLC, CRC, range,
-  repeated counter), plus spoofed frames that were not applied;
+  repeated counter; the log is read without keys, so MAC failures are not in here);
+* ``mac_rejected``: commands the wheel ECUs rejected because their MAC or freshness
+  value did not verify (spoofed, replayed, late), from their WheelStatus counters;
+* ``limit_violations``: commands the wheel ECUs' own gate rejected (not answering the
+  wheel's latest sensor frame) or clamped (force, rate, Mode), same source
+  (``wheel_gate`` splits them);
 * ``time_to_safe_ms``: fault start to the affected wheel's safe state: its wheel ECU at
   zero force (plant timeout) or a ``LocalCmd`` with Mode HOLD/DECAY/PASSIVE or zero
   applied force; None when the fault does not call for a safe state;
@@ -38,6 +43,7 @@ from typing import Any
 from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_database
 from firmware_py.comm.freshness import FreshnessConfig
 from hil.faults.run import FAULTS_RUN_NAME, fault_options, fault_summary
+from hil.faults.schedule import ROGUE_LEAD_S
 from hil.faults.spec import FaultSpec, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions, prepare_run, run_hil
 from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME, node_dir
@@ -53,6 +59,7 @@ WHEELS = ("FR", "FL", "RR", "RL")
 _COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR
                    | WheelFault.MAC_ERROR | WheelFault.COMMAND_REJECTED)
 LOG_LOSS_LIMIT_S = 0.1  # a killed logger loses at most this much of the frames before it
+COUNT_LAG_S = 0.1  # a wheel's count reaches the log with its next WheelStatus
 # WheelStatus_x violation counters (6 bits, mod 64): the wheel ECU's own account
 WHEEL_COUNTERS = {"mac_rejected": "MacRejects", "gate_rejected": "CmdRejects",
                   "clamped": "LimitedCmds"}
@@ -118,9 +125,11 @@ class PlannedRun:
     faults: list[PlannedFault] = field(default_factory=list)
 
 
-def plan(cases: Sequence[FaultCase], *, quick: bool) -> list[PlannedRun]:
-    """Quick: the cases of one clock share a run, one after the other (0.5 s faults).
-    Full: one run per case (1 s fault from 2 s, 3 s after)."""
+def plan(cases: Sequence[FaultCase], *, quick: bool,
+         first_fault_s: float = 1.0) -> list[PlannedRun]:
+    """Quick: the cases of one clock share a run, one after the other (0.5 s faults from
+    1 s; in real time from ``first_fault_s``, time for the rogue processes to start on a
+    slow machine). Full: one run per case (1 s fault from 2 s, 3 s after)."""
     runs: list[PlannedRun] = []
     if quick:
         for clock in ("lockstep", "realtime"):
@@ -130,7 +139,7 @@ def plan(cases: Sequence[FaultCase], *, quick: bool) -> list[PlannedRun]:
             if not mine:
                 continue
             run = PlannedRun(f"quick_{clock}", clock, 0.0)
-            t = 1.0
+            t = first_fault_s if clock == "realtime" else 1.0
             for c in mine:
                 dur = 0.5
                 run.faults.append(_planned(c, t, dur))
@@ -356,9 +365,9 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     if spec.kind == "spoof":
         injected = spoof_frames
     # the wheel ECUs' own counts (the log's decoder has no keys: MAC failures and the
-    # gate's verdicts are only known to the wheels, which report them in WheelStatus)
-    counts = wheel_counts(view, start, win_end)
-    rejected += counts["mac_rejected"] + counts["gate_rejected"]
+    # gate's verdicts are only known to the wheels, which report them in the WheelStatus
+    # of their next applied command: counted until a few cycles after the window)
+    counts = wheel_counts(view, start, win_end + COUNT_LAG_S)
     # applied force and command mode of the affected wheel
     tf, force = view.series(f"WheelStatus_{w}", "AppliedForce")
     tm, mode = view.series(f"LocalCmd_{w}", "Mode")
@@ -397,7 +406,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             checks["recovered"] = (time_to_recover is not None
                                    and time_to_recover <= case.recover_limit_ms)
     if case.needs_rejects:  # bad frames rejected, or at least their counter jumps counted
-        checks["detected_and_counted"] = rejected + flagged > 0
+        checks["detected_and_counted"] = (rejected + flagged + counts["mac_rejected"]
+                                          + counts["gate_rejected"]) > 0
+    if spec.kind == "duplicate":  # the copies show in the Status/WheelStatus fault bits
+        checks["counted_in_status"] = status_faults > 0
     if spec.kind == "replay":  # an authentic old frame must not be applied as new: the
         # wheel rejects every one (its MAC's freshness value is an old cycle's)
         checks["no_stale_command_applied"] = (
@@ -469,16 +481,18 @@ def _crashed(processes: dict[str, Any], killed: set[str]) -> list[str]:
 def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                 on_event: Callable[[str], None],
                 run_overrides: Mapping[str, Any] | None = None,
-                base_options: OrchestratorOptions | None = None) -> list[dict[str, Any]]:
+                base_options: OrchestratorOptions | None = None,
+                rogue_lead_s: float = ROGUE_LEAD_S) -> list[dict[str, Any]]:
     """One HIL session with its faults; returns its rows. ``run_overrides``: RunConfig
-    fields (e.g. longer start-up and lockstep timeouts in an emulated VM)."""
+    fields (e.g. longer start-up and lockstep timeouts in an emulated VM);
+    ``rogue_lead_s``: how early rogue processes start (Python start-up)."""
     run_dir = out_dir / "runs" / run.name
     specs = [pf.spec for pf in run.faults]
     cfg = RunConfig(scenario="c-road", controller="4wics", duration_s=run.duration_s,
                     seed=seed, clock=run.clock, bus=bus, out_dir=str(run_dir),
                     lockstep_timeout_ms=60.0)
     cfg = prepare_run(replace(cfg, **dict(run_overrides or {})))
-    options = fault_options(specs, cfg, base_options or OrchestratorOptions())
+    options = fault_options(specs, cfg, base_options or OrchestratorOptions(), rogue_lead_s)
     on_event(f"run {run.name}: {run.clock}, {run.duration_s:g} s, "
              f"{', '.join(pf.case.name for pf in run.faults)}")
     outcome = run_hil(cfg, options, on_event=lambda s: on_event(f"  {s}"),
@@ -543,7 +557,9 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
                  only: Sequence[str] = (), report_only: bool = False,
                  on_event: Callable[[str], None] = lambda s: None,
                  run_overrides: Mapping[str, Any] | None = None,
-                 base_options: OrchestratorOptions | None = None) -> dict[str, Any]:
+                 base_options: OrchestratorOptions | None = None,
+                 first_fault_s: float = 1.0,
+                 rogue_lead_s: float = ROGUE_LEAD_S) -> dict[str, Any]:
     """Run the campaign (``report_only``: judge the runs already in ``out_dir``); writes
     ``OUT/faults.json`` and ``OUT/faults.md``; returns the data."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -553,10 +569,10 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
         raise ValueError(f"unknown fault case(s) {', '.join(unknown)}; cases: "
                          f"{', '.join(c.name for c in CASES)}")
     rows: list[dict[str, Any]] = []
-    for run in plan(cases, quick=quick):
+    for run in plan(cases, quick=quick, first_fault_s=first_fault_s):
         rows.extend(analyze_run(run, out_dir) if report_only
                     else run_planned(run, out_dir, bus, seed, on_event, run_overrides,
-                                     base_options))
+                                     base_options, rogue_lead_s))
     data = {"quick": quick, "limits": {"time_to_safe_ms": SAFE_LIMIT_MS,
                                        "time_to_recover_ms": RECOVER_LIMIT_MS,
                                        "travel_m": TRAVEL_LIMIT_M},

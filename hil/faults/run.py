@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hil.faults.schedule import FaultSchedule, node_env_for
+from hil.faults.schedule import ROGUE_LEAD_S, FaultSchedule, node_env_for
 from hil.faults.spec import FaultSpec, load_scenario, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions
 from hil.runtime.config import RunConfig
@@ -24,8 +24,10 @@ def collect_specs(texts: Sequence[str], files: Sequence[str | Path] = ()) -> lis
 
 
 def fault_options(specs: Sequence[FaultSpec], cfg: RunConfig,
-                  base: OrchestratorOptions | None = None) -> OrchestratorOptions:
-    """Orchestrator options that inject ``specs`` into the run of (prepared) ``cfg``."""
+                  base: OrchestratorOptions | None = None,
+                  rogue_lead_s: float = ROGUE_LEAD_S) -> OrchestratorOptions:
+    """Orchestrator options that inject ``specs`` into the run of (prepared) ``cfg``
+    (rogue processes spawned ``rogue_lead_s`` before their start: Python start-up)."""
     from dataclasses import replace
 
     opts = base or OrchestratorOptions()
@@ -34,7 +36,7 @@ def fault_options(specs: Sequence[FaultSpec], cfg: RunConfig,
     if not specs:
         return opts
     return replace(opts, node_env=node_env_for(specs, cfg.clock, cfg.out_dir),
-                   schedule=FaultSchedule(specs, cfg.bus))
+                   schedule=FaultSchedule(specs, cfg.bus, rogue_lead_s))
 
 
 def fault_summary(out_dir: Path, specs: Sequence[FaultSpec],

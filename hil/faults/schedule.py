@@ -20,7 +20,8 @@ from hil.faults.spec import FaultSpec
 from hil.harness.orchestrator import RunControl
 from hil.runtime.config import NODE_NAMES
 
-ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time
+ROGUE_LEAD_S = 6.0  # rogues start this early (Python start-up: seconds on loaded cores) and
+# wait for their time
 
 
 def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list[str]:
@@ -44,9 +45,11 @@ def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list
 class FaultSchedule:
     """Start and end the process faults of ``specs`` at their run times."""
 
-    def __init__(self, specs: Sequence[FaultSpec], bus: str) -> None:
+    def __init__(self, specs: Sequence[FaultSpec], bus: str,
+                 lead_s: float = ROGUE_LEAD_S) -> None:
         self.specs = [s for s in specs if not s.is_frame_fault]
         self.bus = bus
+        self.lead_s = lead_s  # rogues spawn this long before their start (s)
         self._started: set[int] = set()
         self._spawned: set[int] = set()
         self.road_start_ns: int | None = None  # CLOCK_MONOTONIC estimate
@@ -79,7 +82,7 @@ class FaultSchedule:
         if self.road_start_ns is None:
             self.road_start_ns = time.monotonic_ns() - int(run_s * 1e9)
         for i, s in enumerate(self.specs):
-            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - ROGUE_LEAD_S:
+            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - self.lead_s:
                 self._spawned.add(i)
                 self._spawn(i, s, run_s, control)
             if i not in self._started and run_s >= s.start_s:

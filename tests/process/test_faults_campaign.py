@@ -12,7 +12,8 @@ from hil.cli import main
 from hil.faults.campaign import CASES, LogView, fault_onset, markdown, plan
 
 ROW_KEYS = {"fault", "injected", "rejected", "time_to_safe_ms", "time_to_recover_ms",
-            "max_travel_m", "frames_lost", "crashed_nodes", "pass"}
+            "max_travel_m", "frames_lost", "crashed_nodes", "pass", "mac_rejected",
+            "limit_violations"}
 
 
 def test_all_fourteen_fault_kinds_are_planned() -> None:
@@ -59,43 +60,61 @@ def test_markdown_lists_failed_checks() -> None:
            "spec": "spoof:ids=LocalCmd_FR", "checks": {"no_spoofed_command_applied": False,
                                                        "no_crash": True}}
     text = markdown({"quick": True, "passed": 0, "total": 1, "freshness_timeout_ms": 65.0,
-                     "faults": [row]})
-    assert "| spoof | realtime | 25 | 2 |" in text and "no_spoofed_command_applied" in text
+                     "faults": [{**row, "mac_rejected": 24, "limit_violations": 1}]})
+    assert "| spoof | realtime | 25 | 2 | 24 | 1 |" in text
+    assert "no_spoofed_command_applied" in text
     assert "no_crash" not in text.split("| spoof")[1].split("\n")[0]
+
+
+# Every fault's verdict, pinned: a fix and a regression both show here. All 14 pass
+# (a case that may fail must be listed False here, with the reason, never skipped).
+EXPECTED_PASS: dict[str, bool] = {c.name: True for c in CASES}
+
+
+def check_rows(rows: dict[str, dict]) -> None:
+    """The per-fault assertions shared by the udp and the SocketCAN (vcan) campaigns."""
+    for name, r in rows.items():
+        assert set(r) >= ROW_KEYS, r
+        assert r["crashed_nodes"] == [], r  # only the killed node may die
+        assert r["pass"] == all(r["checks"].values())
+        failed = [k for k, v in r["checks"].items() if not v]
+        assert r["pass"] is EXPECTED_PASS[name], f"{name}: failed checks {failed}: {r}"
+    for name in ("bitflip", "wrong_dlc"):
+        if name in rows:
+            r = rows[name]
+            assert r["injected"] >= 20 and r["rejected"] >= r["injected"] * 0.8
+            assert r["time_to_safe_ms"] is not None and r["time_to_safe_ms"] <= 60.0
+    if "drop" in rows:
+        assert rows["drop"]["time_to_safe_ms"] <= 60.0 and rows["drop"]["injected"] >= 20
+    if "spoof" in rows:  # a sender without the key: every frame fails its MAC
+        r = rows["spoof"]
+        assert r["injected"] > 0 and r["spoofed_applied"] == 0
+        assert r["mac_rejected"] >= r["injected"]
+    if "kill_local" in rows:
+        assert rows["kill_local"]["time_to_safe_ms"] <= 60.0
 
 
 @pytest.mark.process
 @pytest.mark.slow
 def test_quick_campaign_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["faults", "--out", str(tmp_path), "--quick"])
-    assert code in (0, 1)
     data = json.loads((tmp_path / "faults.json").read_text())
     rows = {r["fault"]: r for r in data["faults"]}
     assert set(rows) == {c.name for c in CASES}
-    for r in rows.values():
-        assert set(r) >= ROW_KEYS
-        assert r["crashed_nodes"] == [], r  # only the killed node may die
-        assert isinstance(r["pass"], bool) and r["pass"] == all(r["checks"].values())
+    check_rows(rows)
+    assert code == (0 if all(EXPECTED_PASS.values()) else 1)
     # lockstep frame faults: exact, cycle-quantised behaviour
-    for name in ("bitflip", "wrong_dlc"):
-        r = rows[name]
-        assert r["injected"] >= 20 and r["rejected"] >= r["injected"] * 0.8
-        assert r["time_to_safe_ms"] is not None and r["time_to_safe_ms"] <= 60.0
-        assert r["time_to_recover_ms"] is not None and r["pass"]
-    assert rows["drop"]["time_to_safe_ms"] <= 60.0 and rows["drop"]["injected"] >= 20
-    assert rows["duplicate"]["rejected"] >= 20  # every copy is a repeated counter
-    assert rows["unknown_ids"]["rejected"] > 0 and rows["unknown_ids"]["pass"]
-    # real-time process faults: loose bounds only (timing is noisy on shared cores)
-    assert rows["kill_local"]["time_to_safe_ms"] is not None
-    assert rows["kill_local"]["time_to_safe_ms"] < 200.0
-    assert rows["kill_local"]["time_to_recover_ms"] is not None
-    assert rows["kill_center"]["time_to_safe_ms"] is not None
+    assert rows["duplicate"]["rejected"] >= 20  # every copy is a repeated counter (or late)
+    assert rows["duplicate"]["status_faults"] > 0  # and shows in the Status fault bits
+    assert rows["replay"]["mac_rejected"] >= rows["replay"]["injected"] > 0  # old FV
+    assert rows["unknown_ids"]["rejected"] > 0
+    assert rows["kill_center"]["time_to_safe_ms"] <= 60.0
+    assert rows["kill_logger"]["log_tail_ms"] <= 100.0
     assert rows["kill_logger"]["checks"]["analyze_reads_log"]
-    assert rows["kill_logger"]["checks"]["log_tail_within_one_chunk"]
     assert rows["babble"]["injected"] > 100 and rows["babble"]["rejected"] > 100
-    assert all(r["max_travel_m"] < 0.2 for r in rows.values())
+    assert all(r["max_travel_m"] < 0.1 for r in rows.values())
     md = (tmp_path / "faults.md").read_text()
-    assert "| bitflip | lockstep |" in md
+    assert "| bitflip | lockstep |" in md and "MAC rejected" in md
     figs = list((tmp_path / "figures").glob("*.png"))
     assert len(figs) == 14
     assert "faults pass" in capsys.readouterr().out

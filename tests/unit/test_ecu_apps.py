@@ -262,6 +262,8 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     ecu.step([bad], CYCLE + 2 * MS)
     assert ecu.mac_rejects == 1 and ecu.force_N == 3000.0  # a rejected frame changes nothing
     assert ecu.faults(CYCLE + 3 * MS) & WheelFault.MAC_ERROR
+    assert ecu.counters() == {"applied": 2, "bad": 1, "timeouts": 0, "mac_rejected": 1,
+                              "rejected": 2, "limited": 1}
 
 
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:

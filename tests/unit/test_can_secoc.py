@@ -1,0 +1,256 @@
+"""SecOC: HMAC-SHA256 written over hashlib, the freshness value, the codec's MAC step,
+key files (KCV, missing and wrong keys) and what a spoofer or a replayer gets."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware_py.comm import secoc
+from firmware_py.comm.codec import Decoder, DecodeStatus, Encoder, get_database
+from firmware_py.comm.e2e import e2e_crc
+from firmware_py.comm.keys import (
+    KeyFileError,
+    development_key,
+    development_keys,
+    key_file_data,
+    load_keys,
+    node_pairs,
+    random_key_data,
+    required_pairs,
+)
+from firmware_py.comm.secoc import Freshness, KeyRing, MacKey, reconstruct
+
+KEYS = development_keys()
+CMD = {"ForceCmd": 812.4, "TargetCounter": 3, "SensorCounter": 9, "Mode": 0}
+
+
+@given(key=st.binary(min_size=0, max_size=100), msg=st.binary(max_size=200))
+def test_hmac_sha256_equals_the_standard_library(key: bytes, msg: bytes) -> None:
+    assert secoc.hmac_sha256(key, msg) == hmac.new(key, msg, hashlib.sha256).digest()
+
+
+@given(key=st.binary(min_size=16, max_size=16), msg=st.binary(max_size=64),
+       n=st.integers(1, 32))
+def test_mac_key_truncates_the_hmac(key: bytes, msg: bytes, n: int) -> None:
+    assert MacKey(key).mac(msg, n) == hmac.new(key, msg, hashlib.sha256).digest()[:n]
+
+
+def test_key_check_value_and_key_length() -> None:
+    key = bytes(range(16))
+    assert secoc.key_check_value(key) == hmac.new(key, bytes(16), "sha256").digest()[:3].hex()
+    with pytest.raises(ValueError, match="16 bytes"):
+        MacKey(bytes(15))
+
+
+def test_authenticated_data_layout() -> None:
+    frame = bytes(range(10, 22))
+    got = secoc.authenticated_data(0x4080, 0x01020304, frame, (0, 8, 9, 10, 11))
+    assert got == bytes([0x40, 0x80, 1, 2, 3, 4]) + frame[1:8]
+
+
+@given(latest=st.integers(8, 10**6), delta=st.integers(-8, 7))
+def test_reconstruct_finds_the_nearest_count_with_those_low_bits(latest: int, delta: int
+                                                                ) -> None:
+    assert reconstruct(latest, (latest + delta) % 16) == latest + delta
+
+
+def test_freshness_windows() -> None:
+    f = Freshness()
+    assert f.sender_fv(3) is None and f.receiver_fv(3, (0, 0)) is None
+    f.observe(35)  # CycleIndex 3
+    assert f.sender_fv(3) == 35 and f.sender_fv(4) == 36 and f.sender_fv(2) == 34
+    assert f.receiver_fv(3, (0, 0)) == 35 and f.receiver_fv(2, (0, 0)) is None
+    assert f.receiver_fv(2, (1, 1)) == 34 and f.receiver_fv(4, (1, 1)) == 36
+    assert f.receiver_fv(5, (1, 1)) is None and f.receiver_fv(1, (1, 1)) is None
+    f.observe(1)
+    assert f.receiver_fv(0, (1, 1)) == 0
+    assert f.receiver_fv(15, (5, 0)) is None  # cycle -1: never a negative cycle count
+    f.observe(100)
+    assert f.latest == 100  # the last one counts (a forged large count is forgotten)
+    f.reset()
+    assert f.latest is None
+
+
+def _pair(fv: int) -> tuple[Encoder, Decoder]:
+    enc = Encoder("LOCAL_FR", keys=KEYS.for_nodes(("LOCAL_FR",)))
+    dec = Decoder(keys=KEYS.for_nodes(("WHEEL_FR",)), nodes=("WHEEL_FR",))
+    enc.auth.freshness.observe(fv)
+    dec.auth.freshness.observe(fv)
+    return enc, dec
+
+
+def test_encoder_fills_the_mac_and_the_crc_covers_it() -> None:
+    enc, dec = _pair(37)
+    fid, data = enc.encode("LocalCmd_FR", {**CMD, "CycleIndex": 37 % 16})
+    spec = get_database().spec(fid)
+    assert len(data) == 12 and data[0] == e2e_crc(spec.data_id, data, 0)
+    key = MacKey(development_key("LOCAL_FR", "WHEEL_FR"))
+    want = key.mac(secoc.authenticated_data(spec.data_id, 37, data, (0, 8, 9, 10, 11)), 4)
+    assert data[8:12] == want
+    d = dec.decode(fid, data)
+    assert d.status is DecodeStatus.OK and d.signals["Mac"] == int.from_bytes(want, "little")
+    flipped = data[:8] + bytes([data[8] ^ 1]) + data[9:]  # a MAC bit: the CRC catches it
+    assert Decoder().decode(fid, flipped).status is DecodeStatus.BAD_CRC
+
+
+def test_a_frame_without_the_key_or_for_another_cycle_is_bad_mac() -> None:
+    enc, dec = _pair(37)
+    good = enc.encode("LocalCmd_FR", {**CMD, "CycleIndex": 5})
+    spoof = Encoder().encode("LocalCmd_FR", {**CMD, "CycleIndex": 5, "Mac": 0})
+    assert Decoder().decode(*spoof).ok  # the codec without keys does not judge MACs
+    assert dec.decode(*spoof).status is DecodeStatus.BAD_MAC
+    assert dec.auth.mac_failures == 1 and dec.counters.last(spoof[0]) is None  # untouched
+    wrong = KeyRing({("LOCAL_FR", "WHEEL_FR"): bytes(16)})
+    forged = Encoder("LOCAL_FR", keys=wrong)
+    forged.auth.freshness.observe(37)
+    assert dec.decode(*forged.encode("LocalCmd_FR", {**CMD, "CycleIndex": 5})).status \
+        is DecodeStatus.BAD_MAC
+    assert dec.decode(*good).ok
+    dec.auth.freshness.observe(38)  # the wheel's next sensor frame went out
+    assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # a replay, 1 cycle old
+    dec.auth.freshness.observe(37 + 16)  # same CycleIndex, 16 cycles later
+    assert dec.decode(*good).status is DecodeStatus.BAD_MAC
+    dec.reset()
+    assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # no cycle count: no verdict
+
+
+def test_targets_carry_one_mac_per_local_checked_by_that_local_only() -> None:
+    center = Encoder("CENTER", keys=KEYS.for_nodes(("CENTER",)))
+    center.auth.freshness.observe(100)
+    sig = {"AccZ_FR": 1.0, "AccZ_FL": 0.5, "AccZ_RR": 0.0, "AccZ_RL": -1.0, "CycleIndex": 4}
+    fid, data = center.encode("CenterTargetsZ", sig)
+    assert len(data) == 20
+    for w in ("FR", "FL", "RR", "RL"):
+        node = f"LOCAL_{w}"
+        dec = Decoder(keys=KEYS.for_nodes((node,)), nodes=(node,))
+        dec.auth.freshness.observe(99)  # the target may come before its sensor frame
+        assert dec.decode(fid, data).ok, w
+    # a local that holds a wrong FL key rejects, the others do not care
+    ring = KeyRing({**{p: k.key for p, k in KEYS.keys.items()},
+                    ("CENTER", "LOCAL_FL"): bytes(16)})
+    fl = Decoder(keys=ring.for_nodes(("LOCAL_FL",)), nodes=("LOCAL_FL",))
+    fr = Decoder(keys=ring.for_nodes(("LOCAL_FR",)), nodes=("LOCAL_FR",))
+    for d in (fl, fr):
+        d.auth.freshness.observe(100)
+    assert fl.decode(fid, data).status is DecodeStatus.BAD_MAC and fr.decode(fid, data).ok
+
+
+def test_cycle_count_frames_teach_the_freshness_manager() -> None:
+    fresh = Freshness()
+    wheel = Encoder("WHEEL_FR", freshness=fresh)
+    wheel.encode("WheelSensor_FR", {"SprungAcc": 0.0, "UnsprungAcc": 0.0, "SuspDefl": 0.0,
+                                     "SuspDeflRate": 0.0, "SprungAccY": 0.0,
+                                     "CycleIndex": 7, "CycleCount": 4071})
+    assert fresh.latest == 4071
+    dec = Decoder()
+    fid, data = Encoder("BODY").encode("BodyPreview", {
+        "RoadZ_FR": 0.0, "RoadZ_FL": 0.0, "RoadY_FR": 0.0, "RoadY_FL": 0.0, "CycleIndex": 1,
+        "CycleCount": 17})
+    dec.decode(fid, data)
+    assert dec.auth.freshness.latest == 17
+    dec.decode(fid, bytes([data[0] ^ 0xFF]) + data[1:])  # a bad frame teaches nothing
+    assert dec.auth.freshness.latest == 17
+
+
+def test_key_files_round_trip_and_refuse_bad_keys(tmp_path: Path) -> None:
+    assert len(required_pairs()) == 12
+    assert node_pairs(("LOCAL_FR",)) == (("CENTER", "LOCAL_FR"), ("LOCAL_FR", "WHEEL_FR"))
+    data = random_key_data("car 1")
+    path = tmp_path / "k.json"
+    path.write_text(json.dumps(data))
+    ring = load_keys(path, ("WHEEL_FR",))
+    assert ring.pairs() == [("CENTRAL", "WHEEL_FR"), ("LOCAL_FR", "WHEEL_FR")]
+    assert load_keys(None).pairs() == KEYS.pairs()  # no file: the development set
+    dev = key_file_data({p: k.key for p, k in KEYS.keys.items()}, "development")
+    assert dev["keys"][0]["kcv"] == secoc.key_check_value(bytes.fromhex(dev["keys"][0]["key"]))
+
+    def refused(mutate: object, match: str, nodes: tuple[str, ...] | None = None) -> None:
+        d = json.loads(json.dumps(data))
+        mutate(d)  # type: ignore[operator]
+        path.write_text(json.dumps(d))
+        with pytest.raises(KeyFileError, match=match) as e:
+            load_keys(path, nodes)
+        assert "\n" not in str(e.value)  # one line
+
+    refused(lambda d: d["keys"][0].update(kcv="000000"), "wrong key")
+    refused(lambda d: d["keys"][0].update(key="zz"), "not hex")
+    refused(lambda d: d["keys"][0].update(key="00" * 15), "15 bytes")
+    refused(lambda d: d["keys"].pop(0), "no key for CENTER->LOCAL_FL", ("LOCAL_FL",))
+    refused(lambda d: d["keys"].append(d["keys"][0]), "given twice")
+    refused(lambda d: d["keys"][0].update(receiver="WHEEL_FR"), "no such pair")
+    refused(lambda d: d.update(format="x"), "not a fourwics-keys file")
+    refused(lambda d: d.update(version=2), "version")
+    with pytest.raises(KeyFileError, match="No such file"):
+        load_keys(tmp_path / "none.json")
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(KeyFileError, match="not JSON"):
+        load_keys(tmp_path / "bad.json")
+
+
+def test_mac_layouts_come_from_the_dbc() -> None:
+    from firmware_py.comm import auth
+
+    auth._PLANS.clear()  # built here, not at import time
+    plans, counting = auth.database_auth(get_database())
+    db = get_database()
+    assert {db.by_id[i].name for i in counting} == {
+        "BodyPreview", *(f"WheelSensor_{w}" for w in ("FR", "FL", "RR", "RL"))}
+    cmd = plans[db.spec("LocalCmd_FR").frame_id]
+    assert (cmd.sender, cmd.dlc, cmd.data_id, cmd.crc_index) == ("LOCAL_FR", 12, 0x4080, 0)
+    assert [(s.signal, s.receiver, s.offset, s.n_bytes) for s in cmd.slots] == [
+        ("Mac", "WHEEL_FR", 8, 4)]
+    assert cmd.skip == (0, 8, 9, 10, 11) and cmd.window(cmd.slots[0]) == (0, 0)
+    tz = plans[db.spec("CenterTargetsZ").frame_id]
+    assert [(s.receiver, s.offset, s.n_bytes) for s in tz.slots] == [
+        ("LOCAL_FR", 8, 3), ("LOCAL_FL", 11, 3), ("LOCAL_RR", 14, 3), ("LOCAL_RL", 17, 3)]
+    assert tz.skip == (0, *range(8, 20)) and tz.window(tz.slots[2]) == (1, 1)
+    frame = bytes(7) + bytes([0x50]) + bytes(12)  # CycleIndex: bits 60..63
+    assert tz.cycle_index(frame) == 5
+    assert set(plans) == {db.spec(n).frame_id for n in (
+        "CenterTargetsZ", "CenterTargetsY",
+        *(f"{p}_{w}" for p in ("LocalCmd", "CentralCmd") for w in ("FR", "FL", "RR", "RL")))}
+
+
+BAD_DBC = """VERSION ""
+BU_: A B
+BO_ 1 M: 12 A
+ SG_ CRC : 0|8@1+ (1,0) [0|255] "" B
+ SG_ AliveCounter : 8|4@1+ (1,0) [0|15] "" B
+ SG_ CycleIndex : 12|4@1+ (1,0) [0|15] "" B
+ SG_ Mac : {start}|{length}@1+ (1,0) [0|0] "" B
+BA_DEF_ BO_  "E2EDataID" INT 0 65535;
+BA_DEF_ BO_  "GenMsgCycleTime" INT 0 65535;
+BA_DEF_ SG_  "SecOCReceiver" STRING ;
+BA_DEF_DEF_  "E2EDataID" 0;
+BA_DEF_DEF_  "GenMsgCycleTime" 0;
+BA_DEF_DEF_  "SecOCReceiver" "";
+BA_ "E2EDataID" BO_ 1 16385;
+BA_ "GenMsgCycleTime" BO_ 1 20;
+BA_ "SecOCReceiver" SG_ 1 Mac "{receiver}";
+"""
+
+
+@pytest.mark.parametrize(("start", "length", "receiver", "match"), [
+    (68, 24, "B", "byte-aligned"), (64, 20, "B", "byte-aligned"),
+    (64, 32, "C", "does not receive"), (64, 32, "B", None)])
+def test_mac_layout_rules(tmp_path: Path, start: int, length: int, receiver: str,
+                          match: str | None) -> None:
+    from firmware_py.comm import auth
+
+    path = tmp_path / "m.dbc"
+    path.write_text(BAD_DBC.format(start=start, length=length, receiver=receiver))
+    db = get_database(path)
+    if match is None:
+        slot = auth.message_auth(db.spec("M")).slots[0]  # type: ignore[union-attr]
+        assert (slot.signal, slot.receiver, slot.offset, slot.n_bytes) == ("Mac", "B", 8, 4)
+        assert auth.message_auth(get_database().spec("BodyPreview")) is None
+        return
+    with pytest.raises(ValueError, match=match):
+        auth.message_auth(db.spec("M"))
