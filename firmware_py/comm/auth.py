@@ -162,18 +162,12 @@ class Auth:
             return None
         assert self.keys is not None
         ci = p.cycle_index(data)
-        message = b""
-        last_fv = None
         for s in slots:
             fv = self.freshness.receiver_fv(ci, p.window(s))
             key = self.keys.get(p.sender, s.receiver)
-            if fv is None or key is None:
-                self.mac_failures += 1
-                return False
-            if fv != last_fv:
-                message = authenticated_data(p.data_id, fv, data, p.skip)
-                last_fv = fv
-            if key.mac(message, s.n_bytes) != data[s.offset:s.offset + s.n_bytes]:
+            if (fv is None or key is None or key.mac(authenticated_data(
+                    p.data_id, fv, data, p.skip), s.n_bytes)
+                    != data[s.offset:s.offset + s.n_bytes]):
                 self.mac_failures += 1
                 return False
         return True

@@ -146,7 +146,7 @@ class WheelGuard:
     """
 
     def __init__(self, force_max_N, force_rate_max_N_s, nominal_cycle_ns, timeout_ns,
-                 max_bad=3):
+                 max_bad):
         # type: (float, float, int, int, int) -> None
         if not (force_max_N > 0 and force_rate_max_N_s > 0 and nominal_cycle_ns > 0
                 and timeout_ns > 0 and max_bad > 0):

@@ -76,11 +76,10 @@ class WheelEcu(Ecu):
         self.wheel = w
         cfg = FreshnessConfig()
         period = period_ns or get_database().spec(self.sensor_msg).cycle_time_ns
-        self.limits = limits
-        self.guard = WheelGuard(limits.force_max_N if limits else 1.0,
-                                limits.force_rate_max_N_s if limits else 1.0, period,
-                                self.health[self.cmd_msg].timeout_ns if self.cmd_msg
-                                else cfg.timeout_ns(period), cfg.max_consecutive_bad)
+        # passive: no command ever comes, the guard's limits are never used
+        lim = limits or ForceLimits(1.0, 1.0)
+        self.guard = WheelGuard(lim.force_max_N, lim.force_rate_max_N_s, period,
+                                cfg.timeout_ns(period), cfg.max_consecutive_bad)
         self.reset()
 
     def reset(self) -> None:
@@ -153,7 +152,7 @@ class WheelEcu(Ecu):
 
     def stale_at_ns(self) -> int | None:
         """The first time (ns) the current nonzero force's command is stale (None: no force)."""
-        return None if self.cmd_msg is None else self.guard.stale_at_ns()
+        return self.guard.stale_at_ns()
 
     def faults(self, now_ns: int) -> int:
         """``Status_WHEEL_x.Faults``: the timeout while stale, and every event bit

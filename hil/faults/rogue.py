@@ -2,7 +2,8 @@
 
 * ``spoof``: sends DBC messages it is not a sender of (default ``LocalCmd_FR``) with a
   recognisable force (``--force``, N) and valid E2E, encoded by the project codec
-  without a TX allowlist: only the receivers' checks can stop it.
+  without a TX allowlist and without keys (it knows the codec, not the key: its MAC
+  bytes are zeros): only the receivers' checks can stop it.
 * ``babble``: floods the bus with one high-priority id (default 0x000, not in the DBC).
 * ``cpuhog``: burns one core until stopped.
 

@@ -220,7 +220,9 @@ class PlantNode(NodeBase):
         i = self._sensor_index.get(name)
         if i is not None:
             now = self._wall_tick() * PLANT_DT_NS if self._t0_ns is not None else self.now_ns()
-            self.wheels[i].step([decode(*self.io.last_sent)], now)
+            before = self.wheels[i].force_N
+            self.wheels[i].step([decode(*self.io.last_sent)], now)  # re-checks staleness
+            self._note_drop(i, before, now)
 
     def _record_body(self, k: int, meas: VehicleMeasurements) -> None:
         b = meas.body
@@ -240,12 +242,17 @@ class PlantNode(NodeBase):
         for i, wheel in enumerate(self.wheels):
             before = wheel.force_N
             wheel.step([], now)
-            if before != 0.0 and wheel.force_N == 0.0:
-                self.loop_.set_force(i, 0.0)
-                h = wheel.health[self.cmd_msgs[i]]
-                last = h.last_good_ns
-                self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
-                                      "last_command_t_s": None if last is None else last / 1e9})
+            self._note_drop(i, before, now)
+
+    def _note_drop(self, i: int, before_N: float, now: int) -> None:  # noqa: N803
+        """A wheel ECU that went to zero force (its command stale) takes the plant's force
+        with it; recorded with its last accepted command's time."""
+        wheel = self.wheels[i]
+        if before_N != 0.0 and wheel.force_N == 0.0:
+            self.loop_.set_force(i, 0.0)
+            last = wheel.guard.accepted_ns
+            self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
+                                  "last_command_t_s": None if last is None else last / 1e9})
 
     def _next_stale_tick(self) -> int | None:
         """The first tick at which a wheel still under force sees its command stale."""

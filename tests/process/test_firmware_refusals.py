@@ -115,3 +115,55 @@ def test_a_bus_already_carrying_its_ids_is_refused(bundle: Path, tmp_path: Path)
     _, err = proc.communicate(timeout=10)
     _refused(subprocess.CompletedProcess(proc.args, proc.returncode, "", err),
              "another node already sends Status_LOCAL_FR")
+
+
+def _with_keys(src: Path, dst: Path, data: dict) -> Path:
+    """A copy of ``src`` whose keys.json is ``data``, the manifest hash updated to match
+    (a bundle provisioned with bad keys, not a tampered one)."""
+    from hil.deploy.manifest import KEYS_NAME, sha256
+
+    raw = json.dumps(data).encode()
+    with zipfile.ZipFile(src) as z:
+        manifest = json.loads(z.read(MANIFEST_NAME))
+    manifest["parts"][KEYS_NAME] = sha256(raw)
+    tmp = _rewrite(src, dst.with_suffix(".tmp"), KEYS_NAME, raw)
+    return _rewrite(tmp, dst, MANIFEST_NAME, json.dumps(manifest).encode())
+
+
+def test_a_missing_or_wrong_key_is_refused(bundle: Path, tmp_path: Path) -> None:
+    from hil.deploy.manifest import KEYS_NAME
+
+    with zipfile.ZipFile(bundle) as z:
+        keys = json.loads(z.read(KEYS_NAME))
+        manifest = json.loads(z.read(MANIFEST_NAME))
+    assert manifest["keys"]["name"] == "development"  # built without --keys
+    assert manifest["keys"]["pairs"] == ["CENTER->LOCAL_FR", "LOCAL_FR->WHEEL_FR"]
+    assert {e["sender"] + "->" + e["receiver"] for e in keys["keys"]} == set(
+        manifest["keys"]["pairs"])  # only this node's pairs are provisioned
+    missing = {**keys, "keys": [e for e in keys["keys"] if e["sender"] == "CENTER"]}
+    _refused(_run(_with_keys(bundle, tmp_path / "a.pyz", missing)), "keys",
+             "no key for LOCAL_FR->WHEEL_FR")
+    wrong = json.loads(json.dumps(keys))
+    wrong["keys"][0]["key"] = "00" * 16
+    _refused(_run(_with_keys(bundle, tmp_path / "b.pyz", wrong)), "keys", "wrong key")
+
+
+def test_build_provisions_the_key_file_and_refuses_a_bad_one(tmp_path: Path) -> None:
+    from firmware_py.comm.keys import random_key_data
+    from hil.deploy.manifest import KEYS_NAME
+
+    data = random_key_data("car 7")
+    (tmp_path / "k.json").write_text(json.dumps(data))
+    built = build_bundle("local_fr", tmp_path / "ok", keys=tmp_path / "k.json")
+    with zipfile.ZipFile(built.path) as z:
+        provisioned = json.loads(z.read(KEYS_NAME))
+    assert provisioned["name"] == "car 7" and built.manifest["keys"]["name"] == "car 7"
+    mine = [e for e in data["keys"] if "LOCAL_FR" in (e["sender"], e["receiver"])]
+    assert sorted(provisioned["keys"], key=str) == sorted(mine, key=str)
+    data["keys"][0]["kcv"] = "123456"
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    res = subprocess.run([sys.executable, "-m", "hil.cli", "firmware", "build", "--node",
+                          "local_fr", "--keys", str(tmp_path / "bad.json"), "--out",
+                          str(tmp_path / "b")], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "wrong key" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

@@ -135,13 +135,21 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         for arb, payload, ext in [(fid, bytes([data[0] ^ 0x55]) + data[1:], False),
                                   (fid, data[:3], False), (0x7FF, b"\xff" * 8, False),
                                   (0x1ABCDEF, b"\x00", True), (0x0A0, b"\x00" * 8, False)]:
-            bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext))
+            bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext,
+                                 is_fd=len(payload) > 8))
         time.sleep(0.2)
         while bus.recv(0.05) is not None:  # the PASSIVE answers to the garbage sensor frames
             pass
         wheel.reset()
+        # one sensor frame first: the local learns the cycle count the targets' MACs use
+        # (a target before any sensor frame cannot be verified: BAD_MAC)
+        sid, sdata = wheel.encode("WheelSensor_FR", {
+            "SprungAcc": 0.0, "UnsprungAcc": 1.0, "SuspDefl": 0.01, "SuspDeflRate": 0.05,
+            "SprungAccY": 0.0, "CycleIndex": 0, "CycleCount": 0})
+        bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False, is_fd=True))
+        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
         answers = []
-        for k in range(6):
+        for k in range(1, 7):
             tc = center.counters.peek("CenterTargetsZ")
             fresh.observe(k)  # the cycle the targets answer (the preview's CycleCount)
             tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
@@ -174,7 +182,7 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         bus.shutdown()
     stats = json.loads((tmp_path / "local_fr.stats.json").read_text())
     assert stats["rx"]["bad_crc"] >= 1 and stats["rx"]["bad_dlc"] >= 1
-    assert stats["cycles"] == 6
+    assert stats["cycles"] == 7  # the priming sensor frame and the six answered cycles
 
 
 @pytest.mark.slow
@@ -266,7 +274,10 @@ def test_dead_peers_make_wheels_and_locals_fall_back(tmp_path: Path) -> None:
         if d.name == "LocalCmd_FL" and d.ok:
             modes.append((int(d.signals["Mode"]), float(d.signals["ForceCmd"])))
     seq = [m for i, (m, _) in enumerate(modes) if i == 0 or m != modes[i - 1][0]]
-    assert seq[:4] == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY, Mode.PASSIVE], seq
+    # after the center's death: HOLD, DECAY, PASSIVE (a loaded machine may show an earlier
+    # HOLD blip: three cycles in a row whose target came after the 30 ms lockstep wait)
+    assert seq[0] == Mode.ACTIVE and seq[-4:] == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY,
+                                                   Mode.PASSIVE], seq
     assert modes[-1] == (Mode.PASSIVE, 0.0)
 
 

@@ -42,3 +42,14 @@ def test_counters_wrap_at_16() -> None:
     assert [e2e.next_counter(c) for c in (0, 14, 15)] == [1, 15, 0]
     assert e2e.counter_delta(0, 15) == 1 and e2e.counter_delta(3, 3) == 0
     assert e2e.counter_delta(2, 5) == 13
+
+
+@given(payload=st.binary(min_size=12, max_size=12), index=st.integers(0, 11))
+def test_crc_tables_reproduce_the_crc(payload: bytes, index: int) -> None:
+    const, tables = e2e.e2e_crc_tables(0x4090, 12, index)
+    assert len(tables) == 12 and all(len(t) == 256 for t in tables)
+    assert tables[index] == (0,) * 256
+    crc = const
+    for j, b in enumerate(payload):
+        crc ^= tables[j][b]
+    assert crc == e2e.e2e_crc(0x4090, payload, index)

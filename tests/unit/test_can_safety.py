@@ -98,7 +98,7 @@ def _cmd(enc: Encoder, force: float, mode: Mode = Mode.ACTIVE) -> tuple[int, byt
 
 
 def _guard(rate: float = 200_000.0) -> WheelGuard:
-    return WheelGuard(3000.0, rate, CYCLE, 65 * MS)
+    return WheelGuard(3000.0, rate, CYCLE, 65 * MS, 3)
 
 
 def test_wheel_guard_applies_only_commands_answering_its_latest_sensor_frame() -> None:
@@ -130,10 +130,11 @@ def test_wheel_guard_clamps_force_rate_and_mode() -> None:
     assert g.command(-1500.0, Mode.DECAY, 3, 3, 22 * CYCLE) == (CLAMPED, -1000.0)
     g.sensor(4, 4, 23 * CYCLE)
     assert g.command(200.0, Mode.DECAY, 4, 4, 23 * CYCLE) == (CLAMPED, 0.0)
-    g = _guard(rate=1.0)
-    g.sensor(0, 0, 0)
-    g.force_N = 2500.0
-    assert g.command(2500.0, Mode.PASSIVE, 0, 0, 0) == (CLAMPED, 0.0)  # at once, not rate
+    for f0 in (2500.0, -2500.0):
+        g = _guard(rate=1.0)
+        g.sensor(0, 0, 0)
+        g.force_N = f0
+        assert g.command(f0, Mode.PASSIVE, 0, 0, 0) == (CLAMPED, 0.0)  # at once, not rate
 
 
 def test_wheel_guard_zero_within_three_cycles_of_loss_or_three_bad_frames() -> None:
@@ -150,15 +151,29 @@ def test_wheel_guard_zero_within_three_cycles_of_loss_or_three_bad_frames() -> N
     assert g.tick(first_missing + 3 * CYCLE) and g.force_N == 0.0
     g.sensor(9, 9, 9 * CYCLE)
     g.command(800.0, Mode.ACTIVE, 9, 9, 9 * CYCLE)
-    for _ in range(3):  # three corrupted frames in a row: invalid before the timeout
-        g.bad_frame()
+    g.bad_frame()
+    g.bad_frame()
+    assert not g.tick(9 * CYCLE + MS) and g.force_N == 800.0  # two bad frames: still valid
+    g.bad_frame()  # the third in a row: invalid before the timeout
     assert g.tick(9 * CYCLE + MS) and g.force_N == 0.0
+    assert g.stale_at_ns() is None  # no force: nothing to go stale
+    g.sensor(10, 10, 10 * CYCLE)
+    assert g.command(0.0, Mode.PASSIVE, 10, 10, 10 * CYCLE) == (APPLIED, 0.0)
+    assert g.stale_at_ns() is None and g.accepted_ns == 10 * CYCLE
+    args = (3000.0, 1.0, CYCLE, 65 * MS, 3)
+    for i in range(len(args)):  # every limit must be positive
+        bad = list(args)
+        bad[i] = 0
+        with pytest.raises(ValueError, match="^wheel limits, cycle, timeout and max_bad must "
+                                             "be > 0$"):
+            WheelGuard(*bad)
+    assert WheelGuard(1.0, 1.0, 1, 1, 1).max_bad == 1  # the smallest positive values
 
 
 def test_center_missing_report_bits() -> None:
     assert missing_report_faults([True, True, True, True]) == 0
     assert missing_report_faults([False, True, True, False]) == 0b1001
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"need 4 report flags \(FR, FL, RR, RL\), got 1"):
         missing_report_faults([True])
     dec = Decoder()
     reports = [MessageHealth.for_message(f"LocalReport_{w}") for w in ("FR", "FL", "RR", "RL")]

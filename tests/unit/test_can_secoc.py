@@ -42,10 +42,21 @@ def test_mac_key_truncates_the_hmac(key: bytes, msg: bytes, n: int) -> None:
     assert MacKey(key).mac(msg, n) == hmac.new(key, msg, hashlib.sha256).digest()[:n]
 
 
+@pytest.mark.parametrize("n", [0, 1, 63, 64, 65, 100])
+def test_hmac_key_lengths_around_the_block(n: int) -> None:
+    key = bytes(range(n))
+    assert secoc.hmac_sha256(key, b"m") == hmac.new(key, b"m", hashlib.sha256).digest()
+
+
 def test_key_check_value_and_key_length() -> None:
     key = bytes(range(16))
+    assert MacKey(key).key == key
+    ring = KeyRing({("A", "B"): key, ("C", "D"): bytes(16)}, "car")
+    sub = ring.for_nodes(("B",))
+    assert (ring.name, sub.name, sub.pairs()) == ("car", "car", [("A", "B")])
+    assert KeyRing({}).name == "" and ring.get("A", "B").key == key  # type: ignore[union-attr]
     assert secoc.key_check_value(key) == hmac.new(key, bytes(16), "sha256").digest()[:3].hex()
-    with pytest.raises(ValueError, match="16 bytes"):
+    with pytest.raises(ValueError, match="^a key must be 16 bytes, got 15$"):
         MacKey(bytes(15))
 
 
@@ -119,6 +130,19 @@ def test_a_frame_without_the_key_or_for_another_cycle_is_bad_mac() -> None:
     assert dec.decode(*good).status is DecodeStatus.BAD_MAC
     dec.reset()
     assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # no cycle count: no verdict
+    assert dec.auth.mac_failures == 5
+    dec.auth.freshness.observe(37)
+    short = (good[0], good[1][:11])
+    assert dec.decode(*short).status is DecodeStatus.BAD_DLC  # the codec's verdict stands
+    data_id = get_database().spec(good[0]).data_id
+    crc_ok = bytes([e2e_crc(data_id, short[1], 0)]) + short[1][1:]  # short, valid CRC
+    assert dec.decode(good[0], crc_ok).status is DecodeStatus.BAD_DLC
+    crc = (good[0], bytes([good[1][0] ^ 1]) + good[1][1:])
+    assert dec.decode(*crc).status is DecodeStatus.BAD_CRC and dec.auth.mac_failures == 5
+    # a receiver asked to check a MAC it holds no key for: not authentic
+    keyless = Decoder(keys=KeyRing({}), nodes=("WHEEL_FR",))
+    keyless.auth.freshness.observe(37)
+    assert keyless.decode(*good).status is DecodeStatus.BAD_MAC
 
 
 def test_targets_carry_one_mac_per_local_checked_by_that_local_only() -> None:
@@ -203,7 +227,8 @@ def test_mac_layouts_come_from_the_dbc() -> None:
     assert {db.by_id[i].name for i in counting} == {
         "BodyPreview", *(f"WheelSensor_{w}" for w in ("FR", "FL", "RR", "RL"))}
     cmd = plans[db.spec("LocalCmd_FR").frame_id]
-    assert (cmd.sender, cmd.dlc, cmd.data_id, cmd.crc_index) == ("LOCAL_FR", 12, 0x4080, 0)
+    assert (cmd.name, cmd.sender, cmd.dlc, cmd.data_id, cmd.crc_index) == (
+        "LocalCmd_FR", "LOCAL_FR", 12, 0x4080, 0)
     assert [(s.signal, s.receiver, s.offset, s.n_bytes) for s in cmd.slots] == [
         ("Mac", "WHEEL_FR", 8, 4)]
     assert cmd.skip == (0, 8, 9, 10, 11) and cmd.window(cmd.slots[0]) == (0, 0)
@@ -223,8 +248,8 @@ BU_: A B
 BO_ 1 M: 12 A
  SG_ CRC : 0|8@1+ (1,0) [0|255] "" B
  SG_ AliveCounter : 8|4@1+ (1,0) [0|15] "" B
- SG_ CycleIndex : 12|4@1+ (1,0) [0|15] "" B
- SG_ Mac : {start}|{length}@1+ (1,0) [0|0] "" B
+ SG_ {ci_name} : {ci_start}|4@{ci_order}+ (1,0) [0|15] "" B
+ SG_ Mac : {start}|{length}@{order}{sign} ({scale},{offset}) [0|0] "" B
 BA_DEF_ BO_  "E2EDataID" INT 0 65535;
 BA_DEF_ BO_  "GenMsgCycleTime" INT 0 65535;
 BA_DEF_ SG_  "SecOCReceiver" STRING ;
@@ -237,15 +262,25 @@ BA_ "SecOCReceiver" SG_ 1 Mac "{receiver}";
 """
 
 
-@pytest.mark.parametrize(("start", "length", "receiver", "match"), [
-    (68, 24, "B", "byte-aligned"), (64, 20, "B", "byte-aligned"),
-    (64, 32, "C", "does not receive"), (64, 32, "B", None)])
-def test_mac_layout_rules(tmp_path: Path, start: int, length: int, receiver: str,
-                          match: str | None) -> None:
+MAC_OK = {"start": 64, "length": 32, "order": 1, "sign": "+", "scale": 1, "offset": 0,
+          "receiver": "B", "ci_name": "CycleIndex", "ci_start": 12, "ci_order": 1}
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"start": 68, "length": 24}, "byte-aligned unsigned little-endian raw field$"),
+    ({"length": 20}, "byte-aligned"), ({"start": 71, "order": 0}, "byte-aligned"),
+    ({"sign": "-"}, "byte-aligned"), ({"scale": 2}, "byte-aligned"),
+    ({"offset": 1}, "byte-aligned"),
+    ({"receiver": "C"}, "^DBC M.Mac: MAC receiver C does not receive the message$"),
+    ({"ci_name": "Other"}, "^DBC M: an authenticated message needs a little-endian "
+                           r"CycleIndex \(the freshness value's low bits\)$"),
+    ({"ci_order": 0, "ci_start": 15}, "needs a little-endian CycleIndex"),
+    ({}, None)])
+def test_mac_layout_rules(tmp_path: Path, change: dict, match: str | None) -> None:
     from firmware_py.comm import auth
 
     path = tmp_path / "m.dbc"
-    path.write_text(BAD_DBC.format(start=start, length=length, receiver=receiver))
+    path.write_text(BAD_DBC.format(**{**MAC_OK, **change}))
     db = get_database(path)
     if match is None:
         slot = auth.message_auth(db.spec("M")).slots[0]  # type: ignore[union-attr]

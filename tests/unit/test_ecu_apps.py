@@ -227,21 +227,30 @@ def test_wheel_applies_commands_answering_its_sensor_frames_and_drops_to_zero_wh
     ecu.step([], last + 65 * MS + 1)
     assert ecu.force_N == 0.0 and ecu.faults(last + 66 * MS) & WheelFault.COMMAND_TIMEOUT
     assert ecu.timeouts == 1
-    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)
-    ecu.step([_cmd(f, 9, 300.0, Mode.PASSIVE)], 9 * CYCLE)
-    assert ecu.force_N == 0.0
-    assert WheelEcu("RR", "passive").step([_cmd(f, 10, 300.0)], 0) == []
+    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its sixth frame: AliveCounter 5
+    ecu.step([_cmd(f, 9, 300.0, sensor_counter=5)], 9 * CYCLE)
+    assert ecu.force_N == 300.0
+    ecu.step([f.sensor(10, wheel="RR")], 10 * CYCLE)
+    ecu.step([_cmd(f, 10, 300.0, Mode.PASSIVE, sensor_counter=6)], 10 * CYCLE)
+    assert ecu.force_N == 0.0 and ecu.applied == 7
+    passive = WheelEcu("RR", "passive")
+    assert passive.step([_cmd(f, 10, 300.0)], 0) == [] and passive.stale_at_ns() is None
     # the command message comes from the node table: who transmits in that configuration
     assert WheelEcu("FL", "centralized", cal4().limits).cmd_msg == "CentralCmd_FL"
     with pytest.raises(ValueError, match="unknown controller"):
         WheelEcu("FL", "lqr")
-    with pytest.raises(ValueError, match="actuator limits"):
+    with pytest.raises(ValueError, match="WHEEL_FL under '4wics' needs the calibration's "
+                                         "actuator limits"):
         WheelEcu("FL", "4wics")
+    with pytest.raises(ValueError, match="unknown wheel 'XX'; wheels: FR, FL, RR, RL"):
+        WheelEcu("XX", "4wics", cal4().limits)
 
 
 def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -> None:
     f = Frames()
     ecu = _wheel()
+    assert ecu.dbc_node == "WHEEL_RR" and ecu.state is NodeState.RUNNING
+    assert ecu.faults(0) == 0 and ecu.counters()["applied"] == 0
     ecu.step([f.sensor(0, wheel="RR")], 0)
     assert ecu.step([_cmd(f, 0, 900.0, sensor_counter=3)], MS) == []  # not its frame
     assert ecu.step([_cmd(f, 1, 900.0)], MS) == []  # a later cycle than it measured
@@ -249,7 +258,10 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert ecu.faults(MS) & WheelFault.COMMAND_REJECTED
     tx = ecu.step([_cmd(f, 0, 4321.0)], 2 * MS)  # the calibrated limit is 3000 N
     assert ecu.force_N == 3000.0 and ecu.limited == 1
+    assert ecu.faults(2 * MS) == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
     st = tx[0][1]
+    assert st["Faults"] == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
+    assert st["CmdCounter"] == 2  # the AliveCounter of the applied command (its third)
     assert st["AppliedForce"] == 3000.0 and st["CmdRejects"] == 2 and st["LimitedCmds"] == 1
     assert st["Faults"] & WheelFault.COMMAND_REJECTED and st["Faults"] & WheelFault.FORCE_SATURATED
     ecu.step([f.sensor(1, wheel="RR")], CYCLE)
@@ -259,11 +271,59 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert ecu.faults(CYCLE + 400 * MS) & WheelFault.FORCE_SATURATED
     assert not ecu.faults(3 * MS + 501 * MS) & WheelFault.FORCE_SATURATED
     bad = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_MAC)
-    ecu.step([bad], CYCLE + 2 * MS)
-    assert ecu.mac_rejects == 1 and ecu.force_N == 3000.0  # a rejected frame changes nothing
+    ecu.step([bad, bad], CYCLE + 2 * MS)
+    # an event 1 s into the run shows in Status for exactly one Status period
+    assert ecu.faults(CYCLE + 2 * MS + 500 * MS) & WheelFault.MAC_ERROR
+    assert not ecu.faults(CYCLE + 2 * MS + 500 * MS + 1) & WheelFault.MAC_ERROR
+    assert ecu.mac_rejects == 2 and ecu.force_N == 3000.0  # a rejected frame changes nothing
     assert ecu.faults(CYCLE + 3 * MS) & WheelFault.MAC_ERROR
-    assert ecu.counters() == {"applied": 2, "bad": 1, "timeouts": 0, "mac_rejected": 1,
+    assert ecu.counters() == {"applied": 2, "bad": 2, "timeouts": 0, "mac_rejected": 2,
                               "rejected": 2, "limited": 1}
+    # several frames in one step, an ignored message among them; a second bad frame
+    other = f.make("LOCAL_RR", "LocalReport_RR", {"TargetCounter": 0, "ActualAccZ": 0.0,
+                                                    "ActualAccY": 0.0, "TrackingError": 0.0,
+                                                    "CycleIndex": 2})
+    crc = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_CRC)
+    tx = ecu.step([other, crc, f.sensor(2, wheel="RR"), _cmd(f, 2, 2500.0)], 2 * CYCLE)
+    assert [n for n, _ in tx] == ["WheelStatus_RR"] and ecu.force_N == 2500.0
+    st = tx[0][1]
+    assert ecu.bad_commands == 3 and st["MacRejects"] == 2
+    # both bad frames since the last WheelStatus, latched into this one
+    assert st["Faults"] == int(WheelFault.CRC_ERROR | WheelFault.MAC_ERROR)
+    # a skipped counter is accepted and flagged; a second clamp is counted; a rejected
+    # command does not stop the frames after it in the same step
+    for _ in range(2):
+        f.enc["LOCAL_RR"].counters.advance("LocalCmd_RR")  # two commands lost
+    ecu.step([f.sensor(3, wheel="RR")], 3 * CYCLE)
+    tx = ecu.step([_cmd(f, 2, 0.0), _cmd(f, 3, -3000.0)], 3 * CYCLE)
+    assert ecu.cmd_rejects == 3 and ecu.force_N == -1500.0 and ecu.limited == 2
+    assert tx[0][1]["Faults"] == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED
+                                     | WheelFault.COUNTER_ERROR)
+    assert ecu.faults(3 * CYCLE) & WheelFault.COUNTER_ERROR
+    assert ecu.faults(3 * CYCLE) & WheelFault.MAC_ERROR  # both within the Status period
+    ecu.step([], 3 * CYCLE + 66 * MS)  # stale: zero force, once
+    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its fifth sensor frame: AliveCounter 4
+    ecu.step([_cmd(f, 9, 100.0, sensor_counter=4)], 9 * CYCLE)
+    ecu.step([], 9 * CYCLE + 66 * MS)
+    assert ecu.timeouts == 2 and ecu.faults(9 * CYCLE + 66 * MS) & WheelFault.COMMAND_TIMEOUT
+    ecu.reset()
+    assert ecu.counters() == dict.fromkeys(ecu.counters(), 0) and ecu.force_N == 0.0
+    assert ecu.faults(2 * CYCLE) == 0
+    # the first command after a reset, AliveCounter 0, is answered with CmdCounter 0
+    g = Frames()
+    ecu.step([g.sensor(0, wheel="RR")], 0)
+    assert ecu.step([_cmd(g, 0, 10.0)], MS)[0][1]["CmdCounter"] == 0
+
+
+def test_wheel_refuses_a_configuration_with_two_commands(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    import firmware_py.ecu.wheel as wheel
+
+    monkeypatch.setattr(wheel, "transmitting_dbc_nodes",
+                        lambda c: frozenset({"LOCAL_FR", "CENTRAL"}))
+    with pytest.raises(ValueError, match=r"WHEEL_FR receives several commands in '4wics': "
+                                         r"\['CentralCmd_FR', 'LocalCmd_FR'\]"):
+        wheel.command_message("FR", "4wics")
 
 
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:

@@ -19,6 +19,7 @@ every step it checks the safety properties against the calibration's limits:
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from hypothesis import settings
@@ -253,7 +254,12 @@ class WheelGateMachine(RuleBasedStateMachine):
         self._check_step(d, False)
 
 
+# under mutation testing (mutmut runs the tests from its mutants/ copy of the tree) each
+# mutant gets fewer, fixed examples: hundreds of mutants times the full search is hours
+MUTATING = "mutants" in Path(__file__).resolve().parts
 TestLocalGate = LocalGateMachine.TestCase
-TestLocalGate.settings = settings(max_examples=120, stateful_step_count=60, deadline=None)
+TestLocalGate.settings = settings(max_examples=25 if MUTATING else 120, stateful_step_count=60,
+                                  deadline=None, derandomize=MUTATING)
 TestWheelGate = WheelGateMachine.TestCase
-TestWheelGate.settings = settings(max_examples=150, stateful_step_count=60, deadline=None)
+TestWheelGate.settings = settings(max_examples=30 if MUTATING else 150, stateful_step_count=60,
+                                  deadline=None, derandomize=MUTATING)
