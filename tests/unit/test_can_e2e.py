@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_py.comm import e2e
@@ -44,6 +44,7 @@ def test_counters_wrap_at_16() -> None:
     assert e2e.counter_delta(2, 5) == 13
 
 
+@settings(max_examples=25, deadline=None)  # a table set is 12 x 256 CRCs
 @given(payload=st.binary(min_size=12, max_size=12), index=st.integers(0, 11))
 def test_crc_tables_reproduce_the_crc(payload: bytes, index: int) -> None:
     const, tables = e2e.e2e_crc_tables(0x4090, 12, index)

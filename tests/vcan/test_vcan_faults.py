@@ -34,8 +34,8 @@ def test_quick_fault_subset_on_socketcan(tmp_path: Path) -> None:
                         run_overrides=overrides, base_options=options,
                         # Python starts in tens of seconds under TCG: the rogues start
                         # early and the faults come late enough for them
-                        first_fault_s=60.0 if IN_VM else 8.0,
-                        rogue_lead_s=55.0 if IN_VM else 6.0)
+                        first_fault_s=40.0 if IN_VM else 8.0,
+                        rogue_lead_s=40.0 if IN_VM else 6.0)
     rows = {r["fault"]: r for r in data["faults"]}
     assert set(rows) == set(CASES)
     for name in ("drop", "bitflip"):  # lockstep: exact whatever the pace
