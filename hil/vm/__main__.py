@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vm-timeout",
         type=float,
         default=defaults.timeout_s,
-        help="limit for the whole VM run incl. boot, seconds (default 1800)",
+        help="limit for the whole VM run incl. boot, seconds (default 1200)",
     )
     parser.add_argument(
         "--vm-accel",

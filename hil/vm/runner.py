@@ -71,7 +71,7 @@ class VmConfig:
 
     cpus: int = 2
     memory: str = "2G"
-    timeout_s: float = 1800.0  # the tier includes a fault campaign subset (issue 20)
+    timeout_s: float = 1200.0
     accel: Accel = "tcg"
     vcan_count: int = 6
     kernel: Path | None = None

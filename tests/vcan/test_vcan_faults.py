@@ -10,6 +10,7 @@ pass outright.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,10 @@ CASES = ("drop", "bitflip", "spoof", "kill_local")
 
 def test_quick_fault_subset_on_socketcan(tmp_path: Path) -> None:
     channel = require_vcan("vcan0")
+    if IN_VM and os.environ.get("FOURWICS_VCAN_FAULTS") != "1":
+        # under emulation (TCG) on a loaded host it did not finish within 30 min: opt in
+        pytest.skip("fault subset in the emulated VM: set FOURWICS_VCAN_FAULTS=1 "
+                    "(takes > 25 min under TCG here)")
     overrides = {"startup_timeout_s": 300.0 if IN_VM else 60.0,
                  "lockstep_timeout_ms": 20000.0 if IN_VM else 2000.0}
     options = OrchestratorOptions(logger_ready_timeout_s=300.0 if IN_VM else 60.0)
