@@ -19,13 +19,20 @@ from hil.faults.injector import set_road_start
 from hil.faults.spec import FaultSpec
 from hil.harness.orchestrator import RunControl
 
-ROGUE_LEAD_S = 2.5  # rogues start this early (Python start-up) and wait for their time
+ROGUE_LEAD_S = 6.0  # rogues start this early (Python start-up: seconds on loaded cores) and
+# wait for their time
+
+
+# a rogue is a process of its own: python-can would load asammdf (the `logs` extra, ~2 s
+# of start-up) on `import can`; a rogue never reads MF4 (as hil.cli does for its nodes)
+ROGUE_MAIN = ("import sys; sys.modules.setdefault('asammdf', None); "
+              "from hil.faults.rogue import main; sys.exit(main())")
 
 
 def rogue_argv(spec: FaultSpec, bus: str, begin_at: float | None = None) -> list[str]:
     """Command line of the rogue process of a spoof, babble or cpuhog spec; ``begin_at``:
     wall time (``time.time()``) at which it starts acting."""
-    base = [sys.executable, "-m", "hil.faults.rogue", spec.kind, "--bus", bus]
+    base = [sys.executable, "-c", ROGUE_MAIN, spec.kind, "--bus", bus]
     if begin_at is not None:
         base += ["--begin-at", f"{begin_at:.3f}"]
         if spec.dur_s is not None:
@@ -46,10 +53,12 @@ class FaultSchedule:
     axis)."""
 
     def __init__(self, specs: Sequence[FaultSpec], bus: str,
-                 node_bus: dict[str, str] | None = None) -> None:
+                 node_bus: dict[str, str] | None = None,
+                 lead_s: float = ROGUE_LEAD_S) -> None:
         self.specs = [s for s in specs if not s.is_frame_fault]
         self.bus = bus
         self.node_bus = dict(node_bus or {})
+        self.lead_s = lead_s  # rogues spawn this long before their start (s)
         self._started: set[int] = set()
         self._spawned: set[int] = set()
         self.road_start_ns: int | None = None  # CLOCK_MONOTONIC estimate
@@ -83,7 +92,7 @@ class FaultSchedule:
         if self.road_start_ns is None:
             self.road_start_ns = time.monotonic_ns() - int(run_s * 1e9)
         for i, s in enumerate(self.specs):
-            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - ROGUE_LEAD_S:
+            if s.kind != "kill" and i not in self._spawned and run_s >= s.start_s - self.lead_s:
                 self._spawned.add(i)
                 self._spawn(i, s, run_s, control)
             if i not in self._started and run_s >= s.start_s:

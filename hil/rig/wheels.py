@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from firmware_py.calibration import ForceLimits
 from firmware_py.ecu import WheelEcu
 from fourwics_contract import WHEELS
 from hil.rig.sensors import wheel_events
@@ -18,10 +19,13 @@ from hil.rig.sensors import wheel_events
 
 class WheelBank:
     """The four wheel ECUs of controller configuration ``controller`` (passive: no
-    command, zero force)."""
+    command, zero force), gating commands against the calibration's actuator ``limits``
+    (None only for passive) at control period ``period_ns``."""
 
-    def __init__(self, controller: str) -> None:
-        self.wheels = [WheelEcu(w, controller) for w in WHEELS]
+    def __init__(self, controller: str, limits: ForceLimits | None = None,
+                 period_ns: int | None = None) -> None:
+        self.wheels = [WheelEcu(w, controller, limits, period_ns) for w in WHEELS]
+        self.sensor_index = {w.sensor_msg: i for i, w in enumerate(self.wheels)}
         self.cmd_msgs = tuple(w.cmd_msg for w in self.wheels if w.cmd_msg is not None)
 
     def sense(self, bump_stop: Sequence[bool], lift_off: Sequence[bool],

@@ -40,6 +40,7 @@ from firmware_py.comm.codec import (
     SignalValue,
     get_database,
 )
+from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu, Tx
 from hil.runtime.clock import Clock, MonotonicClock
 
@@ -122,6 +123,7 @@ class RxCounts:
     own: int = 0  # this node's own frames looped back (udp_multicast, no bus filter)
     bad_dlc: int = 0
     bad_crc: int = 0
+    bad_mac: int = 0
     out_of_range: int = 0
     repeated: int = 0
     skipped: int = 0
@@ -139,6 +141,7 @@ class TxCounts:
 _STATUS_FIELD = {
     DecodeStatus.BAD_DLC: "bad_dlc",
     DecodeStatus.BAD_CRC: "bad_crc",
+    DecodeStatus.BAD_MAC: "bad_mac",
     DecodeStatus.OUT_OF_RANGE: "out_of_range",
     DecodeStatus.REPEATED: "repeated",
 }
@@ -147,20 +150,31 @@ _STATUS_FIELD = {
 class FrameIO:
     """Bus and codec of process ``name``, which hosts DBC nodes ``dbc_nodes`` (message
     health is the ECU's job). ``rx_messages``: the DBC messages it listens to (others are
-    counted as foreign and dropped)."""
+    counted as foreign and dropped). ``keys``: the SecOC pair keys of the hosted nodes
+    (MACs filled and checked; the encoders and the decoder share one freshness manager);
+    None: no MAC is checked and MACs are sent as zeros (tools, the logger)."""
 
     def __init__(self, name: str, bus: can.BusABC, dbc_nodes: Iterable[str],
-                 rx_messages: Iterable[str]) -> None:
+                 rx_messages: Iterable[str], keys: KeyRing | None = None) -> None:
         self.node = name
         self.bus = bus
-        self.decoder = Decoder()
+        dbc_nodes = tuple(dbc_nodes)
+        fresh = Freshness()
+        # a run starts at control cycle 0 (as a SecOC key session starts its freshness
+        # at 0): a frame of cycle 0 that overtakes the node's first sensor frame (another
+        # bus, a busy sender) is verified, not rejected; a node started later still
+        # learns the count from its first genuine frame
+        fresh.observe(0)
+        self.decoder = Decoder(keys=keys, nodes=dbc_nodes, freshness=fresh)
         self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
+        self.last_sent: tuple[int, bytes] | None = None  # the last frame sent (id, data)
         db = get_database()
         for dbc_node in dbc_nodes:
-            enc = Encoder(dbc_node)
+            enc = Encoder(dbc_node, keys=keys, freshness=fresh)
             for msg in db.tx_allowlist(dbc_node):
                 self._owner[msg] = enc
+        db.warm([*self._owner, *self.monitored])  # no compilation in the first cycle
         self._own_ids = frozenset(db.spec(n).frame_id for n in self._owner)
         self._rx_ids = frozenset(db.spec(n).frame_id for n in self.monitored)
         self.rx = RxCounts()
@@ -240,6 +254,7 @@ class FrameIO:
             if self.tx.encode_errors <= _LOG_FIRST:
                 log.error("%s: cannot encode %s: %s", self.node, message, exc)
             return None
+        self.last_sent = (fid, data)
         try:
             self.bus.send(can_message(fid, data))
         except (can.CanError, OSError) as exc:
