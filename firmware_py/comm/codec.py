@@ -40,6 +40,7 @@ import cantools
 from cantools.database.can import Database, Message
 
 from firmware_py.comm import plan as rt
+from firmware_py.comm.auth import Auth
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc
 from firmware_py.comm.plan_build import (
     COUNTER_SIGNAL,
@@ -50,6 +51,7 @@ from firmware_py.comm.plan_build import (
     MessagePlan,
     build_message,
 )
+from firmware_py.comm.secoc import Freshness, KeyRing
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -81,12 +83,14 @@ class NodeState(enum.IntEnum):
 class WheelFault(enum.IntFlag):
     """``Faults`` bits of WheelStatus_x (and Status_WHEEL_x)."""
 
-    COMMAND_TIMEOUT = 0x01
-    CRC_ERROR = 0x02
-    COUNTER_ERROR = 0x04
-    FORCE_SATURATED = 0x08
+    COMMAND_TIMEOUT = 0x01  # stale or invalid command: zero force
+    CRC_ERROR = 0x02  # a command frame with a bad CRC, length or range
+    COUNTER_ERROR = 0x04  # repeated or skipped alive counter
+    FORCE_SATURATED = 0x08  # a command clamped by the wheel's limits
     BUMP_STOP = 0x10
     WHEEL_LIFT_OFF = 0x20
+    MAC_ERROR = 0x40  # a command whose MAC (or freshness value) did not verify
+    COMMAND_REJECTED = 0x80  # an authentic command the wheel's gate did not apply
 
 
 class DecodeStatus(enum.Enum):
@@ -96,6 +100,7 @@ class DecodeStatus(enum.Enum):
     UNKNOWN_ID = "unknown_id"  # frame id not in the DBC
     BAD_DLC = "bad_dlc"  # data length differs from the DBC length
     BAD_CRC = "bad_crc"  # E2E CRC mismatch: signals not trustworthy, not returned
+    BAD_MAC = "bad_mac"  # CRC good, but a MAC this node verifies (or its FV) failed
     OUT_OF_RANGE = "out_of_range"  # CRC good but a physical value is outside [min, max]
     REPEATED = "repeated"  # same alive counter as the previous frame: no new data
     SKIPPED = "skipped"  # counter jumped: ``Decoded.lost`` frames were lost, data is new
@@ -159,6 +164,10 @@ class BadDlcError(CodecError):
 
 class BadCrcError(CodecError):
     """E2E CRC mismatch."""
+
+
+class BadMacError(CodecError):
+    """A MAC (SecOC authenticator) or its freshness value did not verify."""
 
 
 class CounterError(CodecError):
@@ -280,13 +289,12 @@ class CanDatabase:
         fast = self._fast[spec.name] = self._fast[spec.frame_id] = _Fast(spec)
         return fast
 
-    def prepare(self, messages: Iterable[str]) -> None:
-        """Compile the fast paths of ``messages`` now (a real-time node pays at its start,
-        not in its first cycles)."""
-        for name in messages:
-            spec = self.spec(name)
-            if spec.name not in self._fast:
-                self._fast_path(spec)
+    def warm(self, messages: Iterable[str | int]) -> None:
+        """Compile the fast paths of ``messages`` now: a node calls this at start-up, so
+        no frame of its first control cycle waits for a compilation (milliseconds)."""
+        for m in messages:
+            if m not in self._fast:
+                self._fast_path(self.spec(m))
 
     def spec(self, message: str | int) -> MessageSpec:
         """The spec of a message given by name or frame id (UnknownMessageError if absent)."""
@@ -616,6 +624,7 @@ _STRICT_ERRORS: dict[DecodeStatus, type[CodecError]] = {
     DecodeStatus.UNKNOWN_ID: UnknownMessageError,
     DecodeStatus.BAD_DLC: BadDlcError,
     DecodeStatus.BAD_CRC: BadCrcError,
+    DecodeStatus.BAD_MAC: BadMacError,
     DecodeStatus.OUT_OF_RANGE: SignalRangeError,
     DecodeStatus.REPEATED: CounterError,
     DecodeStatus.SKIPPED: CounterError,
@@ -642,40 +651,73 @@ def decode_strict(
 
 
 class Encoder:
-    """Sender-side codec state of one node: its alive counters and TX allowlist."""
+    """Sender-side codec state of one node: its alive counters and TX allowlist.
 
-    def __init__(self, node: str | None = None, *, db: CanDatabase | None = None) -> None:
+    ``keys``: the node's pair keys (:class:`~firmware_py.comm.secoc.KeyRing`); MAC
+    signals are then filled (zeros without keys), see :mod:`firmware_py.comm.auth`.
+    ``freshness``: the node's freshness manager, shared with its :class:`Decoder`.
+    """
+
+    def __init__(self, node: str | None = None, *, db: CanDatabase | None = None,
+                 keys: KeyRing | None = None, freshness: Freshness | None = None) -> None:
         self.db = db if db is not None else get_database()
         self.node = node
         self.counters = TxCounters()
         if node is not None:
             self.db.tx_allowlist(node)  # validates the node name early
+        self.auth = Auth(self.db, keys, (), freshness)
+        self._mac_signals = {p.name: tuple(m.signal for m in p.slots)
+                             for p in self.auth.plans.values()}
 
     def reset(self) -> None:
-        """Restart all alive counters at 0."""
+        """Restart all alive counters at 0 (and forget the cycle count)."""
         self.counters.reset()
+        self.auth.freshness.reset()
 
     def encode(
         self, message: str | int, signals: Mapping[str, SignalValue], *, strict: bool = True
     ) -> tuple[int, bytes]:
-        """See :func:`encode`; the AliveCounter comes from this encoder's counters."""
-        return _encode(self.db, message, signals, self.counters, self.node, strict)
+        """See :func:`encode`; the AliveCounter comes from this encoder's counters, the
+        MACs from its keys (the application gives no MAC signal)."""
+        macs = self._mac_signals.get(message if isinstance(message, str)
+                                     else self.db.spec(message).name)
+        if macs:
+            signals = {**{m: 0 for m in macs}, **signals}
+        frame_id, data = _encode(self.db, message, signals, self.counters, self.node, strict)
+        self.auth.observe(frame_id, signals)
+        return frame_id, self.auth.protect(frame_id, data)
 
 
 class Decoder:
-    """Receiver-side codec state of one node: the per-message alive counters."""
+    """Receiver-side codec state of one node: the per-message alive counters.
 
-    def __init__(self, *, db: CanDatabase | None = None) -> None:
+    ``keys``: check the MACs addressed to ``nodes`` (default: every receiver the ring
+    holds keys for); a failure is :attr:`DecodeStatus.BAD_MAC`, counted in
+    ``auth.mac_failures``, and leaves the counters alone. Without keys MACs are not
+    judged (tools, the logger, ``analyze``). ``freshness``: shared with the node's
+    :class:`Encoder` (the cycle count it sends or receives).
+    """
+
+    def __init__(self, *, db: CanDatabase | None = None, keys: KeyRing | None = None,
+                 nodes: Iterable[str] = (), freshness: Freshness | None = None) -> None:
         self.db = db if db is not None else get_database()
         self.counters = RxCounters()
+        self.auth = Auth(self.db, keys, nodes, freshness)
 
     def reset(self) -> None:
-        """Forget all counters."""
+        """Forget all counters and the cycle count."""
         self.counters.reset()
+        self.auth.freshness.reset()
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
-        """See :func:`decode` (never raises)."""
-        return _decode(self.db, frame_id, data, self.counters)
+        """See :func:`decode` (never raises); MACs first when this node verifies them."""
+        auth = self.auth
+        if auth.verify and frame_id in auth.verify and auth.check(frame_id, bytes(data)) is False:
+            return Decoded(self.db.by_id[frame_id].name, frame_id, DecodeStatus.BAD_MAC)
+        d = _decode(self.db, frame_id, data, self.counters)
+        if d.ok and frame_id in auth.counting:
+            auth.observe(frame_id, d.signals)
+        return d
 
 
 def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:

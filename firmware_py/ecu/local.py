@@ -10,7 +10,8 @@ a counted miss), a missing sensor frame means no command for cycle ``k`` (the wh
 keeps its previous one). A good input of a later cycle gives an unfinished cycle up at
 once.
 
-Safety: :class:`~firmware_py.comm.safety.LocalSafetyGate` (stale/invalid target ->
+Safety: :class:`~firmware_py.comm.safety.LocalSafetyGate` (stale/invalid target, stale
+after 2 missed cycles, see :data:`TARGET_MISSED_CYCLES` ->
 HOLD -> DECAY -> PASSIVE; the one magnitude and rate limiter, limits from the
 calibration). A cycle without a good sensor frame sends nothing while the sensor
 message is still valid (the wheel holds its command); once it is invalid (3 bad in a row,
@@ -24,7 +25,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from firmware_py.calibration import Calibration
-from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState
+from firmware_py.comm.codec import Decoded, DecodeStatus, Mode, NodeState, get_database
+from firmware_py.comm.freshness import FreshnessConfig, MessageHealth
 from firmware_py.comm.let import let_table
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
@@ -35,6 +37,13 @@ from fourwics_contract import CYCLE_MOD
 
 TARGETS_Z = "CenterTargetsZ"
 TARGETS_Y = "CenterTargetsY"
+# The targets go stale after 2 missed cycles (+ the jitter margin: 45 ms at 20 ms), not
+# the default 3: the local runs on its sensor frames, so a stale target is seen at the
+# next sensor cycle after the timeout. With 2 cycles that is the third cycle without a
+# target, 40 ms after the first missing one (3 cycles would give 60 ms plus jitter: a
+# killed center would miss the 60 ms safe-state target).
+TARGET_MISSED_CYCLES = 2
+STATUS_PERIOD_NS = get_database().spec("Status_LOCAL_FR").cycle_time_ns
 
 
 class LocalEcu(Ecu):
@@ -50,6 +59,9 @@ class LocalEcu(Ecu):
         if cal.kind != "4wics" or cal.locals is None:
             raise ValueError(f"a local needs a '4wics' calibration, got {cal.kind!r}")
         super().__init__(f"LOCAL_{w}")
+        targets = FreshnessConfig(missed_cycles=TARGET_MISSED_CYCLES)
+        for name in (TARGETS_Z, TARGETS_Y):
+            self.health[name] = MessageHealth.for_message(name, targets)
         self.wheel = w
         self.index = WHEELS.index(w)
         self.period_ns = cal.control_period_ns
@@ -81,6 +93,8 @@ class LocalEcu(Ecu):
         self.limited = False
         self.given_up = 0  # cycles run (or skipped) at their give-up instant
         self.passive_commands = 0
+        self.bad_frames = 0  # frames the codec rejected (CRC, DLC, range, counter, MAC)
+        self._bad_ns: int | None = None  # when the last one came
 
     # -- pairing -----------------------------------------------------------------------
     def _have(self, message: str, t_ns: int) -> bool:
@@ -124,6 +138,9 @@ class LocalEcu(Ecu):
             if d.ok and not finite_signals(d.signals):
                 # not from the codec (it cannot decode one); the law must never see it
                 d = Decoded(d.name, d.frame_id, DecodeStatus.OUT_OF_RANGE)
+            if not d.ok and d.name in self.health:
+                self.bad_frames += 1
+                self._bad_ns = now_ns
             if d.name not in self.inputs:
                 self.accept(d, now_ns)
                 continue
@@ -180,11 +197,14 @@ class LocalEcu(Ecu):
                                "CycleIndex": cycle})
 
     def faults(self, now_ns: int) -> int:
-        """Bit 0 target stale, 1 sensor stale, 2 wheel status stale, 3 force limited."""
+        """Bit 0 target stale, 1 sensor stale, 2 wheel status stale, 3 force limited, 4 a
+        bad frame received within the last Status period."""
         h = self.health
+        bad = self._bad_ns is not None and now_ns - self._bad_ns <= STATUS_PERIOD_NS
         return (int(not h[TARGETS_Z].valid(now_ns)) | int(not h[self.sensor_msg].valid(now_ns)) << 1
-                | int(not h[self.status_msg].valid(now_ns)) << 2 | int(self.limited) << 3)
+                | int(not h[self.status_msg].valid(now_ns)) << 2 | int(self.limited) << 3
+                | int(bad) << 4)
 
     def counters(self) -> dict[str, int]:
         return {"cycles": self.cycles, "given_up": self.given_up,
-                "passive_commands": self.passive_commands}
+                "passive_commands": self.passive_commands, "bad_frames": self.bad_frames}

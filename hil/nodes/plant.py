@@ -39,7 +39,7 @@ import can
 import numpy as np
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
-from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.comm.codec import Decoded, NodeState, decode, get_database
 from firmware_py.comm.let import let_table
 from firmware_py.ecu import cycle_index
 from firmware_py.ecu.table import node
@@ -107,10 +107,12 @@ class PlantNode(NodeBase):
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
         self.n_steps = self.loop_.n_steps
-        self.bank = WheelBank(cfg.controller)
+        self.bank = WheelBank(cfg.controller, cal.limits if cal else None, self.period_ns)
         self.wheels = self.bank.wheels
         self.cmd_msgs = self.bank.cmd_msgs
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
+        db = get_database()
+        self._sensor_ids = {db.spec(m).frame_id: i for m, i in self.bank.sensor_index.items()}
         self.wheel_misses = [MissRecord() for _ in self.wheels]
         self.expected = cfg.controller_nodes
         self.cycle = -1
@@ -241,20 +243,21 @@ class PlantNode(NodeBase):
                    self.io.encode(name, signals))
                   for _sender, name, signals in sensor_frames(meas, k)]
         self.answered = [not self.cmd_msgs] * 4
+        t_k = k * self.period_ns
         if self._t0_ns is None:
             for _off, frame in frames:
-                if frame is not None:
-                    self.io.send_frame(*frame)
+                if frame is not None and self.io.send_frame(*frame):
+                    self._wheel_sees(*frame, t_k)
         else:
-            instant = self._t0_ns + k * self.period_ns
+            instant = self._t0_ns + t_k
             for off in sorted({off for off, _f in frames}):
                 if not self._serve_until(instant + off):
                     return
                 if off == 0:
                     self.release_late_ns.append(time.time_ns() - instant)
                 for o, frame in frames:
-                    if o == off and frame is not None:
-                        self.io.send_frame(*frame)
+                    if o == off and frame is not None and self.io.send_frame(*frame):
+                        self._wheel_sees(*frame, t_k)
 
     def actuate(self, k: int) -> Forces | None:
         """Plant cycle step 3: the commands answering cycle ``k`` (realtime: those that
@@ -304,10 +307,27 @@ class PlantNode(NodeBase):
         """Staleness at the cycle's instant: a command that timed out drops its wheel to
         zero force."""
         for i in self.bank.gate(now):
-            h = self.wheels[i].health[self.cmd_msgs[i]]
-            last = h.last_good_ns
-            self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
-                                  "last_command_t_s": None if last is None else last / 1e9})
+            self._dropped(i, now)
+
+    def _wheel_sees(self, frame_id: int, data: bytes, t_ns: int) -> None:
+        """A wheel ECU sees its own ``WheelSensor_x`` as it went out (the frame its
+        commands must answer), stepped at its cycle's instant ``t_ns`` as offline."""
+        i = self._sensor_ids.get(frame_id)
+        if i is None:
+            return
+        wheel = self.wheels[i]
+        before = wheel.force_N
+        for name, signals in wheel.step([decode(frame_id, data)], t_ns):
+            self.io.send(name, signals)
+        if before != 0.0 and wheel.force_N == 0.0:  # it re-checks staleness too
+            self._dropped(i, t_ns)
+
+    def _dropped(self, i: int, now: int) -> None:
+        """Wheel ``i`` went to zero force (its command stale), recorded with the time of
+        its last accepted command (the plant applies it with the cycle's forces)."""
+        last = self.wheels[i].guard.accepted_ns
+        self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
+                              "last_command_t_s": None if last is None else last / 1e9})
 
     # -- main loops --------------------------------------------------------------------
     def loop(self) -> int:

@@ -47,6 +47,7 @@ from firmware_py.comm.codec import (
     get_database,
 )
 from firmware_py.comm.let import LetTable, let_table
+from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu
 from fourwics_contract import CYCLE_MOD
 
@@ -130,6 +131,7 @@ class RxCounts:
     own: int = 0  # this node's own frames looped back (udp_multicast, no bus filter)
     bad_dlc: int = 0
     bad_crc: int = 0
+    bad_mac: int = 0
     out_of_range: int = 0
     repeated: int = 0
     skipped: int = 0
@@ -147,6 +149,7 @@ class TxCounts:
 _STATUS_FIELD = {
     DecodeStatus.BAD_DLC: "bad_dlc",
     DecodeStatus.BAD_CRC: "bad_crc",
+    DecodeStatus.BAD_MAC: "bad_mac",
     DecodeStatus.OUT_OF_RANGE: "out_of_range",
     DecodeStatus.REPEATED: "repeated",
 }
@@ -155,23 +158,33 @@ _STATUS_FIELD = {
 class FrameIO:
     """Bus and codec of process ``name``, which hosts DBC nodes ``dbc_nodes`` (message
     health is the ECU's job). ``rx_messages``: the DBC messages it listens to (others are
-    counted as foreign and dropped)."""
+    counted as foreign and dropped). ``keys``: the SecOC pair keys of the hosted nodes
+    (MACs filled and checked; the encoders and the decoder share one freshness manager);
+    None: no MAC is checked and MACs are sent as zeros (tools, the logger)."""
 
     def __init__(self, name: str, bus: can.BusABC, dbc_nodes: Iterable[str],
-                 rx_messages: Iterable[str]) -> None:
+                 rx_messages: Iterable[str], keys: KeyRing | None = None) -> None:
         self.node = name
         self.bus = bus
-        self.decoder = Decoder()
+        dbc_nodes = tuple(dbc_nodes)
+        fresh = Freshness()
+        # a run starts at control cycle 0 (as a SecOC key session starts its freshness
+        # at 0): a frame of cycle 0 that overtakes the node's first sensor frame (another
+        # bus, a busy sender) is verified, not rejected; a node started later still
+        # learns the count from its first genuine frame
+        fresh.observe(0)
+        self.decoder = Decoder(keys=keys, nodes=dbc_nodes, freshness=fresh)
         self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
+        self.last_sent: tuple[int, bytes] | None = None  # the last frame sent (id, data)
         db = get_database()
         for dbc_node in dbc_nodes:
-            enc = Encoder(dbc_node)
+            enc = Encoder(dbc_node, keys=keys, freshness=fresh)
             for msg in db.tx_allowlist(dbc_node):
                 self._owner[msg] = enc
+        db.warm([*self._owner, *self.monitored])  # no compilation in the first cycle
         self._own_ids = frozenset(db.spec(n).frame_id for n in self._owner)
         self._rx_ids = frozenset(db.spec(n).frame_id for n in self.monitored)
-        db.prepare(self.monitored | self._owner.keys())
         self.rx = RxCounts()
         self.tx = TxCounts()
         self._bad_logged: dict[str, int] = {}
@@ -273,6 +286,7 @@ class FrameIO:
 
     def send_frame(self, frame_id: int, data: bytes) -> bool:
         """Send an encoded frame now (False, counted and logged, when the bus refuses)."""
+        self.last_sent = (frame_id, data)
         try:
             self.bus.send(can_message(frame_id, data))
         except (can.CanError, OSError) as exc:

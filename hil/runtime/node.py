@@ -24,6 +24,8 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import NodeState, get_database
+from firmware_py.comm.keys import load_keys
+from firmware_py.comm.secoc import KeyRing
 from hil.analysis.stats import p50_p99_max
 from hil.can.topology import open_process_bus
 from hil.runtime.affinity import parse_affinity
@@ -36,22 +38,24 @@ log = logging.getLogger("fourwics.node")
 
 class NodeIO(FrameIO):
     """The :class:`~hil.runtime.ecu_runner.FrameIO` of node process ``node`` (a node-table
-    name): its DBC nodes' encoders, ``rx_messages`` monitored."""
+    name): its DBC nodes' encoders, ``rx_messages`` monitored, ``keys`` its SecOC keys."""
 
-    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str]) -> None:
+    def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str],
+                 keys: KeyRing | None = None) -> None:
         if node not in DBC_NODES:
             raise ValueError(f"unknown node {node!r}; nodes: {', '.join(DBC_NODES)}")
-        super().__init__(node, bus, DBC_NODES[node], rx_messages)
+        super().__init__(node, bus, DBC_NODES[node], rx_messages, keys)
 
     @classmethod
     def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
-             filtered: bool = True, topology: str = "single") -> NodeIO:
+             filtered: bool = True, topology: str = "single",
+             keys: KeyRing | None = None) -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything);
         ``topology`` split: the node's buses of :mod:`hil.can.topology`."""
         names = sorted(set(rx_messages))
         filters = get_database().filters_for(names) if filtered and names else None
         bus = open_process_bus(spec, node, topology, filters)
-        return cls(node, bus, names)
+        return cls(node, bus, names, keys)
 
 
 class StopFlag:
@@ -161,8 +165,10 @@ class NodeBase:
         }
 
     def open(self, spec: str | None = None) -> None:
+        # the node's SecOC keys (a missing or wrong key refuses the start, one line)
+        keys = load_keys(self.cfg.keys_path, DBC_NODES[self.name])
         self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
-                              filtered=self.filtered, topology=self.cfg.topology)
+                              filtered=self.filtered, topology=self.cfg.topology, keys=keys)
 
     def run(self) -> int:
         """Open the bus, signal readiness, run :meth:`loop`, clean up; the exit code."""

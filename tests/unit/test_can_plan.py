@@ -327,7 +327,7 @@ def test_lookup_helpers_of_the_runtime() -> None:
     plan = pb.build_plan(OURS)
     assert rt.by_id(plan)[0x80][rt.M_NAME] == "LocalCmd_FR"
     msg = rt.by_name(plan)["LocalCmd_FR"]
-    assert msg[rt.M_ID] == 0x80 and msg[rt.M_LEN] == 8 and msg[rt.M_CRC] == 0
+    assert msg[rt.M_ID] == 0x80 and msg[rt.M_LEN] == 12 and msg[rt.M_CRC] == 0
     i = rt.signal_index(msg, "ForceCmd")
     assert msg[rt.M_SIGNALS][i][rt.S_NAME] == "ForceCmd" and i == 3
     assert msg[rt.M_SIGNALS][msg[rt.M_COUNTER]][rt.S_NAME] == "AliveCounter"

@@ -1,5 +1,6 @@
-"""Rule: CAN frame bytes are packed only by the codec: firmware_py/comm/codec.py, e2e.py and
-the compiled plan it runs on (plan.py, plan_build.py)."""
+"""Rule: CAN frame bytes are packed only by the codec: firmware_py/comm/codec.py, e2e.py,
+the compiled plan it runs on (plan.py, plan_build.py) and its MAC step (auth.py with
+secoc.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 SCANNED = ("firmware_py", "plant_sim", "hil")
 ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py"),
-           Path("firmware_py/comm/plan.py"), Path("firmware_py/comm/plan_build.py")}
+           Path("firmware_py/comm/plan.py"), Path("firmware_py/comm/plan_build.py"),
+           # the codec's MAC step (fills and checks the MAC bytes the DBC places) and its
+           # HMAC-SHA256 arithmetic
+           Path("firmware_py/comm/auth.py"), Path("firmware_py/comm/secoc.py")}
 # Reviewed exemptions: files that pack bytes that are not CAN frames (reason required).
 EXEMPT: dict[Path, str] = {
     Path("hil/mcap_log/records.py"): "MCAP container record framing (opcode/length/u64 times)",

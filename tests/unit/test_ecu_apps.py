@@ -17,7 +17,15 @@ from firmware_py.calibration import (
     default_calibration_path,
     load_calibration,
 )
-from firmware_py.comm.codec import Decoded, Decoder, Encoder, Mode, NodeState, WheelFault
+from firmware_py.comm.codec import (
+    Decoded,
+    Decoder,
+    DecodeStatus,
+    Encoder,
+    Mode,
+    NodeState,
+    WheelFault,
+)
 from firmware_py.ecu import CenterEcu, CentralizedEcu, LocalEcu, WheelEcu
 from firmware_py.ecu.table import NODE_NAMES, controller_nodes
 
@@ -46,7 +54,7 @@ class Frames:
     def sensor(self, k: int, acc: float = 0.0, wheel: str = "FR") -> Decoded:
         return self.make(f"WHEEL_{wheel}", f"WheelSensor_{wheel}", {
             "SprungAcc": acc, "UnsprungAcc": 0.0, "SuspDefl": 0.0, "SuspDeflRate": 0.0,
-            "SprungAccY": 0.0, "CycleIndex": k % 16})
+            "SprungAccY": 0.0, "CycleIndex": k % 16, "CycleCount": k})
 
     def target(self, k: int, acc: float = 0.0) -> Decoded:
         return self.make("CENTER", "CenterTargetsZ", {
@@ -164,9 +172,9 @@ def test_local_lost_target_holds_then_decays_then_goes_passive() -> None:
     for k in range(5):
         assert cmd_of(run_cycle(ecu, cycle(f, k, 1.0), k))["Mode"] == Mode.ACTIVE
     modes = []
-    for k in range(5, 30):  # targets stop; stale 65 ms after the last one (80 ms)
+    for k in range(5, 30):  # targets stop; stale 45 ms after the last one (80 ms): at 125
         modes.append(Mode(cmd_of(run_cycle(ecu, cycle(f, k, target=False), k))["Mode"]))
-    assert modes[:3] == [Mode.ACTIVE] * 3
+    assert modes[:3] == [Mode.ACTIVE, Mode.ACTIVE, Mode.HOLD]  # 40 ms after the first miss
     assert Mode.HOLD in modes and Mode.DECAY in modes and modes[-1] is Mode.PASSIVE
     order = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] is not m]
     assert order == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY, Mode.PASSIVE]
@@ -184,7 +192,8 @@ def test_local_garbage_and_stale_sensor() -> None:
     enc = f.enc["WHEEL_FR"]
     fid, data = enc.encode("WheelSensor_FR", {"SprungAcc": 0.0, "UnsprungAcc": 0.0,
                                               "SuspDefl": 0.0, "SuspDeflRate": 0.0,
-                                              "SprungAccY": 0.0, "CycleIndex": 4})
+                                              "SprungAccY": 0.0, "CycleIndex": 4,
+                                              "CycleCount": 4})
     bad = f.dec.decode(fid, bytes([data[0] ^ 0x55]) + data[1:])
     assert not bad.ok
 
@@ -229,33 +238,131 @@ def test_local_reset_restarts_identically() -> None:
     assert a == b
 
 
-def _cmd(f: Frames, k: int, force: float, mode: Mode = Mode.ACTIVE) -> Decoded:
+def _cmd(f: Frames, k: int, force: float, mode: Mode = Mode.ACTIVE,
+         sensor_counter: int | None = None) -> Decoded:
     return f.make("LOCAL_RR", "LocalCmd_RR", {"ForceCmd": force, "TargetCounter": 0,
-                                               "SensorCounter": 0, "Mode": int(mode),
+                                               "SensorCounter": k % 16 if sensor_counter is None
+                                               else sensor_counter, "Mode": int(mode),
                                                "CycleIndex": k % 16})
 
 
-def test_wheel_applies_commands_and_drops_to_zero_when_stale() -> None:
+def _wheel(controller: str = "4wics") -> WheelEcu:
+    return WheelEcu("RR", controller, cal4().limits, CYCLE)
+
+
+def test_wheel_applies_commands_answering_its_sensor_frames_and_drops_to_zero_when_stale(
+        ) -> None:
     f = Frames()
-    ecu = WheelEcu("RR", "4wics")
+    ecu = _wheel()
     for k in range(5):
-        tx = ecu.step([_cmd(f, k, 800.0)], k * CYCLE)
+        ecu.step([f.sensor(k, wheel="RR")], k * CYCLE)  # its own frame, AliveCounter k
+        tx = ecu.step([_cmd(f, k, 800.0)], k * CYCLE + MS)
         assert tx[0][0] == "WheelStatus_RR" and tx[0][1]["CycleIndex"] == k
         assert tx[0][1]["AppliedForce"] == pytest.approx(800.0)
-    last = 4 * CYCLE
+    last = 4 * CYCLE + MS
     assert ecu.stale_at_ns() == last + 65 * MS + 1
     ecu.step([], last + 65 * MS)
     assert ecu.force_N == pytest.approx(800.0)
     ecu.step([], last + 65 * MS + 1)
     assert ecu.force_N == 0.0 and ecu.faults(last + 66 * MS) & WheelFault.COMMAND_TIMEOUT
     assert ecu.timeouts == 1
-    ecu.step([_cmd(f, 9, 300.0, Mode.PASSIVE)], 9 * CYCLE)
-    assert ecu.force_N == 0.0
-    assert WheelEcu("RR", "passive").step([_cmd(f, 10, 300.0)], 0) == []
+    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its sixth frame: AliveCounter 5
+    ecu.step([_cmd(f, 9, 300.0, sensor_counter=5)], 9 * CYCLE)
+    assert ecu.force_N == 300.0
+    ecu.step([f.sensor(10, wheel="RR")], 10 * CYCLE)
+    ecu.step([_cmd(f, 10, 300.0, Mode.PASSIVE, sensor_counter=6)], 10 * CYCLE)
+    assert ecu.force_N == 0.0 and ecu.applied == 7
+    passive = WheelEcu("RR", "passive")
+    assert passive.step([_cmd(f, 10, 300.0)], 0) == [] and passive.stale_at_ns() is None
     # the command message comes from the node table: who transmits in that configuration
-    assert WheelEcu("FL", "centralized").cmd_msg == "CentralCmd_FL"
+    assert WheelEcu("FL", "centralized", cal4().limits).cmd_msg == "CentralCmd_FL"
     with pytest.raises(ValueError, match="unknown controller"):
         WheelEcu("FL", "lqr")
+    with pytest.raises(ValueError, match="WHEEL_FL under '4wics' needs the calibration's "
+                                         "actuator limits"):
+        WheelEcu("FL", "4wics")
+    with pytest.raises(ValueError, match="unknown wheel 'XX'; wheels: FR, FL, RR, RL"):
+        WheelEcu("XX", "4wics", cal4().limits)
+
+
+def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -> None:
+    f = Frames()
+    ecu = _wheel()
+    assert ecu.dbc_node == "WHEEL_RR" and ecu.state is NodeState.RUNNING
+    assert ecu.faults(0) == 0 and ecu.counters()["applied"] == 0
+    ecu.step([f.sensor(0, wheel="RR")], 0)
+    assert ecu.step([_cmd(f, 0, 900.0, sensor_counter=3)], MS) == []  # not its frame
+    assert ecu.step([_cmd(f, 1, 900.0)], MS) == []  # a later cycle than it measured
+    assert ecu.force_N == 0.0 and ecu.cmd_rejects == 2
+    assert ecu.faults(MS) & WheelFault.COMMAND_REJECTED
+    tx = ecu.step([_cmd(f, 0, 4321.0)], 2 * MS)  # the calibrated limit is 3000 N
+    assert ecu.force_N == 3000.0 and ecu.limited == 1
+    assert ecu.faults(2 * MS) == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
+    st = tx[0][1]
+    assert st["Faults"] == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
+    assert st["CmdCounter"] == 2  # the AliveCounter of the applied command (its third)
+    assert st["AppliedForce"] == 3000.0 and st["CmdRejects"] == 2 and st["LimitedCmds"] == 1
+    assert st["Faults"] & WheelFault.COMMAND_REJECTED and st["Faults"] & WheelFault.FORCE_SATURATED
+    ecu.step([f.sensor(1, wheel="RR")], CYCLE)
+    st = ecu.step([_cmd(f, 1, 3000.0)], CYCLE + MS)[0][1]
+    assert not st["Faults"] & (WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
+    # the Status frame keeps an event bit for one Status period (500 ms)
+    assert ecu.faults(CYCLE + 400 * MS) & WheelFault.FORCE_SATURATED
+    assert not ecu.faults(3 * MS + 501 * MS) & WheelFault.FORCE_SATURATED
+    bad = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_MAC)
+    ecu.step([bad, bad], CYCLE + 2 * MS)
+    # an event 1 s into the run shows in Status for exactly one Status period
+    assert ecu.faults(CYCLE + 2 * MS + 500 * MS) & WheelFault.MAC_ERROR
+    assert not ecu.faults(CYCLE + 2 * MS + 500 * MS + 1) & WheelFault.MAC_ERROR
+    assert ecu.mac_rejects == 2 and ecu.force_N == 3000.0  # a rejected frame changes nothing
+    assert ecu.faults(CYCLE + 3 * MS) & WheelFault.MAC_ERROR
+    assert ecu.counters() == {"applied": 2, "bad": 2, "timeouts": 0, "mac_rejected": 2,
+                              "rejected": 2, "limited": 1}
+    # several frames in one step, an ignored message among them; a second bad frame
+    other = f.make("LOCAL_RR", "LocalReport_RR", {"TargetCounter": 0, "ActualAccZ": 0.0,
+                                                    "ActualAccY": 0.0, "TrackingError": 0.0,
+                                                    "CycleIndex": 2})
+    crc = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_CRC)
+    tx = ecu.step([other, crc, f.sensor(2, wheel="RR"), _cmd(f, 2, 2500.0)], 2 * CYCLE)
+    assert [n for n, _ in tx] == ["WheelStatus_RR"] and ecu.force_N == 2500.0
+    st = tx[0][1]
+    assert ecu.bad_commands == 3 and st["MacRejects"] == 2
+    # both bad frames since the last WheelStatus, latched into this one
+    assert st["Faults"] == int(WheelFault.CRC_ERROR | WheelFault.MAC_ERROR)
+    # a skipped counter is accepted and flagged; a second clamp is counted; a rejected
+    # command does not stop the frames after it in the same step
+    for _ in range(2):
+        f.enc["LOCAL_RR"].counters.advance("LocalCmd_RR")  # two commands lost
+    ecu.step([f.sensor(3, wheel="RR")], 3 * CYCLE)
+    tx = ecu.step([_cmd(f, 2, 0.0), _cmd(f, 3, -3000.0)], 3 * CYCLE)
+    assert ecu.cmd_rejects == 3 and ecu.force_N == -1500.0 and ecu.limited == 2
+    assert tx[0][1]["Faults"] == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED
+                                     | WheelFault.COUNTER_ERROR)
+    assert ecu.faults(3 * CYCLE) & WheelFault.COUNTER_ERROR
+    assert ecu.faults(3 * CYCLE) & WheelFault.MAC_ERROR  # both within the Status period
+    ecu.step([], 3 * CYCLE + 66 * MS)  # stale: zero force, once
+    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its fifth sensor frame: AliveCounter 4
+    ecu.step([_cmd(f, 9, 100.0, sensor_counter=4)], 9 * CYCLE)
+    ecu.step([], 9 * CYCLE + 66 * MS)
+    assert ecu.timeouts == 2 and ecu.faults(9 * CYCLE + 66 * MS) & WheelFault.COMMAND_TIMEOUT
+    ecu.reset()
+    assert ecu.counters() == dict.fromkeys(ecu.counters(), 0) and ecu.force_N == 0.0
+    assert ecu.faults(2 * CYCLE) == 0
+    # the first command after a reset, AliveCounter 0, is answered with CmdCounter 0
+    g = Frames()
+    ecu.step([g.sensor(0, wheel="RR")], 0)
+    assert ecu.step([_cmd(g, 0, 10.0)], MS)[0][1]["CmdCounter"] == 0
+
+
+def test_wheel_refuses_a_configuration_with_two_commands(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    import firmware_py.ecu.wheel as wheel
+
+    monkeypatch.setattr(wheel, "transmitting_dbc_nodes",
+                        lambda c: frozenset({"LOCAL_FR", "CENTRAL"}))
+    with pytest.raises(ValueError, match=r"WHEEL_FR receives several commands in '4wics': "
+                                         r"\['CentralCmd_FR', 'LocalCmd_FR'\]"):
+        wheel.command_message("FR", "4wics")
 
 
 def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports() -> None:
@@ -265,7 +372,7 @@ def test_center_targets_carry_the_preview_cycle_and_faults_name_missing_reports(
     def preview(k: int) -> Decoded:
         return f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0,
                                               "RoadY_FR": 0.0, "RoadY_FL": 0.0,
-                                              "CycleIndex": k % 16})
+                                              "CycleIndex": k % 16, "CycleCount": k})
 
     def report(k: int, wheel: str) -> Decoded:
         return f.make(f"LOCAL_{wheel}", f"LocalReport_{wheel}", {

@@ -31,7 +31,7 @@ def _frames(k: int) -> list[can.Message]:
                                             "AccZ_RL": 0.0, "CycleIndex": i % 16}),
                 (center, "CenterTargetsY", {"AccY_FR": 0.1, "AccY_FL": 0.0, "AccY_RR": 0.0,
                                             "AccY_RL": 0.0, "CycleIndex": i % 16}),
-                (wheel, "WheelSensor_FR", {**SENSOR, "CycleIndex": i % 16})):
+                (wheel, "WheelSensor_FR", {**SENSOR, "CycleIndex": i % 16, "CycleCount": i})):
             fid, data = enc.encode(name, sig)
             out.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     return out

@@ -167,3 +167,27 @@ def test_channel_map_renames_and_merges(tmp_path: Path) -> None:
     for bad in ("can0", "=x", "can0=a,can0=b", ""):
         with pytest.raises(ValueError):
             parse_channel_map(bad)
+
+
+def test_trc_writer_keeps_can_fd_frames(tmp_path: Path) -> None:
+    """python-can's TRC writer drops CAN FD frames; ours writes them, and CanLog reads
+    them back with their bytes, length, FD and BRS flags and times."""
+    from hil.logs.trc import FdTrcWriter
+
+    msgs = [can.Message(timestamp=1.0 + k * 0.02, arbitration_id=0x80 + k % 3,
+                        data=bytes((k + i) % 256 for i in range(n)), is_fd=n > 8,
+                        bitrate_switch=n > 8 and k % 2 == 0, is_extended_id=False, channel=0)
+            for k, n in enumerate((12, 8, 20, 64, 3, 12))]
+    path = tmp_path / "fd.trc"
+    with FdTrcWriter(path) as w:
+        for m in msgs:
+            w.on_message_received(m)
+    back = list(can.TRCReader(str(path)))
+    assert len(back) == len(msgs)
+    for m, b in zip(msgs, back, strict=True):
+        assert bytes(b.data) == bytes(m.data) and b.is_fd == m.is_fd
+        assert b.bitrate_switch == m.bitrate_switch
+        assert b.timestamp == pytest.approx(m.timestamp, abs=1e-6)
+    fa = CanLog(path).read_arrays()
+    assert fa.length.tolist() == [len(m.data) for m in msgs]
+    assert fa.is_fd.tolist() == [m.is_fd for m in msgs]

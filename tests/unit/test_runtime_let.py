@@ -85,7 +85,8 @@ class _Rig:
         out = {}
         for enc, name, sig in ((self.center, "CenterTargetsZ", z), (self.center,
                                "CenterTargetsY", y), (self.wheel, "WheelSensor_FR", s)):
-            out[name] = self.dec.decode(*enc.encode(name, {**sig, "CycleIndex": k % 16}))
+            cyc = {"CycleIndex": k % 16, **({"CycleCount": k} if enc is self.wheel else {})}
+            out[name] = self.dec.decode(*enc.encode(name, {**sig, **cyc}))
         return out
 
     def feed(self, d: Decoded, k: int, offset_ns: int) -> None:

@@ -23,7 +23,9 @@ def frame(name: str, counter: int, t_ns: int, channel: str = "chassis", **signal
           ) -> RawFrame:
     values = {**codec.example_signals(name, 0.4), **signals, "AliveCounter": counter % 16}
     fid, data = codec.encode(name, values)
-    return RawFrame(t_ns, t_ns, fid, False, len(data), data, channel)
+    fd = len(data) > 8  # sent as the HIL sends it: CAN FD with bit rate switch
+    return RawFrame(t_ns, t_ns, fid, False, len(data), data, channel, is_fd=fd,
+                    bitrate_switch=fd)
 
 
 def corrupt(fr: RawFrame) -> RawFrame:
@@ -98,9 +100,10 @@ def test_deadline_factor_is_a_parameter() -> None:
 
 
 def test_bus_load_windows_per_channel() -> None:
-    frames = [frame("WheelSensor_FR", i, T0 + i * MS) for i in range(1000)]  # 1000 in s 0
-    frames += [frame("WheelSensor_FR", i, T0 + 1000 * MS + 2 * i * MS) for i in range(500)]
-    frames.append(frame("WheelSensor_FR", 0, T0 + 2500 * MS))  # trailing partial window
+    # WheelStatus_FR: a classic 8-byte frame
+    frames = [frame("WheelStatus_FR", i, T0 + i * MS) for i in range(1000)]  # 1000 in s 0
+    frames += [frame("WheelStatus_FR", i, T0 + 1000 * MS + 2 * i * MS) for i in range(500)]
+    frames.append(frame("WheelStatus_FR", 0, T0 + 2500 * MS))  # trailing partial window
     frames += [frame("BodyImu1", i, T0 + 10 * i * MS, channel="body") for i in range(100)]
     bl = analyze(frames)["bus_load"]
     bits = 135  # worst case of an 8-byte 11-bit frame (design notes)
@@ -116,6 +119,12 @@ def test_bus_load_windows_per_channel() -> None:
     assert chassis["mean_percent_unstuffed"] == pytest.approx(
         100 * 1501 * unstuffed / (500_000 * 2.5)
     )
+    # a 12-byte CAN FD frame (FD by its length): 34 bits at 500 kbit/s and 153 at 2 Mbit/s,
+    # worst case
+    fd = analyze([frame("WheelSensor_FR", i, T0 + i * MS) for i in range(1000)]
+                 + [frame("WheelSensor_FR", 0, T0 + 1000 * MS)])["bus_load"]
+    assert fd["channels"]["chassis"]["series_percent"][0] == pytest.approx(
+        100 * 1000 * (34 + 153 / 4) / 500_000, abs=1e-3)
 
 
 def test_node_status_summary() -> None:
