@@ -115,8 +115,10 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         tmp_path: Path) -> None:
     spec = _spec()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", spec,
-         "--out", str(tmp_path)], stderr=(tmp_path / "err.log").open("wb"))
+        # lockstep: ECU time from the frames' cycles, so this test's own timing on a loaded
+        # machine cannot make a frame late (real-time LET is the determinism test's)
+        [sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", spec, "--clock",
+         "lockstep", "--out", str(tmp_path)], stderr=(tmp_path / "err.log").open("wb"))
     bus = open_bus(spec)
     try:
         deadline = time.monotonic() + 40
@@ -147,13 +149,9 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             "SprungAcc": 0.0, "UnsprungAcc": 1.0, "SuspDefl": 0.01, "SuspDeflRate": 0.05,
             "SprungAccY": 0.0, "CycleIndex": 0, "CycleCount": 0})
         bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False, is_fd=True))
-        t_prime = time.time()
-        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 0.015)
+        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 1.0)
         answers = []
         for k in range(1, 7):
-            # cycle k's instants as the node places them from the priming frame's arrival
-            # (sent at its release, t_0 + 2 ms): targets at t_k, the sensor at t_k + 2 ms
-            time.sleep(max(t_prime + 0.02 * k - 0.002 - time.time(), 0.0))
             tc = center.counters.peek("CenterTargetsZ")
             fresh.observe(k)  # the cycle the targets answer (the preview's CycleCount)
             for name, prefix in (("CenterTargetsZ", "AccZ"), ("CenterTargetsY", "AccY")):
@@ -162,7 +160,6 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
                                                   "CycleIndex": k})
                 bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False,
                                      is_fd=True))
-            time.sleep(max(t_prime + 0.02 * k - time.time(), 0.0))
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
@@ -186,9 +183,10 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         bus.shutdown()
     stats = json.loads((tmp_path / "local_fr.stats.json").read_text())
     assert stats["rx"]["bad_crc"] >= 1 and stats["rx"]["bad_dlc"] >= 1
-    # the priming sensor frame (its cycle given up without targets: 2 misses) and the
-    # six answered cycles
-    assert stats["cycles"] == 7 and stats["let"]["count"] == 2, stats["let"]
+    # the six answered cycles; cycle 0, opened by the garbage sensor frames, was given up
+    # after the lockstep wait (its three inputs counted missing: the priming frame came
+    # after it)
+    assert stats["cycles"] == 6 and stats["let"]["count"] == 3, stats["let"]
 
 
 @pytest.mark.slow
