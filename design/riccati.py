@@ -47,6 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from firmware_py.riccati import grid_level_search
+
 FloatArray = NDArray[np.float64]
 
 RESIDUAL_LIMIT = 1e-10  # worst relative residual the design accepts
@@ -418,23 +420,5 @@ def hinf_optimal_gamma(plant: HinfPlant, per_decade: int = 2000, j_start: int = 
             return False
         return True
 
-    if ok(j_start):
-        hi, step = j_start, 1
-        while ok(hi - step):
-            hi -= step
-            step *= 2
-            if hi < -30 * per_decade:
-                raise RiccatiError("the H-infinity level is not bounded below")
-        lo = hi - step
-    else:
-        lo, step = j_start, 1
-        while not ok(lo + step):
-            lo += step
-            step *= 2
-            if lo > 30 * per_decade:
-                raise RiccatiError("no H-infinity controller exists for this plant")
-        hi = lo + step
-    while hi - lo > 1:  # ok(hi), not ok(lo)
-        mid = (hi + lo) // 2
-        hi, lo = (mid, lo) if ok(mid) else (hi, mid)
-    return hi, tests
+    j = grid_level_search(ok, j_start, per_decade, RiccatiError)
+    return j, tests

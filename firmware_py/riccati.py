@@ -25,6 +25,11 @@ Not for the 50 Hz control step: a redesign is milliseconds to seconds of arithme
 # ruff: noqa: B905, UP031 - MicroPython's zip() has no strict=, and no f-strings here
 import math
 
+try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing
+    from typing import Any  # noqa: F401
+except ImportError:  # pragma: no cover
+    pass
+
 try:  # noqa: SIM105 - MicroPython may lack operator
     from operator import mul as _mul
 except ImportError:  # pragma: no cover
@@ -673,24 +678,21 @@ def hinf_feasible(plant, j, per_decade):
     return True
 
 
-def hinf_optimal_gamma(plant, per_decade=2000, j_start=0):
-    # type: (tuple, int, int) -> tuple
-    """Smallest achievable grid level (:func:`design.riccati.hinf_optimal_gamma`):
-    ``(j, tests)``. From ``j_start`` (last round's answer, online) it walks the grid one
-    step at a time while the answer is near, and bisects otherwise."""
-    tests = [0]
-
-    def ok(j):
-        tests[0] += 1
-        return hinf_feasible(plant, j, per_decade)
-
+def grid_level_search(ok, j_start=0, per_decade=2000, error=None):
+    # type: (Any, int, int, Any) -> int
+    """The smallest grid level ``j`` with ``ok(j)`` (``ok`` monotone: false below the
+    optimum, true above). From ``j_start`` it walks away in doubling steps until the
+    answer is bracketed, then bisects; the design (:mod:`design.riccati`) and the
+    portable rounds search with this one function. An unbounded search raises
+    ``error`` (default :class:`RiccatiError`)."""
+    error = error or RiccatiError
     if ok(j_start):
         hi, step = j_start, 1
         while ok(hi - step):
             hi -= step
             step *= 2
             if hi < -30 * per_decade:
-                raise RiccatiError("the H-infinity level is not bounded below")
+                raise error("the H-infinity level is not bounded below")
         lo = hi - step
     else:
         lo, step = j_start, 1
@@ -698,7 +700,7 @@ def hinf_optimal_gamma(plant, per_decade=2000, j_start=0):
             lo += step
             step *= 2
             if lo > 30 * per_decade:
-                raise RiccatiError("no H-infinity controller exists for this plant")
+                raise error("no H-infinity controller exists for this plant")
         hi = lo + step
     while hi - lo > 1:  # ok(hi), not ok(lo)
         mid = (hi + lo) // 2
@@ -706,4 +708,17 @@ def hinf_optimal_gamma(plant, per_decade=2000, j_start=0):
             hi = mid
         else:
             lo = mid
-    return hi, tests[0]
+    return hi
+
+
+def hinf_optimal_gamma(plant, per_decade=2000, j_start=0):
+    # type: (tuple, int, int) -> tuple
+    """Smallest achievable grid level (:func:`design.riccati.hinf_optimal_gamma`):
+    ``(j, tests)`` (:func:`grid_level_search`)."""
+    tests = [0]
+
+    def ok(j):
+        tests[0] += 1
+        return hinf_feasible(plant, j, per_decade)
+
+    return grid_level_search(ok, j_start, per_decade), tests[0]

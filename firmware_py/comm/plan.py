@@ -76,7 +76,7 @@ CRC8_INIT = 0xFF
 CRC8_XOR_OUT = 0xFF
 
 
-def _crc8_table(poly):
+def crc8_table(poly):
     # type: (int) -> tuple
     table = []
     for byte in range(256):
@@ -87,7 +87,7 @@ def _crc8_table(poly):
     return tuple(table)
 
 
-CRC8_TABLE = _crc8_table(CRC8_POLY)
+CRC8_TABLE = crc8_table(CRC8_POLY)
 
 
 def crc_init(data_id):

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm import e2e
+from firmware_py.comm.plan import crc8_table
 
 COUNTER_NAME = re.compile(
     r"(^|_)(alive|rolling|msg|message|seq|sequence|e2e)?_?(counter|cnt|cntr|ctr|alv)$",
@@ -49,12 +50,7 @@ class NetworkError(ValueError):
 
 
 def _crc8(poly: int, init: int, xor_out: int) -> Callable[[bytes], int]:
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
+    table = crc8_table(poly)
 
     def crc8(data: bytes) -> int:
         crc = init

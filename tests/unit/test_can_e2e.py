@@ -18,10 +18,10 @@ def _crc8_bitwise(data: bytes) -> int:
 
 
 def test_table_is_the_polynomial_0x1d() -> None:
-    table = plan._crc8_table(e2e.CRC8_POLY)  # built here, not at import time
+    table = plan.crc8_table(e2e.CRC8_POLY)  # built here, not at import time
     assert list(table) == list(e2e._TABLE) and len(table) == 256
     assert table[0] == 0 and table[1] == 0x1D and table[2] == 0x3A
-    assert plan._crc8_table(0x07)[1] == 0x07
+    assert plan.crc8_table(0x07)[1] == 0x07
 
 
 @given(data=st.binary(max_size=40))
