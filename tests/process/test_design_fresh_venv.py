@@ -14,9 +14,9 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
+from json_tree import max_diff
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 
@@ -43,19 +43,6 @@ def _pins() -> dict[str, str]:
     return pins
 
 
-def _max_diff(a: Any, b: Any, path: str = "") -> float:
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), path
-        return max((_max_diff(a[k], b[k], f"{path}.{k}") for k in a), default=0.0)
-    if isinstance(a, list):
-        assert isinstance(b, list) and len(a) == len(b), path
-        return max((_max_diff(x, y, path) for x, y in zip(a, b, strict=True)), default=0.0)
-    if isinstance(a, bool) or not isinstance(a, int | float):
-        assert a == b, path
-        return 0.0
-    return abs(float(a) - float(b))
-
-
 def test_fresh_venv_from_the_lock_reproduces_the_shipped_calibrations(tmp_path: Path) -> None:
     pins = _pins()
     for dep in ("numpy", "scipy", "control", "slycot", "pytest", "ruff", "mypy", "hypothesis"):
@@ -78,5 +65,5 @@ def test_fresh_venv_from_the_lock_reproduces_the_shipped_calibrations(tmp_path: 
         new = json.loads((out / f"{kind}.json").read_text())
         shipped = json.loads((ROOT / "firmware_py" / "calibration" / f"{kind}.json")
                              .read_text())
-        assert _max_diff(new, shipped) <= 1e-9, kind
+        assert max_diff(new, shipped) <= 1e-9, kind
         assert new["design_check"]["riccati_worst_relative_residual"] <= 1e-10

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from json_tree import max_diff
 
 from design.calibrate import write_calibrations
 from design.full_vehicle import lqg_problem as central_problem
@@ -26,20 +27,6 @@ def redesigned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("design")
     write_calibrations(PAPER, out)
     return out
-
-
-def _max_diff(a: Any, b: Any, path: str = "") -> float:
-    """Largest absolute difference of two JSON trees (structure and non-numbers must match)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), path
-        return max((_max_diff(a[k], b[k], f"{path}.{k}") for k in a), default=0.0)
-    if isinstance(a, list):
-        assert isinstance(b, list) and len(a) == len(b), path
-        return max((_max_diff(x, y, path) for x, y in zip(a, b, strict=True)), default=0.0)
-    if isinstance(a, bool) or not isinstance(a, int | float):
-        assert a == b, path
-        return 0.0
-    return abs(float(a) - float(b))
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -71,7 +58,7 @@ def test_non_finite_matrix_in_calibration_is_refused(tmp_path: Path) -> None:
 def test_redesign_reproduces_the_shipped_files(redesigned: Path, kind: str) -> None:
     new = json.loads((redesigned / f"{kind}.json").read_text())
     shipped = json.loads(default_calibration_path(kind).read_text())
-    assert _max_diff(new, shipped) <= 1e-9
+    assert max_diff(new, shipped) <= 1e-9
 
 
 def _lti(d: dict[str, Any]) -> ControllerMatrices:
