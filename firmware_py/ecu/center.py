@@ -1,9 +1,11 @@
 """Center ECU: the 4WICS center layer between BodyPreview and the per-wheel targets.
 
-Trigger: every good ``BodyPreview`` frame (one per control cycle) -> center layer ->
-``CenterTargetsZ`` and ``CenterTargetsY`` with the preview's ``CycleIndex``. The latest
-valid ``LocalReport_x`` per wheel feeds the reverse process (the reports of the previous
-round, like the offline wiring); a stale one sets its bit in ``Status_CENTER.Faults``.
+Trigger: every good ``BodyPreview`` frame of cycle ``k`` (stepped at ``t_k``, see
+:mod:`firmware_py.ecu.base`) -> center layer -> ``CenterTargetsZ`` and
+``CenterTargetsY`` with the preview's ``CycleIndex``. The reverse process takes the
+``LocalReport_x`` of cycle ``k - 1`` (given up at ``t_k``, when cycle ``k`` starts): a
+report of another cycle, or none, is a missing report (a counted miss; the layer runs
+without it). A stale report sets its bit in ``Status_CENTER.Faults``.
 A target beyond the range the DBC declares for it (an extreme preview) is sent at the
 range's bound and counted (``center_saturated_targets``): the encoder would saturate it
 anyway, the ECU says so.
@@ -38,6 +40,7 @@ class CenterEcu(Ecu):
         super().__init__("CENTER")
         self.layer = CenterLayer(cal.center, speed_m_s, cal.control_period_s)
         self.targets = targets
+        self.period_ns = cal.control_period_ns
         # the declared range of each target (DBC): what a local may receive
         db = get_database()
         self.target_range = {sig: (lo, hi) for name in ("CenterTargetsZ", "CenterTargetsY")
@@ -50,9 +53,13 @@ class CenterEcu(Ecu):
         self.layer.reset()
         self.saturated_targets = 0  # targets limited to their declared range
 
-    def _report(self, name: str, now_ns: int) -> LocalReport | None:
+    def _report(self, name: str, t_ns: int) -> LocalReport | None:
+        """The report of the cycle before ``t_ns`` (None: missing, counted from cycle 1)."""
         h = self.health[name]
-        if not h.valid(now_ns):
+        prev = t_ns - self.period_ns
+        if h.last_good_ns != prev:
+            if prev >= 0:
+                self.misses.append((prev // self.period_ns, name))
             return None
         return LocalReport(h.value("ActualAccZ"), h.value("ActualAccY"), h.value("TrackingError"))
 

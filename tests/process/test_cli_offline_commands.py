@@ -43,11 +43,11 @@ def test_sim_writes_json_with_the_right_keys(fourwics, tmp_path: Path, capsys) -
 def test_sim_options_reach_the_run(fourwics, tmp_path: Path) -> None:  # noqa: ANN001
     out = tmp_path / "run.json"
     assert fourwics(["sim", "--scenario", "c-road", "--controller", "passive", "--speed", "40",
-                     "--duration", "1.5", "--transport-delay-ms", "5", "--quiet",
+                     "--duration", "1.5", "--apply-delay-ms", "5", "--quiet",
                      "--json", str(out)]) == 0
     cfg = json.loads(out.read_text())["config"]
     assert cfg["speed_kmh"] == 40.0 and cfg["duration_s"] == 1.5
-    assert cfg["transport_delay_s"] == pytest.approx(0.005)
+    assert cfg["apply_delay_s"] == pytest.approx(0.005)
     assert json.loads(out.read_text())["calibration_version"] is None
 
 
@@ -81,7 +81,9 @@ BAD = {
     "negative speed": (["--speed", "-30"], "--speed must be"),
     "negative duration": (["--duration", "-1"], "--duration must be"),
     "nan duration": (["--duration", "nan"], "--duration must be"),
-    "negative delay": (["--transport-delay-ms", "-2"], "--transport-delay-ms"),
+    "negative delay": (["--apply-delay-ms", "-2"], "--apply-delay-ms"),
+    "delay between ticks": (["--apply-delay-ms", "2.5"], "whole number of 1 ms"),
+    "delay over a period": (["--apply-delay-ms", "30"], "longer than one control period"),
     "missing calibration": (["--calibration", "/no/such.json"], "calibration file not found"),
     "wrong kind": (["--calibration", "firmware_py/calibration/centralized.json"],
                    "needs a '4wics' calibration"),

@@ -115,8 +115,10 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         tmp_path: Path) -> None:
     spec = _spec()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", spec,
-         "--out", str(tmp_path)], stderr=(tmp_path / "err.log").open("wb"))
+        # lockstep: ECU time from the frames' cycles, so this test's own timing on a loaded
+        # machine cannot make a frame late (real-time LET is the determinism test's)
+        [sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", spec, "--clock",
+         "lockstep", "--out", str(tmp_path)], stderr=(tmp_path / "err.log").open("wb"))
     bus = open_bus(spec)
     try:
         deadline = time.monotonic() + 40
@@ -138,7 +140,7 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext,
                                  is_fd=len(payload) > 8))
         time.sleep(0.2)
-        while bus.recv(0.05) is not None:  # the PASSIVE answers to the garbage sensor frames
+        while bus.recv(0.05) is not None:  # (before the first cycle: nothing to answer)
             pass
         wheel.reset()
         # one sensor frame first: the local learns the cycle count the targets' MACs use
@@ -147,17 +149,17 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             "SprungAcc": 0.0, "UnsprungAcc": 1.0, "SuspDefl": 0.01, "SuspDeflRate": 0.05,
             "SprungAccY": 0.0, "CycleIndex": 0, "CycleCount": 0})
         bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False, is_fd=True))
-        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
+        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 1.0)
         answers = []
         for k in range(1, 7):
             tc = center.counters.peek("CenterTargetsZ")
             fresh.observe(k)  # the cycle the targets answer (the preview's CycleCount)
-            tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
-                                                          "AccZ_RR": 0.0, "AccZ_RL": 0.0,
-                                                          "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False,
-                                 is_fd=True))
-            time.sleep(0.005)
+            for name, prefix in (("CenterTargetsZ", "AccZ"), ("CenterTargetsY", "AccY")):
+                tid, tdata = center.encode(name, {f"{prefix}_FR": 0.5, f"{prefix}_FL": 0.0,
+                                                  f"{prefix}_RR": 0.0, f"{prefix}_RL": 0.0,
+                                                  "CycleIndex": k})
+                bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False,
+                                     is_fd=True))
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
@@ -171,7 +173,6 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             assert cmd["CycleIndex"] == k == got["LocalReport_FR"].signals["CycleIndex"]
             assert got["LocalReport_FR"].signals["TargetCounter"] == tc
             assert (cmd["SensorCounter"], cmd["TargetCounter"]) == (sc, tc)
-            time.sleep(0.015)
         assert all(mode == Mode.ACTIVE for _, _, mode in answers)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
@@ -182,7 +183,10 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         bus.shutdown()
     stats = json.loads((tmp_path / "local_fr.stats.json").read_text())
     assert stats["rx"]["bad_crc"] >= 1 and stats["rx"]["bad_dlc"] >= 1
-    assert stats["cycles"] == 7  # the priming sensor frame and the six answered cycles
+    # the six answered cycles; cycle 0, opened by the garbage sensor frames, was given up
+    # after the lockstep wait (its three inputs counted missing: the priming frame came
+    # after it)
+    assert stats["cycles"] == 6 and stats["let"]["count"] == 3, stats["let"]
 
 
 @pytest.mark.slow
@@ -289,9 +293,10 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
     assert codes == dict.fromkeys(codes, 0)
     res = _result(tmp_path)
     assert res["completed"] and res["cycles"] == 150
-    # every 1 ms step integrated; the deadlines are the 150 control instants and the end
+    # every 1 ms step integrated; each cycle's first frames sent at its instant
     assert res["steps"] == 3000
-    assert res["rate"]["cycles"] == 151
+    assert res["release"]["lateness_us"]["p50"] is not None
+    assert set(res["let"]["wheels"]) == {"WHEEL_FR", "WHEEL_FL", "WHEEL_RR", "WHEEL_RL"}
     report = analyze_file(tmp_path / "run.mcap").report
     assert report["log"]["closed_cleanly"]
     assert report["messages"]["BodyPreview"]["count"] == 150
@@ -304,8 +309,8 @@ def test_realtime_run_completes_with_readable_log(tmp_path: Path) -> None:
         "command_to_applied_p99_us": report["chains"]["command_to_applied"]["FR"]["p99_us"],
         "cpu_percent": {n: json.loads((tmp_path / f"{n}.stats.json").read_text())[
             "loop_cpu_percent"] for n in codes},
-        "replay_match_rate": {n: replay(tmp_path / "run.mcap", n).match_rate
-                              for n in ("center", "local_fr")},
     }
-    assert summary["replay_match_rate"]["center"] is not None
+    for node in ("center", "local_fr"):  # with the nodes' LET records: exact
+        rep = replay(tmp_path / "run.mcap", node)
+        assert rep.ok and rep.misses_from is not None, rep.as_dict()
     print(json.dumps(summary, indent=1))

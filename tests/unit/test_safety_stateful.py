@@ -73,36 +73,57 @@ class _Frames:
 
 
 class LocalGateMachine(RuleBasedStateMachine):
-    """The local ECU of FR: sensor and target frames, good or bad, at any times."""
+    """The local ECU of FR: sensor and target frames, good or bad, lost cycles. On
+    logical execution time: a frame of cycle k is stepped at its instant ``t_k``, and a
+    cycle that is not complete runs at its give-up instant (the runner's job)."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.ecu = LocalEcu("FR", CAL, wait_ns=0)
+        self.ecu = LocalEcu("FR", CAL)
         self.f = _Frames()
-        self.now = 0
-        self.k = 0
+        self.k = 0  # the cycle the next frames belong to
         self.last: tuple[int, float] | None = None  # (time, force) of the last command
         self.bad_sensors_in_row = 0
 
-    def _step(self, d: Decoded) -> list[dict[str, Any]]:
+    def _check(self, cmds: list[dict[str, Any]], t_ns: int) -> None:
         before = self.last
-        cmds = [s for n, s in self.ecu.step([d], self.now) if n == "LocalCmd_FR"]
         for c in cmds:
             force, mode = float(c["ForceCmd"]), int(c["Mode"])
             assert abs(force) <= F_MAX + EPS_N
             if before is not None and force != 0.0:
-                dt_s = (self.now - before[0]) / 1e9
+                dt_s = (t_ns - before[0]) / 1e9
                 assert abs(force - before[1]) <= RATE * dt_s + EPS_N, (force, before, dt_s)
             if mode == Mode.DECAY and before is not None:
                 assert abs(force) <= abs(before[1]) + EPS_N
                 assert force * before[1] >= 0.0
-            before = (self.now, force)
+            before = (t_ns, force)
         self.last = before
+
+    def _step(self, d: Decoded | None, give_up: bool) -> list[dict[str, Any]]:
+        """Step ``d`` at its cycle's instant; with ``give_up`` also the cycle's give-up
+        instant when it is still waiting. The commands sent, each checked at the instant
+        of the cycle it is for (the local's time: a given-up cycle runs at its t_k)."""
+        cmds: list[dict[str, Any]] = []
+        if d is not None:
+            t_k = self.k * CYCLE
+            open_ns = self.ecu.deadline_ns()  # a cycle a later frame may give up
+            for n, sig in self.ecu.step([d], t_k):
+                if n == "LocalCmd_FR":
+                    own = open_ns is None or sig["CycleIndex"] == self.k % 16
+                    self._check([sig], t_k if own else open_ns - self.ecu.give_up_ns)
+                    cmds.append(sig)
+        deadline = self.ecu.deadline_ns()
+        if give_up and deadline is not None:
+            got = [s for n, s in self.ecu.step([], deadline) if n == "LocalCmd_FR"]
+            self._check(got, deadline - self.ecu.give_up_ns)
+            cmds += got
         return cmds
 
-    @rule(dt=gaps_ns)
-    def wait(self, dt: int) -> None:
-        self.now += dt
+    @rule(cycles=st.integers(0, 3))
+    def wait(self, cycles: int) -> None:
+        """The cycle ends (given up if open); nothing arrives for ``cycles`` more."""
+        self._step(None, give_up=True)
+        self.k += 1 + cycles
 
     @rule(acc=accelerations, skip=st.booleans())
     def target(self, acc: float, skip: bool) -> None:
@@ -110,21 +131,26 @@ class LocalGateMachine(RuleBasedStateMachine):
         d = self.f.frame("CENTER", "CenterTargetsZ", {
             "AccZ_FR": acc, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0,
             "CycleIndex": self.k % 16})
-        assert self._step(d) == [] or self.ecu.waiting is False
+        cmds = self._step(d, give_up=False)
+        assert self.ecu.waiting  # for its cycle's sensor frame
+        # a later cycle began: the open one (targets only) was given up, PASSIVE where
+        # the sensor message is invalid
+        assert all(c["Mode"] == Mode.PASSIVE and c["ForceCmd"] == 0.0 for c in cmds)
 
     @rule(accs=st.lists(accelerations, min_size=1, max_size=16),
           defl=st.floats(-0.15, 0.15), rate=st.floats(-3.0, 3.0),
-          dt=st.integers(0, 25 * MS))
-    def sensors(self, accs: list[float], defl: float, rate: float, dt: int) -> None:
-        """A run of sensor frames ``dt`` apart (without targets: HOLD, DECAY, PASSIVE)."""
+          lost=st.integers(0, 1))
+    def sensors(self, accs: list[float], defl: float, rate: float, lost: int) -> None:
+        """A run of sensor frames, one per cycle (``lost`` cycles between them; without
+        targets: HOLD, DECAY, PASSIVE)."""
         for acc in accs:
-            self.now += dt
             d = self.f.frame("WHEEL_FR", "WheelSensor_FR", {
                 "SprungAcc": acc, "UnsprungAcc": 0.0, "SuspDefl": defl, "SuspDeflRate": rate,
                 "SprungAccY": 0.0, "CycleIndex": self.k % 16, "CycleCount": self.k})
-            self.k += 1
             self.bad_sensors_in_row = 0
-            assert len(self._step(d)) == 1  # wait_ns=0: every good sensor frame runs a cycle
+            # by its give-up instant at the latest, every good sensor frame runs a cycle
+            assert len(self._step(d, give_up=True)) == 1
+            self.k += 1 + lost
 
     @rule(which=st.sampled_from(["sensor", "target"]), how=st.integers(0, 1))
     def bad_frame(self, which: str, how: int) -> None:
@@ -139,8 +165,11 @@ class LocalGateMachine(RuleBasedStateMachine):
                 "AccZ_FR": 5.0, "AccZ_FL": 0.0, "AccZ_RR": 0.0, "AccZ_RL": 0.0,
                 "CycleIndex": self.k % 16}, how)
         assert not d.ok
-        cmds = self._step(d)
-        invalid = not self.ecu.health["WheelSensor_FR"].valid(self.now)
+        cmds = self._step(d, give_up=which == "sensor")
+        t = self.k * CYCLE
+        invalid = not self.ecu.health["WheelSensor_FR"].valid(t)
+        if which == "sensor":
+            self.k += 1  # its cycle was given up
         if invalid and which == "sensor":  # stale or 3 bad in a row: zero at once
             assert len(cmds) == 1 and cmds[0]["ForceCmd"] == 0.0
             assert cmds[0]["Mode"] == Mode.PASSIVE
