@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from design.central_preview import PreviewChainSettings, design_central_preview
 from design.full_vehicle import (
     CentralWeights,
     decentralized_closed_loop_radius,
@@ -246,21 +247,41 @@ def design_central(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     return cal
 
 
+def design_central_with_preview(p: VehicleParams, s: DesignSettings,
+                                c: PreviewChainSettings | None = None) -> dict[str, Any]:
+    """The ``centralized-preview`` calibration: the centralized LQG's cost and measurements
+    plus the road 4WICS's center gets (:mod:`design.central_preview`)."""
+    c = c or PreviewChainSettings()
+    cal = _header(p, s, "centralized-preview")
+    cal["design_preview_chain"] = asdict(c)
+    d = design_central_preview(p, s.central, s.control_period_s, s.design_speed_m_s,
+                               s.preview_lookahead_m, c)
+    cal["centralized_preview"] = {
+        "controller": _lti(d.ctrl), "n_front": d.n_front, "n_rear": d.n_rear,
+        "lookahead_m": s.preview_lookahead_m, "wheelbase_m": p.wheelbase_m,
+        "preview_history": s.preview_history, "preview_gains_N_m": d.preview_gains.tolist()}
+    cal["closed_loop_spectral_radius"] = d.ctrl.closed_loop_spectral_radius
+    cal["lq_closed_loop_spectral_radius"] = d.lq_spectral_radius
+    cal["design_check"] = riccati_check(dict(d.ctrl.residuals))
+    return cal
+
+
 BLAS_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _design_both(p: VehicleParams, s: DesignSettings, results: Any) -> None:
-    """Child of :func:`design_calibrations`: both designs, or the error's text."""
+def _design_all(p: VehicleParams, s: DesignSettings, results: Any) -> None:
+    """Child of :func:`design_calibrations`: every design, or the error's text."""
     try:
-        results.put(("ok", design_4wics(p, s), design_central(p, s)))
+        results.put(("ok", (design_4wics(p, s), design_central(p, s),
+                            design_central_with_preview(p, s))))
     except RuntimeError as exc:
-        results.put(("error", str(exc), None))
+        results.put(("error", str(exc)))
 
 
 def design_calibrations(p: VehicleParams, s: DesignSettings
-                        ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(4wics, centralized)`` calibrations, designed in a fresh process whose BLAS runs
-    one thread.
+                        ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """``(4wics, centralized, centralized-preview)`` calibrations, designed in a fresh
+    process whose BLAS runs one thread.
 
     Why a process: multithreaded BLAS splits sums by the machine's core count, and the
     preview taps (a least-squares fit with a condition number of about 1e4) move by about
@@ -274,10 +295,10 @@ def design_calibrations(p: VehicleParams, s: DesignSettings
     os.environ.update({k: "1" for k in BLAS_THREAD_ENV})
     try:
         q = ctx.Queue()
-        proc = ctx.Process(target=_design_both, args=(p, s, q), daemon=True)
+        proc = ctx.Process(target=_design_all, args=(p, s, q), daemon=True)
         proc.start()
         try:
-            status, a, b = q.get(timeout=DESIGN_TIMEOUT_S)
+            status, result = q.get(timeout=DESIGN_TIMEOUT_S)
         except queue.Empty:
             raise RuntimeError(f"the design process gave no result in {DESIGN_TIMEOUT_S:g} s "
                                f"(exit code {proc.exitcode})") from None
@@ -289,19 +310,19 @@ def design_calibrations(p: VehicleParams, s: DesignSettings
             else:
                 os.environ[k] = v
     if status != "ok":
-        raise RuntimeError(a)
-    return a, b
+        raise RuntimeError(result)
+    return result
 
 
 def write_calibrations(p: VehicleParams, out_dir: Path = CALIBRATION_DIR,
                        s: DesignSettings | None = None) -> list[Path]:
-    """Design both controller kinds (:func:`design_calibrations`) and write ``4wics.json``
-    and ``centralized.json``."""
+    """Design every controller kind (:func:`design_calibrations`) and write ``4wics.json``,
+    ``centralized.json`` and ``centralized-preview.json``."""
     s = s or DesignSettings()
-    cal4, calc = design_calibrations(p, s)
+    cals = design_calibrations(p, s)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for kind, cal in (("4wics", cal4), ("centralized", calc)):
+    for kind, cal in zip(("4wics", "centralized", "centralized-preview"), cals, strict=True):
         path = out_dir / f"{kind}.json"
         path.write_text(json.dumps(cal, indent=1) + "\n")
         paths.append(path)

@@ -24,7 +24,7 @@ FORMAT = "fourwics-calibration"
 SCHEMA_VERSION = 2  # 2: center preview feed-forward, step E, running bounds
 # package data of firmware_py (versioned JSON files shipped in the wheel)
 CALIBRATION_DIR = Path(str(importlib.resources.files("firmware_py") / "calibration"))
-KINDS = ("4wics", "centralized")
+KINDS = ("4wics", "centralized", "centralized-preview")
 
 
 @dataclass(frozen=True)
@@ -110,6 +110,20 @@ class LocalCalibration:
 
 
 @dataclass(frozen=True)
+class CentralPreviewCalibration:
+    """Centralized LQG with wheelbase preview: one block from ``[20 measurements; F; R]``
+    to the four forces, ``F``/``R`` the (right, left) road heights at the front/rear axle
+    at ``now + j T`` (``j < n_front`` / ``n_rear``), read from the front preview history."""
+
+    controller: DiscreteLTI
+    n_front: int
+    n_rear: int
+    lookahead_m: float  # how far ahead of the front axle the preview sensor sees
+    wheelbase_m: float
+    preview_history: int  # front preview samples the history may hold
+
+
+@dataclass(frozen=True)
 class Calibration:
     kind: str
     calibration_version: str
@@ -121,6 +135,7 @@ class Calibration:
     center: CenterCalibration | None = None
     locals: tuple[LocalCalibration, ...] | None = None
     centralized: DiscreteLTI | None = None
+    centralized_preview: CentralPreviewCalibration | None = None
 
     @property
     def control_period_ns(self) -> int:
@@ -219,6 +234,22 @@ def _local(wheel: str, d: Mapping[str, Any], dt_s: float) -> LocalCalibration:
     )
 
 
+def _central_preview(d: Mapping[str, Any], dt_s: float) -> CentralPreviewCalibration:
+    n_front, n_rear = int(d["n_front"]), int(d["n_rear"])
+    history = int(d["preview_history"])
+    if not (n_front >= 1 and n_rear >= 1 and history >= 2):
+        raise ValueError("centralized_preview needs n_front, n_rear >= 1 and "
+                         "preview_history >= 2")
+    la, wb = float(d["lookahead_m"]), float(d["wheelbase_m"])
+    if not (la >= 0.0 and wb > 0.0 and is_finite((la, wb))):
+        raise ValueError("centralized_preview needs lookahead_m >= 0 and wheelbase_m > 0")
+    n_in = 20 + 2 * (n_front + n_rear)
+    return CentralPreviewCalibration(
+        controller=_lti(d["controller"], n_in, 4, dt_s, "centralized_preview.controller"),
+        n_front=n_front, n_rear=n_rear, lookahead_m=la, wheelbase_m=wb,
+        preview_history=history)
+
+
 def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | None = None,
                           expected_kind: str | None = None) -> Calibration:
     """Validate and freeze a calibration; ``expected_fingerprint`` checks the vehicle,
@@ -256,6 +287,9 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
             loc = data["local"]
             return Calibration(**common, center=_center(data["center"], dt_s),
                                locals=tuple(_local(w, loc[w], dt_s) for w in WHEELS))
+        if kind == "centralized-preview":
+            return Calibration(**common, centralized_preview=_central_preview(
+                data["centralized_preview"], dt_s))
         return Calibration(**common, centralized=_lti(data["centralized"], 20, 4, dt_s,
                                                       "centralized"))
     except KeyError as exc:

@@ -10,15 +10,19 @@ content. Pure: no I/O, no clock reads (time is ``now_ns``), no dataclasses (Micr
 * :class:`~firmware_py.ecu.center.CenterEcu` - the 4WICS center layer;
 * :class:`~firmware_py.ecu.local.LocalEcu` - one corner's local layer (corner = config);
 * :class:`~firmware_py.ecu.wheel.WheelEcu` - a wheel actuator's command gate, WheelStatus;
-* :class:`~firmware_py.ecu.centralized.CentralizedEcu` - the full-vehicle LQG.
+* :class:`~firmware_py.ecu.centralized.CentralizedEcu` - the full-vehicle LQG;
+* :class:`~firmware_py.ecu.centralized_preview.CentralizedPreviewEcu` - the same with the
+  wheelbase preview 4WICS's center gets.
 """
 
 from firmware_py.ecu.base import Ecu, Tx, cycle_index
 from firmware_py.ecu.center import CenterEcu
 from firmware_py.ecu.centralized import CentralizedEcu
+from firmware_py.ecu.centralized_preview import CentralizedPreviewEcu
 from firmware_py.ecu.local import LocalEcu
 from firmware_py.ecu.wheel import WheelEcu
 from fourwics_contract import CYCLE_MOD
 
-__all__ = ["CYCLE_MOD", "CenterEcu", "CentralizedEcu", "Ecu", "LocalEcu", "Tx", "WheelEcu",
+__all__ = ["CYCLE_MOD", "CenterEcu", "CentralizedEcu", "CentralizedPreviewEcu",
+           "Ecu", "LocalEcu", "Tx", "WheelEcu",
            "cycle_index"]

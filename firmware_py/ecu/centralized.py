@@ -20,10 +20,18 @@ SENSORS = tuple(f"WheelSensor_{w}" for w in WHEELS)
 CYCLE_SET = frozenset((*SENSORS, "BodyImu1", "BodyImu2"))
 
 
+def body_sensors(p: dict[str, Decoded]) -> BodySensors:
+    """The body IMU of a cycle's ``BodyImu1``/``BodyImu2`` frames (SI units)."""
+    b1, b2 = p["BodyImu1"].signals, p["BodyImu2"].signals
+    return BodySensors(float(b1["AccZ"]), float(b1["AccY"]), float(b1["DriverAccZ"]),
+                       float(b2["PitchAcc"]), float(b2["RollAcc"]), float(b2["YawAcc"]))
+
+
 class CentralizedEcu(Ecu):
     """``cal``: a ``centralized`` calibration."""
 
     trigger = "WheelSensor_FR"
+    cycle_set = CYCLE_SET  # the frames of one cycle the controller needs
 
     def __init__(self, cal: Calibration) -> None:
         if cal.kind != "centralized" or cal.centralized is None:
@@ -43,7 +51,7 @@ class CentralizedEcu(Ecu):
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
         for d in rx:
-            if not self.accept(d, now_ns) or d.name not in CYCLE_SET or not d.ok:
+            if not self.accept(d, now_ns) or d.name not in self.cycle_set or not d.ok:
                 continue
             c = cycle_index(d)
             if c != self._cycle or d.name in self._pending:
@@ -52,18 +60,19 @@ class CentralizedEcu(Ecu):
                 self._pending = {}
                 self._cycle = c
             self._pending[d.name] = d
-            if len(self._pending) == len(CYCLE_SET):
+            if len(self._pending) == len(self.cycle_set):
                 tx += self._run(now_ns)
         return tx
 
+    def _forces(self, p: dict[str, Decoded], now_ns: int) -> tuple[float, float, float, float]:
+        """The controller's forces for the complete cycle ``p`` (frames by name)."""
+        w = [wheel_sensors(p[n].signals) for n in SENSORS]
+        return self.ctrl.update(CentralInputs((w[0], w[1], w[2], w[3]), body_sensors(p)),
+                                now_ns)
+
     def _run(self, now_ns: int) -> list[Tx]:
         p = self._pending
-        wheels = [wheel_sensors(p[n].signals) for n in SENSORS]
-        b1, b2 = p["BodyImu1"].signals, p["BodyImu2"].signals
-        body = BodySensors(float(b1["AccZ"]), float(b1["AccY"]), float(b1["DriverAccZ"]),
-                           float(b2["PitchAcc"]), float(b2["RollAcc"]), float(b2["YawAcc"]))
-        forces = self.ctrl.update(CentralInputs((wheels[0], wheels[1], wheels[2], wheels[3]),
-                                                body), now_ns)
+        forces = self._forces(p, now_ns)
         cycle = self._cycle or 0
         tx: list[Tx] = [(f"CentralCmd_{w}", {"ForceCmd": forces[i],
                                             "SensorCounter": p[SENSORS[i]].counter or 0,

@@ -13,10 +13,13 @@ from __future__ import annotations
 from firmware_py.calibration import Calibration
 from firmware_py.ecu.center import CenterEcu
 from firmware_py.ecu.centralized import CentralizedEcu
+from firmware_py.ecu.centralized_preview import CentralizedPreviewEcu
 from firmware_py.ecu.local import LocalEcu
 from firmware_py.signals import WHEELS
 
-CONTROLLERS = ("4wics", "locals-only", "centralized", "passive")
+# ``centralized-preview``: the centralized LQG with the preview 4WICS's center gets (the
+# fair baseline)
+CONTROLLERS = ("4wics", "locals-only", "centralized", "centralized-preview", "passive")
 # the two-layer configurations: ``locals-only`` is 4WICS with the center's targets at zero
 # (the ablation that shows what the center layer contributes)
 HIERARCHICAL = ("4wics", "locals-only")
@@ -29,6 +32,8 @@ def calibration_kind(controller: str) -> str | None:
                          f"{', '.join(CONTROLLERS)}")
     if controller == "passive":
         return None
+    if controller == "centralized-preview":
+        return controller
     return "4wics" if controller in HIERARCHICAL else "centralized"
 
 
@@ -59,6 +64,8 @@ NODES: tuple[NodeSpec, ...] = (
     *(NodeSpec(f"local_{w.lower()}", (f"LOCAL_{w}",), LocalEcu, HIERARCHICAL, 0, w)
       for w in WHEELS),
     NodeSpec("centralized", ("CENTRAL",), CentralizedEcu, ("centralized",), 0),
+    NodeSpec("centralized_preview", ("CENTRAL",), CentralizedPreviewEcu,
+             ("centralized-preview",), 0),
     # below the controllers (on no event chain; kernel receive stamps keep its log times
     # exact when it lags) but above normal tasks, so its socket never overflows
     NodeSpec("logger", ("LOGGER",), None, CONTROLLERS, -1),
@@ -87,6 +94,8 @@ def build_ecu(spec: NodeSpec, cal: Calibration, speed_m_s: float,
         return CenterEcu(cal, speed_m_s, targets=controller != "locals-only")
     if spec.ecu is CentralizedEcu:
         return CentralizedEcu(cal)
+    if spec.ecu is CentralizedPreviewEcu:
+        return CentralizedPreviewEcu(cal, speed_m_s)
     raise ValueError(f"node {spec.name!r} runs no controller ECU")
 
 

@@ -46,7 +46,7 @@ def version_text() -> str:
     except PackageNotFoundError:
         pkg = "unknown (not installed)"
     lines = [f"fourwics {pkg}"]
-    for kind in ("4wics", "centralized"):
+    for kind in ("4wics", "centralized", "centralized-preview"):
         path = default_calibration_path(kind)
         try:
             cal = load_calibration(path)

@@ -89,7 +89,7 @@ def run_metadata(cfg: RunConfig) -> dict[str, str]:
         params = load_params(cfg.params_path)
         meta["params_name"] = params.name
         meta["params_fingerprint"] = fingerprint(params)
-        for kind in ("4wics", "centralized"):
+        for kind in ("4wics", "centralized", "centralized-preview"):
             try:
                 meta[f"calibration_{kind}_version"] = calibration_for(
                     cfg, kind, params).calibration_version

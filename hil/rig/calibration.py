@@ -50,4 +50,6 @@ def control_period_ns(cal: Calibration | None) -> int:
 def preview_lookahead_m(cal: Calibration | None) -> float:
     """How far ahead of the front axle the preview sensor looks (m): a calibration designed
     for a look-ahead sensor gets one in the simulation too (0: the paper's sensor)."""
+    if cal is not None and cal.centralized_preview is not None:
+        return cal.centralized_preview.lookahead_m
     return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0

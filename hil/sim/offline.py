@@ -43,7 +43,7 @@ from plant_sim.roads import Road, check_scenario, make_road
 FloatArray = NDArray[np.float64]
 # the controller configurations of the node table, in report order ("locals-only" is
 # 4WICS with the center's targets at zero: the ablation)
-CONTROLLERS = ("passive", "centralized", "4wics", "locals-only")
+CONTROLLERS = ("passive", "centralized", "centralized-preview", "4wics", "locals-only")
 assert set(CONTROLLERS) == set(TABLE_CONTROLLERS)
 FrameHook = Callable[[int, str, int, bytes], None]  # (time ns, sender DBC node, id, data)
 
@@ -305,7 +305,8 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
                     duration_s=cfg.resolved_duration_s, seed=cfg.seed, clock="lockstep",
                     bus="offline", params_path=params_path,
                     calibration_4wics=cal if cfg.controller == "4wics" else None,
-                    calibration_centralized=cal if cfg.controller == "centralized" else None)
+                    calibration_centralized=cal if cfg.controller.startswith("centralized")
+                    else None)
     meta = {"run_config": run.to_json(), "clock": "offline", "bus": "offline",
             "scenario": cfg.scenario, "controller": cfg.controller, "seed": str(cfg.seed),
             "params_name": cfg.params.name, "params_fingerprint": fingerprint(cfg.params),

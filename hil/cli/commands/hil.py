@@ -132,7 +132,8 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         duration_s=duration, seed=args.seed, clock=args.clock, bus=args.bus,
         out_dir=str(args.out), params_path=args.params,
         calibration_4wics=cal if calibration_kind(args.controller) == "4wics" else None,
-        calibration_centralized=cal if calibration_kind(args.controller) == "centralized"
+        calibration_centralized=cal if calibration_kind(args.controller) in (
+            "centralized", "centralized-preview")
         else None,
         external=tuple(dict.fromkeys(args.external)),
         lockstep_timeout_ms=args.lockstep_timeout_ms,
