@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from design.full_vehicle import CentralWeights, continuous_model, lqg_problem, performance_outputs
+from design.riccati import dlqr, kalman_predictor
 from design.sampled import (
     ControllerMatrices,
     FloatArray,
@@ -46,7 +47,6 @@ from design.sampled import (
     sampled_cost,
     zoh,
 )
-from design.riccati import dlqr, kalman_predictor
 from plant_sim.params import VehicleParams
 from plant_sim.vehicle import N_DOF
 

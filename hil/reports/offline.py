@@ -10,7 +10,8 @@ time series; random road: Fig. 9 road and Figs. 10-13 acceleration PSDs).
 Signs and definitions: ``reduction_vs_passive_percent = (passive - x) / passive * 100``
 (positive is better); the Table 2 ``comparison_percent = (4WICS - Traditional) /
 Traditional * 100`` with the centralized LQG as the paper's "traditional active
-vibration control".
+vibration control"; ``ratio_4wics_to_centralized_preview`` is 4WICS / the fair baseline
+(the centralized LQG with the same preview) on every metric.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_py.signals import WHEELS
 from hil.analysis.ride import TABLE2_SIGNALS, psd, settling_time, table2_comparison
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
@@ -35,6 +37,8 @@ PAPER_FIGURES = {"bump": {"driver": 5, "heave": 6, "pitch": 7, "roll": 8},
                  "road": {"driver": 10, "heave": 11, "pitch": 12, "roll": 13}}
 STYLE = {"4wics": ("tab:blue", "-", "4WICS"),
          "centralized": ("tab:red", ":", "centralized (traditional)"),
+         "centralized-preview": ("tab:purple", (0, (5, 1, 1, 1)),
+                                 "centralized with preview (fair baseline)"),
          "passive": ("0.5", "--", "passive"),
          "locals-only": ("tab:green", "-.", "locals only (center targets 0)")}
 CONTRIBUTION_SIGNALS = ("driver", "heave", "pitch", "roll")
@@ -279,9 +283,52 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
         report["settling_after_rear_wheels_leave_s"] = _settling_after_excitation(runs)
     if "locals-only" in controllers:
         report["center_contribution"] = center_contribution(controllers)
+    if FAIR_BASELINE in controllers:
+        report["ratio_4wics_to_centralized_preview"] = metric_ratios(
+            controllers["4wics"], controllers[FAIR_BASELINE])
     report["targets"] = evaluate_targets(runs, controllers, reductions)
     report["summary"] = centralized_vs_4wics_sentence(report)
     return report
+
+
+FAIR_BASELINE = "centralized-preview"  # the same road information as 4WICS, one LQ cost
+NOT_RATIOS = frozenset({"fs_hz", "center_clipped_fraction"})  # settings, not performance
+
+
+def metric_ratios(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """``a / b`` for every numeric metric both runs have, the tree's shape kept (per-wheel
+    lists element by element); None where ``b`` is zero (e.g. no lift-off at all)."""
+
+    def ratio(x: Any, y: Any) -> Any:
+        if isinstance(x, Mapping) and isinstance(y, Mapping):
+            return {k: ratio(x[k], y[k]) for k in x if k in y and k not in NOT_RATIOS}
+        if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            return [ratio(u, v) for u, v in zip(x, y, strict=True)]
+        if isinstance(x, int | float) and isinstance(y, int | float) and not isinstance(
+                x, bool) and not isinstance(y, bool):
+            return float(x) / float(y) if y else None
+        return None
+
+    out = ratio(a, b)
+    assert isinstance(out, dict)
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _fair_rows(r: Mapping[str, Any]) -> list[list[Any]]:
+    """The headline rows of :func:`metric_ratios`' result for ``compare.md``."""
+    rows: list[list[Any]] = [[f"RMS {s}", r.get("rms", {}).get(s)] for s in RMS_SIGNALS]
+    for key, label in (("weighted_rms_driver", "Wk-weighted driver RMS"),
+                       ("max_travel_m", "max travel"),
+                       ("max_tire_deflection_m", "max tire deflection"),
+                       ("force_rms_N", "force RMS")):
+        rows.append([label, r.get(key)])
+    for w, v in r.get("dynamic_tire_load_ratio", {}).items():
+        rows.append([f"dyn. tire load {w}", v])
+    for w, v in zip(WHEELS, r.get("lift_off_steps", []), strict=False):
+        rows.append([f"lift-off steps {w}", v])
+    for s, v in r.get("settling_time_s", {}).items():
+        rows.append([f"settling {s}", v])
+    return rows
 
 
 def center_contribution(controllers: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
@@ -408,6 +455,15 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
             lines += ["3-sigma bounds (running estimate): fraction of rounds clipped per "
                       "pre-estimate: " + ", ".join(f"{k} {v * 100:.2f} %"
                                                   for k, v in clip.items()) + ".", ""]
+    if "ratio_4wics_to_centralized_preview" in report:
+        lines += ["## 4WICS / centralized-preview (the fair baseline, < 1: 4WICS lower)", "",
+                  "centralized-preview is the centralized LQG (same cost, measurements and "
+                  "noise) with the road 4WICS's center gets: the preview of the front road "
+                  "and, wheelbase / speed later, the rear. Every metric's ratio is in "
+                  "`compare.json` (`ratio_4wics_to_centralized_preview`); - where the "
+                  "baseline's value is 0.", ""]
+        lines += _table(["metric", "4WICS / centralized-preview"],
+                        _fair_rows(report["ratio_4wics_to_centralized_preview"]))
     lines += ["## Table 2 form: band RMS at 1..10 Hz (4WICS vs traditional = centralized)", "",
               "Comparison % = (4WICS - Traditional) / Traditional; negative is better.", ""]
     t2 = report["table2"]["band_rms"]
@@ -449,7 +505,8 @@ def write_figures(runs: CompareRuns, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     bump = _is_bump(runs)
-    order = [n for n in ("passive", "centralized", "locals-only", "4wics") if n in runs.results]
+    order = [n for n in ("passive", "centralized", "centralized-preview", "locals-only", "4wics")
+             if n in runs.results]
     for sig in TABLE2_SIGNALS:
         fig, ax = plt.subplots(figsize=(7.0, 3.6))
         for name in order:
