@@ -18,7 +18,7 @@ from design.sampled import ControllerMatrices, closed_loop_radius
 from firmware_py.calibration import default_calibration_path, load_calibration
 from plant_sim.params import PAPER, fingerprint
 
-KINDS = ("4wics", "centralized")
+KINDS = ("4wics", "centralized", "centralized-preview")
 
 
 @pytest.fixture(scope="module")
@@ -107,6 +107,24 @@ def test_centralized_closed_loop_is_stable() -> None:
     rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, _lti(data["centralized"]))
     assert rho < 1.0
     assert rho == pytest.approx(data["closed_loop_spectral_radius"], rel=1e-6)
+
+
+def test_centralized_preview_closed_loop_is_stable() -> None:
+    from design.central_preview import N_Y
+    from design.full_vehicle import CentralWeights
+
+    data = json.loads(default_calibration_path("centralized-preview").read_text())
+    prob = central_problem(PAPER, CentralWeights(**data["design"]["central"]), 0.02)
+    c = _lti(data["centralized_preview"]["controller"])
+    # road zero: the preview inputs are zero, the loop is plant + the measurement part
+    y_part = ControllerMatrices(c.A, c.B[:, :N_Y], c.C, c.D[:, :N_Y], c.dt_s, 0.0)
+    n = 16  # the plant states without the road
+    rho = closed_loop_radius(prob.Ad[:n, :n], prob.Bd[:n], prob.Cy[:, :n], prob.Dy, y_part)
+    assert rho < 1.0
+    assert rho == pytest.approx(data["closed_loop_spectral_radius"], rel=1e-6)
+    assert 0.0 < data["lq_closed_loop_spectral_radius"] < 1.0
+    assert data["design"]["central"] == json.loads(
+        default_calibration_path("centralized").read_text())["design"]["central"]  # one cost
 
 
 def test_four_locals_are_stable_on_the_full_vehicle() -> None:

@@ -1,6 +1,6 @@
 """The ECU applications directly (no bus): pairing by CycleIndex, the local safety gate
 (garbage, lost target, stale sensor, limits), the wheel command gate, center faults and
-the centralized cycle set. Frames go through the real codec."""
+the centralized cycle sets. Frames go through the real codec."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from firmware_py.calibration import (
     load_calibration,
 )
 from firmware_py.comm.codec import Decoded, Decoder, Encoder, Mode, NodeState, WheelFault
-from firmware_py.ecu import CenterEcu, CentralizedEcu, LocalEcu, WheelEcu
-from firmware_py.ecu.table import NODE_NAMES, controller_nodes
+from firmware_py.ecu import CenterEcu, CentralizedEcu, CentralizedPreviewEcu, LocalEcu, WheelEcu
+from firmware_py.ecu.table import NODE_NAMES, build_ecu, calibration_kind, controller_nodes, node
 
 MS = 1_000_000
 CYCLE = 20 * MS
@@ -252,3 +252,34 @@ def test_centralized_runs_on_a_complete_cycle_set_only() -> None:
     assert ecu.step(cycle(1, skip="BodyImu2"), CYCLE) == []  # incomplete
     tx = ecu.step(cycle(2), 2 * CYCLE)
     assert [s["CycleIndex"] for _, s in tx] == [2] * 4 and ecu.incomplete_cycles == 1
+
+
+def test_centralized_preview_needs_the_preview_in_its_cycle_set() -> None:
+    cal = load_calibration(default_calibration_path("centralized-preview"))
+    V = 60.0 / 3.6
+    assert calibration_kind("centralized-preview") == "centralized-preview"
+    assert controller_nodes("centralized-preview") == ("centralized_preview",)
+    ecu = build_ecu(node("centralized_preview"), cal, V, controller="centralized-preview")
+    assert isinstance(ecu, CentralizedPreviewEcu) and ecu.dbc_node == "CENTRAL"
+    with pytest.raises(ValueError, match="centralized-preview"):
+        CentralizedPreviewEcu(load_calibration(default_calibration_path("centralized")), V)
+    f = Frames()
+
+    def cycle(k: int, skip: str = "") -> list[Decoded]:
+        frames = [f.sensor(k, 0.1, w) for w in ("FR", "FL", "RR", "RL")]
+        frames.append(f.make("BODY", "BodyImu1", {"AccZ": 0.1, "AccY": 0.0, "DriverAccZ": 0.1,
+                                                  "CycleIndex": k % 16}))
+        frames.append(f.make("BODY", "BodyImu2", {"PitchAcc": 0.0, "RollAcc": 0.0,
+                                                  "YawAcc": 0.0, "CycleIndex": k % 16}))
+        frames.append(f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0,
+                                                     "RoadY_FR": 0.0, "RoadY_FL": 0.0,
+                                                     "CycleIndex": k % 16}))
+        return [d for d in frames if d.name != skip]
+
+    tx = ecu.step(cycle(0), 0)
+    assert [n for n, _ in tx] == [f"CentralCmd_{w}" for w in ("FR", "FL", "RR", "RL")]
+    assert ecu.step(cycle(1, skip="BodyPreview"), CYCLE) == []  # incomplete without it
+    assert len(ecu.step(cycle(2), 2 * CYCLE)) == 4 and ecu.incomplete_cycles == 1
+    assert ecu.preview_ctrl.state.hist_right[-1] == pytest.approx(0.01, abs=3e-5)
+    ecu.reset()
+    assert ecu.cycles == 0 and ecu.preview_ctrl.state.rounds == 0

@@ -1,4 +1,5 @@
-"""``fourwics compare``: passive, centralized and 4WICS over the same road (paper Sect. 4).
+"""``fourwics compare``: passive, centralized (with and without preview), 4WICS and locals-only
+over the same road (paper Sect. 4).
 
 Writes ``DIR/compare.json`` (metrics per controller, reductions against the passive
 car, the paper's Table 2 form, the issue's targets with pass/fail), ``DIR/compare.md``
@@ -23,7 +24,8 @@ def register(subparsers: Any) -> None:
     """Add the ``compare`` subcommand."""
     p = subparsers.add_parser(
         "compare",
-        help="run passive, centralized, 4WICS and locals-only; JSON, Markdown report and figures",
+        help="run passive, centralized, centralized-preview, 4WICS and locals-only; JSON, "
+             "Markdown report and figures",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -56,17 +58,22 @@ def run(args: argparse.Namespace) -> int:
     red = report["reduction_vs_passive_percent"]
     print(f"{report['scenario']} at {report['speed_kmh']:.1f} km/h, {report['duration_s']:g} s "
           f"(wall {sum(report['wall_time_s'].values()):.2f} s for {len(c)} runs)")
-    print(f"{'':12s} {'driver':>8s} {'heave':>8s} {'pitch':>8s} {'roll':>8s} {'Wk drv':>8s}")
+    print(f"{'':20s} {'driver':>8s} {'heave':>8s} {'pitch':>8s} {'roll':>8s} {'Wk drv':>8s}")
     for name in c:
         r = c[name]["rms"]
-        print(f"{name:12s} {r['driver']:8.4f} {r['heave']:8.4f} {r['pitch']:8.4f} "
+        print(f"{name:20s} {r['driver']:8.4f} {r['heave']:8.4f} {r['pitch']:8.4f} "
               f"{r['roll']:8.4f} {c[name]['weighted_rms_driver']:8.4f}")
     for name in red:
         r = red[name]
-        print(f"{name + ' %':12s} " + " ".join(
+        print(f"{name + ' %':20s} " + " ".join(
             f"{r[k]:8.1f}" for k in ("driver", "heave", "pitch", "roll", "weighted_rms_driver")))
     if "center_contribution" in report:
         print(report["center_contribution"]["sentence"])
+    fair = report.get("ratio_4wics_to_centralized_preview")
+    if fair:
+        print("4WICS / centralized-preview: " + ", ".join(
+            f"{k} {fair['rms'][k]:.3f}" for k in ("driver", "heave", "pitch", "roll"))
+            + f", max travel {fair['max_travel_m']:.3f}")
     for key, tg in report["targets"].items():
         if isinstance(tg, dict):
             m = tg["measured"]

@@ -1,0 +1,53 @@
+"""centralized-preview in the offline co-simulation: the preview 4WICS's center gets makes
+the centralized LQG better on the same road (the paper's sensor and a look-ahead one)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from design.calibrate import DesignSettings, design_central_with_preview
+from hil.sim.offline import SimConfig, result_metrics, run_offline
+from plant_sim.params import PAPER
+
+
+def metrics(controller: str, duration_s: float, seed: int, cal: Path | None = None
+            ) -> dict:
+    return result_metrics(run_offline(SimConfig(scenario="c-road", controller=controller,
+                                                duration_s=duration_s, seed=seed,
+                                                calibration_path=cal)))
+
+
+def test_wheelbase_preview_beats_the_centralized_lqg_on_c_road() -> None:
+    base = metrics("centralized", 30.0, 0)
+    pre = metrics("centralized-preview", 30.0, 0)
+    assert pre["rms"]["driver"] < base["rms"]["driver"]
+    # the rear road known 0.17 s ahead: heave and pitch are where it shows
+    assert pre["rms"]["heave"] < 0.95 * base["rms"]["heave"]
+    assert pre["rms"]["pitch"] < 0.92 * base["rms"]["pitch"]
+    assert sum(pre["lift_off_steps"][2:]) < sum(base["lift_off_steps"][2:])
+
+
+def test_a_look_ahead_sensor_lowers_driver_rms_and_every_tire_load(tmp_path: Path) -> None:
+    cal = design_central_with_preview(PAPER, DesignSettings(preview_lookahead_m=3.0))
+    assert cal["centralized_preview"]["n_front"] > 1  # front road ahead is in the design
+    path = tmp_path / "centralized-preview-3m.json"
+    path.write_text(json.dumps(cal))
+    base = metrics("centralized", 15.0, 3)
+    pre = metrics("centralized-preview", 15.0, 3, path)
+    assert pre["rms"]["driver"] < 0.95 * base["rms"]["driver"]
+    for w, load in pre["dynamic_tire_load_ratio"].items():
+        assert load < base["dynamic_tire_load_ratio"][w], w
+
+
+@pytest.mark.parametrize("speed_kmh", [30.0, 90.0])
+def test_other_speeds_run_with_the_60_kmh_design(speed_kmh: float) -> None:
+    res = run_offline(SimConfig(scenario="c-road", controller="centralized-preview",
+                                speed_kmh=speed_kmh, duration_s=4.0, seed=1))
+    stats = res.controller_stats["central_preview_clamped_samples"]
+    assert (stats > 0) == (speed_kmh > 63.0)  # 90 km/h: the rear chain's end is not seen yet
+    base = run_offline(SimConfig(scenario="c-road", controller="passive", speed_kmh=speed_kmh,
+                                 duration_s=4.0, seed=1))
+    assert result_metrics(res)["rms"]["heave"] < result_metrics(base)["rms"]["heave"]
