@@ -22,6 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from design.full_vehicle import CentralWeights
 from firmware_py.signals import WHEELS
 from hil.analysis.ride import TABLE2_SIGNALS, psd, settling_time, table2_comparison
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
@@ -253,6 +256,8 @@ def _issue9_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, An
 def compare_report(runs: CompareRuns) -> dict[str, Any]:
     """The ``compare.json`` document (see the module docstring for the definitions)."""
     controllers = {n: result_metrics(r) for n, r in runs.results.items()}
+    for n, r in runs.results.items():
+        controllers[n]["reference_cost"] = reference_cost(r)
     reductions: dict[str, dict[str, float | None]] = {}
     pm = controllers["passive"]
     for name in [n for n in controllers if n != "passive"]:
@@ -295,6 +300,25 @@ FAIR_BASELINE = "centralized-preview"  # the same road information as 4WICS, one
 NOT_RATIOS = frozenset({"fs_hz", "center_clipped_fraction"})  # settings, not performance
 
 
+def reference_cost(res: SimResult, w: CentralWeights | None = None) -> dict[str, float]:
+    """The one cost of a run (per second, the plant's 1 kHz signals): the integrand every
+    centralized design minimises, ``q_driver z_p''^2 + q_heave z_c''^2 + q_pitch theta''^2 +
+    q_roll phi''^2 + q_travel sum travel^2 + q_tire sum tire deflection^2 + r_force sum
+    F^2`` (:class:`design.full_vehicle.CentralWeights`), its time mean; per term too."""
+    w = w or CentralWeights()
+    s = res.plant.series
+    terms = {
+        "driver": w.q_driver * float(np.mean(s["driver"] ** 2)),
+        "heave": w.q_heave * float(np.mean(s["heave"] ** 2)),
+        "pitch": w.q_pitch * float(np.mean(s["pitch"] ** 2)),
+        "roll": w.q_roll * float(np.mean(s["roll"] ** 2)),
+        "travel": w.q_travel * float(np.mean(np.sum(s["travel_m"] ** 2, axis=1))),
+        "tire": w.q_tire * float(np.mean(np.sum(s["tire_deflection_m"] ** 2, axis=1))),
+        "force": w.r_force * float(np.mean(np.sum(s["force_N"] ** 2, axis=1))),
+    }
+    return {"total": sum(terms.values()), **terms}
+
+
 def metric_ratios(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
     """``a / b`` for every numeric metric both runs have, the tree's shape kept (per-wheel
     lists element by element); None where ``b`` is zero (e.g. no lift-off at all)."""
@@ -328,6 +352,7 @@ def _fair_rows(r: Mapping[str, Any]) -> list[list[Any]]:
         rows.append([f"lift-off steps {w}", v])
     for s, v in r.get("settling_time_s", {}).items():
         rows.append([f"settling {s}", v])
+    rows.append(["the one cost (reference_cost.total)", r.get("reference_cost", {}).get("total")])
     return rows
 
 
@@ -432,6 +457,8 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     rows.append(["lift-off steps", *(int(sum(c[n]["lift_off_steps"])) for n in names)])
     rows.append(["dyn. tire load / static, worst corner",
                  *(max(c[n]["dynamic_tire_load_ratio"].values()) for n in names)])
+    rows.append(["the one cost (per s, see README)",
+                 *(c[n].get("reference_cost", {}).get("total") for n in names)])
     if report["scenario"] == "bump" or "settling_time_s" in c["4wics"]:
         for s in TABLE2_SIGNALS:
             rows.append([f"settling {s} (s)", *(c[n].get("settling_time_s", {}).get(s)

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from design.calibrate import DesignSettings, design_central_with_preview
+from hil.reports.offline import compare_markdown, compare_report, run_compare
 from hil.sim.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import PAPER
 
@@ -51,3 +52,27 @@ def test_other_speeds_run_with_the_60_kmh_design(speed_kmh: float) -> None:
     base = run_offline(SimConfig(scenario="c-road", controller="passive", speed_kmh=speed_kmh,
                                  duration_s=4.0, seed=1))
     assert result_metrics(res)["rms"]["heave"] < result_metrics(base)["rms"]["heave"]
+
+
+def test_compare_reports_4wics_against_the_fair_baseline_on_every_metric() -> None:
+    rep = compare_report(run_compare("bump", duration_s=2.0))
+    c = rep["controllers"]
+    r = rep["ratio_4wics_to_centralized_preview"]
+    a, b = c["4wics"], c["centralized-preview"]
+    for sig in ("driver", "heave", "pitch", "roll"):
+        assert r["rms"][sig] == pytest.approx(a["rms"][sig] / b["rms"][sig])
+    assert r["max_travel_m"] == pytest.approx(a["max_travel_m"] / b["max_travel_m"])
+    assert r["dynamic_tire_load_ratio"]["RR"] == pytest.approx(
+        a["dynamic_tire_load_ratio"]["RR"] / b["dynamic_tire_load_ratio"]["RR"])
+    assert r["band_rms"]["pitch"]["3"] == pytest.approx(
+        a["band_rms"]["pitch"]["3"] / b["band_rms"]["pitch"]["3"])
+    assert "center_clipped_fraction" not in r  # a setting of 4WICS, not a shared metric
+    for name, m in c.items():
+        cost = m["reference_cost"]
+        assert cost["total"] == pytest.approx(sum(v for k, v in cost.items() if k != "total"))
+        assert cost["total"] > 0.0, name
+    # the design cost the centralized controllers minimise is far below the passive car's
+    assert c["centralized-preview"]["reference_cost"]["total"] < 0.5 * c["passive"][
+        "reference_cost"]["total"]
+    md = compare_markdown(rep)
+    assert "4WICS / centralized-preview" in md and "the one cost" in md
