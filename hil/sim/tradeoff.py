@@ -1,11 +1,14 @@
-"""Comfort against road holding: a sweep of the local layers' road-holding weight.
+"""Comfort against road holding: a sweep of the road-holding weight of every controller.
 
-For each weight ``q_tire`` (the tire-deflection term of the quarter-car cost, per m^2;
-the shipped design uses :data:`design.quarter_car.LocalWeights.q_tire`), the whole 4WICS
-calibration is re-designed (locals, then the center's feed-forward on the coupled car with
-those locals) into a scratch directory, and 4WICS and the ``locals-only`` ablation run over
-the same road. Each point is (worst-corner dynamic tire load ratio, driver RMS): the
-Pareto front of the design family. The passive car is one point.
+For each weight ``q_tire`` (per m^2 of tire deflection: the term of the local quarter-car
+cost, :data:`design.quarter_car.LocalWeights.q_tire`, and the same term of the
+centralized designs' full-vehicle cost, :data:`design.full_vehicle.CentralWeights.q_tire`)
+every calibration is re-designed into a scratch directory (4WICS: the locals, then the
+center's feed-forward on the coupled car with those locals; the centralized LQG without
+and with preview), and 4WICS, the ``locals-only`` ablation, ``centralized`` and
+``centralized-preview`` run over the same road. Each point is (worst-corner dynamic tire
+load ratio, max travel, driver RMS): the Pareto front of each design family. The passive
+car is one point.
 """
 
 from __future__ import annotations
@@ -17,12 +20,17 @@ from pathlib import Path
 from typing import Any
 
 from design.calibrate import DesignSettings, write_calibrations
+from design.full_vehicle import CentralWeights
 from design.quarter_car import LocalWeights
 from hil.sim.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.roads import make_road
 
 DEFAULT_WEIGHTS: tuple[float, ...] = (2e4, 3e4, 4e4, 6e4, 1e5)
+# each controller and the calibration file it runs on
+SWEPT: tuple[tuple[str, str], ...] = (("4wics", "4wics"), ("locals-only", "4wics"),
+                                      ("centralized", "centralized"),
+                                      ("centralized-preview", "centralized-preview"))
 
 
 def _point(cfg: SimConfig, road: Any) -> dict[str, Any]:
@@ -31,7 +39,7 @@ def _point(cfg: SimConfig, road: Any) -> dict[str, Any]:
     return {"driver_rms": m["rms"]["driver"], "heave_rms": m["rms"]["heave"],
             "pitch_rms": m["rms"]["pitch"], "roll_rms": m["rms"]["roll"],
             "dynamic_tire_load_ratio": dyn, "worst_dynamic_tire_load_ratio": max(dyn.values()),
-            "lift_off_steps": int(sum(m["lift_off_steps"]))}
+            "max_travel_m": m["max_travel_m"], "lift_off_steps": int(sum(m["lift_off_steps"]))}
 
 
 def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleParams = PAPER,
@@ -51,7 +59,8 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
         for w in weights:
             if progress:
                 progress(f"q_tire {w:g}: design and run")
-            s = dataclasses.replace(shipped, local=dataclasses.replace(shipped.local, q_tire=w))
+            s = dataclasses.replace(shipped, local=dataclasses.replace(shipped.local, q_tire=w),
+                                    central=dataclasses.replace(shipped.central, q_tire=w))
             out = Path(tmp) / f"q{w:g}"
             try:
                 write_calibrations(params, out, s)
@@ -60,43 +69,53 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
                 if progress:
                     progress(f"q_tire {w:g}: design failed ({exc}); skipped")
                 continue
-            cal = out / "4wics.json"
-            p4 = _point(dataclasses.replace(base, controller="4wics", calibration_path=cal), road)
-            pl = _point(dataclasses.replace(base, controller="locals-only", calibration_path=cal),
-                        road)
-            points.append({"q_tire": w, "4wics": p4, "locals-only": pl})
+            point: dict[str, Any] = {"q_tire": w}
+            for name, kind in SWEPT:
+                point[name] = _point(dataclasses.replace(
+                    base, controller=name, calibration_path=out / f"{kind}.json"), road)
+            points.append(point)
     return {"format": "fourwics-tradeoff", "scenario": scenario, "road": road.name,
             "duration_s": duration_s, "seed": seed, "vehicle": params.name,
-            "weight": "local q_tire (tire deflection, per m^2)",
-            "shipped_q_tire": LocalWeights().q_tire, "passive": passive, "points": points,
-            "failed": failed}
+            "weight": "q_tire (tire deflection, per m^2) of the local and of the centralized "
+                      "designs' cost",
+            "controllers": [name for name, _ in SWEPT],
+            "shipped_q_tire": LocalWeights().q_tire,
+            "shipped_q_tire_centralized": CentralWeights().q_tire, "passive": passive,
+            "points": points, "failed": failed}
+
+
+STYLES = {"4wics": "o-", "locals-only": "s--", "centralized": "^:",
+          "centralized-preview": "D-."}
 
 
 def write_tradeoff_figure(doc: dict[str, Any], path: Path) -> Path:
-    """Driver RMS against worst-corner dynamic tire load ratio, passive marked."""
+    """Driver RMS against the worst corner's dynamic tire load ratio (left) and the max
+    suspension travel (right), one line per controller, labels q_tire, passive marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for name, style in (("4wics", "o-"), ("locals-only", "s--")):
-        xs = [p[name]["worst_dynamic_tire_load_ratio"] for p in doc["points"]]
-        ys = [p[name]["driver_rms"] for p in doc["points"]]
-        ax.plot(xs, ys, style, label=name)
-        for p, x, y in zip(doc["points"], xs, ys, strict=True):
-            if name == "4wics":
-                ax.annotate(f"{p['q_tire']:g}", (x, y), textcoords="offset points",
-                            xytext=(4, 4), fontsize=7)
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), sharey=True)
     pv = doc["passive"]
-    ax.plot([pv["worst_dynamic_tire_load_ratio"]], [pv["driver_rms"]], "k*", ms=12,
-            label="passive")
-    ax.set_xlabel("worst-corner dynamic tire load RMS / static load (-)")
-    ax.set_ylabel("driver RMS acceleration (m/s^2)")
-    ax.set_title(f"Comfort vs road holding ({doc['road']}, {doc['vehicle']}); "
-                 "labels: q_tire", fontsize=9)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, key, label in ((axes[0], "worst_dynamic_tire_load_ratio",
+                            "worst-corner dynamic tire load RMS / static load (-)"),
+                           (axes[1], "max_travel_m", "max suspension travel (m)")):
+        for name in doc.get("controllers", ["4wics", "locals-only"]):
+            pts = [p for p in doc["points"] if name in p]
+            xs = [p[name][key] for p in pts]
+            ys = [p[name]["driver_rms"] for p in pts]
+            ax.plot(xs, ys, STYLES.get(name, "x-"), label=name)
+            for p, x, y in zip(pts, xs, ys, strict=True):
+                ax.annotate(f"{p['q_tire']:g}", (x, y), textcoords="offset points",
+                            xytext=(4, 4), fontsize=6)
+        ax.plot([pv[key]], [pv["driver_rms"]], "k*", ms=12, label="passive")
+        ax.set_xlabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("driver RMS acceleration (m/s^2)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Comfort vs road holding ({doc['road']}, {doc['vehicle']}); labels: q_tire",
+                 fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -26,10 +26,12 @@ def test_tradeoff_writes_points_and_a_figure(tmp_path: Path) -> None:
     doc = json.loads((out / "tradeoff.json").read_text())
     assert [p["q_tire"] for p in doc["points"]] == [6e4]
     pt = doc["points"][0]
-    for name in ("4wics", "locals-only"):
+    assert doc["controllers"] == ["4wics", "locals-only", "centralized", "centralized-preview"]
+    for name in doc["controllers"]:
         assert pt[name]["worst_dynamic_tire_load_ratio"] == max(
             pt[name]["dynamic_tire_load_ratio"].values())
         assert pt[name]["driver_rms"] < doc["passive"]["driver_rms"]
+        assert pt[name]["max_travel_m"] > 0.0
     assert (out / "tradeoff.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -37,3 +39,23 @@ def test_tradeoff_rejects_bad_weights(tmp_path: Path, capsys: pytest.CaptureFixt
                                       ) -> None:
     assert main(["tradeoff", "--out", str(tmp_path), "--weights", "a,b"]) == 2
     assert "--weights" in capsys.readouterr().err
+
+
+def test_tradeoff_sweeps_the_weight_of_every_design(monkeypatch: pytest.MonkeyPatch) -> None:
+    import hil.sim.tradeoff as tradeoff
+
+    seen = []
+    real = tradeoff.write_calibrations
+
+    def spy(params, out, s):  # type: ignore[no-untyped-def]
+        seen.append((s.local.q_tire, s.central.q_tire))
+        return real(params, out, s)
+
+    monkeypatch.setattr(tradeoff, "write_calibrations", spy)
+    doc = tradeoff.run_tradeoff([3e4, 1e5], duration_s=2.0)
+    assert seen == [(3e4, 3e4), (1e5, 1e5)]
+    lo, hi = doc["points"]
+    # holding the road harder lowers the centralized designs' worst tire load
+    for name in ("centralized", "centralized-preview"):
+        assert hi[name]["worst_dynamic_tire_load_ratio"] < lo[name][
+            "worst_dynamic_tire_load_ratio"], name

@@ -1,9 +1,11 @@
 """``fourwics tradeoff``: driver RMS against road holding over a sweep of the road-holding weight.
 
-Re-designs the 4WICS calibration (locals and the center's feed-forward) for each local
-tire-deflection weight ``q_tire``, runs 4WICS and the locals-only ablation over the same
+Re-designs every calibration (4WICS: locals and the center's feed-forward; the centralized
+LQG without and with preview) for each tire-deflection weight ``q_tire`` of their costs,
+runs 4WICS, the locals-only ablation, centralized and centralized-preview over the same
 road, and writes ``DIR/tradeoff.json`` and ``DIR/tradeoff.png`` (driver RMS against the
-worst corner's dynamic tire load RMS / static load, passive marked). About 10 s a weight.
+worst corner's dynamic tire load RMS / static load and against the max suspension travel,
+passive marked). About 10 s of design and four runs a weight.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ def register(subparsers: Any) -> None:
         "tradeoff", help="comfort vs road holding: sweep the road-holding weight, Pareto figure",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", default="2e4,3e4,4e4,6e4,1e5", metavar="Q,Q,...",
-                   help="local q_tire values per m^2 (default %(default)s; shipped 6e4)")
+                   help="q_tire values per m^2 (default %(default)s; shipped: local 6e4, "
+                        "centralized 2e4)")
     p.add_argument("--scenario", default="c-road", metavar="NAME",
                    help="road (default %(default)s)")
     p.add_argument("--duration", type=float, default=60.0, metavar="S",
@@ -62,13 +65,14 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "tradeoff.json", doc)
     fig = write_tradeoff_figure(doc, out / "tradeoff.png")
     pv = doc["passive"]
-    print(f"{'q_tire':>8s} {'4wics drv':>10s} {'worst dyn':>10s} {'locals drv':>11s} "
-          f"{'worst dyn':>10s}")
+    print("driver RMS / worst-corner dynamic tire load ratio / max travel (m)")
+    names = doc["controllers"]
+    print(f"{'q_tire':>8s} " + " ".join(f"{n:>22s}" for n in names))
     for p in doc["points"]:
-        a, b = p["4wics"], p["locals-only"]
-        print(f"{p['q_tire']:8.3g} {a['driver_rms']:10.4f} "
-              f"{a['worst_dynamic_tire_load_ratio']:10.4f} {b['driver_rms']:11.4f} "
-              f"{b['worst_dynamic_tire_load_ratio']:10.4f}")
-    print(f"{'passive':>8s} {pv['driver_rms']:10.4f} {pv['worst_dynamic_tire_load_ratio']:10.4f}")
+        print(f"{p['q_tire']:8.3g} " + " ".join(
+            f"{p[n]['driver_rms']:6.4f}/{p[n]['worst_dynamic_tire_load_ratio']:6.4f}/"
+            f"{p[n]['max_travel_m']:.4f}".rjust(22) for n in names))
+    print(f"{'passive':>8s} {pv['driver_rms']:6.4f}/{pv['worst_dynamic_tire_load_ratio']:6.4f}/"
+          f"{pv['max_travel_m']:.4f}")
     print(f"wrote {out / 'tradeoff.json'} and {fig}")
     return 0
