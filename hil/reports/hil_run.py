@@ -266,8 +266,8 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     msgs = report.get("messages", {})
     out: dict[str, Any] = {}
     # center target jitter: the controller's top-level periodic output
-    top = {"4wics": "CenterTargetsZ", "centralized": "CentralCmd_FR"}.get(
-        calibration_kind(cfg.controller) or "")
+    top = {"4wics": "CenterTargetsZ", "centralized": "CentralCmd_FR",
+           "centralized-preview": "CentralCmd_FR"}.get(calibration_kind(cfg.controller) or "")
     jit = msgs.get(top, {}).get("jitter_ms", {}) if top else {}
     p99, mx = jit.get("p99"), jit.get("max")
     na = not realtime or top is None
@@ -294,7 +294,7 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
                                      "== 0 (gaps > 1.5 periods in the log, controller "
                                      "Status DeadlineMisses)", rt_note)
     chains = report.get("chains", {})
-    s2c_name = "sensor_to_central_command" if cfg.controller == "centralized" else (
+    s2c_name = "sensor_to_central_command" if cfg.controller.startswith("centralized") else (
         "sensor_to_command")
     s2c = _chain_p99_ms(chains, s2c_name)
     c2a = _chain_p99_ms(chains, "command_to_applied")
