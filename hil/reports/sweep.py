@@ -22,7 +22,7 @@ from hil.analysis.stats import median
 
 RMS_SIGNALS = ("driver", "heave", "pitch", "roll", "lateral", "yaw")
 METRIC = "driver"  # the rms entry the ratios compare
-BASELINES = ("passive", "centralized")
+BASELINES = ("passive", "centralized", "centralized-preview")  # the last: the fair one
 SUBJECT = "4wics"
 
 Condition = tuple[str, float, float]  # road as given, speed km/h, payload kg
@@ -125,9 +125,9 @@ def sweep_markdown(rows: Sequence[dict[str, Any]], grid: dict[str, Any], stats: 
         "Driver RMS acceleration ratio 4WICS / baseline on the same road realisation "
         "(below 1 is better): median over seeds and spread [min, max].",
         "",
-        "| road | speed (km/h) | payload (kg) | seeds | 4WICS/passive | spread "
-        "| 4WICS/centralized | spread |",
-        "|---|---|---|---|---|---|---|---|",
+        "| road | speed (km/h) | payload (kg) | seeds | "
+        + " | ".join(f"4WICS/{b} | spread" for b in BASELINES) + " |",
+        "|" + "---|" * (4 + 2 * len(BASELINES)),
     ]
     for cond in _conditions(rows):
         cells = []

@@ -76,3 +76,22 @@ def test_compare_reports_4wics_against_the_fair_baseline_on_every_metric() -> No
         "reference_cost"]["total"]
     md = compare_markdown(rep)
     assert "4WICS / centralized-preview" in md and "the one cost" in md
+
+
+def test_sweep_md_has_the_fair_baseline_column() -> None:
+    from hil.reports.sweep import sweep_markdown
+
+    rows = [{"road": "iso-C", "speed_kmh": 60.0, "payload_kg": 0.0, "seed": s,
+             "controller": c, "rms": {"driver": v}}
+            for s, (a, b) in enumerate(((0.50, 0.52), (0.55, 0.50)))
+            for c, v in (("4wics", a), ("centralized-preview", b))]
+    grid = {"duration_s": 10.0, "roads": ["iso-C"], "speeds_kmh": [60.0], "payloads_kg": [0.0],
+            "seeds": [0, 1], "controllers": ["4wics", "centralized-preview"]}
+    stats = {"cases_total": 4, "cases_run": 4, "cases_skipped": 0, "cases_failed": 0}
+    md = sweep_markdown(rows, grid, stats)
+    header = next(x for x in md.splitlines() if x.startswith("| road |"))
+    assert "4WICS/centralized-preview | spread" in header
+    line = next(x for x in md.splitlines() if x.startswith("| iso-C | 60 | 0 |"))
+    med = (0.50 / 0.52 + 0.55 / 0.50) / 2
+    assert line.endswith(f"| {med:.3f} | [{0.50 / 0.52:.3f}, {0.55 / 0.50:.3f}] |")
+    assert line.count("|") == header.count("|")

@@ -8,8 +8,9 @@ command skips the finished cases and an interrupted sweep loses nothing.
 Writes ``DIR/sweep.json`` ({"rows": [...]}, one row per case in grid order),
 ``DIR/sweep.csv`` (the same rows flattened; ``DIR/sweep.parquet`` too, same columns,
 when pyarrow is installed: the ``parquet`` extra), ``DIR/sweep.md`` (per road, speed and
-payload: median and spread over seeds of the driver RMS ratios 4WICS/passive and
-4WICS/centralized) and heatmaps ``DIR/heatmap_vs_BASELINE_payload_KGkg.png``.
+payload: median and spread over seeds of the driver RMS ratios 4WICS/passive,
+4WICS/centralized and 4WICS/centralized-preview) and heatmaps
+``DIR/heatmap_vs_BASELINE_payload_KGkg.png``.
 
 Engines: a local process pool (``--workers``, default one per core), or a Dask
 cluster with ``--scheduler tcp://HOST:PORT`` (needs ``pip install 'fourwics[cluster]'``
