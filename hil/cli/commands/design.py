@@ -1,10 +1,12 @@
-"""``fourwics design``: re-design the 4WICS and centralized calibrations for a vehicle.
+"""``fourwics design``: re-design the 4WICS and centralized (with and without preview)
+calibrations for a vehicle.
 
 Runs :func:`design.calibrate.write_calibrations` (local LQG / H-infinity, center
-reference model, centralized LQG) and prints each calibration's version and the
-closed-loop spectral radii (< 1: stable). Without ``--out`` the shipped files in
-``firmware_py/calibration/`` are rewritten, which is only allowed for the paper's
-parameter set (another vehicle's calibrations would make every default run refuse them).
+reference model, centralized LQG, centralized LQG with preview) and prints each
+calibration's version and the closed-loop spectral radii (< 1: stable). Without
+``--out`` the shipped files in ``firmware_py/calibration/`` are rewritten, which is only
+allowed for the paper's parameter set (another vehicle's calibrations would make every
+default run refuse them).
 """
 
 from __future__ import annotations
@@ -61,6 +63,11 @@ def summarize(path: Path) -> list[str]:
             r = check["rms_ratio_with_step_e_vs_zero_targets"]
             lines.append("  center vs zero targets on the design road (RMS ratio): " + ", ".join(
                 f"{k} {v:.3f}" for k, v in r.items()))
+    elif cal["kind"] == "centralized-preview":
+        cp = cal["centralized_preview"]
+        lines.append(f"  centralized LQG with preview ({cp['n_front']} front, {cp['n_rear']} rear "
+                     f"road samples): closed-loop spectral radius "
+                     f"{cal['closed_loop_spectral_radius']:.6f}")
     else:
         lines.append(f"  centralized LQG: closed-loop spectral radius "
                      f"{cal['closed_loop_spectral_radius']:.6f}")
