@@ -139,8 +139,10 @@ def test_compare_bump_writes_json_markdown_and_figures(fourwics, tmp_path: Path,
     out = tmp_path / "cmp"
     assert fourwics(["compare", "--scenario", "bump", "--out", str(out), "--duration", "2"]) == 0
     data = json.loads((out / "compare.json").read_text())
-    assert set(data["controllers"]) == {"passive", "centralized", "4wics", "locals-only"}
-    assert set(data["reduction_vs_passive_percent"]) == {"centralized", "4wics", "locals-only"}
+    assert set(data["controllers"]) == {"passive", "centralized", "centralized-preview",
+                                        "4wics", "locals-only"}
+    assert set(data["reduction_vs_passive_percent"]) == {"centralized", "centralized-preview",
+                                                         "4wics", "locals-only"}
     cc = data["center_contribution"]
     for sig in ("driver", "heave", "pitch", "roll"):
         want = (data["controllers"]["4wics"]["rms"][sig]
@@ -148,7 +150,7 @@ def test_compare_bump_writes_json_markdown_and_figures(fourwics, tmp_path: Path,
         assert cc["rms_ratio"][sig] == pytest.approx(want)
     assert {"table2", "targets"} <= set(data)
     md = (out / "compare.md").read_text()
-    assert "## Center layer contribution" in md
+    assert "## Center layer contribution" in md and "## 4WICS / centralized-preview" in md
     assert "## Table 2 form" in md and ("PASS" in md or "FAIL" in md)
     for name in ("bump_driver", "bump_heave", "bump_pitch", "bump_roll", "bump_road"):
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
