@@ -321,7 +321,8 @@ def fd_phase_bits(dlc: np.ndarray, is_extended: np.ndarray, is_remote: np.ndarra
     stuff bits (the lower bound).
     """
     length = dlc.astype(np.int64)
-    fd = np.zeros(length.shape, dtype=bool) if is_fd is None else is_fd.astype(bool)
+    # a payload longer than 8 bytes exists only on CAN FD, whatever the log's flag says
+    fd = length > 8 if is_fd is None else is_fd.astype(bool) | (length > 8)
     ext = is_extended.astype(bool)
     k = 1 if stuffed else 0
     n = np.minimum(np.where(is_remote, 0, length), 8)

@@ -186,6 +186,8 @@ def write_formats(mcap: Path, formats: tuple[str, ...]) -> dict[str, dict[str, A
     through :func:`_write_mf4`); returns path, size and write time per format."""
     import can
 
+    from hil.logs.trc import FdTrcWriter
+
     out: dict[str, dict[str, Any]] = {}
     for fmt in formats:
         path = mcap.with_suffix(f".{fmt}")
@@ -196,7 +198,8 @@ def write_formats(mcap: Path, formats: tuple[str, ...]) -> dict[str, dict[str, A
             _write_mf4(path, read_frame_arrays(mcap))
             gc.collect()  # the arrays are gone before the analyses start
         else:
-            with can.Logger(str(path)) as logger:
+            # python-can's TRC writer drops CAN FD frames: ours keeps them
+            with (FdTrcWriter(path) if fmt == "trc" else can.Logger(str(path))) as logger:
                 for fr in iter_frames(mcap):
                     logger.on_message_received(can.Message(
                         timestamp=fr.log_time_ns / 1e9, arbitration_id=fr.arbitration_id,

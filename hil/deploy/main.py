@@ -20,7 +20,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from hil.deploy.manifest import CALIBRATION_NAME, BundleError, verify
+from hil.deploy.manifest import CALIBRATION_NAME, KEYS_NAME, BundleError, verify
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -111,6 +111,16 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
     except (ValueError, KeyError) as exc:
         return _fail(node, f"calibration: {exc}")
+    from firmware_py.comm.keys import KeyFileError, keys_from_data
+
+    try:  # the node's pair keys, each checked against its KCV: one line if any is wrong
+        with zipfile.ZipFile(archive) as z:
+            key_data = json.loads(z.read(KEYS_NAME)) if KEYS_NAME in z.namelist() else None
+        if key_data is None:
+            raise KeyFileError("bundle has no keys.json (rebuild with --keys FILE)")
+        keys = keys_from_data(key_data, "bundle keys", (ecu.dbc_node,))
+    except (KeyFileError, ValueError) as exc:
+        return _fail(node, f"keys: {exc}")
     filters = receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
     try:
         bus = open_bus(args.bus, can_filters=filters)
@@ -120,7 +130,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         listen = args.listen_s if args.listen_s is not None else listen_time_s(ecu.dbc_node)
         bus_owner_check(bus, ecu.dbc_node, listen)
         bus.set_filters(receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
-        io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages)
+        io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages, keys)
         runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=args.clock == "lockstep",
                            lockstep_wait_s=args.lockstep_timeout_ms / 2e3)
         stop: list[int] = []

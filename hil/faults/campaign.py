@@ -12,7 +12,12 @@ Per fault (a row of ``faults.json``):
 * ``injected``: frames the injector changed, or rogue frames sent, or 1 per kill;
 * ``rejected``: frames of the affected messages (and foreign ids) in the log, within
   the fault window, that a receiver's codec rejects (unknown id, DLC, CRC, range,
-  repeated counter), plus spoofed frames that were not applied;
+  repeated counter; the log is read without keys, so MAC failures are not in here);
+* ``mac_rejected``: commands the wheel ECUs rejected because their MAC or freshness
+  value did not verify (spoofed, replayed, late), from their WheelStatus counters;
+* ``limit_violations``: commands the wheel ECUs' own gate rejected (not answering the
+  wheel's latest sensor frame) or clamped (force, rate, Mode), same source
+  (``wheel_gate`` splits them);
 * ``time_to_safe_ms``: fault start to the affected wheel's safe state: its wheel ECU at
   zero force (plant timeout) or a ``LocalCmd`` with Mode HOLD/DECAY/PASSIVE or zero
   applied force; None when the fault does not call for a safe state;
@@ -39,6 +44,7 @@ from firmware_py.comm.codec import Decoder, DecodeStatus, Mode, WheelFault, get_
 from firmware_py.comm.freshness import FreshnessConfig
 from fourwics_contract import WHEELS
 from hil.faults.run import FAULTS_RUN_NAME, fault_options, fault_summary
+from hil.faults.schedule import ROGUE_LEAD_S
 from hil.faults.spec import FaultSpec, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions, prepare_run, run_hil
 from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME, node_dir
@@ -50,7 +56,14 @@ TRAVEL_LIMIT_M = 0.1
 RECOVER_LIMIT_MS = 200.0  # frame faults: back to control within 10 cycles of the end
 RESTART_RECOVER_LIMIT_MS = 10000.0  # a restarted Python node: start-up, 1.5-9 s loaded here
 CYCLE_S = 0.02
-_COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR)
+_COMM_FAULTS = int(WheelFault.COMMAND_TIMEOUT | WheelFault.CRC_ERROR | WheelFault.COUNTER_ERROR
+                   | WheelFault.MAC_ERROR | WheelFault.COMMAND_REJECTED)
+LOG_LOSS_LIMIT_S = 0.1  # a killed logger loses at most this much of the frames before it
+COUNT_LAG_S = 0.1  # a wheel's count reaches the log with its next WheelStatus
+# WheelStatus_x violation counters (6 bits, mod 64): the wheel ECU's own account
+WHEEL_COUNTERS = {"mac_rejected": "MacRejects", "gate_rejected": "CmdRejects",
+                  "clamped": "LimitedCmds"}
+WHEEL_COUNT_MOD = 64
 
 
 @dataclass(frozen=True)
@@ -112,9 +125,11 @@ class PlannedRun:
     faults: list[PlannedFault] = field(default_factory=list)
 
 
-def plan(cases: Sequence[FaultCase], *, quick: bool) -> list[PlannedRun]:
-    """Quick: the cases of one clock share a run, one after the other (0.5 s faults).
-    Full: one run per case (1 s fault from 2 s, 3 s after)."""
+def plan(cases: Sequence[FaultCase], *, quick: bool,
+         first_fault_s: float = 1.0) -> list[PlannedRun]:
+    """Quick: the cases of one clock share a run, one after the other (0.5 s faults from
+    1 s; in real time from ``first_fault_s``, time for the rogue processes to start on a
+    slow machine). Full: one run per case (1 s fault from 2 s, 3 s after)."""
     runs: list[PlannedRun] = []
     if quick:
         for clock in ("lockstep", "realtime"):
@@ -124,7 +139,7 @@ def plan(cases: Sequence[FaultCase], *, quick: bool) -> list[PlannedRun]:
             if not mine:
                 continue
             run = PlannedRun(f"quick_{clock}", clock, 0.0)
-            t = 1.0
+            t = first_fault_s if clock == "realtime" else 1.0
             for c in mine:
                 dur = 0.5
                 run.faults.append(_planned(c, t, dur))
@@ -273,6 +288,25 @@ def _first(ts: list[float], vs: list[Any], after: float, pred: Callable[[Any], b
     return None
 
 
+def wheel_counts(view: LogView, start: float, end: float,
+                 wheels: Sequence[str] = WHEELS) -> dict[str, int]:
+    """What the wheel ECUs counted in ``[start, end)``: MACs that failed, commands their
+    gate rejected, commands it clamped (the WheelStatus counters' increments, mod 64:
+    the log has a WheelStatus frame per applied command, far fewer than 64 events apart)."""
+    out = dict.fromkeys(WHEEL_COUNTERS, 0)
+    for w in wheels:
+        name = f"WheelStatus_{w}"
+        for key, signal in WHEEL_COUNTERS.items():
+            ts, vs = view.series(name, signal)
+            before = [v for t, v in zip(ts, vs, strict=True) if t < start]
+            last = int(before[-1]) if before else 0
+            for t, v in zip(ts, vs, strict=True):
+                if start <= t < end:
+                    out[key] += (int(v) - last) % WHEEL_COUNT_MOD
+                    last = int(v)
+    return out
+
+
 def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dict[str, Any],
           events: list[dict[str, Any]], outcome_crashed: list[str],
           run_dir: Path, analyze_ok: bool | None) -> dict[str, Any]:
@@ -330,6 +364,10 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             spoof_frames += 1
     if spec.kind == "spoof":
         injected = spoof_frames
+    # the wheel ECUs' own counts (the log's decoder has no keys: MAC failures and the
+    # gate's verdicts are only known to the wheels, which report them in the WheelStatus
+    # of their next applied command: counted until a few cycles after the window)
+    counts = wheel_counts(view, start, win_end + COUNT_LAG_S)
     # applied force and command mode of the affected wheel
     tf, force = view.series(f"WheelStatus_{w}", "AppliedForce")
     tm, mode = view.series(f"LocalCmd_{w}", "Mode")
@@ -337,8 +375,8 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     if spec.kind == "spoof":
         spoof_applied = sum(1 for t, f in zip(tf, force, strict=True)
                             if start <= t < win_end and abs(f - spec.force_N) < 0.5)
-        rejected += max(spoof_frames - spoof_applied, 0)
         checks["no_spoofed_command_applied"] = spoof_applied == 0
+        checks["spoofed_frames_rejected"] = counts["mac_rejected"] >= spoof_frames > 0
     # safe state, timed from the fault's onset on the bus: the first affected frame that
     # did not arrive intact (the one due a cycle after the last good one before the fault)
     onset = start if case.clock == "lockstep" else fault_onset(view, case, start, win_end)
@@ -368,9 +406,14 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             checks["recovered"] = (time_to_recover is not None
                                    and time_to_recover <= case.recover_limit_ms)
     if case.needs_rejects:  # bad frames rejected, or at least their counter jumps counted
-        checks["detected_and_counted"] = rejected + flagged > 0
-    if spec.kind == "replay":  # an authentic old frame must not be applied as new
-        checks["no_stale_command_applied"] = injected - rejected <= 0
+        checks["detected_and_counted"] = (rejected + flagged + counts["mac_rejected"]
+                                          + counts["gate_rejected"]) > 0
+    if spec.kind == "duplicate":  # the copies show in the Status/WheelStatus fault bits
+        checks["counted_in_status"] = status_faults > 0
+    if spec.kind == "replay":  # an authentic old frame must not be applied as new: the
+        # wheel rejects every one (its MAC's freshness value is an old cycle's)
+        checks["no_stale_command_applied"] = (
+            injected > 0 and counts["mac_rejected"] + counts["gate_rejected"] >= injected)
     # other wheels keep controlling: ACTIVE commands applied with force through the fault
     if not case.all_wheels:
         others = [x for x in WHEELS if x != w] if case.on_wheel else list(WHEELS)
@@ -389,12 +432,14 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
                                 if start - 0.2 <= t < win_end + 0.5)])
     checks["travel_within_0.1m"] = travel <= TRAVEL_LIMIT_M
     # frames lost in the log
+    log_tail_ms = None
     if spec.kind == "kill" and spec.node == "logger":
         last = (view.log_ns[-1] - view.t0_ns) / 1e9 if view.log_ns else 0.0
         tail_s = max(start - last, 0.0)
+        log_tail_ms = round(tail_s * 1e3, 1)
         rate = len(view.t) / max(last, 1e-9)
         lost += round(tail_s * rate)
-        checks["log_tail_within_one_chunk"] = tail_s <= 1.0 + 0.1  # writer flush interval
+        checks["log_tail_within_100ms"] = tail_s <= LOG_LOSS_LIMIT_S
         checks["analyze_reads_log"] = bool(analyze_ok)
     else:
         checks["no_frames_lost"] = lost == 0
@@ -409,8 +454,12 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
         "time_to_safe_ms": time_to_safe if case.needs_safe else None,
         "onset_s": round(onset, 3), "safe_evidence": evidence,
         "time_to_recover_ms": time_to_recover,
-        "max_travel_m": round(travel, 4), "frames_lost": lost, "crashed_nodes": crashed,
-        "spoofed_applied": spoof_applied, "checks": checks, "pass": all(checks.values()),
+        "max_travel_m": round(travel, 4), "frames_lost": lost, "log_tail_ms": log_tail_ms,
+        "crashed_nodes": crashed,
+        "spoofed_applied": spoof_applied, "mac_rejected": counts["mac_rejected"],
+        "limit_violations": counts["gate_rejected"] + counts["clamped"],
+        "wheel_gate": {"rejected": counts["gate_rejected"], "clamped": counts["clamped"]},
+        "checks": checks, "pass": all(checks.values()),
     }
 
 
@@ -432,16 +481,18 @@ def _crashed(processes: dict[str, Any], killed: set[str]) -> list[str]:
 def run_planned(run: PlannedRun, out_dir: Path, bus: str, seed: int,
                 on_event: Callable[[str], None],
                 run_overrides: Mapping[str, Any] | None = None,
-                base_options: OrchestratorOptions | None = None) -> list[dict[str, Any]]:
+                base_options: OrchestratorOptions | None = None,
+                rogue_lead_s: float = ROGUE_LEAD_S) -> list[dict[str, Any]]:
     """One HIL session with its faults; returns its rows. ``run_overrides``: RunConfig
-    fields (e.g. longer start-up and lockstep timeouts in an emulated VM)."""
+    fields (e.g. longer start-up and lockstep timeouts in an emulated VM);
+    ``rogue_lead_s``: how early rogue processes start (Python start-up)."""
     run_dir = out_dir / "runs" / run.name
     specs = [pf.spec for pf in run.faults]
     cfg = RunConfig(scenario="c-road", controller="4wics", duration_s=run.duration_s,
                     seed=seed, clock=run.clock, bus=bus, out_dir=str(run_dir),
                     lockstep_timeout_ms=60.0)
     cfg = prepare_run(replace(cfg, **dict(run_overrides or {})))
-    options = fault_options(specs, cfg, base_options or OrchestratorOptions())
+    options = fault_options(specs, cfg, base_options or OrchestratorOptions(), rogue_lead_s)
     on_event(f"run {run.name}: {run.clock}, {run.duration_s:g} s, "
              f"{', '.join(pf.case.name for pf in run.faults)}")
     outcome = run_hil(cfg, options, on_event=lambda s: on_event(f"  {s}"),
@@ -460,7 +511,9 @@ def _failed_row(pf: PlannedFault, run_dir: Path, why: str) -> dict[str, Any]:
             "end_s": None, "injected": 0, "rejected": 0, "flagged": 0, "status_faults": 0,
             "time_to_safe_ms": None, "time_to_recover_ms": None, "onset_s": None,
             "max_travel_m": None, "frames_lost": 0, "crashed_nodes": [],
-            "spoofed_applied": 0, "checks": {"run_completed": False}, "pass": False,
+            "spoofed_applied": 0, "mac_rejected": 0, "limit_violations": 0,
+            "wheel_gate": {"rejected": 0, "clamped": 0},
+            "checks": {"run_completed": False}, "pass": False,
             "error": why}
 
 
@@ -504,7 +557,9 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
                  only: Sequence[str] = (), report_only: bool = False,
                  on_event: Callable[[str], None] = lambda s: None,
                  run_overrides: Mapping[str, Any] | None = None,
-                 base_options: OrchestratorOptions | None = None) -> dict[str, Any]:
+                 base_options: OrchestratorOptions | None = None,
+                 first_fault_s: float = 1.0,
+                 rogue_lead_s: float = ROGUE_LEAD_S) -> dict[str, Any]:
     """Run the campaign (``report_only``: judge the runs already in ``out_dir``); writes
     ``OUT/faults.json`` and ``OUT/faults.md``; returns the data."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -514,10 +569,10 @@ def run_campaign(out_dir: Path, *, quick: bool, bus: str = "auto", seed: int = 0
         raise ValueError(f"unknown fault case(s) {', '.join(unknown)}; cases: "
                          f"{', '.join(c.name for c in CASES)}")
     rows: list[dict[str, Any]] = []
-    for run in plan(cases, quick=quick):
+    for run in plan(cases, quick=quick, first_fault_s=first_fault_s):
         rows.extend(analyze_run(run, out_dir) if report_only
                     else run_planned(run, out_dir, bus, seed, on_event, run_overrides,
-                                     base_options))
+                                     base_options, rogue_lead_s))
     data = {"quick": quick, "limits": {"time_to_safe_ms": SAFE_LIMIT_MS,
                                        "time_to_recover_ms": RECOVER_LIMIT_MS,
                                        "travel_m": TRAVEL_LIMIT_M},
@@ -537,14 +592,15 @@ def markdown(data: dict[str, Any]) -> str:
              f"restart: a Python node's start-up), travel within +/-{TRAVEL_LIMIT_M} m. "
              f"Freshness timeout {data['freshness_timeout_ms']:g} ms after the last good "
              "frame.", "",
-             "| fault | clock | injected | rejected | flagged | Status faults | time to safe (ms) "
-             "| time to recover (ms) | max travel (m) | frames lost | crashed | pass "
-             "| failed checks |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| fault | clock | injected | rejected | MAC rejected | limit violations | flagged "
+             "| Status faults | time to safe (ms) | time to recover (ms) | max travel (m) "
+             "| frames lost | crashed | pass | failed checks |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["faults"]:
         failed = ", ".join(k for k, v in r["checks"].items() if not v) or "-"
         lines.append(
             f"| {r['fault']} | {r['clock']} | {r['injected']} | {r['rejected']} | "
+            f"{r.get('mac_rejected', 0)} | {r.get('limit_violations', 0)} | "
             f"{r['flagged']} | {r['status_faults']} | "
             f"{_fmt(r['time_to_safe_ms'])} | {_fmt(r['time_to_recover_ms'])} | "
             f"{_fmt(r['max_travel_m'])} | {r['frames_lost']} | "

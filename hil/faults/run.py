@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.faults.injector import write_plans
-from hil.faults.schedule import FaultSchedule
+from hil.faults.schedule import ROGUE_LEAD_S, FaultSchedule
 from hil.faults.spec import FaultSpec, load_scenario, parse_spec
 from hil.harness.orchestrator import OrchestratorOptions
 from hil.runtime.config import RunConfig
@@ -25,8 +25,10 @@ def collect_specs(texts: Sequence[str], files: Sequence[str | Path] = ()) -> lis
 
 
 def fault_options(specs: Sequence[FaultSpec], cfg: RunConfig,
-                  base: OrchestratorOptions | None = None) -> OrchestratorOptions:
-    """Orchestrator options that inject ``specs`` into the run of (prepared) ``cfg``."""
+                  base: OrchestratorOptions | None = None,
+                  rogue_lead_s: float = ROGUE_LEAD_S) -> OrchestratorOptions:
+    """Orchestrator options that inject ``specs`` into the run of (prepared) ``cfg``
+    (rogue processes spawned ``rogue_lead_s`` before their start: Python start-up)."""
     from dataclasses import replace
 
     opts = base or OrchestratorOptions()
@@ -36,7 +38,7 @@ def fault_options(specs: Sequence[FaultSpec], cfg: RunConfig,
         return opts
     node_bus = write_plans(specs, cfg.bus, cfg.topology, cfg.clock, Path(cfg.out_dir))
     return replace(opts, node_bus=tuple(sorted(node_bus.items())),
-                   schedule=FaultSchedule(specs, cfg.bus, node_bus))
+                   schedule=FaultSchedule(specs, cfg.bus, node_bus, rogue_lead_s))
 
 
 def fault_summary(out_dir: Path, specs: Sequence[FaultSpec],

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.comm.codec import Decoded, NodeState
+from firmware_py.comm.codec import Decoded, NodeState, decode
 from firmware_py.ecu import cycle_index
 from firmware_py.ecu.table import node
 from firmware_py.signals import VehicleMeasurements
@@ -89,7 +89,8 @@ class PlantNode(NodeBase):
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
         self.n_steps = self.loop_.n_steps
-        self.bank = WheelBank(cfg.controller)
+        cal = setup.calibration
+        self.bank = WheelBank(cfg.controller, cal.limits if cal else None, self.period_ns)
         self.wheels = self.bank.wheels
         self.cmd_msgs = self.bank.cmd_msgs
         self._cmd_index = {m: i for i, m in enumerate(self.cmd_msgs)}
@@ -213,7 +214,7 @@ class PlantNode(NodeBase):
             if off:
                 self._later.append((off, name, signals))
             else:
-                self.io.send(name, signals)
+                self._send_sensor(name, signals)
         self.answered = [not self.cmd_msgs] * 4
         if k % 10 == 0:  # every 0.2 s of simulated time
             self._progress(k)
@@ -231,14 +232,32 @@ class PlantNode(NodeBase):
             (self.out_dir / PROGRESS_FILE).write_text(
                 f"{k * self.period_ns / 1e9:.3f} {self.n_cycles * self.period_ns / 1e9:.3f}\n")
 
+    def _send_sensor(self, name: str, signals: dict[str, float]) -> None:
+        """Send a sensor frame; a wheel ECU sees its own ``WheelSensor_x`` as it went out
+        (the frame its commands must answer)."""
+        if self.io.send(name, signals) is None or self.io.last_sent is None:
+            return
+        i = self.bank.sensor_index.get(name)
+        if i is not None:
+            now = self.now_ns()
+            wheel = self.wheels[i]
+            before = wheel.force_N
+            wheel.step([decode(*self.io.last_sent)], now)  # re-checks staleness too
+            if before != 0.0 and wheel.force_N == 0.0:
+                self._dropped(i, now)
+
     def _gate_tick(self, now: int) -> None:
         """Staleness: a command that timed out drops its wheel to zero force."""
         for i in self.bank.gate(now):
-            self.loop_.set_force(i, 0.0)
-            h = self.wheels[i].health[self.cmd_msgs[i]]
-            last = h.last_good_ns
-            self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
-                                  "last_command_t_s": None if last is None else last / 1e9})
+            self._dropped(i, now)
+
+    def _dropped(self, i: int, now: int) -> None:
+        """Wheel ``i`` went to zero force (its command stale): the plant's force follows;
+        recorded with the time of its last accepted command."""
+        self.loop_.set_force(i, 0.0)
+        last = self.wheels[i].guard.accepted_ns
+        self.timeouts.append({"wheel": WHEELS[i], "t_s": now / 1e9,
+                              "last_command_t_s": None if last is None else last / 1e9})
 
     def _next_stale_tick(self) -> int | None:
         """The first tick at which a wheel still under force sees its command stale."""
@@ -277,7 +296,7 @@ class PlantNode(NodeBase):
                     return False
             while self._later and self._later[0][0] == off:
                 _off, name, signals = self._later.pop(0)
-                self.io.send(name, signals)
+                self._send_sensor(name, signals)
         return True
 
     # -- main loops --------------------------------------------------------------------

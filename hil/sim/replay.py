@@ -26,6 +26,7 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import Decoder, get_database
+from firmware_py.comm.keys import load_keys
 from firmware_py.ecu.table import calibration_kind
 from firmware_py.ecu.table import node as node_spec
 from hil.mcap_log import iter_frames, read_metadata
@@ -153,7 +154,9 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
     logged: dict[str, list[bytes]] = {n: [] for n in tx_names}
     # the node's own runner, its bus a recorder, its realtime clock the log's
     bus, clock = _Recorder(), _LogClock()
-    io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages)
+    # the run's keys (MACs are part of the bytes compared); the replayed node learns the
+    # cycle count from the frames it is fed, as it did live
+    io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages, load_keys(cfg.keys_path, (dbc_node,)))
     runner = make_runner(ecu, cfg, setup.period_ns, clock=clock)
     runner.io = io
     fed = 0

@@ -15,6 +15,8 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, frame_id_of
+from firmware_py.comm.keys import development_keys
+from firmware_py.comm.secoc import Freshness
 from hil.analysis.timing import analyze_file
 from hil.can.bus import open_bus, udp_spec
 from hil.mcap_log import iter_frames, read_metadata
@@ -124,30 +126,44 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             time.sleep(0.05)
         dec = Decoder()
         assert _recv_named(bus, dec, {"Status_LOCAL_FR"}, 5.0), "no status from local_fr"
-        wheel, center = Encoder("WHEEL_FR"), Encoder("CENTER")
+        # the fake center and wheel hold the development keys the node uses by default
+        keys, fresh = development_keys(), Freshness()
+        wheel = Encoder("WHEEL_FR", keys=keys, freshness=fresh)
+        center = Encoder("CENTER", keys=keys, freshness=fresh)
         # garbage first: bad CRC, bad DLC, unknown and extended ids, out-of-range value
         fid, data = wheel.encode("WheelSensor_FR", example_signals("WheelSensor_FR"))
         for arb, payload, ext in [(fid, bytes([data[0] ^ 0x55]) + data[1:], False),
                                   (fid, data[:3], False), (0x7FF, b"\xff" * 8, False),
                                   (0x1ABCDEF, b"\x00", True), (0x0A0, b"\x00" * 8, False)]:
-            bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext))
+            bus.send(can.Message(arbitration_id=arb, data=payload, is_extended_id=ext,
+                                 is_fd=len(payload) > 8))
         time.sleep(0.2)
         while bus.recv(0.05) is not None:  # the PASSIVE answers to the garbage sensor frames
             pass
         wheel.reset()
+        # one sensor frame first: the local learns the cycle count the targets' MACs use
+        # (a target before any sensor frame cannot be verified: BAD_MAC)
+        sid, sdata = wheel.encode("WheelSensor_FR", {
+            "SprungAcc": 0.0, "UnsprungAcc": 1.0, "SuspDefl": 0.01, "SuspDeflRate": 0.05,
+            "SprungAccY": 0.0, "CycleIndex": 0, "CycleCount": 0})
+        bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False, is_fd=True))
+        _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
         answers = []
-        for k in range(6):
+        for k in range(1, 7):
             tc = center.counters.peek("CenterTargetsZ")
+            fresh.observe(k)  # the cycle the targets answer (the preview's CycleCount)
             tid, tdata = center.encode("CenterTargetsZ", {"AccZ_FR": 0.5, "AccZ_FL": 0.0,
                                                           "AccZ_RR": 0.0, "AccZ_RL": 0.0,
                                                           "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False))
+            bus.send(can.Message(arbitration_id=tid, data=tdata, is_extended_id=False,
+                                 is_fd=True))
             time.sleep(0.005)
             sc = wheel.counters.peek("WheelSensor_FR")
             sid, sdata = wheel.encode("WheelSensor_FR", {
                 "SprungAcc": 0.1 * k, "UnsprungAcc": 1.0, "SuspDefl": 0.01,
-                "SuspDeflRate": 0.05, "SprungAccY": 0.0, "CycleIndex": k})
-            bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False))
+                "SuspDeflRate": 0.05, "SprungAccY": 0.0, "CycleIndex": k, "CycleCount": k})
+            bus.send(can.Message(arbitration_id=sid, data=sdata, is_extended_id=False,
+                                 is_fd=True))
             got = _recv_named(bus, dec, {"LocalCmd_FR", "LocalReport_FR"}, 2.0)
             assert "LocalCmd_FR" in got, f"no LocalCmd_FR for cycle {k}"
             cmd = got["LocalCmd_FR"].signals
@@ -166,7 +182,7 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         bus.shutdown()
     stats = json.loads((tmp_path / "local_fr.stats.json").read_text())
     assert stats["rx"]["bad_crc"] >= 1 and stats["rx"]["bad_dlc"] >= 1
-    assert stats["cycles"] == 6
+    assert stats["cycles"] == 7  # the priming sensor frame and the six answered cycles
 
 
 @pytest.mark.slow
@@ -258,7 +274,10 @@ def test_dead_peers_make_wheels_and_locals_fall_back(tmp_path: Path) -> None:
         if d.name == "LocalCmd_FL" and d.ok:
             modes.append((int(d.signals["Mode"]), float(d.signals["ForceCmd"])))
     seq = [m for i, (m, _) in enumerate(modes) if i == 0 or m != modes[i - 1][0]]
-    assert seq[:4] == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY, Mode.PASSIVE], seq
+    # after the center's death: HOLD, DECAY, PASSIVE (a loaded machine may show an earlier
+    # HOLD blip: three cycles in a row whose target came after the 30 ms lockstep wait)
+    assert seq[0] == Mode.ACTIVE and seq[-4:] == [Mode.ACTIVE, Mode.HOLD, Mode.DECAY,
+                                                   Mode.PASSIVE], seq
     assert modes[-1] == (Mode.PASSIVE, 0.0)
 
 

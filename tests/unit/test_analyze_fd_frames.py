@@ -1,10 +1,7 @@
-"""Our network with CAN FD frames (the planned 12-byte LocalCmd with a Mac, WheelSensor
-with a CycleCount): CRCs over every byte, counters, chains and FD bus load."""
+"""Our network's CAN FD frames (the 12-byte LocalCmd with a Mac, WheelSensor with a
+CycleCount) read as any DBC: CRCs over every byte, counters, chains and FD bus load."""
 
 from __future__ import annotations
-
-import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,23 +15,8 @@ MS = 1_000_000
 T0 = 1_700_000_000 * 10**9
 
 
-def fd_dbc(tmp_path: Path) -> Path:
-    """Our DBC with WheelSensor_FR and LocalCmd_FR as 12-byte frames."""
-    text = codec.DBC_PATH.read_text()
-    text = re.sub(r"BO_ 144 WheelSensor_FR: 8", "BO_ 144 WheelSensor_FR: 12", text)
-    text = re.sub(r"BO_ 128 LocalCmd_FR: 8", "BO_ 128 LocalCmd_FR: 12", text)
-    text = text.replace("BO_ 144 WheelSensor_FR: 12 WHEEL_FR\n", "BO_ 144 WheelSensor_FR: 12 "
-                        "WHEEL_FR\n SG_ CycleCount : 64|32@1+ (1,0) [0|4294967295] \"\" "
-                        "LOCAL_FR\n")
-    text = text.replace("BO_ 128 LocalCmd_FR: 12 LOCAL_FR\n", "BO_ 128 LocalCmd_FR: 12 "
-                        "LOCAL_FR\n SG_ Mac : 64|32@1+ (1,0) [0|4294967295] \"\" WHEEL_FR\n")
-    path = tmp_path / "fd.dbc"
-    path.write_text(text)
-    return path
-
-
-def test_fd_frames_of_our_network(tmp_path: Path) -> None:
-    path = fd_dbc(tmp_path)
+def test_fd_frames_of_our_network() -> None:
+    path = codec.DBC_PATH
     db = codec.get_database(path)
     assert db.spec("LocalCmd_FR").dlc == 12
     rng = np.random.default_rng(0)
