@@ -380,7 +380,7 @@ def test_centralized_preview_needs_the_preview_in_its_cycle_set() -> None:
                                                   "YawAcc": 0.0, "CycleIndex": k % 16}))
         frames.append(f.make("BODY", "BodyPreview", {"RoadZ_FR": 0.01, "RoadZ_FL": 0.0,
                                                      "RoadY_FR": 0.0, "RoadY_FL": 0.0,
-                                                     "CycleIndex": k % 16}))
+                                                     "CycleIndex": k % 16, "CycleCount": k}))
         return [d for d in frames if d.name != skip]
 
     tx = ecu.step(cycle(0), 0)
