@@ -23,11 +23,19 @@ SENSORS = tuple(f"WheelSensor_{w}" for w in WHEELS)
 CYCLE_SET = frozenset((*SENSORS, "BodyImu1", "BodyImu2"))
 
 
+def body_sensors(p: dict[str, Decoded]) -> BodySensors:
+    """The body IMU of a cycle's ``BodyImu1``/``BodyImu2`` frames (SI units)."""
+    b1, b2 = p["BodyImu1"].signals, p["BodyImu2"].signals
+    return BodySensors(float(b1["AccZ"]), float(b1["AccY"]), float(b1["DriverAccZ"]),
+                       float(b2["PitchAcc"]), float(b2["RollAcc"]), float(b2["YawAcc"]))
+
+
 class CentralizedEcu(Ecu):
     """``cal``: a ``centralized`` calibration; ``give_up_ns``: when (after ``t_k``) it
     gives an incomplete cycle set up (default: the LET table of the calibration)."""
 
     trigger = "WheelSensor_FR"
+    cycle_set = CYCLE_SET  # the frames of one cycle the controller needs
 
     def __init__(self, cal: Calibration, give_up_ns: int | None = None) -> None:
         if cal.kind != "centralized" or cal.centralized is None:
@@ -60,7 +68,7 @@ class CentralizedEcu(Ecu):
         if self._open_ns is None:
             return []
         k = self._open_ns // self.period_ns
-        self.misses += [(k, m) for m in sorted(CYCLE_SET - set(self._pending))]
+        self.misses += [(k, m) for m in sorted(self.cycle_set - set(self._pending))]
         self.incomplete_cycles += 1
         self._done_ns = self._open_ns
         self._open_ns = None
@@ -70,7 +78,7 @@ class CentralizedEcu(Ecu):
     def step(self, rx: Sequence[Decoded], now_ns: int) -> list[Tx]:
         tx: list[Tx] = []
         for d in rx:
-            pairs = d.ok and d.name in CYCLE_SET
+            pairs = d.ok and d.name in self.cycle_set
             if pairs:
                 if now_ns <= self._done_ns or (self._open_ns is not None
                                                and now_ns < self._open_ns):
@@ -81,21 +89,22 @@ class CentralizedEcu(Ecu):
                 continue
             self._open_ns = now_ns
             self._pending[d.name] = d
-            if len(self._pending) == len(CYCLE_SET):
+            if len(self._pending) == len(self.cycle_set):
                 tx += self._run(now_ns)
         deadline = self.deadline_ns()
         if not rx and deadline is not None and now_ns >= deadline:
             tx += self.flush(now_ns)
         return tx
 
+    def _forces(self, p: dict[str, Decoded], now_ns: int) -> tuple[float, float, float, float]:
+        """The controller's forces for the complete cycle ``p`` (frames by name)."""
+        w = [wheel_sensors(p[n].signals) for n in SENSORS]
+        return self.ctrl.update(CentralInputs((w[0], w[1], w[2], w[3]), body_sensors(p)),
+                                now_ns)
+
     def _run(self, now_ns: int) -> list[Tx]:
         p = self._pending
-        wheels = [wheel_sensors(p[n].signals) for n in SENSORS]
-        b1, b2 = p["BodyImu1"].signals, p["BodyImu2"].signals
-        body = BodySensors(float(b1["AccZ"]), float(b1["AccY"]), float(b1["DriverAccZ"]),
-                           float(b2["PitchAcc"]), float(b2["RollAcc"]), float(b2["YawAcc"]))
-        forces = self.ctrl.update(CentralInputs((wheels[0], wheels[1], wheels[2], wheels[3]),
-                                                body), now_ns)
+        forces = self._forces(p, now_ns)
         cycle = cycle_index(p[SENSORS[0]]) or 0
         tx: list[Tx] = [(f"CentralCmd_{w}", {"ForceCmd": forces[i],
                                             "SensorCounter": p[SENSORS[i]].counter or 0,

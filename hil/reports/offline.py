@@ -10,7 +10,8 @@ time series; random road: Fig. 9 road and Figs. 10-13 acceleration PSDs).
 Signs and definitions: ``reduction_vs_passive_percent = (passive - x) / passive * 100``
 (positive is better); the Table 2 ``comparison_percent = (4WICS - Traditional) /
 Traditional * 100`` with the centralized LQG as the paper's "traditional active
-vibration control".
+vibration control"; ``ratio_4wics_to_centralized_preview`` is 4WICS / the fair baseline
+(the centralized LQG with the same preview) on every metric.
 """
 
 from __future__ import annotations
@@ -21,6 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from design.full_vehicle import CentralWeights
+from firmware_py.signals import WHEELS
 from hil.analysis.ride import TABLE2_SIGNALS, psd, settling_time, table2_comparison
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
@@ -35,6 +40,8 @@ PAPER_FIGURES = {"bump": {"driver": 5, "heave": 6, "pitch": 7, "roll": 8},
                  "road": {"driver": 10, "heave": 11, "pitch": 12, "roll": 13}}
 STYLE = {"4wics": ("tab:blue", "-", "4WICS"),
          "centralized": ("tab:red", ":", "centralized (traditional)"),
+         "centralized-preview": ("tab:purple", (0, (5, 1, 1, 1)),
+                                 "centralized with preview (fair baseline)"),
          "passive": ("0.5", "--", "passive"),
          "locals-only": ("tab:green", "-.", "locals only (center targets 0)")}
 CONTRIBUTION_SIGNALS = ("driver", "heave", "pitch", "roll")
@@ -249,6 +256,8 @@ def _issue9_targets(runs: CompareRuns, controllers: Mapping[str, Mapping[str, An
 def compare_report(runs: CompareRuns) -> dict[str, Any]:
     """The ``compare.json`` document (see the module docstring for the definitions)."""
     controllers = {n: result_metrics(r) for n, r in runs.results.items()}
+    for n, r in runs.results.items():
+        controllers[n]["reference_cost"] = reference_cost(r)
     reductions: dict[str, dict[str, float | None]] = {}
     pm = controllers["passive"]
     for name in [n for n in controllers if n != "passive"]:
@@ -279,9 +288,72 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
         report["settling_after_rear_wheels_leave_s"] = _settling_after_excitation(runs)
     if "locals-only" in controllers:
         report["center_contribution"] = center_contribution(controllers)
+    if FAIR_BASELINE in controllers:
+        report["ratio_4wics_to_centralized_preview"] = metric_ratios(
+            controllers["4wics"], controllers[FAIR_BASELINE])
     report["targets"] = evaluate_targets(runs, controllers, reductions)
     report["summary"] = centralized_vs_4wics_sentence(report)
     return report
+
+
+FAIR_BASELINE = "centralized-preview"  # the same road information as 4WICS, one LQ cost
+NOT_RATIOS = frozenset({"fs_hz", "center_clipped_fraction"})  # settings, not performance
+
+
+def reference_cost(res: SimResult, w: CentralWeights | None = None) -> dict[str, float]:
+    """The one cost of a run (per second, the plant's 1 kHz signals): the integrand every
+    centralized design minimises, ``q_driver z_p''^2 + q_heave z_c''^2 + q_pitch theta''^2 +
+    q_roll phi''^2 + q_travel sum travel^2 + q_tire sum tire deflection^2 + r_force sum
+    F^2`` (:class:`design.full_vehicle.CentralWeights`), its time mean; per term too."""
+    w = w or CentralWeights()
+    s = res.plant.series
+    terms = {
+        "driver": w.q_driver * float(np.mean(s["driver"] ** 2)),
+        "heave": w.q_heave * float(np.mean(s["heave"] ** 2)),
+        "pitch": w.q_pitch * float(np.mean(s["pitch"] ** 2)),
+        "roll": w.q_roll * float(np.mean(s["roll"] ** 2)),
+        "travel": w.q_travel * float(np.mean(np.sum(s["travel_m"] ** 2, axis=1))),
+        "tire": w.q_tire * float(np.mean(np.sum(s["tire_deflection_m"] ** 2, axis=1))),
+        "force": w.r_force * float(np.mean(np.sum(s["force_N"] ** 2, axis=1))),
+    }
+    return {"total": sum(terms.values()), **terms}
+
+
+def metric_ratios(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """``a / b`` for every numeric metric both runs have, the tree's shape kept (per-wheel
+    lists element by element); None where ``b`` is zero (e.g. no lift-off at all)."""
+
+    def ratio(x: Any, y: Any) -> Any:
+        if isinstance(x, Mapping) and isinstance(y, Mapping):
+            return {k: ratio(x[k], y[k]) for k in x if k in y and k not in NOT_RATIOS}
+        if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            return [ratio(u, v) for u, v in zip(x, y, strict=True)]
+        if isinstance(x, int | float) and isinstance(y, int | float) and not isinstance(
+                x, bool) and not isinstance(y, bool):
+            return float(x) / float(y) if y else None
+        return None
+
+    out = ratio(a, b)
+    assert isinstance(out, dict)
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _fair_rows(r: Mapping[str, Any]) -> list[list[Any]]:
+    """The headline rows of :func:`metric_ratios`' result for ``compare.md``."""
+    rows: list[list[Any]] = [[f"RMS {s}", r.get("rms", {}).get(s)] for s in RMS_SIGNALS]
+    for key, label in (("weighted_rms_driver", "Wk-weighted driver RMS"),
+                       ("max_travel_m", "max travel"),
+                       ("max_tire_deflection_m", "max tire deflection"),
+                       ("force_rms_N", "force RMS")):
+        rows.append([label, r.get(key)])
+    for w, v in r.get("dynamic_tire_load_ratio", {}).items():
+        rows.append([f"dyn. tire load {w}", v])
+    for w, v in zip(WHEELS, r.get("lift_off_steps", []), strict=False):
+        rows.append([f"lift-off steps {w}", v])
+    for s, v in r.get("settling_time_s", {}).items():
+        rows.append([f"settling {s}", v])
+    rows.append(["the one cost (reference_cost.total)", r.get("reference_cost", {}).get("total")])
+    return rows
 
 
 def center_contribution(controllers: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
@@ -385,6 +457,8 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
     rows.append(["lift-off steps", *(int(sum(c[n]["lift_off_steps"])) for n in names)])
     rows.append(["dyn. tire load / static, worst corner",
                  *(max(c[n]["dynamic_tire_load_ratio"].values()) for n in names)])
+    rows.append(["the one cost (per s, see README)",
+                 *(c[n].get("reference_cost", {}).get("total") for n in names)])
     if report["scenario"] == "bump" or "settling_time_s" in c["4wics"]:
         for s in TABLE2_SIGNALS:
             rows.append([f"settling {s} (s)", *(c[n].get("settling_time_s", {}).get(s)
@@ -408,6 +482,15 @@ def compare_markdown(report: Mapping[str, Any], figures: Sequence[Path] = ()) ->
             lines += ["3-sigma bounds (running estimate): fraction of rounds clipped per "
                       "pre-estimate: " + ", ".join(f"{k} {v * 100:.2f} %"
                                                   for k, v in clip.items()) + ".", ""]
+    if "ratio_4wics_to_centralized_preview" in report:
+        lines += ["## 4WICS / centralized-preview (the fair baseline, < 1: 4WICS lower)", "",
+                  "centralized-preview is the centralized LQG (same cost, measurements and "
+                  "noise) with the road 4WICS's center gets: the preview of the front road "
+                  "and, wheelbase / speed later, the rear. Every metric's ratio is in "
+                  "`compare.json` (`ratio_4wics_to_centralized_preview`); - where the "
+                  "baseline's value is 0.", ""]
+        lines += _table(["metric", "4WICS / centralized-preview"],
+                        _fair_rows(report["ratio_4wics_to_centralized_preview"]))
     lines += ["## Table 2 form: band RMS at 1..10 Hz (4WICS vs traditional = centralized)", "",
               "Comparison % = (4WICS - Traditional) / Traditional; negative is better.", ""]
     t2 = report["table2"]["band_rms"]
@@ -449,7 +532,8 @@ def write_figures(runs: CompareRuns, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     bump = _is_bump(runs)
-    order = [n for n in ("passive", "centralized", "locals-only", "4wics") if n in runs.results]
+    order = [n for n in ("passive", "centralized", "centralized-preview", "locals-only", "4wics")
+             if n in runs.results]
     for sig in TABLE2_SIGNALS:
         fig, ax = plt.subplots(figsize=(7.0, 3.6))
         for name in order:
