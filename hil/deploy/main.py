@@ -4,7 +4,9 @@ Checks the bundle against its manifest (every part's SHA-256), the calibration's
 against the bundle's (and ``--vehicle`` when given), opens the bus and listens for a
 node already sending this node's IDs; any of these failing is one line on stderr and
 exit code 2. Then runs :class:`~hil.runtime.ecu_runner.EcuRunner` until SIGTERM/SIGINT
-(exit 0).
+(exit 0). ``--replay-inputs FILE`` runs no bus: the frame-level ECU
+(:class:`~firmware_py.ecu.frames.FrameEcu`) steps over recorded instants (a golden
+file's inputs) and writes the frames it sends.
 """
 
 from __future__ import annotations
@@ -56,8 +58,34 @@ def build_parser(manifest: dict[str, Any]) -> argparse.ArgumentParser:
                         "2 x its slowest DBC cycle time, 1 s)")
     p.add_argument("--manifest", action="store_true",
                    help="print the manifest after checking every part against it, and exit")
+    p.add_argument("--replay-inputs", type=Path, metavar="FILE",
+                   help="no bus: step the frame-level ECU (lockstep semantics) over FILE, one "
+                        'instant a line ({"t_ns": ..., "frames": [{"id": ..., "data": "HEX"}]}, '
+                        "or a golden line holding it as \"inputs\"), and exit")
+    p.add_argument("--outputs", type=Path, metavar="FILE",
+                   help='--replay-inputs: write the sent frames here, {"frames": [...]} a line '
+                        "(default: stdout)")
     p.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
     return p
+
+
+def replay_inputs(frame_ecu: Any, inputs: Path, outputs: Path | None) -> int:
+    """``--replay-inputs``: one output line per input line; the exit code (0)."""
+    out = outputs.open("w") if outputs is not None else sys.stdout
+    try:
+        with inputs.open() as f:
+            for text in f:
+                line = json.loads(text)
+                step = line.get("inputs", line)
+                frames = [(int(x["id"]), bytes.fromhex(x["data"])) for x in step["frames"]]
+                sent = frame_ecu.step(frames, int(step["t_ns"]))
+                out.write(json.dumps({"frames": [{"id": i, "data": d.hex().upper()}
+                                                 for i, d in sent]},
+                                     separators=(",", ":")) + "\n")
+    finally:
+        if outputs is not None:
+            out.close()
+    return 0
 
 
 def _fail(node: str, text: str) -> int:
@@ -107,7 +135,8 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         cal = calibration_from_dict(cal_data, expected_fingerprint=vehicle)
         spec = table_node(node)
         speed = args.speed / 3.6 if args.speed else cal.design_speed_m_s
-        wait = None if args.clock == "lockstep" else round(args.target_wait_ms * 1e6)
+        lockstep = args.clock == "lockstep" or args.replay_inputs is not None
+        wait = None if lockstep else round(args.target_wait_ms * 1e6)
         ecu = build_ecu(spec, cal, speed, wait, str(manifest.get("controller", "4wics")))
     except (ValueError, KeyError) as exc:
         return _fail(node, f"calibration: {exc}")
@@ -121,6 +150,15 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         keys = keys_from_data(key_data, "bundle keys", (ecu.dbc_node,))
     except (KeyFileError, ValueError) as exc:
         return _fail(node, f"keys: {exc}")
+    if args.replay_inputs is not None:
+        from firmware_py.ecu.frames import FrameEcu
+
+        try:
+            return replay_inputs(FrameEcu(ecu, keys), args.replay_inputs, args.outputs)
+        except OSError as exc:
+            return _fail(node, f"replay: {exc.strerror or exc}: {exc.filename}")
+        except (ValueError, KeyError, TypeError) as exc:
+            return _fail(node, f"replay: bad input line: {exc}")
     filters = receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=True)
     try:
         bus = open_bus(args.bus, can_filters=filters)

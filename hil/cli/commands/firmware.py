@@ -8,6 +8,11 @@ socketcan:can0``; ``python3 NODE.pyz --manifest`` checks every part and prints t
 manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` and
 ``DIR/golden/NODE.jsonl`` instead (see README, "Deploy to a target").
 
+``golden --node NODE`` (or ``all``): the frozen frame-level golden vectors
+``tests/golden/NODE.jsonl`` from the CPython frame-level ECUs on the offline runner's
+sensor frames with injected faults (:mod:`hil.deploy.golden`); the one command that
+regenerates them after an ECU semantics change (review the diff).
+
 ``bench``: worst-case and p99 ECU step time over random-input steps, peak memory
 (tracemalloc) and bundle size; for local nodes also the MicroPython run when Node and
 the npm package are available.
@@ -56,6 +61,18 @@ def register(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     c.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON")
     c.set_defaults(func=run_bench)
+    from hil.deploy.golden import DEFAULT_STEPS, GOLDEN_DIR, GOLDEN_NODES
+
+    g = sub.add_parser("golden", help="write the frozen frame-level golden vectors of a node")
+    g.add_argument("--node", required=True, choices=(*GOLDEN_NODES, "all"), metavar="NODE",
+                   help=f"{', '.join(GOLDEN_NODES)} or all (wheel_fr stands for the four "
+                        "wheels: one class)")
+    g.add_argument("--steps", type=int, default=DEFAULT_STEPS, metavar="N",
+                   help=f"instants per file (default {DEFAULT_STEPS}, at least 2000)")
+    g.add_argument("--out", type=Path, metavar="FILE",
+                   help="output file (one node; default tests/golden/NODE.jsonl; with "
+                        "--node all: a folder)")
+    g.set_defaults(func=run_golden, golden_dir=GOLDEN_DIR)
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -86,6 +103,31 @@ def run_build(args: argparse.Namespace) -> int:
           f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
           f"keys {m['keys']['name']!r} ({len(m['keys']['pairs'])} pairs), "
           f"commit {m['git_commit'][:12]}")
+    return 0
+
+
+def run_golden(args: argparse.Namespace) -> int:
+    from hil.deploy.golden import (
+        GOLDEN_NODES,
+        MIN_STEPS,
+        configuration,
+        generate,
+        write_golden,
+    )
+
+    if args.steps < MIN_STEPS:
+        raise UserError(f"--steps must be >= {MIN_STEPS}, got {args.steps}")
+    nodes = GOLDEN_NODES if args.node == "all" else (args.node,)
+    folder = args.out if args.node == "all" and args.out is not None else args.golden_dir
+    by_config: dict[str, Any] = {}
+    for name in nodes:
+        config = configuration(name)
+        if config not in by_config:  # one bus run gives every node of a configuration
+            by_config[config] = generate(config, args.steps)
+        path = args.out if args.node != "all" and args.out is not None else (
+            folder / f"{name}.jsonl")
+        write_golden(path, by_config[config][name])
+        print(f"wrote {path} ({args.steps} steps, {path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 
