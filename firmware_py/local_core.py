@@ -234,6 +234,7 @@ class LocalCore:
         self.last_cycle = -1
         self.misses_in_row = 0
         self.state = 0
+        self.limited = False
 
     def _target_ready(self, sensor):
         # type: (dict) -> bool
@@ -311,7 +312,8 @@ class LocalCore:
         acc = float(s["SprungAcc"])
         force, error = self.law.update(tz.value("AccZ_" + w), acc, float(s["UnsprungAcc"]),
                                        float(s["SuspDefl"]), float(s["SuspDeflRate"]))
-        mode, force, _limited = self.gate.update(tz.valid(now_ns), True, force, now_ns)
+        mode, force, limited = self.gate.update(tz.valid(now_ns), True, force, now_ns)
+        self.limited = limited  # Status Faults bit 3 (as LocalEcu)
         target_counter = tz.last_good["counter"] if tz.last_good is not None else 0
         target_counter = target_counter or 0
         self.state = SAFE if mode == PASSIVE else RUNNING

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hil.deploy.build import build_bundle
-from hil.deploy.golden import GOLDEN_DIR
+from hil.sim.golden import GOLDEN_DIR
 
 pytestmark = [pytest.mark.process]
 

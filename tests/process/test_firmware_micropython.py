@@ -1,10 +1,11 @@
-"""The portable local ECU under MicroPython (WebAssembly port under Node) gives what
-CPython's LocalEcu gives, within float32 tolerance (1e-5 relative), on the golden file of
-``fourwics firmware build --micropython`` (>= 1000 steps incl. stale, NaN, out of range).
+"""The frame-level local ECU built by ``fourwics firmware build --micropython`` (sources
+compiled to ``.mpy`` by mpy-cross) reproduces the frozen golden vectors
+``tests/golden/local_fr.jsonl`` byte for byte: on CPython (the same portable modules)
+and on MicroPython (WebAssembly port under Node), reporting ``alloc_bytes`` per step.
 
 The npm package is installed into ``FOURWICS_NPM_CACHE`` (default ~/.cache/fourwics/npm;
-.ci/run installs it). The test skips only when npm cannot reach its registry here, and
-never when ``FOURWICS_REQUIRE`` lists ``micropython`` (CI).
+.ci/run installs it). The MicroPython test skips only when npm cannot reach its registry
+here, and never when ``FOURWICS_REQUIRE`` lists ``micropython`` (CI).
 """
 
 from __future__ import annotations
@@ -12,15 +13,17 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections import Counter
 from pathlib import Path
 
 import pytest
 
-from firmware_py.local_core import LocalCore
-from hil.deploy.micropython import compare, ensure_micropython, run_micropython
+from hil.deploy import mpy_frames
+from hil.deploy.micropython import ensure_micropython
+from hil.deploy.mpy_frames import cpython_twin, run_frame_micropython
+from hil.sim.golden import GOLDEN_DIR, read_golden
 
 pytestmark = [pytest.mark.process]
+GOLDEN = GOLDEN_DIR / "local_fr.jsonl"
 
 
 @pytest.fixture(scope="module")
@@ -28,53 +31,41 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("mpy")
     res = subprocess.run([sys.executable, "-m", "hil.cli", "firmware", "build", "--node",
                           "local_fr", "--micropython", "--out", str(out)],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    return out
+    return out / "local_fr_mpy"
 
 
-def _golden(built: Path) -> tuple[list, list]:
-    rows = [json.loads(line) for line in (built / "golden" / "local_fr.jsonl").open()]
-    return [r["inputs"] for r in rows], [r["outputs"] for r in rows]
+def test_sources_are_compiled(built: Path) -> None:
+    assert sorted(p.name for p in built.iterdir()) == [
+        "config.json", "fourwics_contract.mpy", "frame_core.mpy", "local_core.mpy",
+        "main.py", "messages.mpy", "plan.mpy", "secoc.mpy"]
+    assert all(p.read_bytes()[:1] == b"M" for p in built.glob("*.mpy"))  # .mpy header
 
 
-def test_golden_covers_the_faults(built: Path) -> None:
-    inputs, outputs = _golden(built)
-    assert len(inputs) >= 1000
-    frames = [f for s in inputs for f in s["rx"]]
-    assert any(not f["ok"] for f in frames)  # bad (CRC) frames
-    assert any("nan" in map(str, f["signals"].values()) for f in frames)
-    assert any(v in ("inf", "-inf") for f in frames for v in f["signals"].values())
-    modes = Counter(o[1]["Mode"] for out in outputs for o in out if o[0] == "LocalCmd_FR")
-    assert set(modes) == {0, 1, 2, 3}  # ACTIVE, HOLD (lost target), DECAY, PASSIVE
-    forces = [o[1]["ForceCmd"] for out in outputs for o in out if o[0] == "LocalCmd_FR"]
-    assert max(abs(f) for f in forces) > 1000.0  # out-of-range inputs drive the limiter
-    # main.py's files are plain Python, no package
-    assert sorted(p.name for p in (built / "local_fr_mpy").iterdir()) == [
-        "config.json", "fourwics_contract.py", "local_core.py", "main.py"]
+def test_portable_twin_on_cpython_reproduces_the_golden_file() -> None:
+    node = cpython_twin("local_fr")
+    steps = list(read_golden(GOLDEN))
+    bad = [i for i, (t_ns, ins, outs) in enumerate(steps) if node.step(ins, t_ns) != outs]
+    assert len(steps) >= 2000 and bad == [], bad[:5]
 
 
-def test_portable_core_on_cpython_equals_local_ecu_exactly(built: Path) -> None:
-    inputs, outputs = _golden(built)
-    core = LocalCore(json.loads((built / "local_fr_mpy" / "config.json").read_text()))
-
-    def frame(d: dict) -> dict:
-        sig = {k: float(v) if isinstance(v, str) else v for k, v in d["signals"].items()}
-        return {**d, "signals": sig}
-
-    got = [json.loads(json.dumps(core.step([frame(d) for d in s["rx"]], s["now_ns"])))
-           for s in inputs]
-    assert compare(outputs, got, rel=0.0) == []
+def test_missing_mpy_cross_is_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(mpy_frames.sys, "executable", str(tmp_path / "python"))
+    monkeypatch.setattr(mpy_frames.shutil, "which", lambda name: None)
+    with pytest.raises(ValueError, match="mpy-cross not found"):
+        mpy_frames.build_frame_micropython("local_fr", tmp_path)
 
 
-def test_micropython_outputs_equal_cpython(built: Path, tmp_path: Path, require) -> None:  # noqa: ANN001
+def test_micropython_reproduces_the_golden_file(built: Path, tmp_path: Path,
+                                                require) -> None:  # noqa: ANN001
     try:
-        cache = ensure_micropython()
+        ensure_micropython()
     except RuntimeError as exc:
         require("micropython", f"MicroPython (npm package) not available here: {exc}")
-    inputs, outputs = _golden(built)
-    got, stats = run_micropython(built / "local_fr_mpy", inputs, tmp_path, cache)
-    assert stats["steps"] == len(inputs)
-    assert "micropython" in str(stats["implementation"])
-    diffs = compare(outputs, got, rel=1e-5)
-    assert diffs == [], diffs[:10]
+    got, stats = run_frame_micropython(built, GOLDEN, tmp_path)
+    want = [json.loads(line)["outputs"]["frames"] for line in GOLDEN.open()]
+    assert len(got) == len(want) == stats["steps"]
+    bad = [i for i, (g, w) in enumerate(zip(got, want, strict=True)) if g["frames"] != w]
+    assert bad == [], f"{len(bad)} steps differ, first {bad[:5]}"
+    assert all(isinstance(g["alloc_bytes"], int) and g["alloc_bytes"] >= 0 for g in got)

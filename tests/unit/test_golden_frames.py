@@ -12,7 +12,7 @@ import pytest
 
 from firmware_py.comm.codec import Decoded, Decoder, DecodeStatus, get_database
 from firmware_py.ecu.frames import build_frame_ecu
-from hil.deploy.golden import GOLDEN_DIR, GOLDEN_NODES, configuration, read_golden, replay
+from hil.sim.golden import GOLDEN_DIR, GOLDEN_NODES, configuration, read_golden, replay
 
 MAC_CHECKERS = ("local_fr", "local_fl", "local_rr", "local_rl", "wheel_fr")
 

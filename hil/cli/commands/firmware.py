@@ -5,12 +5,13 @@
 (versions, SHA-256 of every part, calibration id, DBC hash, git commit). Run it on a
 target that has only python-can, msgpack and cantools: ``python3 NODE.pyz --bus
 socketcan:can0``; ``python3 NODE.pyz --manifest`` checks every part and prints the
-manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` and
-``DIR/golden/NODE.jsonl`` instead (see README, "Deploy to a target").
+manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` instead: the
+frame-level local compiled to ``.mpy`` (:mod:`hil.deploy.mpy_frames`; see README,
+"Deploy to a target").
 
 ``golden --node NODE`` (or ``all``): the frozen frame-level golden vectors
 ``tests/golden/NODE.jsonl`` from the CPython frame-level ECUs on the offline runner's
-sensor frames with injected faults (:mod:`hil.deploy.golden`); the one command that
+sensor frames with injected faults (:mod:`hil.sim.golden`); the one command that
 regenerates them after an ECU semantics change (review the diff).
 
 ``bench``: worst-case and p99 ECU step time over random-input steps, peak memory
@@ -49,9 +50,8 @@ def register(subparsers: Any) -> None:
                    help="SecOC key file whose keys of this node's pairs are provisioned "
                         "(default: the public development set; `fourwics keys` makes one)")
     b.add_argument("--micropython", action="store_true",
-                   help="local nodes: write DIR/NODE_mpy/ and DIR/golden/NODE.jsonl")
-    b.add_argument("--golden-steps", type=int, default=2000, metavar="N",
-                   help="--micropython: steps in the golden file (default 2000, at least 1000)")
+                   help="local nodes: write DIR/NODE_mpy/ (.mpy by mpy-cross, main.py: "
+                        "inputs.jsonl -> outputs.jsonl, frames in and out)")
     b.set_defaults(func=run_build)
     c = sub.add_parser("bench", help="step time, peak memory and bundle size of a node")
     c.add_argument("--node", required=True, choices=nodes, metavar="NODE",
@@ -61,7 +61,7 @@ def register(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     c.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON")
     c.set_defaults(func=run_bench)
-    from hil.deploy.golden import DEFAULT_STEPS, GOLDEN_DIR, GOLDEN_NODES
+    from hil.sim.golden import DEFAULT_STEPS, GOLDEN_DIR, GOLDEN_NODES
 
     g = sub.add_parser("golden", help="write the frozen frame-level golden vectors of a node")
     g.add_argument("--node", required=True, choices=(*GOLDEN_NODES, "all"), metavar="NODE",
@@ -86,14 +86,15 @@ def run_build(args: argparse.Namespace) -> int:
 
         load_keys(args.keys)  # KeyFileError (ValueError): one line, exit 2
     if args.micropython:
-        from hil.deploy.micropython import build_micropython
+        from firmware_py.comm.keys import load_keys
+        from hil.deploy.mpy_frames import build_frame_micropython
 
-        if args.golden_steps < 1000:
-            raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
-        mpy = build_micropython(args.node, args.out, args.calibration, vehicle[0],
-                                args.golden_steps)
-        print(f"wrote {mpy.package_dir} ({mpy.files} files) and {mpy.golden} "
-              f"({mpy.steps} steps)")
+        if not args.node.startswith("local_"):
+            raise UserError(f"--micropython builds local nodes only (local_fr, local_fl, "
+                            f"local_rr, local_rl), not {args.node!r}")
+        ring = load_keys(args.keys, (f"LOCAL_{args.node[-2:].upper()}",))
+        mpy = build_frame_micropython(args.node, args.out, ring, args.calibration, vehicle[0])
+        print(f"wrote {mpy.package_dir} ({mpy.files} files, sources compiled by mpy-cross)")
         return 0
     from hil.deploy.build import build_bundle
 
@@ -107,7 +108,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_golden(args: argparse.Namespace) -> int:
-    from hil.deploy.golden import (
+    from hil.sim.golden import (
         GOLDEN_NODES,
         MIN_STEPS,
         configuration,
