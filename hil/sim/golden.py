@@ -65,8 +65,8 @@ def _span(schedule: Schedule, first: int, last: int, kind: str, message: str) ->
 
 
 def fault_schedule(controller: str) -> Schedule:
-    """The faults injected into run cycle k (both segments: each is in the c-road part,
-    before the restart at 75 % of 2000 steps)."""
+    """The faults injected at cycle k of ``controller``'s bus (all within the c-road
+    part: the restart comes at 75 % of the steps, cycle 1500 of 2000)."""
     s: Schedule = {}
     if controller == "4wics":
         _span(s, 200, 260, "drop", "CenterTargetsZ")  # HOLD -> DECAY -> PASSIVE
