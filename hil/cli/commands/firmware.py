@@ -61,18 +61,18 @@ def register(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     c.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON")
     c.set_defaults(func=run_bench)
-    from hil.sim.golden import DEFAULT_STEPS, GOLDEN_DIR, GOLDEN_NODES
-
+    # hil.sim.golden is imported only when the command runs (every node process parses
+    # this command line)
     g = sub.add_parser("golden", help="write the frozen frame-level golden vectors of a node")
-    g.add_argument("--node", required=True, choices=(*GOLDEN_NODES, "all"), metavar="NODE",
-                   help=f"{', '.join(GOLDEN_NODES)} or all (wheel_fr stands for the four "
-                        "wheels: one class)")
-    g.add_argument("--steps", type=int, default=DEFAULT_STEPS, metavar="N",
-                   help=f"instants per file (default {DEFAULT_STEPS}, at least 2000)")
+    g.add_argument("--node", required=True, metavar="NODE",
+                   help="center, local_fr, local_fl, local_rr, local_rl, centralized, "
+                        "wheel_fr (it stands for the four wheels: one class) or all")
+    g.add_argument("--steps", type=int, metavar="N",
+                   help="instants per file (default and minimum 2000)")
     g.add_argument("--out", type=Path, metavar="FILE",
                    help="output file (one node; default tests/golden/NODE.jsonl; with "
                         "--node all: a folder)")
-    g.set_defaults(func=run_golden, golden_dir=GOLDEN_DIR)
+    g.set_defaults(func=run_golden)
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -109,6 +109,8 @@ def run_build(args: argparse.Namespace) -> int:
 
 def run_golden(args: argparse.Namespace) -> int:
     from hil.sim.golden import (
+        DEFAULT_STEPS,
+        GOLDEN_DIR,
         GOLDEN_NODES,
         MIN_STEPS,
         configuration,
@@ -116,19 +118,23 @@ def run_golden(args: argparse.Namespace) -> int:
         write_golden,
     )
 
-    if args.steps < MIN_STEPS:
-        raise UserError(f"--steps must be >= {MIN_STEPS}, got {args.steps}")
+    steps = DEFAULT_STEPS if args.steps is None else args.steps
+    if steps < MIN_STEPS:
+        raise UserError(f"--steps must be >= {MIN_STEPS}, got {steps}")
+    if args.node != "all" and args.node not in GOLDEN_NODES:
+        raise UserError(f"no golden file for node {args.node!r}; nodes: "
+                        f"{', '.join(GOLDEN_NODES)} or all")
     nodes = GOLDEN_NODES if args.node == "all" else (args.node,)
-    folder = args.out if args.node == "all" and args.out is not None else args.golden_dir
+    folder = args.out if args.node == "all" and args.out is not None else GOLDEN_DIR
     by_config: dict[str, Any] = {}
     for name in nodes:
         config = configuration(name)
         if config not in by_config:  # one bus run gives every node of a configuration
-            by_config[config] = generate(config, args.steps)
+            by_config[config] = generate(config, steps)
         path = args.out if args.node != "all" and args.out is not None else (
             folder / f"{name}.jsonl")
         write_golden(path, by_config[config][name])
-        print(f"wrote {path} ({args.steps} steps, {path.stat().st_size / 1e6:.2f} MB)")
+        print(f"wrote {path} ({steps} steps, {path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 
