@@ -13,11 +13,15 @@ ALLOWED = {Path("firmware_py/comm/codec.py"), Path("firmware_py/comm/e2e.py"),
            Path("firmware_py/comm/plan.py"), Path("firmware_py/comm/plan_build.py"),
            # the codec's MAC step (fills and checks the MAC bytes the DBC places) and its
            # HMAC-SHA256 arithmetic
-           Path("firmware_py/comm/auth.py"), Path("firmware_py/comm/secoc.py")}
+           Path("firmware_py/comm/auth.py"), Path("firmware_py/comm/secoc.py"),
+           # the same codec for the MicroPython build (counters and MAC step over the plan)
+           Path("firmware_py/frame_core.py")}
 # Reviewed exemptions: files that pack bytes that are not CAN frames (reason required).
 EXEMPT: dict[Path, str] = {
     Path("hil/mcap_log/records.py"): "MCAP container record framing (opcode/length/u64 times)",
     Path("hil/mcap_log/reader.py"): "column store of logged payload bytes read back from MCAP",
+    Path("hil/sim/golden.py"): "fault injection into codec-built frames for the golden vectors "
+                               "(a flipped MAC bit; the CRC redone with the codec's e2e_crc)",
     Path("hil/can/udp_stamped.py"): "socket options (hop limit, group membership) and the kernel's "
                                 "struct timespec receive stamp; the frames go through "
                                 "python-can's udp_multicast pack/unpack",
