@@ -235,6 +235,7 @@ class LocalCore:
         self.open_ns = None  # type: Optional[int]
         self.done_ns = -1
         self.state = 0
+        self.limited = False
 
     def _have(self, name, t_ns):
         # type: (str, int) -> bool
@@ -304,7 +305,8 @@ class LocalCore:
         acc = float(s["SprungAcc"])
         force, error = self.law.update(tz.value("AccZ_" + w), acc, float(s["UnsprungAcc"]),
                                        float(s["SuspDefl"]), float(s["SuspDeflRate"]))
-        mode, force, _limited = self.gate.update(tz.valid(t_ns), True, force, t_ns)
+        mode, force, limited = self.gate.update(tz.valid(t_ns), True, force, t_ns)
+        self.limited = limited  # Status Faults bit 3 (as LocalEcu)
         target_counter = tz.last_good["counter"] if tz.last_good is not None else 0
         target_counter = target_counter or 0
         self.state = SAFE if mode == PASSIVE else RUNNING

@@ -5,8 +5,14 @@
 (versions, SHA-256 of every part, calibration id, DBC hash, git commit). Run it on a
 target that has only python-can, msgpack and cantools: ``python3 NODE.pyz --bus
 socketcan:can0``; ``python3 NODE.pyz --manifest`` checks every part and prints the
-manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` and
-``DIR/golden/NODE.jsonl`` instead (see README, "Deploy to a target").
+manifest. ``--micropython`` (local nodes) writes ``DIR/NODE_mpy/`` instead: the
+frame-level local compiled to ``.mpy`` (:mod:`hil.deploy.mpy_frames`; see README,
+"Deploy to a target").
+
+``golden --node NODE`` (or ``all``): the frozen frame-level golden vectors
+``tests/golden/NODE.jsonl`` from the CPython frame-level ECUs on the offline runner's
+sensor frames with injected faults (:mod:`hil.sim.golden`); the one command that
+regenerates them after an ECU semantics change (review the diff).
 
 ``bench``: worst-case and p99 ECU step time over random-input steps, peak memory
 (tracemalloc) and bundle size; for local nodes also the MicroPython run when Node and
@@ -44,9 +50,8 @@ def register(subparsers: Any) -> None:
                    help="SecOC key file whose keys of this node's pairs are provisioned "
                         "(default: the public development set; `fourwics keys` makes one)")
     b.add_argument("--micropython", action="store_true",
-                   help="local nodes: write DIR/NODE_mpy/ and DIR/golden/NODE.jsonl")
-    b.add_argument("--golden-steps", type=int, default=2000, metavar="N",
-                   help="--micropython: steps in the golden file (default 2000, at least 1000)")
+                   help="local nodes: write DIR/NODE_mpy/ (.mpy by mpy-cross, main.py: "
+                        "inputs.jsonl -> outputs.jsonl, frames in and out)")
     b.set_defaults(func=run_build)
     c = sub.add_parser("bench", help="step time, peak memory and bundle size of a node")
     c.add_argument("--node", required=True, choices=nodes, metavar="NODE",
@@ -56,6 +61,18 @@ def register(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     c.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON")
     c.set_defaults(func=run_bench)
+    # hil.sim.golden is imported only when the command runs (every node process parses
+    # this command line)
+    g = sub.add_parser("golden", help="write the frozen frame-level golden vectors of a node")
+    g.add_argument("--node", required=True, metavar="NODE",
+                   help="center, local_fr, local_fl, local_rr, local_rl, centralized, "
+                        "wheel_fr (it stands for the four wheels: one class) or all")
+    g.add_argument("--steps", type=int, metavar="N",
+                   help="instants per file (default and minimum 2000)")
+    g.add_argument("--out", type=Path, metavar="FILE",
+                   help="output file (one node; default tests/golden/NODE.jsonl; with "
+                        "--node all: a folder)")
+    g.set_defaults(func=run_golden)
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -69,14 +86,15 @@ def run_build(args: argparse.Namespace) -> int:
 
         load_keys(args.keys)  # KeyFileError (ValueError): one line, exit 2
     if args.micropython:
-        from hil.deploy.micropython import build_micropython
+        from firmware_py.comm.keys import load_keys
+        from hil.deploy.mpy_frames import build_frame_micropython
 
-        if args.golden_steps < 1000:
-            raise UserError(f"--golden-steps must be >= 1000, got {args.golden_steps}")
-        mpy = build_micropython(args.node, args.out, args.calibration, vehicle[0],
-                                args.golden_steps)
-        print(f"wrote {mpy.package_dir} ({mpy.files} files) and {mpy.golden} "
-              f"({mpy.steps} steps)")
+        if not args.node.startswith("local_"):
+            raise UserError(f"--micropython builds local nodes only (local_fr, local_fl, "
+                            f"local_rr, local_rl), not {args.node!r}")
+        ring = load_keys(args.keys, (f"LOCAL_{args.node[-2:].upper()}",))
+        mpy = build_frame_micropython(args.node, args.out, ring, args.calibration, vehicle[0])
+        print(f"wrote {mpy.package_dir} ({mpy.files} files, sources compiled by mpy-cross)")
         return 0
     from hil.deploy.build import build_bundle
 
@@ -86,6 +104,37 @@ def run_build(args: argparse.Namespace) -> int:
           f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
           f"keys {m['keys']['name']!r} ({len(m['keys']['pairs'])} pairs), "
           f"commit {m['git_commit'][:12]}")
+    return 0
+
+
+def run_golden(args: argparse.Namespace) -> int:
+    from hil.sim.golden import (
+        DEFAULT_STEPS,
+        GOLDEN_DIR,
+        GOLDEN_NODES,
+        MIN_STEPS,
+        configuration,
+        generate,
+        write_golden,
+    )
+
+    steps = DEFAULT_STEPS if args.steps is None else args.steps
+    if steps < MIN_STEPS:
+        raise UserError(f"--steps must be >= {MIN_STEPS}, got {steps}")
+    if args.node != "all" and args.node not in GOLDEN_NODES:
+        raise UserError(f"no golden file for node {args.node!r}; nodes: "
+                        f"{', '.join(GOLDEN_NODES)} or all")
+    nodes = GOLDEN_NODES if args.node == "all" else (args.node,)
+    folder = args.out if args.node == "all" and args.out is not None else GOLDEN_DIR
+    by_config: dict[str, Any] = {}
+    for name in nodes:
+        config = configuration(name)
+        if config not in by_config:  # one bus run gives every node of a configuration
+            by_config[config] = generate(config, steps)
+        path = args.out if args.node != "all" and args.out is not None else (
+            folder / f"{name}.jsonl")
+        write_golden(path, by_config[config][name])
+        print(f"wrote {path} ({steps} steps, {path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 
