@@ -9,6 +9,7 @@ representative, so only functional properties are asserted there.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import signal
@@ -36,6 +37,13 @@ pytestmark = pytest.mark.vcan
 
 IN_VM = probe.in_vm()
 RUN_TIMEOUT_S = 1200.0 if IN_VM else 300.0
+# Under emulation (TCG on a 2-core host) these real-time runs take most of the CI's VM
+# budget each and their timing is the emulator's: opt in there (on a host with vcan they
+# always run)
+REALTIME_OPT_IN = "FOURWICS_VCAN_REALTIME"
+heavy_realtime = pytest.mark.skipif(
+    IN_VM and os.environ.get(REALTIME_OPT_IN) != "1",
+    reason=f"real-time comparison in the emulated VM: set {REALTIME_OPT_IN}=1 to run it")
 SOL_CAN_RAW = 101  # linux/can.h
 CAN_RAW_FILTER = 1
 CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]+)#([0-9A-Fa-f]*)\s*$")
@@ -109,6 +117,7 @@ def by_id(frames: list[tuple[int, bytes]]) -> dict[int, list[bytes]]:
     return out
 
 
+@heavy_realtime
 def test_split_topology_each_vcan_equals_the_mcap(channel: str, tmp_path: Path) -> None:
     """--topology split on vcan0..vcan4: candump on each bus sees exactly the frames the
     MCAP holds for that bus (by its channel), byte for byte, each ID in order."""
@@ -217,6 +226,7 @@ def test_node_kernel_filter_passes_only_its_messages(channel: str) -> None:
         tx.shutdown()
 
 
+@heavy_realtime
 def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
         channel: str, tmp_path: Path) -> None:
     """Logical execution time on SocketCAN: the commands and targets of a real-time run
