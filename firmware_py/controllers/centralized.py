@@ -23,6 +23,20 @@ class CentralState:
     last_force_N: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
+def measurement_vector(wheels: tuple[WheelSensors, ...], b: BodySensors, who: str
+                       ) -> tuple[float, ...]:
+    """The full-vehicle measurement vector of one round: every wheel's sensors, then body
+    heave, pitch, roll and driver acceleration (the design's output order); ValueError
+    names ``who`` when a value is not finite."""
+    v: tuple[float, ...] = ()
+    for w in wheels:
+        v += w.as_vector()
+    v += (b.acc_z_m_s2, b.pitch_acc_rad_s2, b.roll_acc_rad_s2, b.driver_acc_z_m_s2)
+    if not is_finite(v):
+        raise ValueError(f"{who} input is not finite")
+    return v
+
+
 class CentralizedController:
     """Measurement vector: per wheel [sprung acc, unsprung acc, defl, rate], then body
     [heave acc, pitch acc, roll acc, driver acc] (the design module's order)."""
@@ -37,13 +51,7 @@ class CentralizedController:
         self.state = CentralState(x=self.controller.zero_state())
 
     def update(self, inp: CentralInputs, now_ns: int) -> tuple[float, float, float, float]:
-        b = inp.body
-        v: tuple[float, ...] = ()
-        for w in inp.wheels:
-            v += w.as_vector()
-        v += (b.acc_z_m_s2, b.pitch_acc_rad_s2, b.roll_acc_rad_s2, b.driver_acc_z_m_s2)
-        if not is_finite(v):
-            raise ValueError("centralized controller input is not finite")
+        v = measurement_vector(inp.wheels, inp.body, "centralized controller")
         s = self.state
         s.x, u = self.controller.step(s.x, v)
         lim = self.limits

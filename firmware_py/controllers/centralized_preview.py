@@ -17,9 +17,10 @@ import math
 from operator import mul
 
 from firmware_py.calibration import CentralPreviewCalibration, ForceLimits
+from firmware_py.controllers.centralized import measurement_vector
 from firmware_py.controllers.preview import Folded, fold_taps, folded_rows, window_length
 from firmware_py.limits import limit_force
-from firmware_py.linalg import Vector, is_finite
+from firmware_py.linalg import Vector
 from firmware_py.signals import BodySensors, RoadPreview, WheelSensors
 
 
@@ -92,13 +93,7 @@ class CentralizedPreviewController:
 
     def step(self, inp: CentralPreviewInputs, now_ns: int) -> tuple[float, float, float, float]:
         """One round; rounds are periodic (``now_ns`` is kept for the firmware signature)."""
-        b = inp.body
-        v: tuple[float, ...] = ()
-        for w in inp.wheels:
-            v += w.as_vector()
-        v += (b.acc_z_m_s2, b.pitch_acc_rad_s2, b.roll_acc_rad_s2, b.driver_acc_z_m_s2)
-        if not is_finite(v):
-            raise ValueError("centralized preview controller input is not finite")
+        v = measurement_vector(inp.wheels, inp.body, "centralized preview controller")
         s = self.state
         pv = inp.preview
         if pv is None or not math.isfinite(pv.z_fr_m + pv.z_fl_m):
