@@ -180,8 +180,11 @@ def test_realtime_run_logged_frame_for_frame_like_candump(channel: str,
     plant_stats = (tmp_path / "nodes" / "plant.stats.json").read_text()
     plant_log = tmp_path / "nodes" / "plant.log"  # dropped when empty
     plant_err = plant_log.read_text()[-3000:] if plant_log.exists() else ""
-    assert set(report["chains"]) >= {"sensor_to_command", "command_to_applied"}, (
-        sorted(report["chains"]), plant_stats, plant_err)
+    # command -> applied needs commands that answer the wheel's latest sensor frame in
+    # time (issue 20's wheel guard); under emulation nearly every cycle is late (49 of 50
+    # deadline misses measured in the VM), so there only the sensor -> command chain
+    want = {"sensor_to_command"} | (set() if IN_VM else {"command_to_applied"})
+    assert set(report["chains"]) >= want, (sorted(report["chains"]), plant_stats, plant_err)
     assert report["log"]["closed_cleanly"]
     msgs = report["messages"]
     assert msgs["BodyPreview"]["count"] == 50  # 1 s at 50 Hz
