@@ -11,6 +11,8 @@ import json
 import multiprocessing as mp
 import os
 import queue
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -293,6 +295,22 @@ def _design_all(p: VehicleParams, s: DesignSettings, results: Any) -> None:
         results.put(("error", str(exc)))
 
 
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """Processes spawned inside inherit one-thread BLAS settings (the environment is
+    restored after)."""
+    old = {k: os.environ.get(k) for k in BLAS_THREAD_ENV}
+    os.environ.update({k: "1" for k in BLAS_THREAD_ENV})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def design_calibrations(p: VehicleParams, s: DesignSettings
                         ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """``(4wics, centralized, centralized-preview)`` calibrations, designed in a fresh
@@ -306,9 +324,7 @@ def design_calibrations(p: VehicleParams, s: DesignSettings
     once numpy is imported).
     """
     ctx: Any = mp.get_context("spawn")
-    old = {k: os.environ.get(k) for k in BLAS_THREAD_ENV}
-    os.environ.update({k: "1" for k in BLAS_THREAD_ENV})
-    try:
+    with single_thread_blas():
         q = ctx.Queue()
         proc = ctx.Process(target=_design_all, args=(p, s, q), daemon=True)
         proc.start()
@@ -318,12 +334,6 @@ def design_calibrations(p: VehicleParams, s: DesignSettings
             raise RuntimeError(f"the design process gave no result in {DESIGN_TIMEOUT_S:g} s "
                                f"(exit code {proc.exitcode})") from None
         proc.join(DESIGN_TIMEOUT_S)
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     if status != "ok":
         raise RuntimeError(result)
     return result

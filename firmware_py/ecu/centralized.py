@@ -43,14 +43,22 @@ class CentralizedEcu(Ecu):
                              f"got {cal.kind!r}")
         super().__init__("CENTRAL")
         self.ctrl = CentralizedController(cal.centralized, cal.limits)
+        self._init_cycles(cal, give_up_ns)
+        self.reset()
+
+    def _init_cycles(self, cal: Calibration, give_up_ns: int | None) -> None:
+        """The cycle timing: period and give-up delay (default: the calibration's LET)."""
         self.period_ns = cal.control_period_ns
         self.give_up_ns = (let_table(self.period_ns, cal.apply_delay_ns).input_give_up_ns(
             "CENTRAL") if give_up_ns is None else give_up_ns)
-        self.reset()
 
     def reset(self) -> None:
         super().reset()
         self.ctrl.reset()
+        self._reset_cycles()
+
+    def _reset_cycles(self) -> None:
+        """No cycle set gathered, none run or given up."""
         self._open_ns: int | None = None  # t_k of the cycle set being gathered
         self._done_ns = -1
         self._pending: dict[str, Decoded] = {}

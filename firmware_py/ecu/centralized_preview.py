@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from firmware_py.calibration import Calibration
 from firmware_py.comm.codec import Decoded
-from firmware_py.comm.let import let_table
 from firmware_py.controllers.centralized_preview import (
     CentralizedPreviewController,
     CentralPreviewInputs,
@@ -33,18 +32,13 @@ class CentralizedPreviewEcu(CentralizedEcu):
         Ecu.__init__(self, "CENTRAL")
         self.preview_ctrl = CentralizedPreviewController(cal.centralized_preview, cal.limits,
                                                          speed_m_s)
-        self.period_ns = cal.control_period_ns
-        self.give_up_ns = (let_table(self.period_ns, cal.apply_delay_ns).input_give_up_ns(
-            "CENTRAL") if give_up_ns is None else give_up_ns)
+        self._init_cycles(cal, give_up_ns)
         self.reset()
 
     def reset(self) -> None:
         Ecu.reset(self)
         self.preview_ctrl.reset()
-        self._open_ns: int | None = None  # t_k of the cycle set being gathered
-        self._done_ns = -1
-        self._pending: dict[str, Decoded] = {}
-        self.incomplete_cycles = 0
+        self._reset_cycles()
 
     def _forces(self, p: dict[str, Decoded], now_ns: int) -> tuple[float, float, float, float]:
         w = [wheel_sensors(p[n].signals) for n in SENSORS]

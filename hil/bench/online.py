@@ -33,10 +33,11 @@ import statistics
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from fourwics_contract import WHEELS
 
 PAPER_4WICS_S = 1.163
 PAPER_TRADITIONAL_S = 3.954
@@ -44,8 +45,6 @@ PAPER_ROUNDS = 200
 DEFAULT_ROUNDS = 20
 DEFAULT_MPY_ROUNDS = 2
 TIMEOUT_S = 600.0
-WHEELS = ("FR", "FL", "RR", "RL")
-THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 SOLVER = "firmware_py.riccati: scaled structure-preserving doubling, pure Python"
 # Runs the rounds of inputs.jsonl ({"m_c": kg} per line) in MicroPython: outputs.jsonl
 # holds per round each layer's [us, flops] (and the matrices with "emit")
@@ -254,30 +253,16 @@ def _numpy_child(m_cs: list[float], j0: int, results: Any) -> None:
 def time_rounds_numpy(m_cs: list[float], j0: int) -> list[dict[str, Any]]:
     """:func:`design.online.numpy_rounds` in a fresh process whose BLAS runs one thread
     (threads contend on a shared machine; one ECU core has one)."""
+    from design.calibrate import single_thread_blas
+
     ctx: Any = mp.get_context("spawn")
-    with _single_thread_blas():
+    with single_thread_blas():
         q = ctx.Queue()
         proc = ctx.Process(target=_numpy_child, args=(m_cs, j0, q), daemon=True)
         proc.start()
         rows: list[dict[str, Any]] = q.get(timeout=TIMEOUT_S)
         proc.join(TIMEOUT_S)
     return rows
-
-
-@contextmanager
-def _single_thread_blas() -> Iterator[None]:
-    """Children spawned inside inherit one-thread BLAS settings."""
-    old = {k: os.environ.get(k) for k in THREAD_ENV}
-    for k in THREAD_ENV:
-        os.environ[k] = "1"
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _median(xs: Sequence[float]) -> float:
