@@ -73,15 +73,20 @@ class Ecu:
         """Handle the frames received since the last step; the frames to send."""
         raise NotImplementedError
 
+    # an ECU that gathers a cycle's inputs sets ``_open_ns`` (t_k of the cycle gathering,
+    # None: none) and ``give_up_ns`` (its give-up delay after t_k, ns)
+    _open_ns: int | None = None
+    give_up_ns = 0
+
     @property
     def waiting(self) -> bool:
-        """A received frame waits for its partner (see :meth:`flush`)."""
-        return False
+        """A cycle waits for more of its inputs (see :meth:`flush`)."""
+        return self._open_ns is not None
 
     def deadline_ns(self) -> int | None:
         """The give-up instant of the cycle this ECU waits to complete (None: none); the
         runner steps it with ``rx = []`` at that instant."""
-        return None
+        return None if self._open_ns is None else self._open_ns + self.give_up_ns
 
     def flush(self, now_ns: int) -> list[Tx]:
         """Stop waiting: give the waiting cycle up now (what its give-up instant does)."""

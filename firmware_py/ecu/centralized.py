@@ -59,17 +59,10 @@ class CentralizedEcu(Ecu):
 
     def _reset_cycles(self) -> None:
         """No cycle set gathered, none run or given up."""
-        self._open_ns: int | None = None  # t_k of the cycle set being gathered
+        self._open_ns = None  # t_k of the cycle set being gathered
         self._done_ns = -1
         self._pending: dict[str, Decoded] = {}
         self.incomplete_cycles = 0
-
-    def deadline_ns(self) -> int | None:
-        return None if self._open_ns is None else self._open_ns + self.give_up_ns
-
-    @property
-    def waiting(self) -> bool:
-        return self._open_ns is not None
 
     def flush(self, now_ns: int) -> list[Tx]:
         """Give the incomplete cycle set up (no command; its missing frames counted)."""

@@ -88,7 +88,7 @@ class LocalEcu(Ecu):
         super().reset()
         self.layer.reset()
         self.gate.reset()
-        self._open_ns: int | None = None  # t_k of the cycle whose inputs are gathering
+        self._open_ns = None  # t_k of the cycle whose inputs are gathering
         self._done_ns = -1  # t_k of the last cycle run or given up
         self.limited = False
         self.given_up = 0  # cycles run (or skipped) at their give-up instant
@@ -99,15 +99,6 @@ class LocalEcu(Ecu):
     # -- pairing -----------------------------------------------------------------------
     def _have(self, message: str, t_ns: int) -> bool:
         return self.health[message].last_good_ns == t_ns
-
-    def deadline_ns(self) -> int | None:
-        """The give-up instant of the cycle being gathered (None: none)."""
-        return None if self._open_ns is None else self._open_ns + self.give_up_ns
-
-    @property
-    def waiting(self) -> bool:
-        """A cycle waits for more of its inputs."""
-        return self._open_ns is not None
 
     def flush(self, now_ns: int) -> list[Tx]:
         """Give the gathering cycle up: run it with the held target; without a good
