@@ -22,12 +22,14 @@ Design model (an augmented delay chain, exact between samples):
   difference), so the design model integrates the plant exactly like the plant does.
 
 The stage cost is the continuous cost of the centralized design integrated over the
-period (Van Loan, :func:`design.sampled.sampled_cost`, on the plant with the road
-velocity as a second held input); the unknown velocity at the chains' ends drops out in
-expectation. LQ on the augmented state (the residual-verified DARE of
-:mod:`design.riccati`) gives ``u = -K_x x - K_p [F; R]``: ``K_p`` are the preview gains.
-A current-estimate Kalman filter estimates ``x`` from the 20 measurements with the road
-chains as known inputs. Controller input ``v = [y (20); F; R]``.
+period (Van Loan, piecewise: :func:`design.sampled.delayed_sampling`, on the plant with
+the road velocity as a second held input); the unknown velocity at the chains' ends
+drops out in expectation. A command takes effect ``delay_s`` (D_apply) after its sample,
+the previous one acting until then, exactly as in the centralized design. LQ on the
+augmented state (the residual-verified DARE of :mod:`design.riccati`) gives ``u = -K_x x
+- K_p [F; R]``: ``K_p`` are the preview gains. A current-estimate Kalman filter estimates
+``x`` from the 20 measurements with the road chains as known inputs. Controller input
+``v = [y (20); F; R]``.
 """
 
 from __future__ import annotations
@@ -44,8 +46,7 @@ from design.sampled import (
     FloatArray,
     checked,
     closed_loop_radius,
-    sampled_cost,
-    zoh,
+    delayed_sampling,
 )
 from plant_sim.params import VehicleParams
 from plant_sim.vehicle import N_DOF
@@ -76,6 +77,7 @@ class CentralPreviewDesign:
     n_rear: int  # rear chain samples
     preview_gains: FloatArray  # K_p (4, 2 n_front + 2 n_rear), N per m, u = -K_p rho - ..
     lq_spectral_radius: float
+    delay_s: float = 0.0  # the input delay designed for (s)
 
 
 def chain_lengths(p: VehicleParams, speed_m_s: float, period_s: float, lookahead_m: float,
@@ -114,19 +116,18 @@ class AugmentedModel:
     """The design model over ``xi = [x (16), u_prev (4), F, R]`` (see the module doc)."""
 
     def __init__(self, p: VehicleParams, w: CentralWeights, dt_s: float, n_front: int,
-                 n_rear: int) -> None:
+                 n_rear: int, delay_s: float = 0.0) -> None:
         A, B, _, Aq, Bq = continuous_model(p, w.road_leak_1_s)
         A20 = A.copy()
         A20[N_X:, N_X:] = 0.0  # road heights integrate the (held) road velocity
         G = np.zeros((A.shape[0], 4))
         G[N_X:] = np.eye(4)
-        Ad, BG = zoh(A20, np.hstack([B, G]), dt_s)
-        self.Ad, self.Bu, self.Bw = Ad, BG[:, :N_U], BG[:, N_U:]
         Cz, Dz = performance_outputs(p, w, Aq, Bq)
-        self.Qc, self.Rc, self.Nc = sampled_cost(A20, np.hstack([B, G]), Cz,
-                                                 np.hstack([Dz, np.zeros((Dz.shape[0], 4))]),
-                                                 dt_s)
+        ds = delayed_sampling(A20, B, Cz, Dz, dt_s, delay_s, w.r_force, G)
+        self.Ad, self.Bu, self.Bprev, self.Bw = ds.Ad, ds.B0, ds.B1, ds.Gd
+        self.W = ds.W  # the period's cost over [x20; u_prev; u; w]
         self.dt_s = dt_s
+        self.delay_s = delay_s
         self.n_front, self.n_rear = n_front, n_rear
         a = math.exp(-w.road_leak_1_s * dt_s)
         pf = _chain(n_front, a, dt_s)
@@ -140,6 +141,8 @@ class AugmentedModel:
         Mx[:N_X, :N_X] = np.eye(N_X)
         Mx[N_X:N_X + 2, o:o + 2] = np.eye(2)
         Mx[N_X + 2:, o + nf:o + nf + 2] = np.eye(2)
+        Mu = np.zeros((N_U, n))
+        Mu[:, N_X:o] = np.eye(N_U)
         Mw = np.zeros((4, n))
         Mw[:2, o:o + nf] = pf[2]
         Mw[2:, o + nf:] = pr[2]
@@ -148,7 +151,7 @@ class AugmentedModel:
         Ww[2:, 2:] = pr[3]
         self.Mx, self.Mw, self.Ww = Mx, Mw, Ww
         Phi = np.zeros((n, n))
-        Phi[:N_X] = Ad[:N_X] @ Mx + self.Bw[:N_X] @ Mw
+        Phi[:N_X] = (self.Ad[:N_X] @ Mx + self.Bw[:N_X] @ Mw + self.Bprev[:N_X] @ Mu)
         Phi[o:o + nf, o:o + nf] = pf[0]
         Phi[o + nf:, o + nf:] = pr[0]
         Gam = np.zeros((n, N_U))
@@ -159,46 +162,51 @@ class AugmentedModel:
         Lam[o:o + nf, :2] = pf[1]
         Lam[o + nf:, 2:] = pr[1]
         self.Phi, self.Gam, self.Lam = Phi, Gam, Lam
-        # stage cost of [x20; u; w] -> of (xi, u), the unknown far-end velocity dropped
-        Nu, Nw = self.Nc[:, :N_U], self.Nc[:, N_U:]
-        Ruu, Rwu, Rww = self.Rc[:N_U, :N_U], self.Rc[N_U:, :N_U], self.Rc[N_U:, N_U:]
-        Q = Mx.T @ self.Qc @ Mx + Mx.T @ Nw @ Mw + Mw.T @ Nw.T @ Mx + Mw.T @ Rww @ Mw
+        # stage cost of c = [x20; u_prev; u; w] = P xi + S u (+ the unknown far-end velocity,
+        # dropped: zero mean) -> of (xi, u)
+        P = np.vstack([Mx, Mu, np.zeros((N_U, n)), Mw])
+        S = np.vstack([np.zeros((N_X + 4 + N_U, N_U)), np.eye(N_U), np.zeros((4, N_U))])
+        Q = P.T @ self.W @ P
         self.Q = 0.5 * (Q + Q.T)
-        self.N = Mx.T @ Nu + Mw.T @ Rwu
-        self.r_force = w.r_force * dt_s  # the actuator-force weight, per period
-        self.R = Ruu + self.r_force * np.eye(N_U)
+        self.N = P.T @ self.W @ S
+        self.R = S.T @ self.W @ S
 
-    def stage_cost(self, x20: FloatArray, u: FloatArray, w: FloatArray) -> float:
-        """The integrated cost of one period from plant-and-road state ``x20``, held
-        command ``u`` and road velocity ``w`` (what the design minimises on average)."""
-        c = np.concatenate([x20, u, w])
-        W = np.block([[self.Qc, self.Nc], [self.Nc.T, self.Rc]])
-        return float(c @ W @ c) + self.r_force * float(u @ u)
+    def stage_cost(self, x20: FloatArray, u_prev: FloatArray, u: FloatArray, w: FloatArray
+                   ) -> float:
+        """The integrated cost of one period from plant-and-road state ``x20``, the
+        previous and this command and road velocity ``w`` (what the design minimises on
+        average)."""
+        c = np.concatenate([x20, u_prev, u, w])
+        return float(c @ self.W @ c)
 
 
 def design_central_preview(p: VehicleParams, w: CentralWeights, dt_s: float, speed_m_s: float,
                            lookahead_m: float = 0.0,
-                           s: PreviewChainSettings | None = None) -> CentralPreviewDesign:
-    """LQ with wheelbase preview plus a Kalman filter, one block from ``[y; F; R]`` to ``u``."""
+                           s: PreviewChainSettings | None = None,
+                           delay_s: float = 0.0) -> CentralPreviewDesign:
+    """LQ with wheelbase preview plus a Kalman filter, one block from ``[y; F; R]`` to ``u``
+    (commands acting ``delay_s`` after their sample)."""
     s = s or PreviewChainSettings()
     n_front, n_rear = chain_lengths(p, speed_m_s, dt_s, lookahead_m, s.rear_horizon)
-    m = AugmentedModel(p, w, dt_s, n_front, n_rear)
+    m = AugmentedModel(p, w, dt_s, n_front, n_rear, delay_s)
     lq = checked(dlqr(m.Phi, m.Gam, m.Q, m.R, m.N), "preview LQ regulator")
     K = lq.K
     ns = N_X + N_U  # estimator state [x; u_prev]
     Ks, Kp = K[:, :ns], K[:, ns:]
     As, Bs, Es = m.Phi[:ns, :ns], m.Gam[:ns], m.Phi[:ns, ns:]
-    prob = lqg_problem(p, w, dt_s)  # measurement model and noise of the centralized design
+    prob = lqg_problem(p, w, dt_s, delay_s)  # the centralized design's measurements, noise
     Cy20, Dy = prob.Cy, prob.Dy
     Cs = np.hstack([Cy20[:, :N_X], Dy])
     Fy = Cy20[:, N_X:] @ m.Mx[N_X:, ns:]  # measurements' dependence on the road chains
     sig_w2 = w.road_intensity_m2_s / dt_s  # far-end velocity, held over a period
     Qn = np.zeros((ns, ns))
     Lx = m.Lam[:N_X]
-    Qn[:N_X, :N_X] = (sig_w2 * Lx @ Lx.T + s.force_noise_N**2 * m.Bu[:N_X] @ m.Bu[:N_X].T
+    Bf = m.Bu[:N_X] + m.Bprev[:N_X]  # a force held over the whole period
+    Qn[:N_X, :N_X] = (sig_w2 * Lx @ Lx.T + s.force_noise_N**2 * Bf @ Bf.T
                       + 1e-14 * np.eye(N_X))
     Qn[N_X:, N_X:] = 1e-12 * np.eye(N_U)  # the held command is known exactly
-    kf = checked(kalman_predictor(As, Cs, Qn, prob.Rn), "preview Kalman filter")
+    kf = checked(kalman_predictor(As / prob.filter_decay, Cs, Qn, prob.Rn),
+                 "preview Kalman filter")
     P = kf.X
     M = P @ Cs.T @ np.linalg.inv(Cs @ P @ Cs.T + prob.Rn)
     IMC = np.eye(ns) - M @ Cs
@@ -208,13 +216,14 @@ def design_central_preview(p: VehicleParams, w: CentralWeights, dt_s: float, spe
     Cc = -Ks @ IMC
     Dc = np.hstack([-Ks @ M, Ks @ M @ Fy - Kp])
     rho = closed_loop_radius(m.Ad[:N_X, :N_X], m.Bu[:N_X], Cy20[:, :N_X], Dy,
-                             ControllerMatrices(Ac, Bc[:, :N_Y], Cc, Dc[:, :N_Y], dt_s, 0.0))
+                             ControllerMatrices(Ac, Bc[:, :N_Y], Cc, Dc[:, :N_Y], dt_s, 0.0),
+                             m.Bprev[:N_X])
     if rho >= 1.0:
         raise RuntimeError(f"centralized preview LQG closed loop unstable (spectral radius "
                            f"{rho:.4f})")
     ctrl = ControllerMatrices(Ac, Bc, Cc, Dc, dt_s, rho,
                               (("lqr", lq.residual), ("kalman", kf.residual)))
-    return CentralPreviewDesign(ctrl, n_front, n_rear, Kp, lq.closed_loop_radius)
+    return CentralPreviewDesign(ctrl, n_front, n_rear, Kp, lq.closed_loop_radius, delay_s)
 
 
 def chain_samples(heights: FloatArray, k: int, n_front: int, n_rear: int) -> FloatArray:
@@ -231,8 +240,8 @@ def linear_cost(p: VehicleParams, w: CentralWeights, d: CentralPreviewDesign,
     """Mean integrated cost per period of controller ``d`` on the linear design model over
     corner road heights ``heights (n + 1, 4)`` (one row per period, FR FL RR RL), noise
     free. ``blind_future``: chain samples ahead of now read the road now (no preview)."""
-    m = AugmentedModel(p, w, d.ctrl.dt_s, d.n_front, d.n_rear)
-    prob = lqg_problem(p, w, d.ctrl.dt_s)
+    m = AugmentedModel(p, w, d.ctrl.dt_s, d.n_front, d.n_rear, d.delay_s)
+    prob = lqg_problem(p, w, d.ctrl.dt_s, d.delay_s)
     x = np.zeros(N_X + 4)
     x[N_X:] = heights[0]
     u_prev = np.zeros(N_U)
@@ -250,7 +259,7 @@ def linear_cost(p: VehicleParams, w: CentralWeights, d: CentralPreviewDesign,
         u = d.ctrl.C @ xc + d.ctrl.D @ v
         xc = d.ctrl.A @ xc + d.ctrl.B @ v
         wv = (heights[k + 1] - heights[k]) / d.ctrl.dt_s
-        total += m.stage_cost(x, u, wv)
-        x = m.Ad @ x + m.Bu @ u + m.Bw @ wv
+        total += m.stage_cost(x, u_prev, u, wv)
+        x = m.Ad @ x + m.Bu @ u + m.Bprev @ u_prev + m.Bw @ wv
         u_prev = u
     return total / n

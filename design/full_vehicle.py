@@ -6,7 +6,9 @@ filtered-noise form). Measurements are what a car carries: the four wheel ECUs'
 sprung and unsprung accelerations, suspension deflections and rates, and the body
 IMU's heave, pitch and roll accelerations and the seat acceleration (20 signals).
 Cost (integrated between samples): driver, heave, pitch and roll accelerations,
-suspension travel, tire deflection and actuator forces.
+suspension travel, tire deflection and actuator forces: the one cost every design is
+stated against (:class:`CentralWeights`). A command takes effect ``delay_s`` (D_apply)
+after its sample (:func:`design.sampled.delayed_sampling`).
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from design.sampled import (
     ControllerMatrices,
     DiscreteLQGProblem,
     FloatArray,
-    sampled_cost,
+    closed_loop_radius,
+    delayed_sampling,
+    lqg_problem_of,
     sampled_noise,
     stable_lqg,
-    zoh,
 )
 from plant_sim.params import VehicleParams
+from plant_sim.sensors import SENSOR_NOISE
 from plant_sim.vehicle import (
     IDX_PHI,
     IDX_THETA,
@@ -50,12 +54,28 @@ class CentralWeights:
     q_roll: float = 3.0
     q_travel: float = 2.0e3  # per m^2, each corner
     q_tire: float = 2.0e4  # per m^2, each tire
-    r_force: float = 1.0e-8  # per N^2, each actuator
+    r_force: float = 1.0e-8  # per N^2 per s, each actuator
     road_intensity_m2_s: float = 8.4e-4
     road_leak_1_s: float = 1.15
-    acc_noise_m_s2: float = 0.05
-    defl_noise_m: float = 5e-4
-    rate_noise_m_s: float = 0.01
+    # the sensors' noise (standard deviations per sample): the car's sensors
+    acc_noise_m_s2: float = SENSOR_NOISE.sprung_acc_m_s2
+    unsprung_acc_noise_m_s2: float = SENSOR_NOISE.unsprung_acc_m_s2
+    defl_noise_m: float = SENSOR_NOISE.susp_defl_m
+    rate_noise_m_s: float = SENSOR_NOISE.susp_defl_rate_m_s
+    body_acc_noise_m_s2: float = SENSOR_NOISE.body_acc_m_s2
+    body_rot_acc_noise_rad_s2: float = SENSOR_NOISE.body_rot_acc_rad_s2
+    # the Kalman filter's prescribed degree of stability (fading memory): no sensor sees
+    # the absolute body and road heights, so a plain filter's estimate of them settles
+    # with a 4.7 s mode (radius 0.9957); 0.99 bounds every error mode by 0.99^k
+    filter_decay: float = 0.99
+
+    def meas_noise_var(self) -> list[float]:
+        """Variances of the 20 measurements (:func:`measurement_model`'s order)."""
+        wheel = [self.acc_noise_m_s2**2, self.unsprung_acc_noise_m_s2**2,
+                 self.defl_noise_m**2, self.rate_noise_m_s**2]
+        body = [self.body_acc_noise_m_s2**2, self.body_rot_acc_noise_rad_s2**2,
+                self.body_rot_acc_noise_rad_s2**2, self.body_acc_noise_m_s2**2]
+        return wheel * 4 + body
 
 
 def continuous_model(p: VehicleParams, leak_1_s: float
@@ -122,37 +142,52 @@ def performance_outputs(p: VehicleParams, w: CentralWeights, Aq: FloatArray, Bq:
     return np.array(rows_x), np.array(rows_u)
 
 
-def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float) -> DiscreteLQGProblem:
+def lqg_problem(p: VehicleParams, w: CentralWeights, dt_s: float, delay_s: float = 0.0
+                ) -> DiscreteLQGProblem:
+    """The sampled full vehicle with its commands acting ``delay_s`` after the sample."""
     A, B, G, Aq, Bq = continuous_model(p, w.road_leak_1_s)
     n = A.shape[0]
     Cz, Dz = performance_outputs(p, w, Aq, Bq)
-    Ad, Bd = zoh(A, B, dt_s)
-    Q, R, N = sampled_cost(A, B, Cz, Dz, dt_s)
-    R = R + w.r_force * dt_s * np.eye(4)
+    ds = delayed_sampling(A, B, Cz, Dz, dt_s, delay_s, w.r_force)
     Qn = sampled_noise(A, G, w.road_intensity_m2_s * np.eye(N_ROAD), dt_s) + 1e-14 * np.eye(n)
     Cy, Dy = measurement_model(p, w.road_leak_1_s)
-    per_wheel = [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
-                 w.rate_noise_m_s**2]
-    Rn = np.diag(per_wheel * 4 + [w.acc_noise_m_s2**2] * 4)
-    return DiscreteLQGProblem(Ad, Bd, Q, R, N, Qn, Cy, Dy, Rn)
+    return lqg_problem_of(ds, Qn, Cy, Dy, np.diag(w.meas_noise_var()), w.filter_decay)
 
 
-def design_centralized(p: VehicleParams, w: CentralWeights, dt_s: float) -> ControllerMatrices:
+def design_centralized(p: VehicleParams, w: CentralWeights, dt_s: float, delay_s: float = 0.0
+                       ) -> ControllerMatrices:
     """Discrete full-vehicle LQG from the 20 measurements to the four actuator forces."""
-    return stable_lqg(lqg_problem(p, w, dt_s), dt_s, "centralized LQG")
+    return stable_lqg(lqg_problem(p, w, dt_s, delay_s), dt_s, "centralized LQG")
+
+
+def vehicle_closed_loop_radius(p: VehicleParams, w: CentralWeights, ctrl: ControllerMatrices,
+                               dt_s: float, delay_s: float = 0.0) -> float:
+    """Spectral radius of the full vehicle's 16 states under a controller of the 20
+    measurements (its further inputs, a preview, at zero), commands acting ``delay_s``
+    after the sample. The road states are left out: exogenous, the loop does not move them
+    (their leak would bound the radius from below)."""
+    prob = lqg_problem(p, w, dt_s, delay_s)
+    n = 2 * N_DOF
+    y_part = ControllerMatrices(ctrl.A, ctrl.B[:, :N_MEAS], ctrl.C, ctrl.D[:, :N_MEAS], dt_s,
+                                0.0)
+    return closed_loop_radius(prob.Ad[:n, :n], prob.Bd[:n], prob.Cy[:, :n], prob.Dy, y_part,
+                              prob.Bprev[:n])
 
 
 def decentralized_closed_loop_radius(p: VehicleParams, local_ctrls: list[ControllerMatrices],
-                                     dt_s: float, leak_1_s: float = 1.15) -> float:
+                                     dt_s: float, leak_1_s: float = 1.15,
+                                     delay_s: float = 0.0) -> float:
     """Spectral radius of the full vehicle under four independent local controllers.
 
     Each local controller was designed on its own quarter car; this checks the loop they
     close together on the coupled full-vehicle model (targets, being feed-forward, are
-    zero here). Each controller reads its wheel's four sensors and commands its actuator.
+    zero here; no step (c) compensation: :func:`design.preview.coupled_spectral_radius`
+    is the design's check with it). Each controller reads its wheel's four sensors and
+    commands its actuator, which takes effect ``delay_s`` after the sample.
     """
-    A, B, _, _, _ = continuous_model(p, leak_1_s)
-    Ad, Bd = zoh(A, B, dt_s)
-    Cy, Dy = measurement_model(p, leak_1_s)
+    w = CentralWeights(road_leak_1_s=leak_1_s)
+    prob = lqg_problem(p, w, dt_s, delay_s)
+    Ad, Bd, Bp, Cy, Dy = prob.Ad, prob.Bd, prob.Bprev, prob.Cy, prob.Dy
     n = Ad.shape[0]
     nc = [c.A.shape[0] for c in local_ctrls]
     N = n + 4 + sum(nc)
@@ -170,6 +205,7 @@ def decentralized_closed_loop_radius(p: VehicleParams, local_ctrls: list[Control
         offs += nc[i]
     Acl = np.zeros((N, N))
     Acl[:n, :n] = Ad
+    Acl[:n, n:n + 4] = Bp
     Acl[:n] += Bd @ U
     Acl[n:n + 4] = U
     for rows, off, c in blocks:

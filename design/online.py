@@ -59,9 +59,7 @@ def local_problem(p: VehicleParams, s: DesignSettings, wheel: int) -> dict[str, 
             "ref_markov": w.ref_markov, "q_acc": w.q_acc, "q_travel": w.q_travel,
             "q_tire": w.q_tire, "r_force": w.r_force,
             "road_intensity_m2_s": w.road_intensity_m2_s, "ref_noise_m_s2": w.ref_noise_m_s2,
-            "meas_noise_var": [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2,
-                               w.defl_noise_m**2, w.rate_noise_m_s**2,
-                               w.ref_meas_noise_m_s2**2],
+            "meas_noise_var": w.meas_noise_var(), "delay_s": s.apply_delay_s,
             "coupling_force_N": s.coupling_force_N, "gamma_margin": GAMMA_MARGIN,
             "gamma_per_decade": GAMMA_PER_DECADE}
 
@@ -87,8 +85,6 @@ def centralized_problem(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
     """The full vehicle's mass-independent data for :func:`design.rounds.centralized_round`."""
     m = linear_vertical_model(p)
     w = s.central
-    per_wheel = [w.acc_noise_m_s2**2, (4 * w.acc_noise_m_s2) ** 2, w.defl_noise_m**2,
-                 w.rate_noise_m_s**2]
     return {"n_dof": N_DOF, "m_c_kg": p.m_c_kg, "I_x_kgm2": p.I_x_kgm2, "I_y_kgm2": p.I_y_kgm2,
             "other_masses_kg": [*p.m_u_kg, p.m_p_kg], "K": m.K.tolist(), "C": m.C.tolist(),
             "S_wheel": m.S_wheel.tolist(), "S_susp": m.S_susp.tolist(),
@@ -99,8 +95,8 @@ def centralized_problem(p: VehicleParams, s: DesignSettings) -> dict[str, Any]:
             "q_body": [w.q_driver, w.q_heave, w.q_pitch, w.q_roll], "q_travel": w.q_travel,
             "q_tire": w.q_tire, "r_force": w.r_force,
             "road_intensity_m2_s": w.road_intensity_m2_s,
-            "meas_noise_var": per_wheel * 4 + [w.acc_noise_m_s2**2] * 4,
-            "dt_s": s.control_period_s}
+            "meas_noise_var": w.meas_noise_var(), "filter_decay": w.filter_decay,
+            "dt_s": s.control_period_s, "delay_s": s.apply_delay_s}
 
 
 def gamma_index(gamma: float, margin: float = GAMMA_MARGIN,
@@ -138,13 +134,15 @@ def stale_taps_ablation(p: VehicleParams, s: DesignSettings, scales: tuple[float
             c = cal["local"][wheel]["controller"]
             ctrl = ControllerMatrices(np.array(c["A"]), np.array(c["B"]), np.array(c["C"]),
                                       np.array(c["D"]), c["dt_s"], 0.0)
-            loops.append(LocalLoop(ctrl, pm.decoupled_masses_kg[i], s.comp_gain, s.comp_leak))
+            e = cal["local"][wheel]
+            loops.append(LocalLoop(ctrl, pm.decoupled_masses_kg[i], e["comp_gain"],
+                                   e["comp_leak"]))
         refit = cal["center"]["preview"]
         scheduled = center_round(cp, pm.m_c_kg)["taps"]
         fresh, stale, sched = evaluate_taps(
             pm, loops, s.preview, s.design_speed_m_s, s.control_period_s,
             s.preview_lookahead_m, s.preview_history, [refit, nominal, scheduled], seed,
-            duration_s)
+            duration_s, cost=s.central, delay_s=s.apply_delay_s)
         out["scales"][f"{scale:g}"] = {
             "m_c_kg": pm.m_c_kg, "refit": fresh, "stale": stale, "scheduled": sched,
             "stale_relative_increase": {k: stale[k] / fresh[k] - 1.0 for k in fresh},
@@ -181,17 +179,18 @@ def numpy_rounds(p: VehicleParams, s: DesignSettings, m_cs: list[float], gamma_i
             gc.collect()
             t0 = clock()
             if i < 2:
-                plant = hinf_plant(qc, w, s.control_period_s, s.coupling_force_N)
+                plant = hinf_plant(qc, w, s.control_period_s, s.coupling_force_N,
+                                   s.apply_delay_s)
                 state[i], tests = hinf_optimal_gamma(plant, GAMMA_PER_DECADE, state[i])
                 hinf_controller(plant, GAMMA_MARGIN * gamma_grid(state[i], GAMMA_PER_DECADE))
             else:
                 tests = 0
-                design_lqg(qc, w, s.control_period_s)
+                design_lqg(qc, w, s.control_period_s, s.apply_delay_s, s.coupling_force_N)
             loc.append([clock() - t0, 0, tests])
         row["locals"] = loc
         gc.collect()
         t0 = clock()
-        design_centralized(pm, s.central, s.control_period_s)
+        design_centralized(pm, s.central, s.control_period_s, s.apply_delay_s)
         row["centralized"] = [clock() - t0, 0]
         out.append(row)
     return out

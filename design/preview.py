@@ -8,18 +8,23 @@ compensation) in the loop, at the real rates: plant 1 ms, control 20 ms, zero-or
 * **Feed-forward** (step A/B): each corner's target is a sum of taps over the road under
   that corner at ``now + tau`` (own and opposite track; rear taps reach ``tau > 0``, the
   road ahead that the preview buys, see :mod:`firmware_py.controllers.preview`). The
-  system is linear in the taps, so the ride cost is a quadratic in them: one batched
+  system is linear in the taps, so the cost is a quadratic in them: one batched
   simulation gives the baseline (targets zero) and the response to every tap's regressor,
   and the optimal taps solve a small least-squares problem (a Wiener preview filter). The
-  cost is ``sum_s (RMS_s / RMS_s,0)^2`` over driver, heave, pitch and roll accelerations
-  (normalised by the locals-only run) ``+ q_tire_load * sum_i (RMS dF_i / RMS dF_i,0)^2``
-  (road holding) + a small ridge on the taps. The design road is an ISO C realisation
-  with its own seed (``design_seed``), not one of the evaluation seeds.
+  cost is **the one cost** every design is stated against
+  (:class:`design.full_vehicle.CentralWeights`: driver, heave, pitch and roll
+  accelerations, each corner's travel and tire deflection, each actuator's force, per
+  second of the design road) plus what this structure needs of its own: a weight on the
+  targets' mean square (``q_target``: they travel in a CAN signal of +/- 20 m/s^2) and a
+  small ridge on the taps. The design road is an ISO C realisation with its own seed
+  (``design_seed``), not one of the evaluation seeds. Commands act ``delay_s`` (D_apply)
+  after each control instant, as on the car.
 * **Step E** (the model-reference loop): the error between the body accelerations the
   targets ask for and those rebuilt from the four reports corrects the next round's
   targets through a leaky, bounded integrator ``c+ = leak c + gain e``. The gain is
-  chosen on the same simulation over a grid; :func:`step_e_spectral_radius` checks the
-  loop it closes on the coupled car (road zero, the one-round report delay included).
+  chosen on the same simulation over a grid (the one cost); :func:`coupled_spectral_radius`
+  checks the loop it closes on the coupled car (road zero, the one-round report delay,
+  the step (c) compensation and the input delay included).
 """
 
 from __future__ import annotations
@@ -29,29 +34,45 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.full_vehicle import continuous_model, measurement_model
+from design.full_vehicle import CentralWeights, continuous_model, measurement_model
 from design.sampled import ControllerMatrices, FloatArray, zoh
 from firmware_py.controllers.preview import fold_taps
 from plant_sim.params import VehicleParams
 from plant_sim.roads import make_road
-from plant_sim.vehicle import IDX_PHI, IDX_THETA, IDX_ZC, IDX_ZP, IDX_ZU, N_DOF
+from plant_sim.vehicle import (
+    IDX_PHI,
+    IDX_THETA,
+    IDX_ZC,
+    IDX_ZP,
+    IDX_ZU,
+    N_DOF,
+    linear_vertical_model,
+)
 
 RIDE = ("driver", "heave", "pitch", "roll")
+CORNERS = ("FR", "FL", "RR", "RL")
+# the simulated outputs, in the Gram matrix's order: the one cost's terms
+OUTPUTS = (*RIDE, *(f"travel_{c}" for c in CORNERS), *(f"tire_{c}" for c in CORNERS),
+           *(f"force_{c}" for c in CORNERS))
+
+
+def cost_weights(cost: CentralWeights) -> FloatArray:
+    """The one cost's weight of each of :data:`OUTPUTS` (SI, per second)."""
+    return np.array([cost.q_driver, cost.q_heave, cost.q_pitch, cost.q_roll,
+                     *[cost.q_travel] * 4, *[cost.q_tire] * 4, *[cost.r_force] * 4])
 
 
 @dataclass(frozen=True)
 class PreviewWeights:
     """Feed-forward and step-E design settings (SI units; taps every control period)."""
 
-    front_past_taps: int = 6  # front taps at tau = 0, -T, ..., -6T
+    front_past_taps: int = 10  # front taps at tau = 0, -T, ..., -10T
     rear_future_taps: int = 8  # rear taps from tau = +8T (0.16 s ahead) ...
-    rear_past_taps: int = 6  # ... down to -6T
-    q_tire_load: float = 0.3  # weight of the normalised dynamic tire load (road holding)
-    q_tire_load_rear: float | None = 1.0  # rear corners' weight (None: q_tire_load)
+    rear_past_taps: int = 10  # ... down to -10T
     ridge: float = 1e-4  # on the taps, relative to the cost's diagonal scale
-    # on the target's mean square, per (m/s^2)^2: keeps the targets physical and inside the
-    # CAN signal range (CenterTargetsZ: +/- 20 m/s^2 at 0.01)
-    q_target: float = 0.01
+    # on the target's mean square, per (m/s^2)^2 and per second beside the one cost: keeps
+    # the targets physical and inside the CAN signal range (CenterTargetsZ: +/- 20 m/s^2)
+    q_target: float = 0.007
     design_duration_s: float = 30.0
     design_seed: int = 100  # the design road (evaluation uses seeds 0, 1, 2)
     step_e_gains: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3)  # grid searched
@@ -81,10 +102,13 @@ def tap_times(w: PreviewWeights, period_s: float, lookahead_s: float = 0.0
 
 
 class CoupledLoop:
-    """The full vehicle with the four locals, batched over columns (independent runs)."""
+    """The full vehicle with the four locals, batched over columns (independent runs);
+    each round's commands act ``delay_s`` after its instant (a whole number of plant
+    steps), the previous round's until then."""
 
     def __init__(self, p: VehicleParams, loops: Sequence[LocalLoop], period_s: float,
-                 plant_dt_s: float = 0.001, leak_1_s: float = 1.15) -> None:
+                 plant_dt_s: float = 0.001, leak_1_s: float = 1.15,
+                 delay_s: float = 0.0) -> None:
         A, B, G, Aq, Bq = continuous_model(p, leak_1_s)
         n = A.shape[0]
         A0 = A.copy()
@@ -95,18 +119,31 @@ class CoupledLoop:
         self.Cy, self.Dy = Cy, Dy
         self.n = n
         self.steps = round(period_s / plant_dt_s)
+        self.delay_steps = round(delay_s / plant_dt_s)
+        if abs(self.delay_steps * plant_dt_s - delay_s) > 1e-12 or not (
+                0 <= self.delay_steps <= self.steps):
+            raise ValueError(f"input delay {delay_s} s is not a whole number of plant steps "
+                             f"within the period")
         self.period_s = period_s
         self.loops = list(loops)
+        travel = linear_vertical_model(p).travel_rows
         rows_x, rows_u = [], []
         for idx in (IDX_ZP, IDX_ZC, IDX_THETA, IDX_PHI):
             rows_x.append(Aq[idx])
             rows_u.append(Bq[idx])
-        for i in range(4):  # dynamic tire load, compression + (N)
+        for i in range(4):  # suspension travel (m)
             r = np.zeros(n)
-            r[2 * N_DOF + i] = p.k_u_N_m[i]
-            r[IDX_ZU[i]] = -p.k_u_N_m[i]
+            r[:N_DOF] = travel[i]
             rows_x.append(r)
             rows_u.append(np.zeros(4))
+        for i in range(4):  # tire deflection, compression + (m): dynamic load / k_u
+            r = np.zeros(n)
+            r[2 * N_DOF + i] = 1.0
+            r[IDX_ZU[i]] = -1.0
+            rows_x.append(r)
+            rows_u.append(np.zeros(4))
+        rows_x += [np.zeros(n)] * 4  # actuator forces (N)
+        rows_u += list(np.eye(4))
         self.Cout = np.array(rows_x)
         self.Dout = np.array(rows_u)
         # step E: corner sprung accelerations -> body [z'', theta'', phi''] and back
@@ -134,7 +171,7 @@ class CoupledLoop:
         corr = np.zeros((3, K))
         body_prev_ref = np.zeros((3, K))
         acc_prev = None
-        gram = np.zeros((8, K, K))
+        gram = np.zeros((len(OUTPUTS), K, K))
         for k in range(n_cyc):
             meas = self.Cy @ x + self.Dy @ u
             r = targets[k].copy()
@@ -156,14 +193,17 @@ class CoupledLoop:
                 xc[i] = lp.ctrl.A @ xc[i] + lp.ctrl.B @ v
                 u_new[i] = ui[0] + comp[i]
             last_t = r
-            u = u_new
-            Bu_u = self.Bu @ u
             s0 = k * self.steps
             ys = []
-            for j in range(self.steps):
-                x = self.Ad @ x + Bu_u + self.Bw @ road_zdot[s0 + j]
-                ys.append(self.Cout @ x + self.Dout @ u)
-            Y = np.stack(ys)  # (steps, 8, K)
+            for j, f in enumerate((u, u_new)):  # the previous command until the delay
+                Bu_f = self.Bu @ f
+                Du_f = self.Dout @ f
+                for t in (range(self.delay_steps) if j == 0
+                          else range(self.delay_steps, self.steps)):
+                    x = self.Ad @ x + Bu_f + self.Bw @ road_zdot[s0 + t]
+                    ys.append(self.Cout @ x + Du_f)
+            u = u_new
+            Y = np.stack(ys)  # (steps, outputs, K)
             gram += np.einsum("tok,tol->okl", Y, Y)
         return gram
 
@@ -196,15 +236,20 @@ class CoupledLoop:
             u_n[i] = (lp.ctrl.C @ xc[i] + lp.ctrl.D @ v)[0] + comp_n[i]
             xc_n.append(lp.ctrl.A @ xc[i] + lp.ctrl.B @ v)
         Ad_T = np.linalg.matrix_power(self.Ad, self.steps)
-        Bsum = sum(np.linalg.matrix_power(self.Ad, j) for j in range(self.steps)) @ self.Bu
-        x_n = Ad_T @ x + Bsum @ u_n
+        d = self.delay_steps
+        powers = [np.linalg.matrix_power(self.Ad, j) for j in range(self.steps)]
+        B_new = sum(powers[:self.steps - d], np.zeros_like(self.Ad)) @ self.Bu
+        B_old = powers[self.steps - d] @ sum(powers[:d], np.zeros_like(self.Ad)) @ self.Bu \
+            if d else np.zeros_like(self.Bu)
+        x_n = Ad_T @ x + B_new @ u_n + B_old @ u
         ref_n = self.reverse_z @ r * 0.0  # feed-forward zero: the body reference is zero
         acc_n = meas[0:16:4]
         return np.vstack([x_n, u_n, *xc_n, comp_n, r, corr_n, ref_n, acc_n])
 
 
-def step_e_spectral_radius(loop: CoupledLoop, gain: float, leak: float) -> float:
-    """Spectral radius of the coupled car under the locals plus the step-E loop.
+def coupled_spectral_radius(loop: CoupledLoop, gain: float, leak: float) -> float:
+    """Spectral radius of the coupled car under the four locals (with their step (c)
+    compensation and the loop's input delay) plus the step-E loop (``gain`` 0: none).
 
     The road states are integrators of the road (eigenvalue 1, not driven by the loop);
     they are left out so that the radius is that of the controlled modes.
@@ -264,15 +309,29 @@ class PreviewDesign:
     body_sigma: tuple[float, float, float]  # std of the feed-forward's body accelerations
     step_e_tried: dict[str, dict[str, float]]  # gain -> RMS ratios on the design road
     target_rms_m_s2: list[float]  # feed-forward target RMS per corner on the design road
+    # the one cost per second on the design road: locals only, with the feed-forward
+    design_cost: dict[str, float]
 
 
-def _ratios(gram: FloatArray, a: FloatArray, q_load: float) -> dict[str, float]:
-    """RMS ratios against column 0 for the combination ``a`` of the columns."""
+RATIO_OUTPUTS = (*RIDE, *(f"tire_{c}" for c in CORNERS))
+
+
+def _ratios(gram: FloatArray, a: FloatArray, cost: CentralWeights, n_samples: int
+            ) -> dict[str, float]:
+    """RMS ratios against column 0 for the combination ``a`` of the columns (ride and
+    dynamic tire load), and ``cost``: the one cost per second of ``a``."""
     out = {}
-    for o, name in enumerate((*RIDE, "tire_FR", "tire_FL", "tire_RR", "tire_RL")):
-        g = gram[o]
+    for name in RATIO_OUTPUTS:
+        g = gram[OUTPUTS.index(name)]
         out[name] = float(np.sqrt((a @ g @ a) / g[0, 0]))
+    out["cost"] = _cost(gram, a, cost, n_samples)
     return out
+
+
+def _cost(gram: FloatArray, a: FloatArray, cost: CentralWeights, n_samples: int) -> float:
+    """The one cost per second of the column combination ``a``."""
+    H = np.einsum("o,okl->kl", cost_weights(cost), gram) / n_samples
+    return float(a @ H @ a)
 
 
 @dataclass(frozen=True)
@@ -286,8 +345,11 @@ class _Fit:
     gram: FloatArray
     zdot: FloatArray
     z0: FloatArray
-    q_tire: FloatArray
     n_cyc: int
+
+    @property
+    def n_samples(self) -> int:
+        return self.n_cyc * self.loop.steps
 
     @property
     def taps(self) -> dict[str, list[float]]:
@@ -298,59 +360,91 @@ class _Fit:
         return taps
 
 
-def _fit_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
-              speed_m_s: float, period_s: float, lookahead_m: float, history: int) -> _Fit:
-    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s)
-    n_cyc = int(round(w.design_duration_s / period_s))
+@dataclass(frozen=True)
+class _Road:
+    """A design or evaluation road on the coupled loop's grid."""
+
+    zdot: FloatArray  # mid-step road velocity (n, 4)
+    z0: FloatArray  # road heights at the start (4,)
+    reg: FloatArray  # per-tap regressor targets (n_cycles, 4, n_taps)
+    names: list[tuple[str, int]]
+    n_cyc: int
+
+
+def _road(p: VehicleParams, loop: CoupledLoop, w: PreviewWeights, speed_m_s: float,
+          period_s: float, lookahead_m: float, history: int, seed: int, duration_s: float
+          ) -> _Road:
+    n_cyc = int(round(duration_s / period_s))
     steps = loop.steps
-    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=w.design_duration_s,
-                     seed=w.design_seed, params=p)
+    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=duration_s, seed=seed,
+                     params=p)
     n = n_cyc * steps
     half = road.sample(0.5 * w.plant_dt_s, 2 * n + 1)
-    zdot = half.zdot_m_s[1::2]  # mid-step road velocity (n, 4)
     preview = half.z_m[0:2 * n:2 * steps, :2]  # at the control instants (n_cyc, 2)
     if lookahead_m > 0.0:  # the sensor sees the front road that far ahead
         preview = road.heights(half.t_s[0:2 * n:2 * steps] + lookahead_m / speed_m_s)[:, :2]
     reg, names = regressors(preview, w, p, speed_m_s, period_s, lookahead_m, history)
+    return _Road(half.zdot_m_s[1::2], half.z_m[0], reg, names, n_cyc)
+
+
+def _fit_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+              speed_m_s: float, period_s: float, lookahead_m: float, history: int,
+              cost: CentralWeights, delay_s: float) -> _Fit:
+    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s, delay_s=delay_s)
+    rd = _road(p, loop, w, speed_m_s, period_s, lookahead_m, history, w.design_seed,
+               w.design_duration_s)
+    reg, n_cyc = rd.reg, rd.n_cyc
     n_taps = reg.shape[2]
     K = 1 + n_taps
     targets = np.zeros((n_cyc, 4, K))
     targets[:, :, 1:] = reg
-    road_zdot = np.zeros((n, 4, K))
-    road_zdot[:, :, 0] = zdot
+    road_zdot = np.zeros((len(rd.zdot), 4, K))
+    road_zdot[:, :, 0] = rd.zdot
     z0 = np.zeros((4, K))
-    z0[:, 0] = half.z_m[0]
+    z0[:, 0] = rd.z0
     gram = loop.simulate(z0, road_zdot, targets)
-    # cost weights: ride outputs and tire loads normalised by the baseline
-    q_f = w.q_tire_load
-    q_r = w.q_tire_load if w.q_tire_load_rear is None else w.q_tire_load_rear
-    q_tire = np.array([q_f, q_f, q_r, q_r])
-    wts = np.array([1.0] * 4 + list(q_tire)) / np.array(
-        [gram[o, 0, 0] for o in range(8)])
-    H = np.einsum("o,okl->kl", wts, gram)
-    Hhh = H[1:, 1:]
+    # the one cost per second, a quadratic in [1; taps]
+    H = np.einsum("o,okl->kl", cost_weights(cost), gram) / (n_cyc * loop.steps)
     Rg = np.einsum("kit,kis->ts", reg, reg) / (n_cyc * 4)  # target mean square per tap pair
-    Hhh = Hhh + w.q_target * Rg
+    Hhh = H[1:, 1:] + w.q_target * Rg
     ridge = w.ridge * float(np.mean(np.diag(Hhh)))
     h = -np.linalg.solve(Hhh + ridge * np.eye(n_taps), H[1:, 0])
-    return _Fit(loop, reg, names, h, gram, zdot, half.z_m[0], q_tire, n_cyc)
+    return _Fit(loop, reg, rd.names, h, gram, rd.zdot, rd.z0, n_cyc)
+
+
+def fitted_cost(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
+                speed_m_s: float, period_s: float, lookahead_m: float, history: int, *,
+                cost: CentralWeights | None = None, delay_s: float = 0.0) -> float:
+    """The one cost per second on the design road with the taps fitted for ``loops``."""
+    cost = cost or CentralWeights()
+    fit = _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history, cost, delay_s)
+    return _cost(fit.gram, np.concatenate([[1.0], fit.h]), cost, fit.n_samples)
 
 
 def fit_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
-             speed_m_s: float, period_s: float, lookahead_m: float, history: int
+             speed_m_s: float, period_s: float, lookahead_m: float, history: int, *,
+             cost: CentralWeights | None = None, delay_s: float = 0.0
              ) -> dict[str, list[float]]:
     """Only the least-squares feed-forward taps of :func:`design_preview` (no step E)."""
-    return _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history).taps
+    return _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history,
+                     cost or CentralWeights(), delay_s).taps
 
 
 def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
-                   speed_m_s: float, period_s: float, lookahead_m: float, history: int
+                   speed_m_s: float, period_s: float, lookahead_m: float, history: int, *,
+                   cost: CentralWeights | None = None, delay_s: float = 0.0
                    ) -> PreviewDesign:
-    """Least-squares feed-forward taps, then the step-E gain over ``w.step_e_gains``."""
-    fit = _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history)
-    loop, reg, h, gram, zdot, q_tire = fit.loop, fit.reg, fit.h, fit.gram, fit.zdot, fit.q_tire
+    """Least-squares feed-forward taps for the one cost ``cost`` with commands acting
+    ``delay_s`` after each instant, then the step-E gain over ``w.step_e_gains``."""
+    cost = cost or CentralWeights()
+    fit = _fit_taps(p, loops, w, speed_m_s, period_s, lookahead_m, history, cost, delay_s)
+    loop, reg, h, gram, zdot = fit.loop, fit.reg, fit.h, fit.gram, fit.zdot
     a = np.concatenate([[1.0], h])
-    ff_ratio = _ratios(gram, a, w.q_tire_load)
+    ff_ratio = _ratios(gram, a, cost, fit.n_samples)
+    e0 = np.zeros_like(a)
+    e0[0] = 1.0
+    design_cost = {"locals_only": _cost(gram, e0, cost, fit.n_samples),
+                   "feedforward": ff_ratio["cost"]}
     taps = fit.taps
     # step E: one column per gain, with the feed-forward on
     gains = np.array(w.step_e_gains, dtype=np.float64)
@@ -366,62 +460,45 @@ def design_preview(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeigh
     g_col = np.concatenate([[0.0], gains])
     gram2 = loop.simulate(z02, zd2, t2, e_gain=g_col, e_leak=w.step_e_leak)
     best_cost, best = np.inf, 0
-    costs = []
+    tried = []
     for c in range(1, Kg):
         e = np.zeros(Kg)
         e[c] = 1.0
-        r = _ratios(gram2, e, w.q_tire_load)
-        cost = sum(r[s] ** 2 for s in RIDE) + sum(
-            q * r[f"tire_{x}"] ** 2 for q, x in zip(q_tire, ("FR", "FL", "RR", "RL"),
-                                                     strict=True))
-        costs.append(r)
-        rho = step_e_spectral_radius(loop, float(g_col[c]), w.step_e_leak)
-        if rho < 1.0 and cost < best_cost:
-            best_cost, best = cost, c
+        r = _ratios(gram2, e, cost, fit.n_samples)
+        tried.append(r)
+        rho = coupled_spectral_radius(loop, float(g_col[c]), w.step_e_leak)
+        if rho < 1.0 and r["cost"] < best_cost:
+            best_cost, best = r["cost"], c
     gain = float(g_col[best])
-    rho = step_e_spectral_radius(loop, gain, w.step_e_leak)
+    rho = coupled_spectral_radius(loop, gain, w.step_e_leak)
     front_tau, rear_tau = tap_times(w, period_s, lookahead_m / speed_m_s)
     return PreviewDesign(front_tau, rear_tau, taps, gain, w.step_e_leak, rho, ff_ratio,
-                         costs[best - 1], body_sigma,
-                         {f"{g:g}": r for g, r in zip(gains, costs, strict=True)}, target_rms)
+                         tried[best - 1], body_sigma,
+                         {f"{g:g}": r for g, r in zip(gains, tried, strict=True)}, target_rms,
+                         design_cost)
 
 
 def evaluate_taps(p: VehicleParams, loops: Sequence[LocalLoop], w: PreviewWeights,
                   speed_m_s: float, period_s: float, lookahead_m: float, history: int,
-                  tap_sets: Sequence[dict[str, list[float]]], seed: int, duration_s: float
+                  tap_sets: Sequence[dict[str, list[float]]], seed: int, duration_s: float,
+                  *, cost: CentralWeights | None = None, delay_s: float = 0.0
                   ) -> list[dict[str, float]]:
     """Each tap set's ride on an ISO C road (``seed``) with the four ``loops``: RMS ratios
-    against zero targets (the locals alone) per output, and ``cost``, the fit's objective
-    without the target term (ride ratios squared plus the weighted tire-load ratios)."""
-    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s)
-    n_cyc = int(round(duration_s / period_s))
-    steps = loop.steps
-    road = make_road("c-road", speed_kmh=speed_m_s * 3.6, duration_s=duration_s, seed=seed,
-                     params=p)
-    n = n_cyc * steps
-    half = road.sample(0.5 * w.plant_dt_s, 2 * n + 1)
-    zdot = half.zdot_m_s[1::2]
-    preview = half.z_m[0:2 * n:2 * steps, :2]
-    if lookahead_m > 0.0:
-        preview = road.heights(half.t_s[0:2 * n:2 * steps] + lookahead_m / speed_m_s)[:, :2]
-    reg, names = regressors(preview, w, p, speed_m_s, period_s, lookahead_m, history)
+    against zero targets (the locals alone) per output, and ``cost``, the one cost per
+    second (the fit's objective without the target term)."""
+    cost = cost or CentralWeights()
+    loop = CoupledLoop(p, loops, period_s, w.plant_dt_s, delay_s=delay_s)
+    rd = _road(p, loop, w, speed_m_s, period_s, lookahead_m, history, seed, duration_s)
     K = 1 + len(tap_sets)
-    targets = np.zeros((n_cyc, 4, K))
+    targets = np.zeros((rd.n_cyc, 4, K))
     for c, taps in enumerate(tap_sets, start=1):
-        h = np.array([taps[key][j] for key, j in names])
-        targets[:, :, c] = reg @ h
-    gram = loop.simulate(np.repeat(half.z_m[0][:, None], K, axis=1),
-                         np.repeat(zdot[:, :, None], K, axis=2), targets)
-    q_f = w.q_tire_load
-    q_r = w.q_tire_load if w.q_tire_load_rear is None else w.q_tire_load_rear
-    q_tire = (q_f, q_f, q_r, q_r)
+        h = np.array([taps[key][j] for key, j in rd.names])
+        targets[:, :, c] = rd.reg @ h
+    gram = loop.simulate(np.repeat(rd.z0[:, None], K, axis=1),
+                         np.repeat(rd.zdot[:, :, None], K, axis=2), targets)
     out = []
     for c in range(1, K):
         e = np.zeros(K)
         e[c] = 1.0
-        r = _ratios(gram, e, q_f)
-        r["cost"] = sum(r[s] ** 2 for s in RIDE) + sum(
-            q * r[f"tire_{x}"] ** 2 for q, x in zip(q_tire, ("FR", "FL", "RR", "RL"),
-                                                     strict=True))
-        out.append(r)
+        out.append(_ratios(gram, e, cost, rd.n_cyc * loop.steps))
     return out

@@ -57,6 +57,9 @@ SCALE_EXP_LIMIT = 60  # |log2| of a scale factor is clipped to this (no under/ov
 # ||A_k||_F / max(||A||_F, 1) at convergence: the doubling's A_k decays like the closed
 # loop's powers A_cl^(2^k) exactly when the solution is stabilizing
 STABLE_DECAY = 1e-6
+# iterations allowed after H_k settled for A_k to reach STABLE_DECAY (a slow closed-loop
+# mode that the cost hardly weighs: H_k converges an iteration or two before A_k decays)
+SETTLE_ITER = 4
 PSD_REL_TOL = 1e-9  # X >= 0 test: Cholesky of X + tol * max|X_ii| * I succeeds
 REFINE_ABOVE = 1e-11  # above this, one Newton step (the design's worst is 8e-13: untouched)
 
@@ -121,15 +124,17 @@ def sda(A: FloatArray, G: FloatArray, H: FloatArray, tol: float = 1e-15,
     """The doubling iteration on ``(A, G, H)``; returns ``(H_inf, iterations)``.
 
     Stops when the relative change of ``H_k`` is at most ``tol`` or stops decreasing once
-    below 1e-10 (rounding level); raises :class:`RiccatiError` on breakdown, if it has
-    not converged after ``max_iter`` iterations, or if ``A_k`` has not decayed to
-    :data:`STABLE_DECAY` (no stabilizing solution).
+    below 1e-10 (rounding level) and ``A_k`` has decayed to :data:`STABLE_DECAY`; raises
+    :class:`RiccatiError` on breakdown, if it has not converged after ``max_iter``
+    iterations, or if ``A_k`` has not decayed within :data:`SETTLE_ITER` iterations after
+    ``H_k`` settled (no stabilizing solution).
     """
     n = A.shape[0]
     I = np.eye(n)
     Ak, Gk, Hk = A.copy(), _sym(G), _sym(H)
     a0 = max(float(np.linalg.norm(A)), 1.0)
     last = math.inf
+    settle = 0
     for it in range(1, max_iter + 1):
         W = I + Gk @ Hk
         try:
@@ -148,10 +153,12 @@ def sda(A: FloatArray, G: FloatArray, H: FloatArray, tol: float = 1e-15,
             change = float(np.linalg.norm(Hn - Hk)) / nh if nh > 0.0 else 0.0
         Hk = Hn
         if change <= tol or (change < 1e-10 and change >= last):
-            if float(np.linalg.norm(Ak)) > STABLE_DECAY * a0:
+            if float(np.linalg.norm(Ak)) <= STABLE_DECAY * a0:
+                return Hk, it
+            settle += 1  # H_k settled first: A_k squares on while it decays
+            if settle > SETTLE_ITER:
                 raise RiccatiError("no stabilizing solution (the doubling's A_k does not "
                                    "decay)")
-            return Hk, it
         last = change
     raise RiccatiError(f"doubling did not converge in {max_iter} iterations "
                        f"(last relative change {last:.2e})")

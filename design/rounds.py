@@ -8,10 +8,11 @@ calibration; a test checks it):
 * :func:`center_round`: the decoupled masses ``m_ci`` (Eqs. 22-25), the lateral force
   split, the lateral/yaw reference model (static tire loads, cornering stiffness,
   first-order hold) and the preview taps from the calibration's mass slope;
-* :func:`local_round`: the quarter car with its ``m_ci``, ZOH, the sampled cost and noise
-  (Van Loan), then the rear LQG (two Riccati equations) or the front H-infinity
-  controller: its optimal level re-searched on the design's grid from last round's level
-  (``state["gamma_index"]``), and the central controller at the design's margin;
+* :func:`local_round`: the quarter car with its ``m_ci``, ZOH with the command acting
+  D_apply late, the sampled cost (piecewise) and noise (Van Loan), then the rear LQG (two
+  Riccati equations) or the front H-infinity controller: its optimal level re-searched on
+  the design's grid from last round's level (``state["gamma_index"]``), and the central
+  controller at the design's margin;
 * :func:`centralized_round`: the full 24-state model, its ZOH, sampled cost and noise and
   the full-vehicle LQG (the same work on the big model).
 
@@ -59,16 +60,15 @@ def _quarter_car(q, m_s):
     return A, B, G, Bf, Cy, Dy
 
 
-def local_model(q, m_s):
-    # type: (dict, float) -> dict
-    """The sampled LQG problem of one corner (:func:`design.quarter_car.lqg_problem`) plus
-    the ZOH of a unit body force: keys Ad, Bd, Bf, Q, R, N, Qn, Cy, Dy, Rn."""
+def local_model(q, m_s, coupling_noise_N=0.0):
+    # type: (dict, float, float) -> dict
+    """The sampled LQG problem of one corner (:func:`design.quarter_car.lqg_problem`, the
+    command acting ``q["delay_s"]`` after the sample; ``coupling_noise_N`` the coupling
+    force's std in the process noise) plus the ZOH of a unit body force: keys Ad, Bd,
+    Bprev, Bf, Q, R, N (cost over ``[x; u_prev]``), Qn, Cy, Dy, Rn."""
     dt = q["dt_s"]
     A, B, G, Bf, Cy, Dy = _quarter_car(q, m_s)
-    Ad, BB = R.zoh(A, R.hstack(B, Bf), dt)
-    Ad[5][5] = q["ref_markov"]
-    Bd = [[r[0]] for r in BB]
-    Bfd = [[r[1]] for r in BB]
+    _, Bfd = R.zoh(A, Bf, dt)
     sa, st, sk = math.sqrt(q["q_acc"]), math.sqrt(q["q_travel"]), math.sqrt(q["q_tire"])
     Cz = R.zeros(3, 6)
     Dz = R.zeros(3, 1)
@@ -78,16 +78,20 @@ def local_model(q, m_s):
     Cz[1][0], Cz[1][2] = st, -st
     Cz[2][2], Cz[2][4] = sk, -sk
     CD = R.hstack(Cz, Dz)
-    Q, Rc, N = R.van_loan_cost(A, B, R.matmul_tn(CD, CD), dt)
-    Rc[0][0] += q["r_force"] * dt
+    Ad, B0, B1, Q, N, Rc = R.delayed_sampling(A, B, R.matmul_tn(CD, CD), dt, q["delay_s"],
+                                              q["r_force"])
+    Ad[5][5] = q["ref_markov"]
     GWG = [[g[0] * h[0] * q["road_intensity_m2_s"] for h in G] for g in G]
     Qn = R.van_loan_noise(A, GWG, dt)
     Qn[5][5] += q["ref_noise_m_s2"] ** 2
     for i in range(6):
         Qn[i][i] += 1e-14
+    if coupling_noise_N > 0.0:
+        v = coupling_noise_N ** 2
+        Qn = R.add(Qn, [[v * a[0] * b[0] for b in Bfd] for a in Bfd])
     Rn = R.diag(q["meas_noise_var"])
-    return {"Ad": Ad, "Bd": Bd, "Bf": Bfd, "Q": Q, "R": Rc, "N": N, "Qn": Qn, "Cy": Cy,
-            "Dy": Dy, "Rn": Rn}
+    return {"Ad": Ad, "Bd": B0, "Bprev": B1, "Bf": Bfd, "Q": Q, "R": Rc, "N": N, "Qn": Qn,
+            "Cy": Cy, "Dy": Dy, "Rn": Rn}
 
 
 def hinf_plant(m, coupling_force_N):
@@ -96,6 +100,7 @@ def hinf_plant(m, coupling_force_N):
     n = len(m["Ad"])
     A = R.zeros(n + 1, n + 1)
     R.put(A, 0, 0, m["Ad"])
+    R.put(A, 0, n, m["Bprev"])
     B2 = m["Bd"] + [[1.0]]
     Lq = R.cholesky([[m["Qn"][i][j] + (1e-12 if i == j else 0.0) for j in range(n)]
                      for i in range(n)])
@@ -108,10 +113,7 @@ def hinf_plant(m, coupling_force_N):
     D21 = R.zeros(ny, n + 1 + ny)
     for i in range(ny):
         D21[i][n + 1 + i] = math.sqrt(m["Rn"][i][i])
-    Q = R.zeros(n + 1, n + 1)
-    R.put(Q, 0, 0, m["Q"])
-    N = m["N"] + [[0.0]]
-    return A, B1, B2, Q, N, m["R"], C2, D21
+    return A, B1, B2, m["Q"], m["N"], m["R"], C2, D21
 
 
 def local_round(q, m_s, state):
@@ -120,11 +122,12 @@ def local_round(q, m_s, state):
     (the controller block the calibration ships), ``residuals`` and, at the front,
     ``gamma`` and ``gamma_tests``; ``state["gamma_index"]`` carries the level between
     rounds (start it from the calibration's)."""
-    m = local_model(q, m_s)
+    lqg = q["strategy"] == "lqg"
+    m = local_model(q, m_s, q["coupling_force_N"] if lqg else 0.0)
     out = {}
-    if q["strategy"] == "lqg":
-        Ac, Bc, Cc, Dc, res = R.lqg_controller(m["Ad"], m["Bd"], m["Q"], m["R"], m["N"],
-                                               m["Qn"], m["Cy"], m["Dy"], m["Rn"])
+    if lqg:
+        Ac, Bc, Cc, Dc, res = R.lqg_controller(m["Ad"], m["Bd"], m["Bprev"], m["Q"], m["R"],
+                                               m["N"], m["Qn"], m["Cy"], m["Dy"], m["Rn"])
     else:
         plant = hinf_plant(m, q["coupling_force_N"])
         per = q["gamma_per_decade"]
@@ -235,18 +238,16 @@ def centralized_model(f, m_c):
         rows_u.append([0.0] * 4)
     CD = R.hstack(rows_x, rows_u)
     dt = f["dt_s"]
-    Ad, Bd = R.zoh(A, B, dt)
-    Q, Rc, N = R.van_loan_cost(A, B, R.matmul_tn(CD, CD), dt)
-    for i in range(4):
-        Rc[i][i] += f["r_force"] * dt
+    Ad, B0, B1, Q, N, Rc = R.delayed_sampling(A, B, R.matmul_tn(CD, CD), dt, f["delay_s"],
+                                              f["r_force"])
     GWG = R.zeros(n, n)
     for j in range(nr):
         GWG[2 * nd + j][2 * nd + j] = f["road_intensity_m2_s"]
     Qn = R.van_loan_noise(A, GWG, dt)
     for i in range(n):
         Qn[i][i] += 1e-14
-    return {"Ad": Ad, "Bd": Bd, "Q": Q, "R": Rc, "N": N, "Qn": Qn, "Cy": Cy, "Dy": Dy,
-            "Rn": R.diag(f["meas_noise_var"])}
+    return {"Ad": Ad, "Bd": B0, "Bprev": B1, "Q": Q, "R": Rc, "N": N, "Qn": Qn, "Cy": Cy,
+            "Dy": Dy, "Rn": R.diag(f["meas_noise_var"])}
 
 
 def centralized_round(f, m_c):
@@ -254,6 +255,7 @@ def centralized_round(f, m_c):
     """The centralized LQG redesigned for the body mass ``m_c``: ``{"A", "B", "C", "D",
     "residuals"}``."""
     m = centralized_model(f, m_c)
-    Ac, Bc, Cc, Dc, res = R.lqg_controller(m["Ad"], m["Bd"], m["Q"], m["R"], m["N"],
-                                           m["Qn"], m["Cy"], m["Dy"], m["Rn"])
+    Ac, Bc, Cc, Dc, res = R.lqg_controller(m["Ad"], m["Bd"], m["Bprev"], m["Q"], m["R"],
+                                           m["N"], m["Qn"], m["Cy"], m["Dy"], m["Rn"],
+                                           f["filter_decay"])
     return {"A": Ac, "B": Bc, "C": Cc, "D": Dc, "residuals": list(res)}

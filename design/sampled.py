@@ -28,6 +28,87 @@ def zoh(A: FloatArray, B: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArr
     return np.asarray(sysd.A), np.asarray(sysd.B)
 
 
+def van_loan(F: FloatArray, H: FloatArray, tau_s: float) -> tuple[FloatArray, FloatArray]:
+    """``(e^{F tau}, integral_0^tau e^{F' s} H e^{F s} ds)`` by one exponential (Van Loan)."""
+    k = F.shape[0]
+    big = np.zeros((2 * k, 2 * k))
+    big[:k, :k] = -F.T
+    big[:k, k:] = H
+    big[k:, k:] = F
+    e = expm(big * tau_s)
+    W = e[k:, k:].T @ e[:k, k:]
+    return e[k:, k:], 0.5 * (W + W.T)
+
+
+@dataclass(frozen=True)
+class DelayedSampling:
+    """One control period ``T`` of ``x' = A x + B u(t) + G w`` whose command takes effect
+    ``D`` after the sample: ``u(t) = u_prev`` on ``[0, D)`` and ``u`` on ``[D, T)``; ``w``
+    (e.g. a road velocity) held over the whole period.
+
+    ``x+ = Ad x + B1 u_prev + B0 u + Gd w`` with ``B0 = int_0^{T-D} e^{As} ds B`` and
+    ``B1 = e^{A(T-D)} int_0^D e^{As} ds B`` (``D = 0``: ``B1 = 0``, the plain ZOH), and
+    ``W``, the cost ``int_0^T |Cz x + Dz u(t)|^2 + r_force |u(t)|^2 dt`` as a quadratic
+    form over ``[x; u_prev; u; w]``, integrated piecewise (Van Loan on each piece).
+    """
+
+    Ad: FloatArray
+    B0: FloatArray
+    B1: FloatArray
+    Gd: FloatArray
+    W: FloatArray
+    delay_s: float
+
+    @property
+    def n(self) -> int:
+        return self.Ad.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.B0.shape[1]
+
+    def cost_blocks(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(Q, N, R)`` of the cost over ``xi = [x; u_prev]`` and ``u`` (``w`` zero):
+        ``xi' Q xi + 2 xi' N u + u' R u``."""
+        k = self.n + self.m
+        W = self.W
+        return W[:k, :k], W[:k, k:k + self.m], W[k:k + self.m, k:k + self.m]
+
+
+def delayed_sampling(A: FloatArray, B: FloatArray, Cz: FloatArray, Dz: FloatArray,
+                     dt_s: float, delay_s: float, r_force: float = 0.0,
+                     G: FloatArray | None = None) -> DelayedSampling:
+    """:class:`DelayedSampling` of ``(A, B, G)`` with performance ``z = Cz x + Dz u(t)``
+    and force weight ``r_force`` per N^2 per s; ValueError unless ``0 <= D <= T``."""
+    if not 0.0 <= delay_s <= dt_s:
+        raise ValueError(f"input delay {delay_s} s must be within the period {dt_s} s")
+    n, m = B.shape
+    G = np.zeros((n, 0)) if G is None else G
+    g = G.shape[1]
+    k = n + 2 * m + g  # e = [x; u_prev; u; w], constant but for x
+    cz = Cz.shape[0]
+
+    def piece(col: int) -> tuple[FloatArray, FloatArray]:
+        """``(F, H)`` of the piece where the command block at column ``col`` acts."""
+        F = np.zeros((k, k))
+        F[:n, :n] = A
+        F[:n, col:col + m] = B
+        F[:n, n + 2 * m:] = G
+        Cbar = np.zeros((cz + m, k))
+        Cbar[:cz, :n] = Cz
+        Cbar[:cz, col:col + m] = Dz
+        Cbar[cz:, col:col + m] = np.sqrt(r_force) * np.eye(m)
+        return F, Cbar.T @ Cbar
+
+    E1, W1 = van_loan(*piece(n), delay_s)  # [0, D): the previous command
+    E2, W2 = van_loan(*piece(n + m), dt_s - delay_s)  # [D, T): this period's
+    E = E2 @ E1
+    W = W1 + E1.T @ W2 @ E1
+    W = 0.5 * (W + W.T)
+    return DelayedSampling(E[:n, :n], E[:n, n + m:n + 2 * m], E[:n, n:n + m],
+                           E[:n, n + 2 * m:], W, delay_s)
+
+
 def sampled_cost(A: FloatArray, B: FloatArray, Cz: FloatArray, Dz: FloatArray,
                  dt_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Discrete ``(Q, R, N)`` equal to the integral of ``|Cz x + Dz u|^2`` over a ZOH period.
@@ -40,14 +121,7 @@ def sampled_cost(A: FloatArray, B: FloatArray, Cz: FloatArray, Dz: FloatArray,
     F[:n, :n] = A
     F[:n, n:] = B
     Cbar = np.hstack([Cz, Dz])
-    Qbar = Cbar.T @ Cbar
-    big = np.zeros((2 * (n + m), 2 * (n + m)))
-    big[: n + m, : n + m] = -F.T
-    big[: n + m, n + m:] = Qbar
-    big[n + m:, n + m:] = F
-    e = expm(big * dt_s)
-    W = e[n + m:, n + m:].T @ e[: n + m, n + m:]
-    W = 0.5 * (W + W.T)
+    _, W = van_loan(F, Cbar.T @ Cbar, dt_s)
     return W[:n, :n], W[n:, n:], W[:n, n:]
 
 
@@ -65,14 +139,18 @@ def sampled_noise(A: FloatArray, G: FloatArray, W: FloatArray, dt_s: float) -> F
 
 @dataclass(frozen=True)
 class DiscreteLQGProblem:
-    """A discrete plant with the previous command held in its measurement model.
+    """A discrete plant whose previous command is a state of the design model.
 
-    States ``x``; command ``u`` acts over the next period; measurements at a sample see
-    the command applied during the previous period: ``y_k = Cy x_k + Dy u_{k-1}``.
+    States ``x``; a command ``u`` takes effect ``delay_s`` after its sample:
+    ``x+ = Ad x + Bprev u_prev + Bd u`` (``Bprev = 0`` without delay). Measurements at a
+    sample see the command still acting there, the previous one: ``y_k = Cy x_k + Dy
+    u_{k-1}``. The cost is over ``xi = [x; u_prev]`` and ``u``: ``xi' Q xi + 2 xi' N u +
+    u' R u`` per period (``Q`` (n+m, n+m), ``N`` (n+m, m)).
     """
 
     Ad: FloatArray
     Bd: FloatArray
+    Bprev: FloatArray
     Q: FloatArray
     R: FloatArray
     N: FloatArray
@@ -80,6 +158,26 @@ class DiscreteLQGProblem:
     Cy: FloatArray
     Dy: FloatArray
     Rn: FloatArray  # measurement noise covariance
+    delay_s: float = 0.0
+    # the Kalman filter's prescribed degree of stability: its error decays at least as
+    # filter_decay^k (exponential data weighting, a fading-memory filter; 1: the plain one)
+    filter_decay: float = 1.0
+
+    def augmented(self) -> tuple[FloatArray, FloatArray]:
+        """``(A, B)`` of ``xi = [x; u_prev]``: ``xi+ = A xi + B u``."""
+        n, m = self.Bd.shape
+        A = np.zeros((n + m, n + m))
+        A[:n, :n] = self.Ad
+        A[:n, n:] = self.Bprev
+        return A, np.vstack([self.Bd, np.eye(m)])
+
+
+def lqg_problem_of(ds: DelayedSampling, Qn: FloatArray, Cy: FloatArray, Dy: FloatArray,
+                   Rn: FloatArray, filter_decay: float = 1.0) -> DiscreteLQGProblem:
+    """The :class:`DiscreteLQGProblem` of a delayed sampling and its noise model."""
+    Q, N, R = ds.cost_blocks()
+    return DiscreteLQGProblem(ds.Ad, ds.B0, ds.B1, Q, R, N, Qn, Cy, Dy, Rn, ds.delay_s,
+                              filter_decay)
 
 
 @dataclass(frozen=True)
@@ -108,25 +206,20 @@ def lqg_controller(prob: DiscreteLQGProblem, dt_s: float) -> ControllerMatrices:
     """LQR plus a current-estimate Kalman filter (:mod:`design.riccati`), merged into one
     block.
 
-    The plant is augmented with the held previous command so the acceleration
-    measurements' feedthrough is modelled exactly. Controller input ``v = y``. The two
+    The plant is augmented with the previous command so the acceleration measurements'
+    feedthrough and the input delay are modelled exactly. Controller input ``v = y``. The two
     residuals are named ``lqr`` and ``kalman``.
     """
     n, m = prob.Bd.shape
-    A = np.zeros((n + m, n + m))
-    A[:n, :n] = prob.Ad
-    B = np.vstack([prob.Bd, np.eye(m)])
-    Q = np.zeros((n + m, n + m))
-    Q[:n, :n] = prob.Q
-    N = np.vstack([prob.N, np.zeros((m, m))])
-    lq = checked(dlqr(A, B, Q, prob.R, N), "LQ regulator")
+    A, B = prob.augmented()
+    lq = checked(dlqr(A, B, prob.Q, prob.R, prob.N), "LQ regulator")
     K = lq.K
     Cy = np.hstack([prob.Cy, prob.Dy])
     Qn = np.zeros((n + m, n + m))
     Qn[:n, :n] = prob.Qn
     Qn[n:, n:] = 1e-12 * np.eye(m)  # the held command is known exactly
-    kf = checked(kalman_predictor(A, Cy, Qn, prob.Rn), "Kalman filter")
-    P = kf.X  # a-priori covariance
+    kf = checked(kalman_predictor(A / prob.filter_decay, Cy, Qn, prob.Rn), "Kalman filter")
+    P = kf.X  # a-priori covariance (of the weighted model with filter_decay < 1)
     Mk = P @ Cy.T @ np.linalg.inv(Cy @ P @ Cy.T + prob.Rn)
     IminusMC = np.eye(n + m) - Mk @ Cy
     ABK = A - B @ K
@@ -140,15 +233,17 @@ def lqg_controller(prob: DiscreteLQGProblem, dt_s: float) -> ControllerMatrices:
 
 
 def closed_loop_radius(Ad: FloatArray, Bd: FloatArray, Cy: FloatArray, Dy: FloatArray,
-                       ctrl: ControllerMatrices) -> float:
-    """Spectral radius of plant + controller (plant measurement sees the held command)."""
+                       ctrl: ControllerMatrices, Bprev: FloatArray | None = None) -> float:
+    """Spectral radius of plant + controller (plant measurement sees the held command;
+    ``Bprev``: the previous command's share of the period, an input delay)."""
     n, m = Bd.shape
     nc = ctrl.A.shape[0]
+    Bp = np.zeros((n, m)) if Bprev is None else Bprev
     # states [x, u_prev, xc]; u = Cc xc + Dc (Cy x + Dy u_prev)
     Ku_x = ctrl.D @ Cy
     Ku_u = ctrl.D @ Dy
     Ku_c = ctrl.C
-    top = np.hstack([Ad + Bd @ Ku_x, Bd @ Ku_u, Bd @ Ku_c])
+    top = np.hstack([Ad + Bd @ Ku_x, Bp + Bd @ Ku_u, Bd @ Ku_c])
     mid = np.hstack([Ku_x, Ku_u, Ku_c])
     bot = np.hstack([ctrl.B @ Cy, ctrl.B @ Dy, ctrl.A])
     Acl = np.vstack([top, mid, bot])
@@ -159,7 +254,7 @@ def closed_loop_radius(Ad: FloatArray, Bd: FloatArray, Cy: FloatArray, Dy: Float
 def stable_lqg(prob: DiscreteLQGProblem, dt_s: float, what: str) -> ControllerMatrices:
     """:func:`lqg_controller` with the closed loop on the plant checked stable."""
     ctrl = lqg_controller(prob, dt_s)
-    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl)
+    rho = closed_loop_radius(prob.Ad, prob.Bd, prob.Cy, prob.Dy, ctrl, prob.Bprev)
     if rho >= 1.0:
         raise RuntimeError(f"{what} closed loop unstable (spectral radius {rho:.4f})")
     return ControllerMatrices(ctrl.A, ctrl.B, ctrl.C, ctrl.D, dt_s, rho, ctrl.residuals)

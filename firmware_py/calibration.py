@@ -30,7 +30,7 @@ CALIBRATION_DIR = Path(str(importlib.resources.files("firmware_py") / "calibrati
 KINDS = ("4wics", "centralized", "centralized-preview")
 # D_apply: the plant applies every wheel's command of cycle k at t_k + D_apply (logical
 # execution time); a calibration without the field gets this (s)
-DEFAULT_APPLY_DELAY_S = 0.01
+DEFAULT_APPLY_DELAY_S = 0.007
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,9 @@ class Calibration:
     centralized_preview: CentralPreviewCalibration | None = None
     # when a command of cycle k takes effect: t_k + apply_delay_s (s, 0 <= D <= period)
     apply_delay_s: float = DEFAULT_APPLY_DELAY_S
+    # the input delay the gains were designed for (s); a run at another D_apply is not the
+    # loop they were designed for
+    design_input_delay_s: float = 0.0
 
     @property
     def control_period_ns(self) -> int:
@@ -286,9 +289,11 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
     try:
         dt_s = float(data["control_period_s"])
         apply_s = float(data.get("apply_delay_s", DEFAULT_APPLY_DELAY_S))
-        if not (math.isfinite(apply_s) and 0.0 <= apply_s <= dt_s):
-            raise ValueError(f"calibration apply_delay_s {apply_s} must be in [0, "
-                             f"control_period_s = {dt_s}] s")
+        design_s = float(data.get("design_input_delay_s", 0.0))
+        for name, v in (("apply_delay_s", apply_s), ("design_input_delay_s", design_s)):
+            if not (math.isfinite(v) and 0.0 <= v <= dt_s):
+                raise ValueError(f"calibration {name} {v} must be in [0, "
+                                 f"control_period_s = {dt_s}] s")
         lim = data["limits"]
         common: dict[str, Any] = dict(
             kind=kind,
@@ -299,6 +304,7 @@ def calibration_from_dict(data: Mapping[str, Any], expected_fingerprint: str | N
             design_speed_m_s=float(data["design_speed_m_s"]),
             limits=ForceLimits(float(lim["force_max_N"]), float(lim["force_rate_max_N_s"])),
             apply_delay_s=apply_s,
+            design_input_delay_s=design_s,
         )
         if kind == "4wics":
             loc = data["local"]

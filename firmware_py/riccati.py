@@ -5,7 +5,8 @@ scaling, relative residual), in pure Python on lists of row lists of floats, so 
 ECU (or MicroPython) can redesign its own controller when the sprung-mass estimate
 changes. :func:`lqg_controller` and :func:`hinf_controller` build the same controller
 blocks as the offline design (:mod:`design.sampled`, :mod:`design.riccati`) from the
-discrete model; :func:`expm`, :func:`zoh`, :func:`foh`, :func:`van_loan_cost` and
+discrete model; :func:`expm`, :func:`zoh`, :func:`foh`, :func:`van_loan_cost`,
+:func:`delayed_sampling` (a command acting part of the period late) and
 :func:`van_loan_noise` build that model from the continuous one.
 
 Conventions (see :mod:`design.riccati` for the derivations):
@@ -45,6 +46,7 @@ RESIDUAL_LIMIT = 1e-10
 MAX_ITER = 100
 SCALE_EXP_LIMIT = 60
 STABLE_DECAY = 1e-6  # ||A_k|| of the doubling at convergence, relative: a stabilizing solution
+SETTLE_ITER = 4  # iterations after H_k settled for A_k to decay (design.riccati.SETTLE_ITER)
 PSD_REL_TOL = 1e-9  # X >= 0 test: Cholesky of X + tol * max|X_ii| * I
 REFINE_ABOVE = 1e-11  # above this, one Newton step (the design's worst is 8e-13: untouched)
 _FLOPS = [0]
@@ -366,6 +368,55 @@ def van_loan_cost(A, B, H, dt_s):
     return block(0, n, 0, n, W), block(n, k, n, k, W), block(0, n, n, k, W)
 
 
+def _van_loan(F, H, tau_s):
+    # type: (list, list, float) -> tuple
+    """``(e^{F tau}, int_0^tau e^{F's} H e^{Fs} ds)`` (:func:`design.sampled.van_loan`)."""
+    k = len(F)
+    M = zeros(2 * k, 2 * k)
+    for i in range(k):
+        for j in range(k):
+            M[i][j] = -F[j][i] * tau_s
+    put(M, 0, k, scale(H, tau_s))
+    put(M, k, k, scale(F, tau_s))
+    E = expm(M)
+    Ef = block(k, 2 * k, k, 2 * k, E)
+    return Ef, sym(matmul_tn(Ef, block(0, k, k, 2 * k, E)))
+
+
+def delayed_sampling(A, B, H, dt_s, delay_s, r_force):
+    # type: (list, list, list, float, float, float) -> tuple
+    """One period whose command acts from ``delay_s`` on, the previous one before
+    (:func:`design.sampled.delayed_sampling`): ``(Ad, B0, B1, Q, N, R)`` with ``x+ = Ad x
+    + B1 u_prev + B0 u`` and the cost ``[x; u]' H [x; u] + r_force |u|^2`` integrated
+    piecewise, as ``xi' Q xi + 2 xi' N u + u' R u`` over ``xi = [x; u_prev]``."""
+    n, m = len(A), len(B[0])
+    k = n + 2 * m
+
+    def piece(col):
+        # type: (int) -> tuple
+        F = zeros(k, k)
+        put(F, 0, 0, A)
+        put(F, 0, col, B)
+        idx = list(range(n)) + list(range(col, col + m))
+        Hk = zeros(k, k)
+        for a, i in enumerate(idx):
+            for b, j in enumerate(idx):
+                Hk[i][j] = H[a][b]
+        for j in range(col, col + m):
+            Hk[j][j] += r_force
+        return F, Hk
+
+    F1, H1 = piece(n)
+    F2, H2 = piece(n + m)
+    E1, W1 = _van_loan(F1, H1, delay_s)
+    E2, W2 = _van_loan(F2, H2, dt_s - delay_s)
+    E = matmul(E2, E1)
+    W = sym(add(W1, matmul_tn(E1, matmul(W2, E1))))
+    j = n + m
+    return (block(0, n, 0, n, E), block(0, n, j, k, E), block(0, n, n, j, E),
+            block(0, j, 0, j, W), block(0, j, j, k, W), block(j, k, j, k, W))
+
+
 def van_loan_noise(A, GWG, dt_s):
     # type: (list, list, float) -> list
     """Covariance over one period of the response to white noise ``G W G'``
@@ -444,6 +495,7 @@ def sda(A, G, H, tol=1e-15, max_iter=MAX_ITER):
     Ak, Gk, Hk = copy(A), sym(G), sym(H)
     a0 = max(norm_fro(A), 1.0)
     last = float("inf")
+    settle = 0
     for it in range(1, max_iter + 1):
         W = matmul(Gk, Hk)
         for i in range(n):
@@ -460,10 +512,12 @@ def sda(A, G, H, tol=1e-15, max_iter=MAX_ITER):
         change = norm_fro(sub(Hn, Hk)) / nh if nh > 0.0 else 0.0
         Hk = Hn
         if change <= tol or (change < 1e-10 and change >= last):
-            if norm_fro(Ak) > STABLE_DECAY * a0:
+            if norm_fro(Ak) <= STABLE_DECAY * a0:
+                return Hk, it
+            settle += 1  # H_k settled first: A_k squares on while it decays
+            if settle > SETTLE_ITER:
                 raise RiccatiError("no stabilizing solution (the doubling's A_k does not "
                                    "decay)")
-            return Hk, it
         last = change
     raise RiccatiError("doubling did not converge in %d iterations" % max_iter)
 
@@ -558,26 +612,27 @@ def checked(sol, what):
 
 # -- syntheses ---------------------------------------------------------------------------
 
-def lqg_controller(Ad, Bd, Q, R, N, Qn, Cy, Dy, Rn):
-    # type: (list, list, list, list, list, list, list, list, list) -> tuple
+def lqg_controller(Ad, Bd, Bprev, Q, R, N, Qn, Cy, Dy, Rn, filter_decay=1.0):
+    # type: (list, list, list, list, list, list, list, list, list, list, float) -> tuple
     """LQ regulator + current-estimate Kalman filter merged into one block, on the plant
-    augmented with the held command (:func:`design.sampled.lqg_controller`). Returns
-    ``(Ac, Bc, Cc, Dc, (lqr residual, kalman residual))``; input ``v = y``."""
+    augmented with the previous command (:func:`design.sampled.lqg_controller`; ``Q``,
+    ``N`` over ``[x; u_prev]``, ``Bprev`` its share of the period, ``filter_decay`` the
+    filter's prescribed degree of stability). Returns ``(Ac, Bc, Cc, Dc, (lqr residual,
+    kalman residual))``; input ``v = y``."""
     n, m = len(Bd), len(Bd[0])
     k = n + m
     A = zeros(k, k)
     put(A, 0, 0, Ad)
+    put(A, 0, n, Bprev)
     B = vstack(Bd, eye(m))
-    Qa = zeros(k, k)
-    put(Qa, 0, 0, Q)
-    Na = vstack(N, zeros(m, m))
-    lq = checked(solve_dare(A, B, Qa, R, Na), "LQ regulator")
+    lq = checked(solve_dare(A, B, Q, R, N), "LQ regulator")
     C = hstack(Cy, Dy)
     Qna = zeros(k, k)
     put(Qna, 0, 0, Qn)
     for i in range(n, k):
         Qna[i][i] = 1e-12  # the held command is known exactly
-    kf = checked(solve_dare(transpose(A), transpose(C), Qna, Rn), "Kalman filter")
+    Aw = A if filter_decay == 1.0 else scale(A, 1.0 / filter_decay)
+    kf = checked(solve_dare(transpose(Aw), transpose(C), Qna, Rn), "Kalman filter")
     P = kf.X
     PC = matmul(P, transpose(C))
     Mk = transpose(solve(add(matmul(C, PC), Rn), transpose(PC)))  # P C'(C P C' + Rn)^-1

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.comm import codec
+from firmware_py.comm.let import LetTable
 from fourwics_contract import CYCLE_MOD, WHEELS
 from hil.analysis.timing import extract_raw
 from hil.mcap_log import FrameArrays
@@ -157,3 +158,42 @@ def collect_misses(node_stats: Mapping[str, Mapping[str, Any] | None],
 def miss_keys(misses: Iterable[Mapping[str, Any]]) -> tuple[tuple[str, int, str], ...]:
     """The ``(receiver DBC node, cycle, message)`` of each miss (``SimConfig.misses``)."""
     return tuple(sorted({(str(m["node"]), int(m["cycle"]), str(m["frame"])) for m in misses}))
+
+
+def arrival_offsets_ns(fa: FrameArrays, messages: Iterable[str], period_ns: int,
+                       t0_ns: int) -> dict[str, np.ndarray]:
+    """Each logged frame of ``messages`` (real time): its log time after its own cycle's
+    instant (ns; cycles by :func:`frame_cycles` from cycle 0's instant ``t0_ns``)."""
+    db = codec.get_database()
+    out: dict[str, np.ndarray] = {}
+    for name in messages:
+        spec = db.spec(name)
+        rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
+                              & ~fa.is_error_frame & (fa.length == spec.dlc))
+        if rows.size == 0:
+            continue
+        rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
+        times = fa.log_time_ns[rows].astype(np.int64)
+        index = extract_raw(fa.data[rows], spec.message.get_signal_by_name(CYCLE_SIGNAL))
+        cycles = frame_cycles(index, times, period_ns, t0_ns)
+        out[name] = times - (t0_ns + cycles * period_ns)
+    return out
+
+
+def smallest_apply_delay_ns(latest_ns: Mapping[str, int], period_ns: int, schedule: str,
+                            tick_ns: int = 1_000_000) -> int | None:
+    """The smallest D_apply (a whole number of ``tick_ns``, at most the period) whose LET
+    windows every frame of a run fell in: each message's latest arrival after its
+    cycle's instant (``latest_ns``, ns) before its earliest same-cycle give-up instant at
+    that D_apply (:class:`firmware_py.comm.let.LetTable`). The ECUs compute as soon as a
+    cycle's inputs are there, so a run without misses sends the same frames at the same
+    times under any D_apply whose windows hold them. None: not even one period."""
+    for d in range(tick_ns, period_ns + 1, tick_ns):
+        table = LetTable(period_ns, d, schedule)
+        try:
+            table.check()
+        except ValueError:
+            continue
+        if all(t < table.window_end[m] for m, t in latest_ns.items() if m in table.window_end):
+            return d
+    return None

@@ -64,6 +64,7 @@ from hil.runtime.ecu_runner import (
 from hil.runtime.node import NodeBase
 from plant_sim.cycle import Forces, PlantCycle
 from plant_sim.loop import PlantLoop, Sample
+from plant_sim.sensors import SensorNoiseSource, noise_for
 
 log = logging.getLogger("fourwics.plant")
 
@@ -106,6 +107,8 @@ class PlantNode(NodeBase):
         self.n_cycles = int(round(duration_s(cfg) * 1e9 / self.period_ns))
         self.loop_ = PlantLoop(setup.params, setup.road, self.n_cycles, self.spc, PLANT_DT_S,
                                preview_lookahead_m(setup.calibration))
+        # the sensors' errors of every cycle, as the offline runner draws them
+        self.noise = SensorNoiseSource(noise_for(cfg.sensor_noise), cfg.seed, self.n_cycles)
         self.n_steps = self.loop_.n_steps
         self.bank = WheelBank(cfg.controller, cal.limits if cal else None, self.period_ns)
         self.wheels = self.bank.wheels
@@ -114,6 +117,8 @@ class PlantNode(NodeBase):
         db = get_database()
         self._sensor_ids = {db.spec(m).frame_id: i for m, i in self.bank.sensor_index.items()}
         self.wheel_misses = [MissRecord() for _ in self.wheels]
+        # realtime: each command's arrival (receive stamp) after its cycle's instant (us)
+        self.arrival_us: list[list[int]] = [[] for _ in self.wheels]
         self.expected = cfg.controller_nodes
         self.cycle = -1
         self.answered = [True] * 4
@@ -164,6 +169,7 @@ class PlantNode(NodeBase):
         if self._t0_ns is not None:
             stamp = round(msg.timestamp * 1e9) - self._t0_ns
             k = latest_cycle(index, (stamp + self.period_ns // 2) // self.period_ns)
+            self.arrival_us[i].append((stamp - k * self.period_ns) // 1000)
             instant = k * self.period_ns + self.apply_delay_ns
             lateness = stamp - instant
             if lateness < 0 and k <= self._actuated:  # in time, but the plant was late
@@ -236,7 +242,7 @@ class PlantNode(NodeBase):
             if not self.answered[i]:
                 self.missing[i] += 1
         self.cycle = k
-        meas = measurements(sample)
+        meas = measurements(sample, self.noise.row(k))
         self.bank.sense(sample.bump_stop, sample.lift_off)
         self._record_body(k, meas)
         frames = [(self.offsets_ns[name] if self._t0_ns is not None else 0,
@@ -392,6 +398,11 @@ class PlantNode(NodeBase):
                          "wait_ms": p50_p99_max(self.lockstep_wait_ns, 1e-6)},
             "release": self.release_stats(),
             "let": self.let_stats(),
+            "t0_epoch_ns": self._t0_ns,  # realtime: cycle 0's instant on the stamps' clock
+            # per command message (the wheels' inputs), in wheel order
+            "command_arrival_us": {w.cmd_msg: a for w, a in zip(self.wheels, self.arrival_us,
+                                                                 strict=True)
+                                   if w.cmd_msg is not None and a},
         }
         if loop.tick:
             plant = loop.result()

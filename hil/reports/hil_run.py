@@ -26,17 +26,19 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
 from firmware_py.comm import codec
 from firmware_py.comm.let import LetTable, let_table
 from firmware_py.ecu.table import calibration_kind
 from hil.analysis.counters import counter_steps
 from hil.analysis.let import (
     OfflineTwin,
+    arrival_offsets_ns,
     collect_misses,
     compare_frames,
     frames_by_cycle,
     miss_keys,
+    smallest_apply_delay_ns,
 )
 from hil.analysis.ride import (
     BODY_SIGNAL_SOURCES,
@@ -47,6 +49,7 @@ from hil.analysis.ride import (
     rms,
 )
 from hil.analysis.slots import slot_report
+from hil.analysis.stats import percentile
 from hil.analysis.timing import (
     TimingConfig,
     TimingResult,
@@ -64,7 +67,7 @@ from hil.harness.run_folder import (
     node_dir,
 )
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
-from hil.rig.calibration import controller_calibration
+from hil.rig.calibration import controller_calibration, delay_warning
 from hil.runtime.config import DBC_NODES, RunConfig
 from plant_sim.params import load_params
 
@@ -568,16 +571,55 @@ def timer_section(floor: Mapping[str, Any] | None) -> dict[str, Any]:
 MISSES_IN_REPORT = 1000  # misses listed in report.json (all are in the nodes' stats)
 
 
+def run_calibration(cfg: RunConfig) -> Calibration | None:
+    """The calibration run ``cfg`` ran on (None: passive)."""
+    return controller_calibration(cfg.controller, load_params(cfg.params_path),
+                                  cfg.calibration_4wics if calibration_kind(cfg.controller)
+                                  == "4wics" else cfg.calibration_centralized)
+
+
 def run_let(cfg: RunConfig) -> LetTable:
     """The LET table run ``cfg`` ran on: its calibration's period and D_apply, its
     schedule (passive: the DBC period and the default D_apply)."""
-    cal = controller_calibration(cfg.controller, load_params(cfg.params_path),
-                                 cfg.calibration_4wics if calibration_kind(cfg.controller)
-                                 == "4wics" else cfg.calibration_centralized)
+    cal = run_calibration(cfg)
     if cal is None:
         return let_table(codec.get_database().spec("WheelSensor_FR").cycle_time_ns,
                          round(DEFAULT_APPLY_DELAY_S * 1e9), cfg.schedule)
     return let_table(cal.control_period_ns, cal.apply_delay_ns, cfg.schedule)
+
+
+def _quantiles_ms(values_us: Any) -> dict[str, Any]:
+    a = np.asarray(values_us, dtype=np.float64)
+    return {"n": int(a.size), "p50": percentile(a, 50, 1e-3), "p99": percentile(a, 99, 1e-3),
+            "p99.9": percentile(a, 99.9, 1e-3), "max": percentile(a, 100, 1e-3)}
+
+
+def arrival_section(table: LetTable, fa: FrameArrays,
+                    plant_result: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """Real time: when each wheel's command arrived after its cycle's instant (the plant's
+    receive stamps: p50, p99, p99.9, max, ms), every control-rate message's latest arrival
+    in the log, and the smallest D_apply this run would have met with 0 misses
+    (:func:`hil.analysis.let.smallest_apply_delay_ns`; the logger's receive times stand
+    for the other receivers', the commands' are the plant's own)."""
+    t0 = (plant_result or {}).get("t0_epoch_ns")
+    if t0 is None:
+        return None
+    arrivals = arrival_offsets_ns(fa, table.messages(), table.period_ns, int(t0))
+    latest = {m: int(a.max()) for m, a in arrivals.items() if a.size}
+    per_wheel = {}
+    for msg, us in ((plant_result or {}).get("command_arrival_us") or {}).items():
+        per_wheel[msg] = _quantiles_ms(us)
+        if us:
+            latest[msg] = max(latest.get(msg, 0), int(max(us)) * 1000)
+    d = smallest_apply_delay_ns(latest, table.period_ns, table.schedule)
+    return {"command_arrival_ms": per_wheel,
+            "latest_arrival_ms": {m: v / 1e6 for m, v in sorted(latest.items())},
+            "smallest_apply_delay_ms": None if d is None else d / 1e6,
+            "smallest_apply_delay_note": (
+                "the smallest whole-ms D_apply whose LET windows (same schedule, "
+                "releases from the DBC) every frame of this run fell in: the latest arrival "
+                "of each message after its cycle's instant (logger receive times; commands: "
+                "the plant's receive stamps) before its earliest give-up instant")}
 
 
 def _slot_check(fa: FrameArrays, slots: dict[str, Slot]) -> dict[str, Any]:
@@ -602,6 +644,7 @@ def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
     byte, cycle by cycle, with the offline run and with the offline run re-simulated
     with exactly those misses (see :mod:`hil.analysis.let`)."""
     table = run_let(cfg)
+    cal = run_calibration(cfg)
     misses = collect_misses({n: p.get("node_stats") for n, p in processes.items()},
                             plant_result)
     by_frame: dict[str, int] = {}
@@ -610,11 +653,16 @@ def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
     first_miss = misses[0]["cycle"] if misses else None
     out: dict[str, Any] = {
         "apply_delay_ms": table.apply_delay_ns / 1e6, "schedule": table.schedule,
+        "design_input_delay_ms": None if cal is None else cal.design_input_delay_s * 1e3,
+        "delay_warning": None if cal is None else delay_warning(
+            cal.calibration_version, cal.apply_delay_s, cal.design_input_delay_s),
         "windows_ms": {m: [r / 1e6, e / 1e6] for m in table.messages()
                        for r, e in (table.window_ns(m),)},
         "miss_count": len(misses), "misses_by_frame": by_frame, "first_miss_cycle": first_miss,
         "misses": misses[:MISSES_IN_REPORT], "misses_listed": min(len(misses), MISSES_IN_REPORT),
     }
+    if cfg.clock == "realtime":
+        out["arrival"] = arrival_section(table, fa, plant_result)
     if twin is None:
         out["explained"] = None
         return out
@@ -745,6 +793,7 @@ def summary_lines(report: Mapping[str, Any]) -> list[str]:
         lines.append(f"  {_verdict(t['pass']):<4} {name:<30} {_target_value(t):<24} "
                      f"({t['limit']})")
     lines.append(f"  targets: {_verdict(report['targets']['all_pass'])}")
+    lines += ["  " + line for line in delay_lines(report.get("let", {}))]
     procs = report.get("processes", {})
     cpu = [f"{n} {p['cpu_percent_run']:.1f}%" for n, p in procs.items()
            if p.get("cpu_percent_run") is not None]
@@ -824,6 +873,16 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
     if off.get("max_abs_band_difference_percent") is not None:
         out += ["", f"Band RMS 1-10 Hz (driver, heave, pitch, roll): largest |difference| "
                 f"{off['max_abs_band_difference_percent']:.2f} %."]
+    out += ["", "## Apply delay and command arrival", "", *delay_lines(report.get("let", {}))]
+    arr = (report.get("let") or {}).get("arrival")
+    if arr:
+        out += ["", "| command | frames | p50 ms | p99 ms | p99.9 ms | max ms |",
+                "|---|---:|---:|---:|---:|---:|"]
+        for m, q in arr["command_arrival_ms"].items():
+            out.append(f"| {m} | {q['n']} | {_f(q['p50'])} | {_f(q['p99'])} | "
+                       f"{_f(q['p99.9'])} | {_f(q['max'])} |")
+        out += ["", "Arrival after the cycle's instant t_k (the plant's receive stamps). "
+                + arr["smallest_apply_delay_note"] + "."]
     out += ["", *floor_lines(report.get("transport_floor", {}))]
     out += ["", *timer_lines(report.get("timer_floor", {}))]
     rt = report.get("realtime", {})
@@ -846,6 +905,27 @@ def markdown_report(report: Mapping[str, Any], timing: TimingResult) -> str:
 
 
 # -- plots ---------------------------------------------------------------------------
+
+
+def delay_lines(let: Mapping[str, Any]) -> list[str]:
+    """D_apply as run, the delay the calibration was designed for (a warning when they
+    differ), and the commands' latest arrival with the smallest D_apply they allow."""
+    if "apply_delay_ms" not in let:
+        return []
+    design = let.get("design_input_delay_ms")
+    lines = [f"D_apply {let['apply_delay_ms']:g} ms (calibration designed for "
+             f"{'-' if design is None else f'{design:g}'} ms)"]
+    if let.get("delay_warning"):
+        lines.append(str(let["delay_warning"]))
+    arr = let.get("arrival")
+    if arr:
+        latest = max((q["max"] for q in arr["command_arrival_ms"].values()
+                      if q["max"] is not None), default=None)
+        smallest = arr["smallest_apply_delay_ms"]
+        lines.append(f"commands in by {_f(latest)} ms after t_k (latest, every wheel); the "
+                     f"smallest D_apply this run would have met with 0 misses: "
+                     f"{'none' if smallest is None else f'{smallest:g} ms'}")
+    return lines
 
 
 def floor_lines(floor: Mapping[str, Any]) -> list[str]:

@@ -16,6 +16,7 @@ vibration control"; ``ratio_4wics_to_centralized_preview`` is 4WICS / the fair b
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -68,21 +69,23 @@ class CompareRuns:
 def run_compare(scenario: str, *, speed_kmh: float | None = None,
                 duration_s: float | None = None, seed: int = 0,
                 params: VehicleParams = PAPER,
-                runner: Callable[..., tuple[SimResult, float]] | None = None) -> CompareRuns:
-    """Run passive, centralized and 4WICS on the same road.
+                runner: Callable[..., tuple[SimResult, float]] | None = None,
+                sensor_noise: bool = True) -> CompareRuns:
+    """Run passive, centralized and 4WICS on the same road (``sensor_noise``: the
+    sensors' noise, seeded by ``seed``, or the paper's ideal sensors).
 
     ``runner(cfg, road=...) -> (result, wall_s)`` runs one configuration (the CLI passes
     one with progress output); the default calls :func:`run_offline` and times it.
     """
     base = SimConfig(scenario=scenario, controller="passive", speed_kmh=speed_kmh,
-                     duration_s=duration_s, seed=seed, params=params)
+                     duration_s=duration_s, seed=seed, params=params,
+                     sensor_noise=sensor_noise)
     road = make_road(scenario, speed_kmh=speed_kmh, duration_s=base.resolved_duration_s,
                      seed=seed, params=params)
     results: dict[str, SimResult] = {}
     walls: dict[str, float] = {}
     for name in CONTROLLERS:
-        cfg = SimConfig(scenario=scenario, controller=name, speed_kmh=speed_kmh,
-                        duration_s=duration_s, seed=seed, params=params)
+        cfg = dataclasses.replace(base, controller=name)
         if runner is None:
             import time
 
@@ -276,6 +279,12 @@ def compare_report(runs: CompareRuns) -> dict[str, Any]:
         "seed": any_res.config.seed,
         "vehicle": runs.params.name,
         "calibration_versions": {n: r.calibration_version for n, r in runs.results.items()},
+        "sensor_noise": any_res.config.sensor_noise,
+        # D_apply as run and the input delay each calibration was designed for (ms)
+        "apply_delay_ms": {n: r.apply_delay_s * 1e3 for n, r in runs.results.items()},
+        "design_input_delay_ms": {n: None if r.design_input_delay_s is None
+                                  else r.design_input_delay_s * 1e3
+                                  for n, r in runs.results.items()},
         "wall_time_s": dict(runs.wall_s),
         "controllers": controllers,
         "reduction_vs_passive_percent": reductions,

@@ -28,6 +28,7 @@ def config_dict(cfg: SimConfig) -> dict[str, Any]:
         "vehicle_fingerprint": fingerprint(cfg.params),
         "payload_kg": cfg.payload_kg,
         "calibration_path": None if cfg.calibration_path is None else str(cfg.calibration_path),
+        "sensor_noise": cfg.sensor_noise,
     }
 
 
@@ -50,6 +51,8 @@ def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
     """The ``fourwics sim`` JSON document."""
     cfg = config_dict(res.config)
     cfg["apply_delay_s"] = res.apply_delay_s  # D_apply as run (given, or the calibration's)
+    cfg["design_input_delay_s"] = res.design_input_delay_s  # what the gains were designed for
+    cfg["delay_warning"] = res.delay_warning
     return {
         "format": "fourwics-sim",
         "config": cfg,

@@ -53,3 +53,15 @@ def preview_lookahead_m(cal: Calibration | None) -> float:
     if cal is not None and cal.centralized_preview is not None:
         return cal.centralized_preview.lookahead_m
     return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
+
+
+
+def delay_warning(version: str | None, apply_delay_s: float,
+                  design_input_delay_s: float | None) -> str | None:
+    """One warning line when a run applies its commands at another D_apply than the input
+    delay its calibration ``version`` was designed for (None: they agree, or passive)."""
+    if design_input_delay_s is None or abs(apply_delay_s - design_input_delay_s) <= 1e-9:
+        return None
+    return (f"warning: D_apply {apply_delay_s * 1e3:g} ms, but calibration {version} was "
+            f"designed for an input delay of {design_input_delay_s * 1e3:g} ms: its loop is "
+            "not the one it was designed for")

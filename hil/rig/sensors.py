@@ -2,28 +2,39 @@
 
 What the wheel ECUs and the body ECU send at a control instant: the plant's
 :class:`~plant_sim.loop.Sample` as the ECUs' typed measurements
-(:class:`~firmware_py.signals.VehicleMeasurements`), then as DBC message name and
-signals (the codec encodes them); the wheel ECUs' sensed events (bump stop, lift-off)
-for their WheelStatus fault bits.
+(:class:`~firmware_py.signals.VehicleMeasurements`) with each sensor's measurement error
+(:mod:`plant_sim.sensors`: that cycle's row of the run's seeded noise table, the same in
+every runner), then as DBC message name and signals (the codec encodes them); the wheel
+ECUs' sensed events (bump stop, lift-off) for their WheelStatus fault bits.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 from firmware_py.comm.codec import SignalValue, WheelFault
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 from fourwics_contract import CYCLE_MOD, WHEELS
 from plant_sim.loop import Sample
+from plant_sim.sensors import N_BODY_CHANNELS, N_CHANNELS, N_WHEEL_CHANNELS
+
+assert (N_WHEEL_CHANNELS, N_BODY_CHANNELS) == (5, 6)  # the layout measurements() reads
+_IDEAL = (0.0,) * N_CHANNELS
 
 SensorFrame = tuple[str, str, dict[str, SignalValue]]  # (DBC sender, message, signals)
 
 
-def measurements(s: Sample) -> VehicleMeasurements:
-    """What the controllers of the car can measure at one control sample."""
-    w0, w1, w2, w3 = (WheelSensors(s.corner_sprung_acc_m_s2[i], s.unsprung_acc_m_s2[i],
-                                   s.travel_m[i], s.travel_rate_m_s[i],
-                                   s.corner_lateral_m_s2[i]) for i in range(4))
-    body = BodySensors(s.heave_m_s2, s.lateral_m_s2, s.driver_m_s2, s.pitch_rad_s2,
-                       s.roll_rad_s2, s.yaw_rad_s2)
+def measurements(s: Sample, noise: Sequence[float] | None = None) -> VehicleMeasurements:
+    """What the controllers of the car can measure at one control sample; ``noise``: the
+    sensors' errors (:data:`plant_sim.sensors.N_CHANNELS` values, SI; None: ideal)."""
+    e = noise if noise is not None else _IDEAL
+    w0, w1, w2, w3 = (WheelSensors(s.corner_sprung_acc_m_s2[i] + e[5 * i],
+                                   s.unsprung_acc_m_s2[i] + e[5 * i + 1],
+                                   s.travel_m[i] + e[5 * i + 2],
+                                   s.travel_rate_m_s[i] + e[5 * i + 3],
+                                   s.corner_lateral_m_s2[i] + e[5 * i + 4]) for i in range(4))
+    body = BodySensors(s.heave_m_s2 + e[20], s.lateral_m_s2 + e[21], s.driver_m_s2 + e[22],
+                       s.pitch_rad_s2 + e[23], s.roll_rad_s2 + e[24], s.yaw_rad_s2 + e[25])
     return VehicleMeasurements((w0, w1, w2, w3), body, RoadPreview(*s.preview_m))
 
 

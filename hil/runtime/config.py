@@ -51,6 +51,8 @@ class RunConfig:
     topology: str = "single"
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
     keys_path: str | None = None  # SecOC key file (firmware_py.comm.keys); None: development
+    # the sensors' measurement noise (plant_sim.sensors, seeded by ``seed``); False: ideal
+    sensor_noise: bool = True
 
     def __post_init__(self) -> None:
         check_scenario(self.scenario)

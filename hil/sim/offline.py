@@ -37,7 +37,12 @@ from firmware_py.ecu.table import NODES, build_ecu, calibration_kind
 from firmware_py.signals import VehicleMeasurements
 from hil.analysis.let import COMPARED_MESSAGES, OfflineTwin
 from hil.analysis.ride import BODY_SIGNAL_SOURCES, plant_metrics
-from hil.rig.calibration import control_period_ns, controller_calibration, preview_lookahead_m
+from hil.rig.calibration import (
+    control_period_ns,
+    controller_calibration,
+    delay_warning,
+    preview_lookahead_m,
+)
 from hil.rig.sensors import measurements, sensor_frames
 from hil.rig.wheels import WheelBank
 from hil.runtime.config import RunConfig
@@ -45,6 +50,7 @@ from plant_sim.cycle import Forces, PlantCycle
 from plant_sim.loop import PlantLoop, PlantResult, Sample, default_duration_s
 from plant_sim.params import PAPER, VehicleParams, fingerprint, load_params, with_payload
 from plant_sim.roads import Road, check_scenario, make_road
+from plant_sim.sensors import SensorNoiseSource, noise_for
 
 FloatArray = NDArray[np.float64]
 # the controller configurations of the node table, in report order ("locals-only" is
@@ -80,6 +86,9 @@ class SimConfig:
     # (receiver DBC node, cycle, message): frames that miss their instant there
     misses: tuple[tuple[str, int, str], ...] = ()
     keys_path: Path | None = None  # SecOC key file (None: the development set)
+    # the sensors' measurement noise (plant_sim.sensors.SENSOR_NOISE, seeded by ``seed``);
+    # False: the paper's ideal sensors
+    sensor_noise: bool = True
 
     def __post_init__(self) -> None:
         check_scenario(self.scenario)
@@ -201,12 +210,19 @@ class SimResult:
     cycle_compute_ns: list[int] = field(default_factory=list)
     calibration_version: str | None = None
     apply_delay_s: float = 0.0  # the D_apply the run used
+    design_input_delay_s: float | None = None  # the calibration's (None: passive)
     misses: list[tuple[str, int, str]] = field(default_factory=list)  # ECU give-ups
     controller_stats: dict[str, Any] = field(default_factory=dict)  # e.g. clipped fractions
 
     @property
     def fs_hz(self) -> float:
         return self.plant.fs_hz
+
+    @property
+    def delay_warning(self) -> str | None:
+        """The one-line warning of a run at another D_apply than its design's (or None)."""
+        return delay_warning(self.calibration_version, self.apply_delay_s,
+                             self.design_input_delay_s)
 
     @property
     def t_s(self) -> FloatArray:
@@ -239,9 +255,11 @@ class InProcessEcus:
 
     def __init__(self, bus: CodecBus, wheels: WheelBank, period_ns: int,
                  clock_ns: Callable[[], int] | None = None,
-                 on_cycle: CycleHook | None = None) -> None:
+                 on_cycle: CycleHook | None = None,
+                 noise: SensorNoiseSource | None = None) -> None:
         self.bus = bus
         self.wheels = wheels
+        self.noise = noise
         self.period_ns = period_ns
         self.clock_ns = clock_ns
         self.on_cycle = on_cycle
@@ -252,7 +270,7 @@ class InProcessEcus:
 
     def send_sensors(self, k: int, sample: Sample) -> None:
         now = k * self.period_ns
-        self._meas = meas = measurements(sample)
+        self._meas = meas = measurements(sample, self.noise.row(k) if self.noise else None)
         self.wheels.sense(sample.bump_stop, sample.lift_off)
         self._t0 = self.clock_ns() if self.clock_ns is not None else 0
         for sender, name, signals in sensor_frames(meas, k):
@@ -321,7 +339,8 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
     bus = CodecBus([*ecus, *wheels.wheels], on_frame, period_ns, frozenset(cfg.misses),
                    load_keys(cfg.keys_path))
-    side = InProcessEcus(bus, wheels, period_ns, clock_ns, on_cycle)
+    noise = SensorNoiseSource(noise_for(cfg.sensor_noise), cfg.seed, n_cycles)
+    side = InProcessEcus(bus, wheels, period_ns, clock_ns, on_cycle, noise)
 
     def report(k: int) -> None:
         if progress is not None and k % 50 == 0:
@@ -329,7 +348,8 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
 
     plant = PlantCycle(loop, side, delay_steps).run(report)
     res = SimResult(cfg, plant, side.compute_ns, cal.calibration_version if cal else None,
-                    apply_delay_s=delay_steps * cfg.plant_dt_s, misses=side.misses)
+                    apply_delay_s=delay_steps * cfg.plant_dt_s, misses=side.misses,
+                    design_input_delay_s=cal.design_input_delay_s if cal else None)
     for ecu in ecus:
         stats = getattr(ecu, "stats", None)
         if callable(stats):
@@ -369,6 +389,7 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
     cal = None if cfg.calibration_path is None else str(cfg.calibration_path)
     run = RunConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     keys_path=None if cfg.keys_path is None else str(cfg.keys_path),
+                    sensor_noise=cfg.sensor_noise,
                     duration_s=cfg.resolved_duration_s, seed=cfg.seed, clock="lockstep",
                     bus="offline", params_path=params_path,
                     calibration_4wics=cal if cfg.controller == "4wics" else None,
@@ -403,7 +424,8 @@ def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] =
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
                     calibration_path=Path(cal) if cal else None, misses=misses,
-                    keys_path=Path(cfg.keys_path) if cfg.keys_path else None)
+                    keys_path=Path(cfg.keys_path) if cfg.keys_path else None,
+                    sensor_noise=cfg.sensor_noise)
     samples: dict[str, list[float]] = {k: [] for k in BODY_SIGNAL_SOURCES}
     db = get_database()
     compared = {db.spec(m).frame_id: m for m in COMPARED_MESSAGES}

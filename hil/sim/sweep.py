@@ -165,17 +165,20 @@ class SweepCase:
     controller: str
     duration_s: float | None = None  # None: the road's ``fourwics sim`` default
     params: VehicleParams = PAPER  # nominal vehicle (the calibrations' fingerprint)
+    sensor_noise: bool = True  # the sensors' noise (False: ideal sensors)
 
     def sim_config(self) -> SimConfig:
         return SimConfig(scenario=self.road, controller=self.controller,
                          speed_kmh=self.speed_kmh, duration_s=self.duration_s, seed=self.seed,
-                         params=self.params, payload_kg=self.payload_kg)
+                         params=self.params, payload_kg=self.payload_kg,
+                         sensor_noise=self.sensor_noise)
 
     def args(self) -> dict[str, Any]:
         """The case's arguments as JSON data (resolved duration)."""
         return {"road": self.road, "speed_kmh": self.speed_kmh, "payload_kg": self.payload_kg,
                 "seed": self.seed, "controller": self.controller,
-                "duration_s": self.sim_config().resolved_duration_s}
+                "duration_s": self.sim_config().resolved_duration_s,
+                "sensor_noise": self.sensor_noise}
 
     def condition(self) -> tuple[str, float, float]:
         """(road, speed, payload): the cases that differ only in seed and controller."""
@@ -193,6 +196,7 @@ class SweepGrid:
     controllers: tuple[str, ...]
     duration_s: float | None = None
     params: VehicleParams = PAPER
+    sensor_noise: bool = True
 
     def __post_init__(self) -> None:
         for name in ("roads", "speeds_kmh", "payloads_kg", "seeds", "controllers"):
@@ -203,7 +207,7 @@ class SweepGrid:
             raise ValueError(f"--duration must be a finite number > 0 s, got {self.duration_s}")
 
     def cases(self) -> list[SweepCase]:
-        return [SweepCase(r, v, p, s, c, self.duration_s, self.params)
+        return [SweepCase(r, v, p, s, c, self.duration_s, self.params, self.sensor_noise)
                 for r in self.roads for v in self.speeds_kmh for p in self.payloads_kg
                 for s in self.seeds for c in self.controllers]
 
@@ -211,7 +215,7 @@ class SweepGrid:
         return {"roads": list(self.roads), "speeds_kmh": list(self.speeds_kmh),
                 "payloads_kg": list(self.payloads_kg), "seeds": list(self.seeds),
                 "controllers": list(self.controllers), "duration_s": self.duration_s,
-                "vehicle_name": self.params.name,
+                "sensor_noise": self.sensor_noise, "vehicle_name": self.params.name,
                 "vehicle_fingerprint": fingerprint(self.params)}
 
 

@@ -1,14 +1,15 @@
-"""Comfort against road holding: a sweep of the road-holding weight of every controller.
+"""Comfort against road holding: a sweep of the one cost's tire-load weight, every design.
 
-For each weight ``q_tire`` (per m^2 of tire deflection: the term of the local quarter-car
-cost, :data:`design.quarter_car.LocalWeights.q_tire`, and the same term of the
-centralized designs' full-vehicle cost, :data:`design.full_vehicle.CentralWeights.q_tire`)
-every calibration is re-designed into a scratch directory (4WICS: the locals, then the
-center's feed-forward on the coupled car with those locals; the centralized LQG without
-and with preview), and 4WICS, the ``locals-only`` ablation, ``centralized`` and
-``centralized-preview`` run over the same road. Each point is (worst-corner dynamic tire
-load ratio, max travel, driver RMS): the Pareto front of each design family. The passive
-car is one point.
+Every design is stated against one cost (:class:`design.full_vehicle.CentralWeights`);
+this sweeps one scalar of it, the tire-deflection weight ``q_tire`` (per m^2), for all of
+them at once: the centralized designs' full-vehicle cost, the 4WICS locals' quarter-car
+form of it (:data:`design.quarter_car.LocalWeights.q_tire`) and the 4WICS feed-forward's
+tap fit (which minimises the one cost on the coupled car). Each weight re-designs every
+calibration into a scratch directory (for the shipped D_apply), then 4WICS, the
+``locals-only`` ablation, ``centralized`` and ``centralized-preview`` run over the same
+road. Each point is (worst-corner dynamic tire load ratio, max travel, driver RMS), with
+the one cost at the shipped weights (``reference_cost``): the front of each design
+family. The passive car is one point.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from hil.sim.offline import SimConfig, result_metrics, run_offline
 from plant_sim.params import PAPER, VehicleParams
 from plant_sim.roads import make_road
 
-DEFAULT_WEIGHTS: tuple[float, ...] = (2e4, 3e4, 4e4, 6e4, 1e5)
+DEFAULT_WEIGHTS: tuple[float, ...] = (5e3, 1e4, 2e4, 4e4, 8e4)
 # each controller and the calibration file it runs on
 SWEPT: tuple[tuple[str, str], ...] = (("4wics", "4wics"), ("locals-only", "4wics"),
                                       ("centralized", "centralized"),
@@ -34,23 +35,28 @@ SWEPT: tuple[tuple[str, str], ...] = (("4wics", "4wics"), ("locals-only", "4wics
 
 
 def _point(cfg: SimConfig, road: Any) -> dict[str, Any]:
-    m = result_metrics(run_offline(cfg, road=road))
+    from hil.reports.offline import reference_cost
+
+    res = run_offline(cfg, road=road)
+    m = result_metrics(res)
     dyn = m["dynamic_tire_load_ratio"]
     return {"driver_rms": m["rms"]["driver"], "heave_rms": m["rms"]["heave"],
             "pitch_rms": m["rms"]["pitch"], "roll_rms": m["rms"]["roll"],
             "dynamic_tire_load_ratio": dyn, "worst_dynamic_tire_load_ratio": max(dyn.values()),
-            "max_travel_m": m["max_travel_m"], "lift_off_steps": int(sum(m["lift_off_steps"]))}
+            "max_travel_m": m["max_travel_m"], "lift_off_steps": int(sum(m["lift_off_steps"])),
+            "reference_cost": reference_cost(res)["total"]}
 
 
 def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleParams = PAPER,
                  scenario: str = "c-road", duration_s: float = 60.0, seed: int = 0,
-                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                 progress: Callable[[str], None] | None = None,
+                 sensor_noise: bool = True) -> dict[str, Any]:
     """Design and run every weight; returns the ``tradeoff.json`` document."""
     if not weights or any(not w > 0.0 for w in weights):
         raise ValueError("road-holding weights must be > 0")
     road = make_road(scenario, duration_s=duration_s, seed=seed, params=params)
     base = SimConfig(scenario=scenario, controller="passive", duration_s=duration_s, seed=seed,
-                     params=params)
+                     params=params, sensor_noise=sensor_noise)
     passive = _point(base, road)
     shipped = DesignSettings()
     points = []
@@ -76,11 +82,13 @@ def run_tradeoff(weights: Sequence[float] = DEFAULT_WEIGHTS, *, params: VehicleP
             points.append(point)
     return {"format": "fourwics-tradeoff", "scenario": scenario, "road": road.name,
             "duration_s": duration_s, "seed": seed, "vehicle": params.name,
-            "weight": "q_tire (tire deflection, per m^2) of the local and of the centralized "
-                      "designs' cost",
+            "sensor_noise": sensor_noise, "apply_delay_s": shipped.apply_delay_s,
+            "weight": "q_tire (tire deflection, per m^2) of the one cost: every design's "
+                      "(the 4WICS locals' quarter-car cost and feed-forward fit, the "
+                      "centralized designs' cost)",
             "controllers": [name for name, _ in SWEPT],
-            "shipped_q_tire": LocalWeights().q_tire,
-            "shipped_q_tire_centralized": CentralWeights().q_tire, "passive": passive,
+            "shipped_q_tire": CentralWeights().q_tire,
+            "shipped_q_tire_local": LocalWeights().q_tire, "passive": passive,
             "points": points, "failed": failed}
 
 

@@ -8,28 +8,27 @@ import scipy.linalg as sl
 from hypothesis import assume
 from hypothesis import strategies as st
 
+from design.calibrate import DesignSettings
 from design.full_vehicle import CentralWeights
 from design.full_vehicle import lqg_problem as central_problem
 from design.quarter_car import LocalWeights, QuarterCar, lqg_problem
 from design.sampled import DiscreteLQGProblem
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
 from plant_sim.params import PAPER
 
 
 def _augmented(prob: DiscreteLQGProblem) -> dict[str, tuple[np.ndarray, ...]]:
-    """The two equations of :func:`design.sampled.lqg_controller` (held command state)."""
+    """The two equations of :func:`design.sampled.lqg_controller` (previous command state,
+    the filter on the model weighted by its prescribed degree of stability)."""
     n, m = prob.Bd.shape
-    A = np.zeros((n + m, n + m))
-    A[:n, :n] = prob.Ad
-    B = np.vstack([prob.Bd, np.eye(m)])
-    Q = np.zeros((n + m, n + m))
-    Q[:n, :n] = prob.Q
-    N = np.vstack([prob.N, np.zeros((m, m))])
+    A, B = prob.augmented()
     C = np.hstack([prob.Cy, prob.Dy])
     Qn = np.zeros((n + m, n + m))
     Qn[:n, :n] = prob.Qn
     Qn[n:, n:] = 1e-12 * np.eye(m)
-    return {"lqr": (A, B, Q, prob.R, N),
-            "kalman": (A.T, C.T, Qn, prob.Rn, np.zeros((n + m, C.shape[0])))}
+    return {"lqr": (A, B, prob.Q, prob.R, prob.N),
+            "kalman": ((A / prob.filter_decay).T, C.T, Qn, prob.Rn,
+                       np.zeros((n + m, C.shape[0])))}
 
 
 def quarter(i: int) -> QuarterCar:
@@ -41,9 +40,11 @@ def quarter(i: int) -> QuarterCar:
 def design_equations() -> dict[str, tuple[np.ndarray, ...]]:
     """Every Riccati equation of the shipped design (H-infinity at the shipped level)."""
     eqs = {}
-    for name, eq in _augmented(lqg_problem(quarter(2), LocalWeights(), 0.02)).items():
+    d = DEFAULT_APPLY_DELAY_S
+    rear = lqg_problem(quarter(2), LocalWeights(), 0.02, d, DesignSettings().coupling_force_N)
+    for name, eq in _augmented(rear).items():
         eqs[f"local {name}"] = eq
-    for name, eq in _augmented(central_problem(PAPER, CentralWeights(), 0.02)).items():
+    for name, eq in _augmented(central_problem(PAPER, CentralWeights(), 0.02, d)).items():
         eqs[f"centralized {name}"] = eq
     return eqs
 

@@ -11,6 +11,7 @@ road under each wheel (Fig. 9).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +44,11 @@ def run(args: argparse.Namespace) -> int:
         return simulate(c, args.quiet, label=f"compare {c.scenario} {c.controller}", road=road)
 
     runs = run_compare(cfg.scenario, speed_kmh=cfg.speed_kmh, duration_s=cfg.duration_s,
-                       seed=cfg.seed, params=cfg.params, runner=runner)
+                       seed=cfg.seed, params=cfg.params, runner=runner,
+                       sensor_noise=cfg.sensor_noise)
+    for r in runs.results.values():
+        if r.delay_warning:
+            print(r.delay_warning, file=sys.stderr)
     report = compare_report(runs)
     out: Path = args.out
     try:

@@ -2,8 +2,10 @@
 calibrations for a vehicle.
 
 Runs :func:`design.calibrate.write_calibrations` (local LQG / H-infinity, center
-reference model, centralized LQG, centralized LQG with preview) and prints each
-calibration's version and the closed-loop spectral radii (< 1: stable). Without
+reference model, centralized LQG, centralized LQG with preview), every design for the
+input delay D_apply it will run with, and prints each calibration's version, its delay,
+the spectral radius of its coupled closed loop (with that delay; a design above the
+limit is refused) and its worst Riccati residual. Without
 ``--out`` the shipped files in ``firmware_py/calibration/`` are rewritten, which is only
 allowed for the paper's parameter set (another vehicle's calibrations would make every
 default run refuse them).
@@ -12,12 +14,15 @@ default run refuse them).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import time
 import warnings
 from pathlib import Path
 from typing import Any
 
+from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
 from hil.cli import UserError
 from plant_sim.params import PAPER, fingerprint, load_params
 
@@ -38,6 +43,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--preview-lookahead", type=float, default=0.0, metavar="M",
                    help="range of the road-preview sensor ahead of the front axle in m "
                         "(default 0, the paper: the front road now); needs --out")
+    p.add_argument("--apply-delay-ms", type=float, metavar="MS",
+                   help="D_apply the calibrations run with and are designed for: a whole "
+                        "number of 1 ms ticks within the period (default: the shipped "
+                        f"{DEFAULT_APPLY_DELAY_S * 1e3:g} ms); another than the default "
+                        "needs --out")
     p.set_defaults(func=run)
 
 
@@ -46,6 +56,13 @@ def summarize(path: Path) -> list[str]:
     cal = json.loads(path.read_text())
     lines = [f"{path}: {cal['calibration_version']} (vehicle {cal['vehicle_name']}, "
              f"{cal['vehicle_fingerprint'][:12]})"]
+    check = cal.get("design_check", {})
+    if "coupled_closed_loop_spectral_radius" in check:
+        lines.append(f"  designed for D_apply {cal['design_input_delay_s'] * 1e3:g} ms (runs "
+                     f"at {cal['apply_delay_s'] * 1e3:g} ms): coupled closed loop "
+                     f"({check['coupled_closed_loop']}) spectral radius "
+                     f"{check['coupled_closed_loop_spectral_radius']:.6f} (limit "
+                     f"{check['coupled_radius_limit']:g})")
     if cal["kind"] == "4wics":
         for wheel, loc in cal["local"].items():
             gamma = f", gamma {loc['gamma']:.4g}" if "gamma" in loc else ""
@@ -54,13 +71,13 @@ def summarize(path: Path) -> list[str]:
         if "full_vehicle_closed_loop_spectral_radius" in cal:
             lines.append("  four locals on the full vehicle: closed-loop spectral radius "
                          f"{cal['full_vehicle_closed_loop_spectral_radius']:.6f}")
-        check = cal.get("center", {}).get("design_check")
-        if check:
+        center_check = cal.get("center", {}).get("design_check")
+        if center_check:
             se = cal["center"]["step_e"]
             lines.append(f"  center step E (gain {se['gain']:g}, leak {se['leak']:g}) on the "
                          f"coupled car: spectral radius "
-                         f"{check['step_e_closed_loop_spectral_radius']:.6f}")
-            r = check["rms_ratio_with_step_e_vs_zero_targets"]
+                         f"{center_check['step_e_closed_loop_spectral_radius']:.6f}")
+            r = center_check["rms_ratio_with_step_e_vs_zero_targets"]
             lines.append("  center vs zero targets on the design road (RMS ratio): " + ", ".join(
                 f"{k} {v:.3f}" for k, v in r.items()))
     elif cal["kind"] == "centralized-preview":
@@ -71,11 +88,10 @@ def summarize(path: Path) -> list[str]:
     else:
         lines.append(f"  centralized LQG: closed-loop spectral radius "
                      f"{cal['closed_loop_spectral_radius']:.6f}")
-    rc = cal.get("design_check", {})
-    if "riccati_worst_relative_residual" in rc:
-        lines.append(f"  Riccati equations: {len(rc['riccati_relative_residuals'])}, worst "
-                     f"relative residual {rc['riccati_worst_relative_residual']:.1e} (limit "
-                     f"{rc['riccati_residual_limit']:g})")
+    if "riccati_worst_relative_residual" in check:
+        lines.append(f"  Riccati equations: {len(check['riccati_relative_residuals'])}, worst "
+                     f"relative residual {check['riccati_worst_relative_residual']:.1e} (limit "
+                     f"{check['riccati_residual_limit']:g})")
     return lines
 
 
@@ -95,11 +111,22 @@ def run(args: argparse.Namespace) -> int:
     if la > 0.0 and args.out is None:
         raise UserError("--preview-lookahead needs --out DIR (the shipped calibrations are "
                         "the paper's, without look-ahead)")
+    delay_s = DEFAULT_APPLY_DELAY_S if args.apply_delay_ms is None else args.apply_delay_ms / 1e3
+    settings = DesignSettings(preview_lookahead_m=la)
+    if not (math.isfinite(delay_s) and 0.0 <= delay_s <= settings.control_period_s
+            and abs(round(delay_s * 1e3) - delay_s * 1e3) < 1e-9):
+        raise UserError(f"--apply-delay-ms must be a whole number of 1 ms ticks within the "
+                        f"{settings.control_period_s * 1e3:g} ms period, got "
+                        f"{args.apply_delay_ms}")
+    if abs(delay_s - DEFAULT_APPLY_DELAY_S) > 1e-12 and args.out is None:
+        raise UserError("--apply-delay-ms needs --out DIR (the shipped calibrations are "
+                        f"designed for the default {DEFAULT_APPLY_DELAY_S * 1e3:g} ms)")
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            paths = write_calibrations(params, out, DesignSettings(preview_lookahead_m=la))
+            paths = write_calibrations(params, out, dataclasses.replace(
+                settings, apply_delay_s=delay_s))
     except RuntimeError as exc:  # the design module reports unstable or failed syntheses
         raise UserError(f"design failed for vehicle {params.name!r}: {exc}") from exc
     except OSError as exc:

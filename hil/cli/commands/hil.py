@@ -27,7 +27,7 @@ from typing import Any
 
 from firmware_py.ecu.table import calibration_kind, transmitting_dbc_nodes
 from hil.cli import UserError
-from hil.cli.commands.sim import SCENARIO_HELP
+from hil.cli.commands.sim import SCENARIO_HELP, add_sensor_noise_argument
 from hil.cli.progress import progress_bar
 from hil.harness.orchestrator import (
     OrchestratorError,
@@ -83,7 +83,7 @@ def register(subparsers: Any) -> None:
                         f"normal scheduling (default {RunConfig.realtime_priority}; 0: off)")
     p.add_argument("--schedule", default=RunConfig.schedule, metavar="NAME",
                    help="realtime: time-triggered (the plant sends each frame at its DBC "
-                        "release: body 0 ms, wheel sensors +2 ms) or burst (all at the "
+                        "release: body 0 ms, wheel sensors +1 ms) or burst (all at the "
                         "control instant); default %(default)s. Either way every command "
                         "acts at t_k + D_apply (the calibration's apply_delay_s)")
     p.add_argument("--topology", default="auto", metavar="NAME",
@@ -95,6 +95,7 @@ def register(subparsers: Any) -> None:
                    help="realtime: pin nodes to CPUs: auto (plant and logger on the first "
                         "CPU, controllers on the last) or NAME=CPUS;... (e.g. "
                         "'plant=0;local_*=1'); default: no pinning")
+    add_sensor_noise_argument(p)
     p.add_argument("--no-offline", action="store_true",
                    help="skip the offline reference run in the report")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -147,6 +148,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         cpu_affinity=args.cpu_affinity,
         topology=args.topology,
         keys_path=None if args.keys is None else str(Path(args.keys).resolve()),
+        sensor_noise=args.sensor_noise == "on",
     )
 
 
@@ -200,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = prepare_run(cfg)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
+    _warn_delay(cfg)
     progress = _Progress(args.quiet, cfg.duration_s)
     options = faults_run.fault_options(specs, cfg, OrchestratorOptions(
         progress_interval_s=0.5, logger_ready_timeout_s=args.logger_timeout))
@@ -241,6 +244,20 @@ def run(args: argparse.Namespace) -> int:
     print("\n".join(summary_lines(report)))
     print(f"  report: {out / 'report.md'}")
     return 0
+
+
+def _warn_delay(cfg: RunConfig) -> None:
+    """One line on stderr when the run's D_apply is not the delay its gains were designed
+    for (the report records both)."""
+    from hil.rig.calibration import controller_calibration, delay_warning
+    from plant_sim.params import load_params
+
+    cal = controller_calibration(cfg.controller, load_params(cfg.params_path),
+                                 cfg.calibration_4wics or cfg.calibration_centralized)
+    text = None if cal is None else delay_warning(cal.calibration_version, cal.apply_delay_s,
+                                                  cal.design_input_delay_s)
+    if text:
+        print(f"fourwics hil: {text}", file=sys.stderr)
 
 
 def _print_exit_codes(processes: dict[str, Any]) -> None:

@@ -25,6 +25,7 @@ from hil.harness.outputs import check_output
 from hil.reports.sim import sim_report
 from hil.sim.offline import CONTROLLERS, SimConfig, SimResult, run_offline
 from plant_sim.params import load_params
+from plant_sim.sensors import SENSOR_NOISE_CHOICES
 
 SCENARIO_HELP = "bump, c-road, iso-A..iso-H or csv:PATH (a measured profile)"
 PROGRESS_MIN_S = 10.0  # simulated seconds above which a run shows progress on stderr
@@ -70,7 +71,16 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "occupants) or a JSON file of overrides")
     p.add_argument("--keys", type=Path, metavar="FILE",
                    help="SecOC key file the senders' MACs use (default: the development set)")
+    add_sensor_noise_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def add_sensor_noise_argument(p: argparse.ArgumentParser) -> None:
+    """``--sensor-noise on|off`` (sim, compare, sweep, tradeoff, hil)."""
+    p.add_argument("--sensor-noise", choices=SENSOR_NOISE_CHOICES, default="on",
+                   help="the sensors' measurement noise (plant_sim.sensors, the noise the "
+                        "designs assume; seeded by the run's seed); off: the paper's ideal "
+                        "sensors (default %(default)s)")
 
 
 def _finite_option(value: float | None, name: str, unit: str, allow_zero: bool = False
@@ -107,7 +117,8 @@ def config_from_args(args: argparse.Namespace, controller: str,
                      duration_s=duration, seed=args.seed, params=params,
                      calibration_path=calibration,
                      apply_delay_s=None if delay is None else delay * 1e-3,
-                     payload_kg=payload or 0.0)
+                     payload_kg=payload or 0.0,
+                     sensor_noise=getattr(args, "sensor_noise", "on") == "on")
 
 
 class Progress:
@@ -214,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         res, wall = simulate(cfg, args.quiet)
     report = sim_report(res, wall)
+    if res.delay_warning:
+        print(res.delay_warning, file=sys.stderr)
     if args.json:
         write_json(args.json, report)
     for line in summary_lines(report):

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
+from hil.cli.commands.sim import add_sensor_noise_argument
 from hil.cli.progress import progress_bar
 from hil.harness.outputs import check_output
 from hil.sim import offline
@@ -78,6 +79,7 @@ def register(subparsers: Any) -> None:
                    help="run the cases on this Dask distributed scheduler instead")
     p.add_argument("--scheduler-timeout", type=float, default=5.0, metavar="S",
                    help="wait this long for the scheduler and a worker (default %(default)s)")
+    add_sensor_noise_argument(p)
     p.add_argument("--no-figures", action="store_true", help="skip the heatmap PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -89,7 +91,8 @@ def grid_from_args(args: argparse.Namespace) -> SweepGrid:
         controllers = parse_controllers(args.controllers or ",".join(offline.CONTROLLERS))
         grid = SweepGrid(parse_roads(args.roads), parse_speeds(args.speeds),
                          parse_payloads(args.payload_kg), parse_seeds(args.seeds),
-                         controllers, args.duration, load_params(args.params))
+                         controllers, args.duration, load_params(args.params),
+                         args.sensor_noise == "on")
         check_grid(grid)
     except ValueError as exc:
         raise UserError(str(exc)) from exc

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli import UserError
-from hil.cli.commands.sim import write_json
+from hil.cli.commands.sim import add_sensor_noise_argument, write_json
 from plant_sim.params import load_params
 
 
@@ -25,9 +25,9 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "tradeoff", help="comfort vs road holding: sweep the road-holding weight, Pareto figure",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--weights", default="2e4,3e4,4e4,6e4,1e5", metavar="Q,Q,...",
-                   help="q_tire values per m^2 (default %(default)s; shipped: local 6e4, "
-                        "centralized 2e4)")
+    p.add_argument("--weights", default="5e3,1e4,2e4,4e4,8e4", metavar="Q,Q,...",
+                   help="the one cost's tire-deflection weight q_tire per m^2, for every "
+                        "design (default %(default)s; shipped: 2e4)")
     p.add_argument("--scenario", default="c-road", metavar="NAME",
                    help="road (default %(default)s)")
     p.add_argument("--duration", type=float, default=60.0, metavar="S",
@@ -35,6 +35,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="road random seed (default 0)")
     p.add_argument("--params", metavar="FILE",
                    help="paper (default), paper-loaded or a JSON file of overrides")
+    add_sensor_noise_argument(p)
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
 
@@ -55,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         doc = run_tradeoff(weights, params=params, scenario=args.scenario,
                            duration_s=args.duration, seed=args.seed,
-                           progress=lambda m: print(m, file=sys.stderr, flush=True))
+                           progress=lambda m: print(m, file=sys.stderr, flush=True),
+                           sensor_noise=args.sensor_noise == "on")
     except RuntimeError as exc:
         raise UserError(f"design failed: {exc}") from exc
     if not doc["points"]:
@@ -65,14 +67,15 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "tradeoff.json", doc)
     fig = write_tradeoff_figure(doc, out / "tradeoff.png")
     pv = doc["passive"]
-    print("driver RMS / worst-corner dynamic tire load ratio / max travel (m)")
+    print("driver RMS / worst-corner dynamic tire load ratio / max travel (m) / the one cost")
     names = doc["controllers"]
-    print(f"{'q_tire':>8s} " + " ".join(f"{n:>22s}" for n in names))
+    print(f"{'q_tire':>8s} " + " ".join(f"{n:>29s}" for n in names))
     for p in doc["points"]:
         print(f"{p['q_tire']:8.3g} " + " ".join(
             f"{p[n]['driver_rms']:6.4f}/{p[n]['worst_dynamic_tire_load_ratio']:6.4f}/"
-            f"{p[n]['max_travel_m']:.4f}".rjust(22) for n in names))
+            f"{p[n]['max_travel_m']:.4f}/{p[n]['reference_cost']:.3f}".rjust(29)
+            for n in names))
     print(f"{'passive':>8s} {pv['driver_rms']:6.4f}/{pv['worst_dynamic_tire_load_ratio']:6.4f}/"
-          f"{pv['max_travel_m']:.4f}")
+          f"{pv['max_travel_m']:.4f}/{pv['reference_cost']:.3f}")
     print(f"wrote {out / 'tradeoff.json'} and {fig}")
     return 0
