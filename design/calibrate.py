@@ -88,7 +88,7 @@ class DesignSettings:
     # step (c): the compensation's gain, or None: the one of ``comp_gains`` whose coupled car
     # (taps re-fitted for it) has the lowest one cost on the design road
     comp_gain: float | None = None
-    comp_gains: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
+    comp_gains: tuple[float, ...] = (0.0, 0.1)
     comp_leak: float = 0.8
     comp_max_N: float = 500.0
     preview: PreviewWeights = field(default_factory=PreviewWeights)

@@ -78,7 +78,8 @@ def test_shipped_calibration_is_this_design() -> None:
     data = json.loads(default_calibration_path("centralized-preview").read_text())
     d = design_central_preview(PAPER, CentralWeights(**data["design"]["central"]), DT,
                                data["design_speed_m_s"], data["design"]["preview_lookahead_m"],
-                               PreviewChainSettings(**data["design_preview_chain"]))
+                               PreviewChainSettings(**data["design_preview_chain"]),
+                               data["design_input_delay_s"])
     cp = data["centralized_preview"]
     assert (cp["n_front"], cp["n_rear"]) == (d.n_front, d.n_rear)
     np.testing.assert_allclose(np.array(cp["controller"]["D"]), d.ctrl.D, rtol=0, atol=1e-6)

@@ -100,7 +100,7 @@ def test_centralized_round_reproduces_the_shipped_controller() -> None:
 def test_centralized_round_at_another_mass_equals_the_design() -> None:
     pm = online.with_mass(PAPER, PAPER.m_c_kg * 1.2)
     s = DesignSettings()
-    ref = design_centralized(pm, s.central, s.control_period_s)
+    ref = design_centralized(pm, s.central, s.control_period_s, s.apply_delay_s)
     out = rounds.centralized_round(online.centralized_problem(PAPER, s), pm.m_c_kg)
     for k, v in zip("ABCD", (ref.A, ref.B, ref.C, ref.D), strict=True):
         assert _rel(out[k], v) <= 1e-8, k

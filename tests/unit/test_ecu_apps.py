@@ -84,7 +84,8 @@ def test_node_table_drives_the_process_sets() -> None:
         controller_nodes("lqr")
 
 
-GIVE_UP = 9 * MS  # the locals' give-up instant with the shipped D_apply (10 ms)
+# the locals' give-up instant with the shipped D_apply: one hop (1 ms) before it
+GIVE_UP = load_calibration(default_calibration_path("4wics")).apply_delay_ns - MS
 
 
 def cycle(f: Frames, k: int, acc: float = 0.0, wheel: str = "FR", target: bool = True,
@@ -103,7 +104,7 @@ def run_cycle(ecu: LocalEcu, frames: list[Decoded], k: int) -> list[Any]:
 
 
 def test_local_give_up_instant_comes_from_d_apply() -> None:
-    assert LocalEcu("FR", cal4()).give_up_ns == GIVE_UP  # one hop before t_k + 10 ms
+    assert LocalEcu("FR", cal4()).give_up_ns == GIVE_UP  # one hop before t_k + D_apply
     late = dataclasses.replace(cal4(), apply_delay_s=0.015)
     assert LocalEcu("FR", late).give_up_ns == 14 * MS
     with pytest.raises(ValueError, match="give_up_ns"):
@@ -217,17 +218,17 @@ def test_local_garbage_and_stale_sensor() -> None:
 
 def test_local_ecu_is_the_one_force_limiter() -> None:
     f = Frames()
-    ecu = LocalEcu("FR", cal4(force_max_N=800.0, force_rate_max_N_s=15_000.0))
+    ecu = LocalEcu("FR", cal4(force_max_N=300.0, force_rate_max_N_s=7_500.0))
     last = 0.0
     forces = []
     limited = False
     for k in range(30):
         force = cmd_of(run_cycle(ecu, cycle(f, k, 15.0), k))["ForceCmd"]
-        assert abs(force) <= 800.0 + 1e-9 and abs(force - last) <= 300.0 + 1e-9
+        assert abs(force) <= 300.0 + 1e-9 and abs(force - last) <= 150.0 + 1e-9
         last = force
         forces.append(force)
         limited |= bool(ecu.faults(k * CYCLE) & 0x8)
-    assert max(abs(x) for x in forces) == pytest.approx(800.0) and limited
+    assert max(abs(x) for x in forces) == pytest.approx(300.0) and limited
 
 
 def test_local_reset_restarts_identically() -> None:
@@ -411,8 +412,8 @@ def test_centralized_runs_on_a_complete_cycle_set_only() -> None:
 
     assert len(ecu.step(cycle(0), 0)) == 4
     assert ecu.step(cycle(1, skip="BodyImu2"), CYCLE) == []  # incomplete: it waits
-    assert ecu.deadline_ns() == CYCLE + ecu.give_up_ns == CYCLE + 9 * MS
-    assert ecu.step([], CYCLE + 9 * MS) == []  # given up: no command, the wheels hold
+    assert ecu.deadline_ns() == CYCLE + ecu.give_up_ns == CYCLE + cal.apply_delay_ns - MS
+    assert ecu.step([], CYCLE + ecu.give_up_ns) == []  # given up: no command, the wheels hold
     assert ecu.take_misses() == [(1, "BodyImu2")] and ecu.incomplete_cycles == 1
     tx = ecu.step(cycle(2), 2 * CYCLE)
     assert [s["CycleIndex"] for _, s in tx] == [2] * 4

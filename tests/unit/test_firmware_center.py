@@ -36,6 +36,11 @@ def with_taps(cal: CenterCalibration, **taps: list[float]) -> CenterCalibration:
     return dataclasses.replace(cal, preview=dataclasses.replace(pv, **new))
 
 
+def first_tap(value: float) -> list[float]:
+    """A front tap vector of the shipped length: ``value`` on the road now, zero behind."""
+    return [value] + [0.0] * (len(shipped_center().preview.front_tau_s) - 1)
+
+
 def run_step(layer: CenterLayer, step_k: int, h: float, n: int, right_only: bool = False):
     outs = []
     for k in range(n):
@@ -59,7 +64,7 @@ def test_fold_interpolates_between_samples_and_clamps_the_unseen_future() -> Non
 
 
 def test_front_tap_acts_on_the_front_road_now() -> None:
-    cal = with_taps(shipped_center(), front_own=[5.0] + [0.0] * 6)
+    cal = with_taps(shipped_center(), front_own=first_tap(5.0))
     outs = run_step(CenterLayer(cal, 16.0, DT), 3, 0.01, 6, right_only=True)
     assert outs[2].target_z_m_s2 == (0.0,) * 4
     t = outs[3].target_z_m_s2
@@ -89,7 +94,7 @@ def test_rear_targets_prepare_before_the_rear_wheels_reach_the_step(speed_m_s: f
 def test_look_ahead_moves_the_front_taps_onto_older_preview_samples() -> None:
     """With a sensor ``L`` ahead, the road now under the front wheels is the preview
     ``L / v`` ago: a step seen by the sensor reaches the front targets that much later."""
-    cal = with_taps(shipped_center(), front_own=[1.0] + [0.0] * 6)
+    cal = with_taps(shipped_center(), front_own=first_tap(1.0))
     speed = 10.0
     layer = CenterLayer(cal, speed, DT, lookahead_m=0.6)  # 0.06 s = 3 rounds
     outs = run_step(layer, 2, 0.01, 10)
@@ -100,7 +105,7 @@ def test_look_ahead_moves_the_front_taps_onto_older_preview_samples() -> None:
 
 
 def test_bounds_clip_at_three_running_sigma_and_count_the_clipped_rounds() -> None:
-    cal = with_taps(shipped_center(), front_own=[1e4] + [0.0] * 6)
+    cal = with_taps(shipped_center(), front_own=first_tap(1e4))
     sigma0 = cal.bounds.sigma0[0]
     layer = CenterLayer(cal, 16.0, DT)
     out = run_step(layer, 0, 0.05, 1)[0]
@@ -118,7 +123,7 @@ def test_bounds_clip_at_three_running_sigma_and_count_the_clipped_rounds() -> No
 
 
 def test_running_sigma_adapts_and_the_floor_holds() -> None:
-    cal = with_taps(shipped_center(), front_own=[100.0] + [0.0] * 6)
+    cal = with_taps(shipped_center(), front_own=first_tap(100.0))
     layer = CenterLayer(cal, 16.0, DT)
     for k in range(700):  # a long flat road (14 s): sigma decays below the floor
         layer.update(CenterInputs(RoadPreview(0.0, 0.0, 0.0, 0.0), NO_REPORTS), k * DT_NS)

@@ -63,8 +63,13 @@ def test_local_layer_returns_the_unlimited_request() -> None:
     assert max(abs(f) for f in forces) > cal4().limits.force_max_N
 
 
+# a step (c) gain to test the compensation with (the shipped design chose its own, 0 on
+# the one cost: see design.calibrate.step_c_gain)
+COMP_GAIN = 0.1
+
+
 def test_persistent_positive_tracking_error_increases_the_force() -> None:
-    with_comp = local(2)
+    with_comp = local(2, comp_gain=COMP_GAIN)
     without = local(2, comp_gain=0.0)
     target = 0.3  # m/s^2 above the measured sprung acceleration (0) every round
     diffs = []
@@ -82,7 +87,7 @@ def test_persistent_positive_tracking_error_increases_the_force() -> None:
 
 
 def test_negative_error_decreases_the_force() -> None:
-    a, b = local(0), local(0, comp_gain=0.0)
+    a, b = local(0, comp_gain=COMP_GAIN), local(0, comp_gain=0.0)
     for k in range(10):
         fa = a.update(LocalInputs(0.0, 0.0, WheelSensors(0.4, 0.0, 0.0, 0.0)), k * DT_NS)
         fb = b.update(LocalInputs(0.0, 0.0, WheelSensors(0.4, 0.0, 0.0, 0.0)), k * DT_NS)

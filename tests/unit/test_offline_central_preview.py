@@ -16,12 +16,10 @@ from plant_sim.params import PAPER
 
 def metrics(controller: str, duration_s: float, seed: int, cal: Path | None = None
             ) -> dict:
-    # commands applied at the cycle's instant: the timing both designs assume
-    # (design_input_delay_s 0); with the LET default D_apply = 10 ms neither is designed
-    # for its delay and the thin driver margin turns (README, Results)
+    # at the calibration's D_apply, the delay both designs were designed for
     return result_metrics(run_offline(SimConfig(scenario="c-road", controller=controller,
                                                 duration_s=duration_s, seed=seed,
-                                                calibration_path=cal, apply_delay_s=0.0)))
+                                                calibration_path=cal)))
 
 
 def test_wheelbase_preview_beats_the_centralized_lqg_on_c_road() -> None:

@@ -7,7 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from firmware_py.calibration import default_calibration_path, load_calibration
+from firmware_py.calibration import (
+    DEFAULT_APPLY_DELAY_S,
+    default_calibration_path,
+    load_calibration,
+)
 from firmware_py.comm.codec import message_names
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
 from hil.bench.compute import HierarchicalController, record_measurements, run_bench
@@ -68,11 +72,14 @@ def test_metrics_keys_present(bump_runs: dict, road_runs: dict) -> None:
 
 def test_commands_act_at_d_apply_and_until_then_the_previous_one() -> None:
     base = run("bump", "4wics", 1.2, apply_delay_s=0.0)
-    late = run("bump", "4wics", 1.2)  # the calibration's D_apply: 10 ms
-    assert late.apply_delay_s == pytest.approx(0.01) and base.apply_delay_s == 0.0
+    late = run("bump", "4wics", 1.2)  # the calibration's D_apply
+    assert late.apply_delay_s == pytest.approx(DEFAULT_APPLY_DELAY_S)
+    assert base.apply_delay_s == 0.0
+    assert late.delay_warning is None and "designed for an input delay of 7 ms" in str(
+        base.delay_warning)
     f = late.series["force_N"]
     assert f.shape == base.series["force_N"].shape
-    steps, d = 20, 10
+    steps, d = 20, round(DEFAULT_APPLY_DELAY_S * 1e3)
     changed = 0
     for k in range(1, f.shape[0] // steps):
         s = k * steps
@@ -119,9 +126,10 @@ def test_cycle_hook_sees_every_cycle() -> None:
     res = run_offline(SimConfig(scenario="bump", controller="centralized", duration_s=1.0),
                       on_cycle=lambda k, m, f: seen.append((k, f)))
     assert [k for k, _ in seen] == list(range(50))
-    # cycle 30's forces act from t_30 + D_apply (10 ms)
-    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + 10], seen[30][1])
-    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + 9], seen[29][1])
+    # cycle 30's forces act from t_30 + D_apply
+    d = round(DEFAULT_APPLY_DELAY_S * 1e3)
+    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + d], seen[30][1])
+    np.testing.assert_array_equal(res.series["force_N"][20 * 30 + d - 1], seen[29][1])
 
 
 def test_blown_up_vehicle_is_a_clear_error() -> None:
@@ -207,9 +215,11 @@ def test_center_bounds_act_and_their_clipped_fraction_is_reported() -> None:
 
 
 def test_wheel_sensors_carry_the_corner_lateral_acceleration() -> None:
-    """Per-corner lateral = body lateral + yaw acceleration x corner position (Eqs. 28-31)."""
+    """Per-corner lateral = body lateral + yaw acceleration x corner position (Eqs. 28-31),
+    with ideal sensors (each sensor's noise is its own)."""
     seen = []
-    run_offline(SimConfig(scenario="c-road", controller="passive", duration_s=1.0),
+    run_offline(SimConfig(scenario="c-road", controller="passive", duration_s=1.0,
+                          sensor_noise=False),
                 on_cycle=lambda k, m, f: seen.append(m))
     m = seen[-1]
     x = PAPER.corner_long_m

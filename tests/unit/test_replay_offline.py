@@ -41,7 +41,7 @@ def test_centralized_replays_exactly(logs: dict[str, Path]) -> None:
 def test_a_calibration_change_is_found(logs: dict[str, Path], tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     cal = json.loads(default_calibration_path("4wics").read_text())
-    cal["local"]["FR"]["comp_gain"] *= 2.0
+    cal["local"]["FR"]["comp_gain"] += 0.1  # another step (c) gain
     changed = tmp_path / "4wics-changed.json"
     changed.write_text(json.dumps(cal))
     out = tmp_path / "r.json"

@@ -71,7 +71,8 @@ class _Rig:
         self.ecu = LocalEcu("FR", cal)
         self.bus = _Recorder()
         self.io = FrameIO("local_fr", self.bus, ("LOCAL_FR",), self.ecu.rx_messages)
-        self.runner = EcuRunner(self.ecu, self.io, T, let=let_table(T, 10 * MS), **runner)
+        self.runner = EcuRunner(self.ecu, self.io, T, let=let_table(T, cal.apply_delay_ns),
+                                **runner)
         self.runner.status.due()  # the first status is the run loop's
         self.center, self.wheel = Encoder("CENTER"), Encoder("WHEEL_FR")
         self.dec = Decoder()
@@ -106,18 +107,18 @@ def test_realtime_drops_a_late_frame_and_gives_the_cycle_up_at_its_instant() -> 
     rig = _Rig(lockstep=False)
     for k in range(6):
         f = rig.frames(k)
-        if k == 3:  # the target comes 0.5 ms after the give-up instant (t_k + 9 ms)
+        if k == 3:  # the target comes 0.5 ms after the give-up instant (t_k + 6 ms)
             rig.feed(f["CenterTargetsY"], k, 400_000)
-            rig.feed(f["WheelSensor_FR"], k, 2 * MS + 200_000)
-            rig.feed(f["CenterTargetsZ"], k, 9 * MS + 500_000)
+            rig.feed(f["WheelSensor_FR"], k, 1 * MS + 200_000)
+            rig.feed(f["CenterTargetsZ"], k, 6 * MS + 500_000)
             continue
         rig.feed(f["CenterTargetsZ"], k, 300_000)
         rig.feed(f["CenterTargetsY"], k, 400_000)
-        rig.feed(f["WheelSensor_FR"], k, 2 * MS + 200_000)
+        rig.feed(f["WheelSensor_FR"], k, 1 * MS + 200_000)
     cmds = rig.commands()
     assert [c["CycleIndex"] for c in cmds] == [0, 1, 2, 3, 4, 5]
     let = rig.runner.let_stats()
-    assert let["give_up_ms"]["CenterTargetsZ"] == 9.0 and let["give_up_ms"]["WheelStatus_FR"] == 20
+    assert let["give_up_ms"]["CenterTargetsZ"] == 6.0 and let["give_up_ms"]["WheelStatus_FR"] == 20
     miss = let["misses"]
     assert [(m["cycle"], m["frame"]) for m in miss] == [(3, "CenterTargetsZ")]
     # lateness after the instant, less the least delay seen (the sensor frames' 0.2 ms:

@@ -15,24 +15,24 @@ MS = 1_000_000
 
 
 def test_slots_are_the_let_windows_of_the_dbc() -> None:
-    t = schedule_table()  # the shipped D_apply: 10 ms
+    t = schedule_table()  # the shipped D_apply: 7 ms
     assert control_period_ms() == 20 and HOP_BUDGET_MS == 1.0
     assert t["BodyPreview"].timed and t["BodyImu1"].timed
     # the center gives its preview up one hop before the locals give its targets up
-    assert (t["BodyPreview"].start_ms, t["BodyPreview"].end_ms) == (0.0, 8.0)
+    assert (t["BodyPreview"].start_ms, t["BodyPreview"].end_ms) == (0.0, 5.0)
     assert t["CenterTargetsZ"].trigger == ("BodyPreview",)
-    assert (t["CenterTargetsZ"].start_ms, t["CenterTargetsZ"].end_ms) == (0.0, 9.0)
+    assert (t["CenterTargetsZ"].start_ms, t["CenterTargetsZ"].end_ms) == (0.0, 6.0)
     for w in WHEELS:
-        assert t[f"WheelSensor_{w}"].timed
-        assert (t[f"WheelSensor_{w}"].start_ms, t[f"WheelSensor_{w}"].end_ms) == (2.0, 9.0)
+        assert t[f"WheelSensor_{w}"].timed  # released 1 ms after the instant: the center first
+        assert (t[f"WheelSensor_{w}"].start_ms, t[f"WheelSensor_{w}"].end_ms) == (1.0, 6.0)
         cmd = t[f"LocalCmd_{w}"]
         assert set(cmd.trigger) == {f"WheelSensor_{w}", "CenterTargetsZ", "CenterTargetsY"}
-        assert (cmd.start_ms, cmd.end_ms) == (2.0, 10.0)  # applied at t_k + D_apply
+        assert (cmd.start_ms, cmd.end_ms) == (1.0, 7.0)  # applied at t_k + D_apply
         # feedback for the next cycle: given up when it starts
-        assert (t[f"LocalReport_{w}"].start_ms, t[f"LocalReport_{w}"].end_ms) == (2.0, 20.0)
-        assert (t[f"WheelStatus_{w}"].start_ms, t[f"WheelStatus_{w}"].end_ms) == (2.0, 20.0)
+        assert (t[f"LocalReport_{w}"].start_ms, t[f"LocalReport_{w}"].end_ms) == (1.0, 20.0)
+        assert (t[f"WheelStatus_{w}"].start_ms, t[f"WheelStatus_{w}"].end_ms) == (1.0, 20.0)
         assert set(t[f"WheelStatus_{w}"].trigger) == {f"LocalCmd_{w}", f"CentralCmd_{w}"}
-        assert (t[f"CentralCmd_{w}"].start_ms, t[f"CentralCmd_{w}"].end_ms) == (2.0, 10.0)
+        assert (t[f"CentralCmd_{w}"].start_ms, t[f"CentralCmd_{w}"].end_ms) == (1.0, 7.0)
     assert not any(n.startswith("Status_") for n in t)  # 500 ms heartbeats have no slot
     burst = schedule_table(schedule="burst", apply_delay_ns=14 * MS)
     assert (burst["WheelSensor_FR"].start_ms, burst["WheelSensor_FR"].end_ms) == (0.0, 13.0)
@@ -59,7 +59,7 @@ def test_let_table_gives_each_receiver_its_instants() -> None:
 def test_plant_send_offsets_by_schedule() -> None:
     names = ["BodyPreview", "WheelSensor_FR", "BodyImu2"]
     tt = send_offsets_ns(names, "time-triggered")
-    assert tt == {"BodyPreview": 0, "WheelSensor_FR": 2 * MS, "BodyImu2": 0}
+    assert tt == {"BodyPreview": 0, "WheelSensor_FR": 1 * MS, "BodyImu2": 0}
     assert set(send_offsets_ns(names, "burst").values()) == {0}
     with pytest.raises(ValueError, match="unknown schedule"):
         send_offsets_ns(names, "round-robin")
@@ -80,10 +80,10 @@ def test_slot_check_counts_frames_outside_their_slot() -> None:
     period = 20 * MS
     k = np.arange(100, dtype=np.int64)
     base = 1_000 * MS + k * period
-    cmd = base + 2 * MS + 500_000  # in [2, 10) ms
+    cmd = base + 2 * MS + 500_000  # in [1, 7) ms
     cmd[[3, 40]] += 8 * MS  # 10.5 ms: after t_k + D_apply, late
     sensors = base + 2 * MS + 100_000
-    sensors[7] -= 1 * MS  # 1.1 ms: before its slot (less the tolerance)
+    sensors[7] -= 2 * MS  # 0.1 ms: before its slot (less the tolerance)
     rep = slot_report({"BodyPreview": base + 50_000, "WheelSensor_FR": sensors,
                        "LocalCmd_FR": cmd})
     s = rep["slots"]
