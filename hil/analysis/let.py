@@ -96,20 +96,30 @@ def frames_by_cycle(fa: FrameArrays, messages: Iterable[str] = COMPARED_MESSAGES
     t0_ns = None if period_ns is None else cycle_zero_ns(fa, period_ns)
     out: dict[str, dict[int, bytes]] = {}
     for name in messages:
-        spec = db.spec(name)
-        rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
-                              & ~fa.is_error_frame & (fa.length == spec.dlc))
-        if rows.size == 0:
+        got = _frames_and_cycles(fa, name, period_ns, t0_ns)
+        if got is None:
             continue
-        rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
-        data = fa.data[rows]
-        index = extract_raw(data, spec.message.get_signal_by_name(CYCLE_SIGNAL))
-        cycles = frame_cycles(index, fa.log_time_ns[rows], period_ns, t0_ns)
+        rows, cycles = got
+        dlc = db.spec(name).dlc
         by: dict[int, bytes] = {}
-        for k, row in zip(cycles.tolist(), data, strict=True):
-            by.setdefault(k, bytes(row[:spec.dlc]))
+        for k, row in zip(cycles.tolist(), fa.data[rows], strict=True):
+            by.setdefault(k, bytes(row[:dlc]))
         out[name] = by
     return out
+
+
+def _frames_and_cycles(fa: FrameArrays, name: str, period_ns: int | None, t0_ns: int | None
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rows of message ``name``'s well-formed frames by log time and each one's cycle
+    (:func:`frame_cycles`); None when the log holds none."""
+    spec = codec.get_database().spec(name)
+    rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
+                          & ~fa.is_error_frame & (fa.length == spec.dlc))
+    if rows.size == 0:
+        return None
+    rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
+    index = extract_raw(fa.data[rows], spec.message.get_signal_by_name(CYCLE_SIGNAL))
+    return rows, frame_cycles(index, fa.log_time_ns[rows], period_ns, t0_ns)
 
 
 def compare_frames(run: Mapping[str, Mapping[int, bytes]],
@@ -164,19 +174,12 @@ def arrival_offsets_ns(fa: FrameArrays, messages: Iterable[str], period_ns: int,
                        t0_ns: int) -> dict[str, np.ndarray]:
     """Each logged frame of ``messages`` (real time): its log time after its own cycle's
     instant (ns; cycles by :func:`frame_cycles` from cycle 0's instant ``t0_ns``)."""
-    db = codec.get_database()
     out: dict[str, np.ndarray] = {}
     for name in messages:
-        spec = db.spec(name)
-        rows = np.flatnonzero((fa.arbitration_id == spec.frame_id) & ~fa.is_extended
-                              & ~fa.is_error_frame & (fa.length == spec.dlc))
-        if rows.size == 0:
-            continue
-        rows = rows[np.argsort(fa.log_time_ns[rows], kind="stable")]
-        times = fa.log_time_ns[rows].astype(np.int64)
-        index = extract_raw(fa.data[rows], spec.message.get_signal_by_name(CYCLE_SIGNAL))
-        cycles = frame_cycles(index, times, period_ns, t0_ns)
-        out[name] = times - (t0_ns + cycles * period_ns)
+        got = _frames_and_cycles(fa, name, period_ns, t0_ns)
+        if got is not None:
+            rows, cycles = got
+            out[name] = fa.log_time_ns[rows].astype(np.int64) - (t0_ns + cycles * period_ns)
     return out
 
 

@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from json_tree import max_diff
 
-from design.calibrate import write_calibrations
+from design.calibrate import COUPLED_RADIUS_LIMIT, write_calibrations
 from design.full_vehicle import lqg_problem as central_problem
 from design.quarter_car import QuarterCar, lqg_problem
 from design.sampled import ControllerMatrices, closed_loop_radius
-from design.calibrate import COUPLED_RADIUS_LIMIT
 from firmware_py.calibration import (
     DEFAULT_APPLY_DELAY_S,
     default_calibration_path,

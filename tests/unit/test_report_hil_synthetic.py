@@ -233,3 +233,44 @@ def test_jitter_and_latency_targets_are_ratios_to_the_floors_measured() -> None:
     del report["timer_floor"]  # without both floors: the absolute 0.2 ms
     assert "no floors" in evaluate_targets(report, _cfg())["center_target_jitter_p99_ms"][
         "limit"]
+
+
+def test_the_report_gives_command_arrival_and_the_smallest_apply_delay(tmp_path: Path
+                                                                        ) -> None:
+    """Per wheel the commands' arrival after t_k (the plant's stamps) in percentiles, and
+    the smallest whole-ms D_apply whose LET windows every frame of the run fell in."""
+    write_synthetic(tmp_path / "run.mcap", 200)
+    (tmp_path / "run_config.json").write_text(_cfg().to_json())
+    arrivals = [2_000 + 10 * (k % 250) for k in range(200)]  # 2.0 .. 4.49 ms
+    plant = {"t0_epoch_ns": T0, "command_arrival_us": {"LocalCmd_FR": arrivals,
+                                                        "LocalCmd_RL": [3_000] * 200}}
+    (tmp_path / "plant_result.json").write_text(json.dumps(plant))
+    arr = write_report(tmp_path, plots=False)["let"]["arrival"]
+    fr = arr["command_arrival_ms"]["LocalCmd_FR"]
+    assert fr["n"] == 200 and fr["max"] == pytest.approx(3.99)
+    assert fr["p50"] == pytest.approx(np.percentile(arrivals, 50) / 1e3)
+    assert fr["p99.9"] <= fr["max"] and fr["p99"] <= fr["p99.9"]
+    assert arr["latest_arrival_ms"]["CenterTargetsZ"] == pytest.approx(0.5)
+    assert arr["smallest_apply_delay_ms"] == 4.0  # commands in by 3.99 ms
+    plant["command_arrival_us"]["LocalCmd_RL"][7] = 6_200
+    (tmp_path / "plant_result.json").write_text(json.dumps(plant))
+    report = write_report(tmp_path, plots=False)
+    assert report["let"]["arrival"]["smallest_apply_delay_ms"] == 7.0
+    assert "smallest D_apply this run would have met with 0 misses: 7 ms" in (
+        tmp_path / "report.md").read_text()
+
+
+def test_smallest_apply_delay_follows_every_window() -> None:
+    from hil.analysis.let import smallest_apply_delay_ns
+
+    ms = 1_000_000
+    latest = {"BodyPreview": ms // 2, "CenterTargetsZ": 1 * ms, "WheelSensor_FR": 2 * ms,
+              "LocalCmd_FR": 4 * ms + 500_000, "LocalReport_FR": 15 * ms}
+    assert smallest_apply_delay_ns(latest, 20 * ms, "time-triggered") == 5 * ms
+    # the locals take their inputs one hop before D_apply, the center two
+    assert smallest_apply_delay_ns({**latest, "WheelSensor_FR": 4 * ms + 100},
+                                   20 * ms, "time-triggered") == 6 * ms
+    assert smallest_apply_delay_ns({**latest, "BodyPreview": 5 * ms}, 20 * ms,
+                                   "time-triggered") == 8 * ms
+    assert smallest_apply_delay_ns({**latest, "LocalCmd_FR": 20 * ms}, 20 * ms,
+                                   "time-triggered") is None
