@@ -48,7 +48,21 @@ def test_sim_options_reach_the_run(fourwics, tmp_path: Path) -> None:  # noqa: A
     cfg = json.loads(out.read_text())["config"]
     assert cfg["speed_kmh"] == 40.0 and cfg["duration_s"] == 1.5
     assert cfg["apply_delay_s"] == pytest.approx(0.005)
+    assert cfg["sensor_noise"] is True and cfg["delay_warning"] is None  # passive: no design
     assert json.loads(out.read_text())["calibration_version"] is None
+
+
+def test_sim_warns_when_d_apply_is_not_the_designs(fourwics, tmp_path: Path,  # noqa: ANN001
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run.json"
+    assert fourwics(["sim", "--scenario", "bump", "--duration", "0.2", "--apply-delay-ms", "3",
+                     "--sensor-noise", "off", "--quiet", "--json", str(out)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    warning = [line for line in err if line.startswith("warning: D_apply 3 ms")]
+    assert len(warning) == 1 and "designed for an input delay of 7 ms" in warning[0]
+    cfg = json.loads(out.read_text())["config"]
+    assert (cfg["apply_delay_s"], cfg["design_input_delay_s"]) == (0.003, 0.007)
+    assert cfg["delay_warning"] == warning[0] and cfg["sensor_noise"] is False
 
 
 def _params_file(tmp_path: Path, **values: object) -> str:

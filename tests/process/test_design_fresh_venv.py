@@ -60,10 +60,13 @@ def test_fresh_venv_from_the_lock_reproduces_the_shipped_calibrations(tmp_path: 
             f"{line} is not what the lock pins"
     out = tmp_path / "cal"
     text = _run([str(venv / "bin" / "fourwics"), "design", "--out", str(out)], tmp_path)
-    assert "worst relative residual" in text
-    for kind in ("4wics", "centralized"):
+    assert text.count("worst relative residual") == 3
+    # each design's delay and its coupled closed loop's radius
+    assert text.count("designed for D_apply 7 ms (runs at 7 ms): coupled closed loop") == 3
+    for kind in ("4wics", "centralized", "centralized-preview"):
         new = json.loads((out / f"{kind}.json").read_text())
         shipped = json.loads((ROOT / "firmware_py" / "calibration" / f"{kind}.json")
                              .read_text())
         assert max_diff(new, shipped) <= 1e-9, kind
         assert new["design_check"]["riccati_worst_relative_residual"] <= 1e-10
+        assert new["design_check"]["coupled_closed_loop_spectral_radius"] <= 0.995
