@@ -55,7 +55,6 @@ def preview_lookahead_m(cal: Calibration | None) -> float:
     return cal.center.preview.lookahead_m if cal is not None and cal.center else 0.0
 
 
-
 def delay_warning(version: str | None, apply_delay_s: float,
                   design_input_delay_s: float | None) -> str | None:
     """One warning line when a run applies its commands at another D_apply than the input
