@@ -22,9 +22,9 @@ after ``t_k``:
 * a **window** (the slot the timing analysis checks in the log): from its release to
   its earliest same-cycle give-up (``T`` for feedback only).
 
-With ``D_apply`` = 10 ms, ``T`` = 20 ms and the shipped DBC: BodyPreview [0, 8),
-CenterTargetsZ/Y [0, 9), WheelSensor_x [2, 9) (burst: [0, 9)), BodyImu1/2 [0, 9),
-LocalCmd_x and CentralCmd_x [2, 10), LocalReport_x and WheelStatus_x [2, 20).
+With ``D_apply`` = 7 ms, ``T`` = 20 ms and the shipped DBC: BodyPreview [0, 5),
+CenterTargetsZ/Y [0, 6), WheelSensor_x [1, 6) (burst: [0, 6)), BodyImu1/2 [0, 6),
+LocalCmd_x and CentralCmd_x [1, 7), LocalReport_x and WheelStatus_x [1, 20).
 
 Give-up instants are clamped at 0 (a zero ``D_apply`` is the offline runner's
 zero-delay car, where nothing is ever late); :meth:`LetTable.check` refuses a table

@@ -2,7 +2,7 @@
 
 Each control-rate message gets a slot ``[start_ms, end_ms)`` after the control instant
 ``t_k``: from its release (time-triggered messages at their ``GenMsgStartDelayTime``:
-the body ECU at 0 ms, the wheel sensors at +2 ms; computed messages with the latest of
+the body ECU at 0 ms, the wheel sensors at +1 ms; computed messages with the latest of
 the inputs their ``SlotTrigger`` names) to its give-up instant at its receivers (the
 commands at ``D_apply``, the inputs of a node one hop before its outputs are due,
 reports and status at the end of the period). A frame outside its slot is a miss of

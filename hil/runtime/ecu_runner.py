@@ -433,7 +433,7 @@ class EcuRunner:
 
     ``io`` may be None and attached later (a node opens its bus after it is built).
     ``let``: the run's LET table (give-up instants of the ECU's inputs, releases for
-    the cycle sync; default: the ECU's period, D_apply 10 ms, time-triggered).
+    the cycle sync; default: the ECU's period, the default D_apply, time-triggered).
     ``lockstep``: ECU time from the frames' cycles only, a waiting cycle given up after
     ``lockstep_wait_s`` of wall time. ``replay``: the frames come from a log (their log
     times as arrivals) and ``drops`` are the ``(cycle, message)`` frames the ECU did not
