@@ -9,9 +9,10 @@ every status period. Decoding follows the codec's order: the MAC first (a failur
 BAD_MAC and leaves the counters alone), then length, CRC, range and counter.
 
 ``config`` (JSON-ready, written by the MicroPython build): ``node`` (DBC node),
-``status_period_ns``, ``keys`` (``[[sender, receiver, hex key], ...]``), ``counting``
-(ids of ``CycleCount`` frames), ``auth`` (``{id: [sender, data_id, crc_index, dlc,
-[[receiver, offset, n_bytes, past, future], ...], skip, ci_start, ci_bits]}``).
+``status_period_ns``, ``keys`` (``[[sender, receiver, hex key], ...]``), ``auth``
+(``{id: layout}``, the portable message layouts of :mod:`firmware_py.comm.secoc`,
+``A_*``), ``state`` (the non-volatile SecOC state, None: a first start) and
+``state_path`` (where a board keeps it; its ``main.py`` writes it when due).
 
 Portable subset: no dataclasses, enums, f-strings or typing at runtime.
 """
@@ -20,10 +21,16 @@ from binascii import unhexlify
 
 try:
     from firmware_py.comm import plan as rt
-    from firmware_py.comm.secoc import Freshness, MacKey, authenticated_data
+    from firmware_py.comm.secoc import COUNT, Authenticator, Freshness, FreshnessError, MacKey
 except ImportError:  # pragma: no cover - MicroPython: the modules sit side by side
     import plan as rt  # type: ignore[no-redef]
-    from secoc import Freshness, MacKey, authenticated_data  # type: ignore[no-redef]
+    from secoc import (  # type: ignore[no-redef]
+        COUNT,
+        Authenticator,
+        Freshness,
+        FreshnessError,
+        MacKey,
+    )
 
 try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing
     from typing import Any, Optional  # noqa: F401
@@ -31,6 +38,7 @@ except ImportError:  # pragma: no cover
     pass
 
 COUNTER_MOD = 16
+CYCLE_MAX = 0xFFFFFFFF  # secoc.CYCLE_MAX: the last cycle of a trip
 BAD_MAC = "bad_mac"
 BAD_DLC = "bad_dlc"
 BAD_CRC = "bad_crc"
@@ -40,28 +48,26 @@ SKIPPED = "skipped"
 OK = "ok"
 
 
-def _ci(a, data):
-    # type: (list, bytes) -> int
-    return (int.from_bytes(data, "little") >> a[6]) & ((1 << a[7]) - 1)
-
-
 class FrameCodec:
     """Decoder and encoder of one DBC node over the plan ``messages`` (a tuple of
-    message plans)."""
+    message plans); ``config["state"]``: its non-volatile SecOC state (None: a first
+    start)."""
 
     def __init__(self, messages, config):
         # type: (tuple, dict) -> None
         self.node = config["node"]
         self.by_id = rt.by_id(messages)
         self.by_name = rt.by_name(messages)
-        self.keys = {}
+        keys = {}
         for sender, receiver, key in config["keys"]:
-            self.keys[(sender, receiver)] = MacKey(unhexlify(key))
-        self.auth = {}
+            keys[(sender, receiver)] = MacKey(unhexlify(key))
+        entries = {}
         for fid, a in config["auth"].items():
-            self.auth[int(fid)] = a
-        self.counting = set(config["counting"])
+            entries[int(fid)] = a
         self.freshness = Freshness()
+        if config.get("state"):
+            self.freshness.load(config["state"])
+        self.auth = Authenticator(entries, keys, (self.node,), self.freshness)
         self.reset()
 
     def reset(self):
@@ -71,36 +77,17 @@ class FrameCodec:
         self.rx_last = {}  # type: dict
         self.tx_next = {}  # type: dict
 
-    def check_mac(self, fid, data):
-        # type: (int, bytes) -> bool
-        """False when a MAC addressed to this node fails (or its FV is not fresh)."""
-        a = self.auth.get(fid)
-        if a is None:
-            return True
-        msg = self.by_id[fid]
-        if len(data) != a[3] or not rt.crc_ok(msg, data):
-            return True  # the codec rejects it anyway (length or CRC)
-        ci = _ci(a, data)
-        for receiver, offset, n, past, future in a[4]:
-            if receiver != self.node:
-                continue
-            fv = self.freshness.receiver_fv(ci, (past, future))
-            key = self.keys.get((a[0], receiver))
-            if fv is None or key is None:
-                return False
-            mac = key.mac(authenticated_data(a[1], fv, data, a[5]), n)
-            if mac != data[offset:offset + n]:
-                return False
-        return True
-
     def decode(self, fid, data):
         # type: (int, bytes) -> dict
         """A frame dict ``{"name", "ok", "counter", "signals", "status"}``."""
         msg = self.by_id[fid]
         name = msg[rt.M_NAME]
-        if not self.check_mac(fid, data):
-            return {"name": name, "ok": False, "counter": None, "signals": {},
-                    "status": BAD_MAC}
+        fv = None
+        if fid in self.auth.verify and len(data) == msg[rt.M_LEN] and rt.crc_ok(msg, data):
+            fv = self.auth.check(fid, data)
+            if fv is None:
+                return {"name": name, "ok": False, "counter": None, "signals": {},
+                        "status": BAD_MAC}
         if len(data) != msg[rt.M_LEN]:
             return {"name": name, "ok": False, "counter": None, "signals": {},
                     "status": BAD_DLC}
@@ -126,14 +113,15 @@ class FrameCodec:
         if n_bad:
             status = OUT_OF_RANGE
         ok = status in (OK, SKIPPED)
-        if ok and fid in self.counting:
-            self.freshness.observe(int(signals["CycleCount"]))
+        if ok and fv is not None:
+            self.auth.accept(fid, fv)
         return {"name": name, "ok": ok, "counter": counter, "signals": signals,
                 "status": status}
 
     def encode(self, name, signals):
         # type: (str, dict) -> Optional[tuple]
-        """``(id, data)`` with counter, MACs and CRC; None when a value is NaN."""
+        """``(id, data)`` with counter, MACs and CRC; None when a value is NaN or there
+        is no freshness value (not sent, its alive counter unused)."""
         msg = self.by_name[name]
         sigs = msg[rt.M_SIGNALS]
         values = [0] * len(sigs)
@@ -144,25 +132,23 @@ class FrameCodec:
                 values[i] = counter
             elif i != msg[rt.M_CRC_SIGNAL]:
                 values[i] = signals.get(s, 0)  # MAC signals: filled below
+        count = signals.get("CycleCount")
+        if count is not None and not 0 <= count <= CYCLE_MAX:
+            return None
         if rt.limit(msg, values, True) >= 0:
             return None
         buf = rt.encode_into(msg, values, bytearray(msg[rt.M_LEN]))
-        self.tx_next[name] = (counter + 1) % COUNTER_MOD
         fid = msg[rt.M_ID]
-        if fid in self.counting:
-            self.freshness.observe(int(signals["CycleCount"]))
-        a = self.auth.get(fid)
-        if a is not None:
-            data = bytes(buf)
-            fv = self.freshness.sender_fv(_ci(a, data))
-            for receiver, offset, n, _past, _future in a[4]:
-                key = self.keys.get((a[0], receiver))
-                if key is None or fv is None:
-                    mac = bytes(n)
-                else:
-                    mac = key.mac(authenticated_data(a[1], fv, data, a[5]), n)
-                buf[offset:offset + n] = mac
-            buf[a[2]] = rt.e2e_crc(msg, buf)
+        e = self.auth.entries.get(fid)
+        if e is not None:
+            if e[9] == COUNT and count is not None:
+                self.freshness.observe(count)
+            try:
+                buf = self.auth.protect(fid, bytes(buf))
+            except FreshnessError:
+                return None
+            buf[e[2]] = rt.e2e_crc(msg, buf)
+        self.tx_next[name] = (counter + 1) % COUNTER_MOD
         return fid, bytes(buf)
 
 

@@ -51,7 +51,7 @@ from firmware_py.comm.plan_build import (
     MessagePlan,
     build_message,
 )
-from firmware_py.comm.secoc import Freshness, KeyRing
+from firmware_py.comm.secoc import CYCLE_MAX, Freshness, FreshnessError, KeyRing
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -107,6 +107,7 @@ class DecodeStatus(enum.Enum):
 
 
 _OK = DecodeStatus.OK
+_CYCLE_COUNT = "CycleCount"
 _SKIPPED = DecodeStatus.SKIPPED
 _REPEATED = DecodeStatus.REPEATED
 
@@ -152,6 +153,10 @@ def _decoded(name: str, frame_id: int, status: DecodeStatus, signals: dict[str, 
 
 class CodecError(ValueError):
     """Base of the typed errors of the strict API and of encoding."""
+
+
+class FreshnessExhaustedError(CodecError):
+    """No freshness value for a frame (trip unknown, a counter at its end): not sent."""
 
 
 class UnknownMessageError(CodecError):
@@ -433,6 +438,10 @@ class TxCounters:
         """The counter the next frame of ``name`` will carry."""
         return self._next.get(name, 0)
 
+    def rewind(self, name: str, counter: int) -> None:
+        """``name``'s next frame carries ``counter`` again (a frame that was not sent)."""
+        self._next[name] = counter
+
     def advance(self, name: str) -> None:
         """Count one transmitted frame of ``name``."""
         self._next[name] = (self._next.get(name, 0) + 1) % COUNTER_MODULO  # next_counter
@@ -683,9 +692,21 @@ class Encoder:
                                      else self.db.spec(message).name)
         if macs:
             signals = {**{m: 0 for m in macs}, **signals}
+        count = signals.get(_CYCLE_COUNT)
+        if count is not None and not 0 <= count <= CYCLE_MAX:
+            # the trip's cycle counter is at its end: no frame (a saturated count repeats)
+            raise FreshnessExhaustedError(f"{message}: CycleCount {count} beyond the "
+                                          f"trip's last cycle {CYCLE_MAX}")
+        name = message if isinstance(message, str) else self.db.spec(message).name
+        counter = self.counters.peek(name)
         frame_id, data = _encode(self.db, message, signals, self.counters, self.node, strict)
         self.auth.observe(frame_id, signals)
-        return frame_id, self.auth.protect(frame_id, data)
+        try:
+            protected = self.auth.protect(frame_id, data)
+        except FreshnessError as exc:  # no freshness value: not sent, its counter unused
+            self.counters.rewind(name, counter)
+            raise FreshnessExhaustedError(f"{name}: {exc}") from None
+        return frame_id, protected
 
 
 class Decoder:
@@ -712,11 +733,14 @@ class Decoder:
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """See :func:`decode` (never raises); MACs first when this node verifies them."""
         auth = self.auth
-        if auth.verify and frame_id in auth.verify and auth.check(frame_id, bytes(data)) is False:
+        fv = auth.check(frame_id, bytes(data)) if frame_id in auth.verify else None
+        if fv is False:
             return Decoded(self.db.by_id[frame_id].name, frame_id, DecodeStatus.BAD_MAC)
         d = _decode(self.db, frame_id, data, self.counters)
-        if d.ok and frame_id in auth.counting:
-            auth.observe(frame_id, d.signals)
+        if fv is not None and d.ok:
+            auth.accept(frame_id, fv)  # type: ignore[arg-type]
+        elif d.ok and not auth.verify:
+            auth.observe(frame_id, d.signals)  # a tool without keys follows the count
         return d
 
 

@@ -14,9 +14,11 @@ file and, for the nodes given, that every pair they take part in is there; each 
 is one :class:`KeyFileError` line.
 
 The **development key set** (:func:`development_keys`) is deterministic (SHA-256 of a
-fixed text per pair), so offline and real-time runs send the same bytes; it is public
-and protects nothing: real deployments provision their own (``fourwics keys --out
-FILE``, random keys from :mod:`secrets`).
+fixed text per pair) and public: it protects nothing. Nothing uses it by default: it is
+only taken when asked for by name (``--development-keys``, the frozen golden vectors),
+and then every status line, report and bundle manifest says so. Runs provision their
+own random keys (:func:`provision_keys`, mode 0600; ``fourwics keys --out FILE``; an
+offline run without a file: :func:`random_keys`, in memory).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from firmware_py.comm.secoc import KEY_BYTES, KeyRing, key_check_value
 FORMAT = "fourwics-keys"
 VERSION = 1
 DEVELOPMENT_NAME = "development"
+RANDOM_NAME = "random (in memory)"
 _DEV_TEXT = "fourwics development key v1: "
 
 
@@ -45,7 +48,7 @@ def required_pairs(db: Any = None) -> tuple[tuple[str, str], ...]:
     from firmware_py.comm.auth import database_auth
     from firmware_py.comm.codec import get_database
 
-    plans, _ = database_auth(db if db is not None else get_database())
+    plans = database_auth(db if db is not None else get_database())
     return tuple(sorted({(p.sender, s.receiver) for p in plans.values() for s in p.slots}))
 
 
@@ -122,13 +125,13 @@ def keys_from_data(data: Any, source: str = "key file",
     return ring.for_nodes(nodes)
 
 
-def load_keys(path: str | Path | None, nodes: Iterable[str] | None = None,
+def load_keys(path: str | Path, nodes: Iterable[str] | None = None,
               db: Any = None) -> KeyRing:
-    """The keys of file ``path`` (None: the development set), checked (see
-    :func:`keys_from_data`)."""
+    """The keys of file ``path``, checked (see :func:`keys_from_data`). There is no
+    default: the public development set is :func:`development_keys`, asked for by name."""
     if path is None:
-        ring = development_keys(db)
-        return ring if nodes is None else ring.for_nodes(tuple(nodes))
+        raise KeyFileError("no key file given (the public development keys are only used "
+                           "when asked for: --development-keys)")
     p = Path(path)
     try:
         data = json.loads(p.read_text())
@@ -137,3 +140,32 @@ def load_keys(path: str | Path | None, nodes: Iterable[str] | None = None,
     except ValueError as exc:
         raise KeyFileError(f"key file {p}: not JSON ({exc})") from None
     return keys_from_data(data, f"key file {p}", nodes, db)
+
+
+def random_keys(db: Any = None, name: str = RANDOM_NAME) -> KeyRing:
+    """A fresh random key set in memory (an offline run's, when no file is given)."""
+    return keys_from_data(random_key_data(name, db), name, None, db)
+
+
+def write_key_file(path: str | Path, data: dict[str, Any]) -> Path:
+    """Write key file ``data`` to ``path`` readable by its owner only (mode 0600, set
+    before any key byte is written)."""
+    import os
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        os.fchmod(f.fileno(), 0o600)
+        f.write(json.dumps(data, indent=1) + "\n")
+    return p
+
+
+def provision_keys(path: str | Path, name: str = "run", db: Any = None) -> Path:
+    """A fresh random key file at ``path`` (mode 0600): a run's own key set."""
+    return write_key_file(path, random_key_data(name, db))
+
+
+def is_development(ring: KeyRing) -> bool:
+    """True when ``ring`` holds a public development key (anyone can derive it)."""
+    return any(k.key == development_key(*pair) for pair, k in ring.keys.items())

@@ -130,14 +130,16 @@ class WheelGuard:
 
     * **rejected** (not applied, force unchanged) when it does not answer the latest
       sensor frame (its ``CycleIndex`` and ``SensorCounter``), answers a frame another
-      command already answered, or carries a non-finite force: it acts on a state that
-      is gone (a late, replayed or foreign command) or is garbage;
+      command already answered, answers a sensor frame whose time is not after the last
+      applied command's (a clock that stepped back) or carries a non-finite force: it
+      acts on a state that is gone (a late, replayed or foreign command) or is garbage;
     * **clamped** (applied within the limits) when it asks more than the actuator may do:
       ``|F| <= force_max_N``; ``|F - F_applied| <= force_rate_max_N_s * dt``, ``dt`` the
       time between the sensor frames the two commands answer (the first command after a
       reset: ``nominal_cycle_ns``); the force its ``Mode`` allows: ACTIVE and HOLD the
       full range, DECAY between zero and the applied force (a decay never grows),
-      PASSIVE zero (at once, not rate limited: zero is the safe state). A command that
+      PASSIVE zero (at once, not rate limited: zero is the safe state); the band of the
+      rate limit first, then the Mode's, then ``|F| <= force_max_N`` last. A command that
       asks too much is still a fresh, authentic request, so the nearest safe force is
       applied rather than the stale one.
 
@@ -199,15 +201,22 @@ class WheelGuard:
         if (self.sensor_index is None or self.answered or cycle_index != self.sensor_index
                 or sensor_counter != self.sensor_counter or not math.isfinite(force_N)):
             return REJECTED, self.force_N
+        last = self.applied_sensor_ns
+        if last is not None and self.sensor_ns <= last:
+            # its time is not after the last applied one's (a clock that stepped back):
+            # no rate limit can be computed from it
+            return REJECTED, self.force_N
         lo, hi = self.allowed(mode)
         if mode == 3:
             force = 0.0
         else:
-            last = self.applied_sensor_ns
             dt_ns = self.nominal_cycle_ns if last is None else self.sensor_ns - last
             step = self.force_rate_max_N_s * dt_ns / NS_PER_S
             f0 = self.force_N
-            force = min(max(force_N, lo, f0 - step), hi, f0 + step)
+            force = min(max(force_N, f0 - step), f0 + step)  # the rate band
+            force = min(max(force, lo), hi)  # then what the mode allows
+            fmax = self.force_max_N
+            force = min(max(force, -fmax), fmax)  # and the force limit last, whatever
         verdict = APPLIED if force == force_N else CLAMPED
         self.force_N = force
         self.answered = True
@@ -227,7 +236,9 @@ class WheelGuard:
         """Zero force when the command is stale or invalid; True if it dropped now."""
         if self.force_N == 0.0:
             return False
-        stale = self.accepted_ns is None or now_ns - self.accepted_ns > self.timeout_ns
+        age = None if self.accepted_ns is None else now_ns - self.accepted_ns
+        # a clock that stepped back makes the command's age unknown: stale too
+        stale = age is None or age < 0 or age > self.timeout_ns
         if stale or self.bad_in_row >= self.max_bad:
             self.force_N = 0.0
             return True

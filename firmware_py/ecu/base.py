@@ -103,7 +103,12 @@ class Ecu:
 
     def status(self, now_ns: int) -> dict[str, int]:
         """The ECU's part of ``Status_<NODE>``: ``State`` and ``Faults``."""
-        return {"State": int(self.state), "Faults": self.faults(now_ns) & 0xFF}
+        return {"State": int(self.state), "Faults": self.faults(now_ns) & 0xFF,
+                **self.status_extra()}
+
+    def status_extra(self) -> dict[str, int]:
+        """``Status_<NODE>`` signals of this ECU beyond State and Faults (none here)."""
+        return {}
 
     def counters(self) -> dict[str, int]:
         """Event counts for the run statistics."""

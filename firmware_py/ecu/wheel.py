@@ -8,9 +8,13 @@ the force its Mode allows (PASSIVE: zero) are clamped to the calibration's limit
 Frames the codec rejects (CRC, DLC, range, repeated counter, MAC) are counted; stale or
 invalid command -> zero force.
 
-The wheel ECU sees its own sensor frame: it receives the decoded ``WheelSensor_x`` it
-sent (the offline bus delivers it, the plant node hands it over after sending), so
-every command can be checked against the measurement it claims to answer.
+The wheel ECU takes its own sensor state only from its own transmit path
+(:meth:`WheelEcu.own_sensor`: the decoded ``WheelSensor_x`` it sent; the offline runner,
+the plant node and the frame-level ECU hand it over as it goes out), so every command
+is checked against the measurement it claims to answer. A frame with its own sensor ID
+that comes from the bus is an attack (someone else sends under its ID): counted
+(:attr:`WheelEcu.spoofed_sensors`, ``WheelStatus_x.SpoofedSensor``,
+``Status_WHEEL_x.SpoofedSensors``), never used.
 
 Every applied command is answered at once with ``WheelStatus_x``: CmdCounter = the
 command's AliveCounter, its CycleIndex, the applied force, the fault bits latched since
@@ -95,6 +99,8 @@ class WheelEcu(Ecu):
         self.cmd_rejects = 0
         self.limited = 0
         self.timeouts = 0
+        self.spoofed_sensors = 0  # bus frames with the wheel's own sensor ID
+        self._spoofed = False  # one since the last WheelStatus
         self.state = NodeState.RUNNING
 
     @property
@@ -112,9 +118,9 @@ class WheelEcu(Ecu):
         for d in rx:
             if not self.accept(d, now_ns):
                 continue
-            if d.name == self.sensor_msg:
-                if d.ok:
-                    g.sensor(int(d.signals["CycleIndex"]), d.counter or 0, now_ns)
+            if d.name == self.sensor_msg:  # its own ID from the bus: an attack
+                self.spoofed_sensors += 1
+                self._spoofed = True
                 continue
             if not d.ok:
                 self.bad_commands += 1
@@ -143,12 +149,27 @@ class WheelEcu(Ecu):
                 "CycleIndex": cycle_index(d) or 0,
                 "MacRejects": self.mac_rejects % COUNT_MOD,
                 "CmdRejects": self.cmd_rejects % COUNT_MOD,
-                "LimitedCmds": self.limited % COUNT_MOD}))
+                "LimitedCmds": self.limited % COUNT_MOD,
+                "SpoofedSensor": int(self._spoofed)}))
             self._latched = WheelFault(0)
+            self._spoofed = False
         if self.cmd_msg is not None and g.tick(now_ns):
             self.gate_faults = WheelFault.COMMAND_TIMEOUT
             self.timeouts += 1
         return tx
+
+    def own_sensor(self, d: Decoded, now_ns: int) -> list[Tx]:
+        """The wheel's own ``WheelSensor_x`` as it goes out at ``now_ns`` (its transmit
+        path, the only source of its sensor state); then a staleness check."""
+        if d.name != self.sensor_msg:
+            raise ValueError(f"{self.dbc_node}: {d.name} is not its own sensor frame")
+        self.health[self.sensor_msg].update(d, now_ns)
+        if d.ok:
+            self.guard.sensor(int(d.signals["CycleIndex"]), d.counter or 0, now_ns)
+        return self.step([], now_ns)
+
+    def status_extra(self) -> dict[str, int]:
+        return {"SpoofedSensors": self.spoofed_sensors % 256}
 
     def stale_at_ns(self) -> int | None:
         """The first time (ns) the current nonzero force's command is stale (None: no force)."""
@@ -166,4 +187,4 @@ class WheelEcu(Ecu):
     def counters(self) -> dict[str, int]:
         return {"applied": self.applied, "bad": self.bad_commands, "timeouts": self.timeouts,
                 "mac_rejected": self.mac_rejects, "rejected": self.cmd_rejects,
-                "limited": self.limited}
+                "limited": self.limited, "spoofed_sensors": self.spoofed_sensors}

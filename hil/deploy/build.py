@@ -21,6 +21,7 @@ from typing import Any
 
 import firmware_py
 from firmware_py.calibration import default_calibration_path, load_calibration
+from firmware_py.comm.secoc import KeyRing
 from firmware_py.comm.codec import DBC_PATH
 from firmware_py.ecu.table import NODES, calibration_kind, node
 from hil.deploy.manifest import (
@@ -100,19 +101,23 @@ def source_files() -> dict[str, bytes]:
 def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None = None,
                  vehicle: tuple[str, str] | None = None,
                  controller: str | None = None,
-                 keys: str | Path | None = None) -> BuildResult:
+                 keys: KeyRing | None = None) -> BuildResult:
     """Write ``out_dir/NAME.pyz`` for controller node ``name``; ValueError for bad input.
 
     ``calibration``: the file to freeze in (default: the shipped one of the node's kind);
     ``vehicle``: ``(fingerprint, name)`` of the vehicle the bundle is for, the calibration
     checked against it (the command line passes the ``--params`` set's, see
     :func:`hil.rig.calibration.vehicle_of`; None: the vehicle the calibration names);
-    ``controller``: the configuration (default: the node's first); ``keys``: the key file
-    whose keys of this node's pairs are provisioned (None: the public development set,
-    named so in the manifest).
+    ``controller``: the configuration (default: the node's first); ``keys``: the key set
+    whose keys of this node's pairs are provisioned (required: there is no default; the
+    public development set is named so in the manifest, ``keys.development``).
     """
-    from firmware_py.comm.keys import key_file_data, load_keys
+    from firmware_py.comm.keys import is_development, key_file_data
     from firmware_py.comm.secoc import key_check_value
+
+    if not isinstance(keys, KeyRing):
+        raise ValueError("a bundle needs its keys (--keys FILE; --development-keys for the "
+                         "public test set)")
 
     spec = node(name)
     if spec.ecu is None:
@@ -126,7 +131,12 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
     cal_path = Path(calibration) if calibration else default_calibration_path(kind)
     cal = load_calibration(cal_path, vehicle[0] if vehicle else None, kind)
     fp, vehicle_name = vehicle or (cal.vehicle_fingerprint, cal.vehicle_name)
-    ring = load_keys(keys, spec.dbc_nodes)  # KeyFileError (ValueError): one line
+    ring = keys.for_nodes(spec.dbc_nodes)
+    from firmware_py.comm.keys import node_pairs
+
+    missing = [p for p in node_pairs(spec.dbc_nodes) if p not in ring.keys]
+    if missing:
+        raise ValueError(f"the key set has no key for {missing[0][0]}->{missing[0][1]}")
     files = source_files()
     files[CALIBRATION_NAME] = cal_path.read_bytes()
     files[KEYS_NAME] = (json.dumps(key_file_data(
@@ -150,7 +160,9 @@ def build_bundle(name: str, out_dir: str | Path, calibration: str | Path | None 
                         "sha256": parts[CALIBRATION_NAME]},
         "dbc": {"file": DBC_PATH.name, "sha256": parts[DBC_NAME]},
         "keys": {"name": ring.name, "pairs": [f"{a}->{b}" for a, b in ring.pairs()],
-                 "kcv": [key_check_value(ring.keys[p].key) for p in ring.pairs()]},
+                 "kcv": [key_check_value(ring.keys[p].key) for p in ring.pairs()],
+                 # public keys protect nothing: the manifest says so
+                 "development": is_development(ring)},
         "vehicle_fingerprint": fp,
         "vehicle_name": vehicle_name,
         "parts": parts,

@@ -61,6 +61,10 @@ def build_parser(manifest: dict[str, Any]) -> argparse.ArgumentParser:
     p.add_argument("--listen-s", type=float, metavar="S",
                    help="startup listen for another sender of this node's IDs (default: "
                         "2 x its slowest DBC cycle time, 1 s)")
+    p.add_argument("--state", type=Path, metavar="FILE",
+                   help="the node's non-volatile SecOC state (trip counters, highest "
+                        "accepted freshness values; default: NODE.pyz.secoc.json beside "
+                        "the bundle)")
     p.add_argument("--manifest", action="store_true",
                    help="print the manifest after checking every part against it, and exit")
     p.add_argument("--replay-inputs", type=Path, metavar="FILE",
@@ -155,10 +159,16 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         keys = keys_from_data(key_data, "bundle keys", (ecu.dbc_node,))
     except (KeyFileError, ValueError) as exc:
         return _fail(node, f"keys: {exc}")
+    from firmware_py.comm.keys import is_development
+
+    if is_development(keys):  # said at every start: these keys protect nothing
+        sys.stderr.write(f"{node}: WARNING: DEVELOPMENT KEYS (public: anyone can forge "
+                         "this node's frames)\n")
+    state_path = args.state if args.state is not None else Path(archive + ".secoc.json")
     if args.replay_inputs is not None:
         from firmware_py.ecu.frames import FrameEcu
 
-        try:
+        try:  # a replay is a test: its SecOC state is not kept
             return replay_inputs(FrameEcu(ecu, keys), args.replay_inputs, args.outputs)
         except OSError as exc:
             return _fail(node, f"replay: {exc.strerror or exc}: {exc.filename}")
@@ -169,11 +179,15 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         bus = open_bus(args.bus, can_filters=filters)
     except ValueError as exc:
         return _fail(node, str(exc))
+    io: FrameIO | None = None
     try:
         listen = args.listen_s if args.listen_s is not None else listen_time_s(ecu.dbc_node)
         bus_owner_check(bus, ecu.dbc_node, listen)
         bus.set_filters(receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
-        io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages, keys)
+        try:
+            io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages, keys, state_path)
+        except (ValueError, OSError) as exc:  # an unusable state file: one line
+            return _fail(node, str(exc))
         runner = EcuRunner(ecu, io, cal.control_period_ns, lockstep=args.clock == "lockstep",
                            lockstep_wait_s=args.lockstep_timeout_ms / 2e3, let=let)
         stop: list[int] = []
@@ -187,4 +201,7 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     except StartupRefusedError as exc:
         return _fail(node, str(exc))
     finally:
-        bus.shutdown()
+        if io is not None:
+            io.shutdown()  # the SecOC state written, the bus closed
+        else:
+            bus.shutdown()

@@ -32,13 +32,13 @@ import firmware_py.local_core as local_core
 import fourwics_contract
 from firmware_py.comm.auth import database_auth
 from firmware_py.comm.codec import get_database
-from firmware_py.comm.keys import load_keys
 from firmware_py.comm.plan_build import emit_module
 from firmware_py.comm.secoc import KeyRing
 from firmware_py.ecu import LocalEcu
 from firmware_py.ecu.frames import STATUS_PERIOD_NS
 from hil.deploy.micropython import local_ecu, portable_config
 
+STATE_FILE = "secoc_state.json"  # a board's state-file path (default: beside main.py)
 MODULES = {"plan.py": plan_rt, "secoc.py": secoc, "local_core.py": local_core,
            "frame_core.py": frame_core, "fourwics_contract.py": fourwics_contract}
 MAIN_PY = '''\
@@ -68,15 +68,43 @@ def _clock_us():
         return lambda: time.perf_counter() * 1e6
 
 
-def node_from(config):
+def read_state(config):
+    path = config["frames"].get("state_path")
+    if path:
+        try:
+            with open(path) as f:
+                return json.load(f)
+        except OSError:  # no state file: a first start
+            pass
+    return config["frames"].get("state")
+
+
+def node_from(config, state):
+    frames = dict(config["frames"])
+    frames["state"] = state
     core = LocalCore(config["core"])
-    codec = FrameCodec(MESSAGES, config["frames"])
-    return FrameNode(core, codec, local_faults, config["frames"]["status_period_ns"])
+    codec = FrameCodec(MESSAGES, frames)
+    return FrameNode(core, codec, local_faults, frames["status_period_ns"])
+
+
+def save_state(node, path):
+    # the board's non-volatile SecOC state, written when the freshness manager asks
+    fvm = node.codec.freshness
+    if path and fvm.persist_due:
+        with open(path + ".tmp", "w") as f:
+            json.dump(fvm.state(), f)
+        import os
+
+        os.rename(path + ".tmp", path)
+        fvm.persisted()
 
 
 def main():
     with open("config.json") as f:
-        node = node_from(json.load(f))
+        config = json.load(f)
+    state = read_state(config)
+    node = node_from(config, state)
+    state_path = config["frames"].get("state_path")
     now_us = _clock_us()
     times = []
     with open("inputs.jsonl") as src:
@@ -98,10 +126,12 @@ def main():
         out = node.step(frames, t_ns)
         alloc = gc.mem_alloc() - a0
         results.append((out, alloc))
+        save_state(node, state_path)
         if a0 + alloc > COLLECT_ABOVE:
             gc.collect()
-    # pass 2, time: the same steps from reset, without the allocation probes
-    node.reset()
+    # pass 2, time: the same steps from the same start, without the allocation probes
+    # (and without writing the state: pass 1 did)
+    node = node_from(config, state)
     gc.collect()
     for t_ns, frames in steps:
         t0 = now_us()
@@ -136,22 +166,16 @@ def node_messages(ecu: LocalEcu) -> list[str]:
     return sorted(set(ecu.rx_messages) | set(db.tx_allowlist(ecu.dbc_node)))
 
 
-def frame_config(ecu: LocalEcu, keys: KeyRing) -> dict[str, Any]:
+def frame_config(ecu: LocalEcu, keys: KeyRing, state: dict[str, Any] | None = None,
+                 state_path: str | None = None) -> dict[str, Any]:
     """What :class:`~firmware_py.frame_core.FrameCodec` needs, as JSON."""
     db = get_database()
-    plans, counting = database_auth(db)
-    auth: dict[str, Any] = {}
+    plans = database_auth(db)
     ids = [db.spec(n).frame_id for n in node_messages(ecu)]
-    for fid in ids:
-        p = plans.get(fid)
-        if p is not None:
-            auth[str(fid)] = [p.sender, p.data_id, p.crc_index, p.dlc,
-                              [[s.receiver, s.offset, s.n_bytes, *p.window(s)]
-                               for s in p.slots],
-                              list(p.skip), p._ci_start, p._ci_bits]
+    auth = {str(fid): plans[fid].entry for fid in ids if fid in plans}
     return {"node": ecu.dbc_node, "status_period_ns": STATUS_PERIOD_NS,
             "keys": [[s, r, keys.keys[(s, r)].key.hex()] for s, r in keys.pairs()],
-            "counting": sorted(i for i in ids if i in counting), "auth": auth}
+            "auth": auth, "state": state, "state_path": state_path}
 
 
 def messages_module(ecu: LocalEcu) -> str:
@@ -161,18 +185,21 @@ def messages_module(ecu: LocalEcu) -> str:
                        source=f"the messages of {ecu.dbc_node}")
 
 
-def portable_node(name: str, keys: KeyRing | None = None, calibration: str | Path | None = None,
-                  vehicle_fingerprint: str | None = None) -> tuple[LocalEcu, dict[str, Any]]:
+def portable_node(name: str, keys: KeyRing, calibration: str | Path | None = None,
+                  vehicle_fingerprint: str | None = None, state_path: str | None = None
+                  ) -> tuple[LocalEcu, dict[str, Any]]:
     """The CPython local ECU of ``name`` (lockstep: waits for its target until the
-    instant ends) and the JSON config of its portable frame-level twin."""
+    instant ends) and the JSON config of its portable frame-level twin (``state_path``:
+    where the board keeps its SecOC state)."""
     ecu = local_ecu(name, calibration, vehicle_fingerprint)
-    ring = keys if keys is not None else load_keys(None, (ecu.dbc_node,))
-    return ecu, {"core": portable_config(ecu), "frames": frame_config(ecu, ring)}
+    ring = keys.for_nodes((ecu.dbc_node,))
+    return ecu, {"core": portable_config(ecu),
+                 "frames": frame_config(ecu, ring, None, state_path)}
 
 
-def cpython_twin(name: str) -> frame_core.FrameNode:
+def cpython_twin(name: str, keys: KeyRing) -> frame_core.FrameNode:
     """The portable frame-level local run on CPython (what MicroPython runs)."""
-    ecu, config = portable_node(name)
+    ecu, config = portable_node(name, keys)
     ns: dict[str, Any] = {}
     exec(compile(messages_module(ecu), "messages.py", "exec"), ns)  # noqa: S102 - our module
     core = local_core.LocalCore(config["core"])
@@ -190,14 +217,16 @@ def mpy_cross() -> str:
     return exe
 
 
-def build_frame_micropython(name: str, out_dir: str | Path, keys: KeyRing | None = None,
+def build_frame_micropython(name: str, out_dir: str | Path, keys: KeyRing,
                             calibration: str | Path | None = None,
                             vehicle_fingerprint: str | None = None,
-                            compile_mpy: bool = True) -> FrameBuild:
+                            compile_mpy: bool = True,
+                            state_path: str = STATE_FILE) -> FrameBuild:
     """Write ``out_dir/NAME_mpy/`` (see the module doc); ``compile_mpy``: ship ``.mpy``
     (mpy-cross required) instead of the ``.py`` sources."""
     exe = mpy_cross() if compile_mpy else None
-    ecu, config = portable_node(name, keys, calibration, vehicle_fingerprint)
+    ecu, config = portable_node(name, keys, calibration, vehicle_fingerprint,
+                                state_path)
     pkg = Path(out_dir) / f"{name}_mpy"
     if pkg.exists():
         shutil.rmtree(pkg)

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
+from firmware_py.comm.keys import provision_keys
 from hil.can.bus import BusUnavailableError, open_bus, resolve_bus_spec, udp_spec
 from hil.can.topology import resolve_topology, topology_specs
 from hil.harness.run_folder import (
@@ -47,7 +48,10 @@ from hil.harness.run_folder import (
     check_run_folder,
     clear_earlier_run,
     drop_empty_logs,
+    key_state_dir,
     make_run_folder,
+    run_keys_path,
+    run_state_dir,
 )
 from hil.runtime import launch
 from hil.runtime.config import NODE_NAMES, RunConfig
@@ -330,8 +334,15 @@ def prepare_run(cfg: RunConfig) -> RunConfig:
     clear_earlier_run(run_dir)
     nodes = run_dir / NODE_DIR
     nodes.mkdir(exist_ok=True)
+    keys_path, state_dir = cfg.keys_path, cfg.state_dir
+    if not cfg.development_keys and not keys_path:
+        # no public keys by default: a fresh random key set of this run (mode 0600)
+        keys_path = str(provision_keys(run_keys_path(run_dir), f"run {run_dir.name}"))
+    if state_dir is None:
+        state_dir = str(run_state_dir(run_dir) if cfg.development_keys or not cfg.keys_path
+                        else key_state_dir(Path(keys_path)))  # type: ignore[arg-type]
     final = replace(cfg, out_dir=str(nodes), mcap_path=str(run_dir / MCAP_NAME), bus=bus,
-                    topology=topology)
+                    topology=topology, keys_path=keys_path, state_dir=state_dir)
     (nodes / RUN_CONFIG_NAME).write_text(final.to_json() + "\n")
     return final
 

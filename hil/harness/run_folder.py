@@ -4,6 +4,9 @@
     DIR/report.json    the report (``run.status``, targets, timing, ride)
     DIR/report.md      the same for people
     DIR/plots/*.png    the plots
+    DIR/secoc/         keys.json, the run's own random SecOC key set (mode 0600; not with
+                       --keys FILE or --development-keys), state/NODE.json, the ECUs'
+                       non-volatile freshness state (trip counters, highest accepted)
     DIR/nodes/         node internals: run_config.json, processes.json, NAME.log
                        (stdout and stderr of each node), NAME.stats.json, NAME.ready,
                        plant.progress, plant_result.json; with faults NAME.faults.json
@@ -40,6 +43,26 @@ NODE_PATTERNS = ("*.ready", "*.stats.json", "*.stats.json.tmp", "*.log", "plant.
                  PROCESSES_NAME, TRANSPORT_FLOOR_NAME, TIMER_FLOOR_NAME, ".write-probe-*",
                  f"*.{RUN_CONFIG_NAME}", "*.faults.json", "faults_*.json")
 LEGACY_LOG_DIR = "logs"  # the old layout's stdout/stderr folder
+SECOC_DIR = "secoc"
+KEYS_NAME = "keys.json"  # DIR/secoc/keys.json: the run's key set
+STATE_DIR = "state"  # DIR/secoc/state/NODE.json
+
+
+def run_keys_path(out: Path) -> Path:
+    """Where a run's own key set is kept."""
+    return Path(out) / SECOC_DIR / KEYS_NAME
+
+
+def run_state_dir(out: Path) -> Path:
+    """Where a run's ECUs keep their SecOC state (with the run's own keys)."""
+    return Path(out) / SECOC_DIR / STATE_DIR
+
+
+def key_state_dir(keys: Path) -> Path:
+    """Where the ECUs of a vehicle whose key file is ``keys`` keep their SecOC state:
+    beside it (``KEYS.state/``), so every run with those keys shares it."""
+    keys = Path(keys)
+    return keys.with_name(keys.stem + ".state")
 
 
 class RunFolderError(ValueError):
@@ -70,6 +93,10 @@ def run_artefacts(out: Path) -> list[Path]:
         if folder.is_dir():
             for pattern in NODE_PATTERNS:
                 found += sorted(p for p in folder.glob(pattern) if p.is_file())
+    secoc = out / SECOC_DIR
+    if secoc.is_dir():
+        found += [p for p in (secoc / KEYS_NAME,) if p.is_file()]
+        found += sorted(p for p in (secoc / STATE_DIR).glob("*.json*") if p.is_file())
     logs = out / LEGACY_LOG_DIR
     if logs.is_dir():
         found += sorted(p for p in logs.glob("*.log") if p.is_file())

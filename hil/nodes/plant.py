@@ -147,6 +147,17 @@ class PlantNode(NodeBase):
             return self.wheels[WHEELS.index(dbc_node[len("WHEEL_"):])].faults(self.now_ns())
         return 0
 
+    def status_extra(self, dbc_node: str) -> dict[str, int]:
+        if dbc_node.startswith("WHEEL_"):
+            return self.wheels[WHEELS.index(dbc_node[len("WHEEL_"):])].status_extra()
+        return {}
+
+    def send_status(self) -> None:
+        """Status of the hosted ECUs, and the freshness sources' TripSync (at start-up,
+        while the nodes come up, then every 500 ms)."""
+        super().send_status()
+        self.io.send_sync()
+
     # -- frames ------------------------------------------------------------------------
     def _handle(self, d: Decoded, msg: can.Message) -> None:
         """A command: stepped into its wheel ECU at its cycle's instant, unless it came
@@ -158,8 +169,12 @@ class PlantNode(NodeBase):
         wheel = self.wheels[i]
         index = cycle_index(d)
         t_now = max(self.cycle, 0) * self.period_ns
-        if index is None:  # a bad frame: the wheel counts it
-            wheel.step([d], t_now)
+        if index is None:  # a bad frame: the wheel counts it (3 in a row: zero force)
+            before = wheel.force_N
+            for name, signals in wheel.step([d], t_now):
+                self.io.send(name, signals)
+            if before != 0.0 and wheel.force_N == 0.0:  # observed: the plant records it
+                self._dropped(i, t_now)
             return
         if self._t0_ns is not None:
             stamp = round(msg.timestamp * 1e9) - self._t0_ns
@@ -317,7 +332,7 @@ class PlantNode(NodeBase):
             return
         wheel = self.wheels[i]
         before = wheel.force_N
-        for name, signals in wheel.step([decode(frame_id, data)], t_ns):
+        for name, signals in wheel.own_sensor(decode(frame_id, data), t_ns):
             self.io.send(name, signals)
         if before != 0.0 and wheel.force_N == 0.0:  # it re-checks staleness too
             self._dropped(i, t_ns)
@@ -337,6 +352,7 @@ class PlantNode(NodeBase):
             self.loop_.warm_up()
         if not self.wait_for_nodes():
             return 0
+        self.io.send_sync()  # the trips once more, right before the road's first frames
         self.started = True
         self.state = NodeState.RUNNING
         done = self._run()
@@ -392,6 +408,9 @@ class PlantNode(NodeBase):
                          "wait_ms": p50_p99_max(self.lockstep_wait_ns, 1e-6)},
             "release": self.release_stats(),
             "let": self.let_stats(),
+            # the trips this run's sensor ECUs authenticated with (the offline twin's)
+            "secoc": {"trips": dict(sorted(self.io.freshness.trips.items())),
+                      "spoofed_sensors": [w.spoofed_sensors for w in self.wheels]},
         }
         if loop.tick:
             plant = loop.result()

@@ -65,7 +65,7 @@ from hil.harness.run_folder import (
 )
 from hil.mcap_log import FrameArrays, read_frame_arrays, read_metadata
 from hil.rig.calibration import controller_calibration
-from hil.runtime.config import DBC_NODES, RunConfig
+from hil.runtime.config import DBC_NODES, DEVELOPMENT_WARNING, RunConfig
 from plant_sim.params import load_params
 
 # the body IMU frames' DBC cycle time (20 ms: 50 Hz)
@@ -193,7 +193,8 @@ def compare_metrics(hil: Mapping[str, Any], off: Mapping[str, Any]) -> dict[str,
 # -- offline reference ---------------------------------------------------------------
 # (cfg, LET misses to re-simulate) -> the offline twin of the run (50 Hz body samples,
 # plant-rate metrics, command and target frames by cycle): hil.sim.offline.offline_reference
-OfflineReference = Callable[[RunConfig, tuple[tuple[str, int, str], ...]], OfflineTwin]
+# (cfg, misses, the run's trip counters): hil.sim.offline.offline_reference
+OfflineReference = Callable[..., OfflineTwin]
 
 
 def ride_comparison(hil: BodySeries, offline_values: Mapping[str, np.ndarray],
@@ -465,6 +466,11 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
             p["node_stats"] = stats
     hil = body_series(fa, realtime=cfg.clock == "realtime")
     realtime = cfg.clock == "realtime"
+    security = security_section(cfg, plant_result)
+    base = reference
+    if base is not None:  # the twin authenticates with the trips the run's sources used
+        def reference(c: RunConfig, m: tuple[tuple[str, int, str], ...]) -> OfflineTwin:
+            return base(c, m, security["trips"])
     twin: OfflineTwin | None = None
     if reference is not None and hil.cycles > 1:
         twin = reference(cfg, ())
@@ -497,6 +503,7 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
         "absent_messages": t["absent_messages"],
         "ride": ride,
         "offline": offline,
+        "security": security,
         "processes": dict(processes),
         "lockstep": _lockstep_stats(plant_result, cfg),
         "plant": {k: v for k, v in (plant_result or {}).items()
@@ -718,16 +725,30 @@ def _target_value(t: Mapping[str, Any]) -> str:
     return _f(v)
 
 
+def security_section(cfg: RunConfig, plant_result: Mapping[str, Any] | None
+                     ) -> dict[str, Any]:
+    """``report.security``: what keys protected the run (public development keys are
+    named so), where the ECUs' freshness state is, the sensor ECUs' trip counters and
+    the frames received with a wheel's own sensor ID."""
+    sec = (plant_result or {}).get("secoc") or {}
+    return {"keys": cfg.keys_label, "development_keys": cfg.development_keys,
+            "keys_path": cfg.keys_path, "state_dir": cfg.state_dir,
+            "trips": dict(sec.get("trips") or {}),
+            "spoofed_sensors": sec.get("spoofed_sensors")}
+
+
 def status_lines(report: Mapping[str, Any]) -> list[str]:
     """The first lines of report.md: how the run ended, simulated vs requested time."""
     run = report["run"]
     sim = run.get("simulated_s")
     sim_text = "-" if sim is None else f"{sim:.1f}"
     done = f"simulated {sim_text} s of {run['requested_duration_s']:g} s requested"
+    warn = ([f"**{DEVELOPMENT_WARNING}**"] if report.get("security", {}).get(
+        "development_keys") else [])
     if run["status"] == "completed" and run["frames_logged"]:
-        return [f"**Run completed**: {done}."]
+        return [*warn, f"**Run completed**: {done}."]
     why = report["targets"].get("all_pass_note") or run["message"]
-    return [f"**Run {run['status'].upper()}: the targets are not met**: {why}.",
+    return [*warn, f"**Run {run['status'].upper()}: the targets are not met**: {why}.",
             f"Only {done}; {run['frames_logged']} frames logged. Figures below cover "
             "what was logged and are not a result."]
 
@@ -739,6 +760,8 @@ def summary_lines(report: Mapping[str, Any]) -> list[str]:
              f"({report['run']['status']}): "
              f"{report['frames_total']} frames over {report['duration_s']:.1f} s, "
              f"{report['ride'].get('cycles', 0)} control cycles"]
+    if report.get("security", {}).get("development_keys"):
+        lines.append(f"  {DEVELOPMENT_WARNING}")
     for name, t in report["targets"].items():
         if not isinstance(t, Mapping):  # all_pass, all_pass_note
             continue

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hil.sim.offline import SimConfig, SimResult, result_metrics
+from hil.sim.offline import SimConfig, SimResult, keys_label, result_metrics
 from plant_sim.params import fingerprint
 from plant_sim.roads import BUMP_SPEED_KMH, C_ROAD_SPEED_KMH
 
@@ -54,6 +54,7 @@ def sim_report(res: SimResult, wall_s: float) -> dict[str, Any]:
         "format": "fourwics-sim",
         "config": cfg,
         "calibration_version": res.calibration_version,
+        "keys": keys_label(res.config),
         "metrics": result_metrics(res),
         "events": events_dict(res),
         "wall_time_s": wall_s,

@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from firmware_py.comm.keys import KeyFileError, development_keys, load_keys
+from firmware_py.comm.secoc import KeyRing
 from firmware_py.ecu.table import CONTROLLERS, NODE_NAMES, NODES, controller_nodes
 from hil.runtime.affinity import parse_affinity
 from plant_sim.roads import check_scenario
@@ -22,6 +24,8 @@ DBC_NODES: dict[str, tuple[str, ...]] = {n.name: n.dbc_nodes for n in NODES}
 # keys of older run configurations that no longer mean anything (ignored when read):
 # target_wait_ms, a local's wait for its target, is the LET give-up instant now
 RETIRED_KEYS = frozenset({"target_wait_ms"})
+# said wherever a run on the public development keys reports itself
+DEVELOPMENT_WARNING = "DEVELOPMENT KEYS (public: anyone can forge these frames)"
 __all__ = ["CLOCKS", "CONTROLLERS", "DBC_NODES", "NODE_NAMES", "RunConfig",
            "controller_nodes"]
 
@@ -50,7 +54,11 @@ class RunConfig:
     # resolved before the nodes start): split where the bus allows, single otherwise
     topology: str = "single"
     cpu_affinity: str = ""  # realtime: node -> CPUs (hil.runtime.affinity); "" no pinning
-    keys_path: str | None = None  # SecOC key file (firmware_py.comm.keys); None: development
+    keys_path: str | None = None  # SecOC key file (firmware_py.comm.keys); None: see below
+    # True: the public development keys (only when asked for: --development-keys)
+    development_keys: bool = False
+    # the ECUs' non-volatile SecOC state (NODE.json each); None: volatile
+    state_dir: str | None = None
 
     def __post_init__(self) -> None:
         check_scenario(self.scenario)
@@ -76,6 +84,28 @@ class RunConfig:
     @property
     def controller_nodes(self) -> tuple[str, ...]:
         return controller_nodes(self.controller)
+
+    def key_ring(self, nodes: tuple[str, ...] | None = None) -> KeyRing:
+        """The SecOC keys of DBC ``nodes`` (all: None): the key file's, or the public
+        development set when asked for; KeyFileError (one line) without either."""
+        if self.development_keys:
+            ring = development_keys()
+            return ring if nodes is None else ring.for_nodes(nodes)
+        if not self.keys_path:
+            raise KeyFileError("the run has no key file (fourwics hil provisions one per "
+                               "run; --keys FILE or --development-keys)")
+        return load_keys(self.keys_path, nodes)
+
+    @property
+    def keys_label(self) -> str:
+        """What protects the run's frames, for status lines and reports."""
+        if self.development_keys:
+            return DEVELOPMENT_WARNING
+        return f"key file {self.keys_path}" if self.keys_path else "no keys"
+
+    def state_path(self, process: str) -> Path | None:
+        """The non-volatile SecOC state file of node process ``process`` (None: none)."""
+        return None if self.state_dir is None else Path(self.state_dir) / f"{process}.json"
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1)

@@ -31,11 +31,13 @@ import logging
 import time
 from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import can
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S
+from firmware_py.comm.auth import sync_message, trip_sources
 from firmware_py.comm.codec import (
     CodecError,
     Decoded,
@@ -47,6 +49,7 @@ from firmware_py.comm.codec import (
     get_database,
 )
 from firmware_py.comm.let import LetTable, let_table
+from firmware_py.comm.nvstate import StateFile
 from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu
 from fourwics_contract import CYCLE_MOD
@@ -163,16 +166,25 @@ class FrameIO:
     None: no MAC is checked and MACs are sent as zeros (tools, the logger)."""
 
     def __init__(self, name: str, bus: can.BusABC, dbc_nodes: Iterable[str],
-                 rx_messages: Iterable[str], keys: KeyRing | None = None) -> None:
+                 rx_messages: Iterable[str], keys: KeyRing | None = None,
+                 state_path: str | Path | None = None) -> None:
         self.node = name
         self.bus = bus
         dbc_nodes = tuple(dbc_nodes)
         fresh = Freshness()
-        # a run starts at control cycle 0 (as a SecOC key session starts its freshness
-        # at 0): a frame of cycle 0 that overtakes the node's first sensor frame (another
-        # bus, a busy sender) is verified, not rejected; a node started later still
-        # learns the count from its first genuine frame
+        # the node's non-volatile SecOC state (trips, highest accepted freshness values);
+        # None: volatile (tools, replay)
+        self.state_file = StateFile(state_path, fresh, name)
+        # the freshness sources hosted here begin their next trip, stored before use
+        self.sources = tuple(s for s in trip_sources(get_database()) if s in dbc_nodes)
+        for source in self.sources:
+            fresh.start_trip(source)
+        self.state_file.sync()
+        # a run starts at control cycle 0: a frame of cycle 0 that overtakes the node's
+        # first sensor frame (another bus, a busy sender) is verified, not rejected; a
+        # node started later learns the count from its first authentic sensor frame
         fresh.observe(0)
+        self.freshness = fresh
         self.decoder = Decoder(keys=keys, nodes=dbc_nodes, freshness=fresh)
         self.monitored = frozenset(rx_messages)
         self._owner: dict[str, Encoder] = {}
@@ -244,6 +256,8 @@ class FrameIO:
             self.rx.bad_dlc += 1
             self._note_bad("undecodable", msg, str(exc))
             return True
+        if self.freshness.persist_due:
+            self.state_file.sync()
         if d.ok:
             self.rx.good += 1
             if d.status is DecodeStatus.SKIPPED:
@@ -277,8 +291,11 @@ class FrameIO:
         if enc is None:
             raise ValueError(f"{self.node} may not send {message} (not in its TX allowlist)")
         try:
-            return enc.encode(message, signals, strict=False)
-        except CodecError as exc:  # NaN or a missing signal: a bug upstream, keep running
+            frame = enc.encode(message, signals, strict=False)
+            if self.freshness.persist_due:  # before the frame that needs it goes out
+                self.state_file.sync()
+            return frame
+        except CodecError as exc:  # NaN, a missing signal, no freshness value: not sent
             self.tx.encode_errors += 1
             if self.tx.encode_errors <= _LOG_FIRST:
                 log.error("%s: cannot encode %s: %s", self.node, message, exc)
@@ -298,12 +315,24 @@ class FrameIO:
         return True
 
     def send_status(self, dbc_node: str, state: NodeState, compute_ns: int,
-                    deadline_misses: int, faults: int) -> None:
-        """One ``Status_<dbc_node>`` frame (:func:`status_signals`)."""
+                    deadline_misses: int, faults: int,
+                    extra: Mapping[str, SignalValue] | None = None) -> None:
+        """One ``Status_<dbc_node>`` frame (:func:`status_signals`; ``extra``: the
+        signals of that node's Status beyond them)."""
         self.send(status_message(dbc_node),
-                  status_signals(state, compute_ns, deadline_misses, faults))
+                  {**status_signals(state, compute_ns, deadline_misses, faults),
+                   **(extra or {})})
+
+    def send_sync(self) -> None:
+        """The ``TripSync_<NODE>`` of every freshness source hosted here."""
+        for source in self.sources:
+            self.send(sync_message(source), {"TripCounter": self.freshness.trips[source]})
 
     def shutdown(self) -> None:
+        try:
+            self.state_file.close()
+        except OSError as exc:
+            log.warning("%s: cannot write the SecOC state: %s", self.node, exc)
         try:
             self.bus.shutdown()
         except Exception as exc:  # closing must not mask the node's own result
@@ -503,7 +532,7 @@ class EcuRunner:
         # before the first cycle no input is expected yet: READY reports no faults
         faults = 0 if self.state == NodeState.READY else self.ecu.faults(self.now_ns())
         self.io.send_status(self.ecu.dbc_node, self.state, self.last_compute_ns,
-                            self.deadline_misses, faults)
+                            self.deadline_misses, faults, self.ecu.status_extra())
 
     # -- one event ---------------------------------------------------------------------
     def _step(self, rx: list[Decoded], now_ns: int) -> None:

@@ -24,7 +24,6 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import NodeState, get_database
-from firmware_py.comm.keys import load_keys
 from firmware_py.comm.secoc import KeyRing
 from hil.analysis.stats import p50_p99_max
 from hil.can.topology import open_process_bus
@@ -41,21 +40,21 @@ class NodeIO(FrameIO):
     name): its DBC nodes' encoders, ``rx_messages`` monitored, ``keys`` its SecOC keys."""
 
     def __init__(self, node: str, bus: can.BusABC, rx_messages: Iterable[str],
-                 keys: KeyRing | None = None) -> None:
+                 keys: KeyRing | None = None, state_path: str | Path | None = None) -> None:
         if node not in DBC_NODES:
             raise ValueError(f"unknown node {node!r}; nodes: {', '.join(DBC_NODES)}")
-        super().__init__(node, bus, DBC_NODES[node], rx_messages, keys)
+        super().__init__(node, bus, DBC_NODES[node], rx_messages, keys, state_path)
 
     @classmethod
     def open(cls, node: str, spec: str, rx_messages: Iterable[str], *,
              filtered: bool = True, topology: str = "single",
-             keys: KeyRing | None = None) -> NodeIO:
+             keys: KeyRing | None = None, state_path: str | Path | None = None) -> NodeIO:
         """Open bus ``spec`` filtered to ``rx_messages`` (``filtered=False``: everything);
         ``topology`` split: the node's buses of :mod:`hil.can.topology`."""
         names = sorted(set(rx_messages))
         filters = get_database().filters_for(names) if filtered and names else None
         bus = open_process_bus(spec, node, topology, filters)
-        return cls(node, bus, names, keys)
+        return cls(node, bus, names, keys, state_path)
 
 
 class StopFlag:
@@ -114,6 +113,10 @@ class NodeBase:
     def status_faults(self, dbc_node: str) -> int:
         return 0
 
+    def status_extra(self, dbc_node: str) -> dict[str, int]:
+        """Signals of ``Status_<dbc_node>`` beyond the common ones (none here)."""
+        return {}
+
     # -- helpers -----------------------------------------------------------------------
     def send_status(self) -> None:
         last = self.compute_ns[-1] if self.compute_ns else 0
@@ -121,7 +124,8 @@ class NodeBase:
         ready = self.state == NodeState.READY
         for dbc_node in DBC_NODES[self.name]:
             self.io.send_status(dbc_node, self.state, last, self.deadline_misses,
-                                0 if ready else self.status_faults(dbc_node))
+                                0 if ready else self.status_faults(dbc_node),
+                                self.status_extra(dbc_node))
 
     def status_wall_due(self) -> bool:
         """Status every 500 ms of wall time (realtime, and lockstep while idle)."""
@@ -166,9 +170,10 @@ class NodeBase:
 
     def open(self, spec: str | None = None) -> None:
         # the node's SecOC keys (a missing or wrong key refuses the start, one line)
-        keys = load_keys(self.cfg.keys_path, DBC_NODES[self.name])
+        keys = self.cfg.key_ring(DBC_NODES[self.name])
         self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
-                              filtered=self.filtered, topology=self.cfg.topology, keys=keys)
+                              filtered=self.filtered, topology=self.cfg.topology, keys=keys,
+                              state_path=self.cfg.state_path(self.name))
 
     def run(self) -> int:
         """Open the bus, signal readiness, run :meth:`loop`, clean up; the exit code."""

@@ -1,17 +1,24 @@
 """Frozen frame-level golden vectors: ``fourwics firmware golden --node NODE``.
 
-The inputs are the sensor frames of offline runs (:func:`hil.sim.offline.run_offline`):
-c-road, then bump with every sensor restarted (alive counters and cycle count back at
-0, a counter discontinuity). Around them run the CPython frame-level ECUs
+The inputs are the sensor measurements of offline runs
+(:func:`hil.sim.offline.run_offline`): c-road, then bump with every sensor ECU
+restarted (the body ECU and the four wheel ECUs: a new trip, alive counters and cycle
+count back at 0, a counter discontinuity). Around them run the CPython frame-level ECUs
 (:class:`~firmware_py.ecu.frames.FrameEcu`) of one configuration on a zero-delay bus
 (4wics: center, the four locals, the four wheels; centralized: it and the four wheels),
 open loop (the recorded sensors do not see the commands), with injected faults: lost
 frames (targets long enough for HOLD, DECAY and PASSIVE; sensors long enough to go
-stale), bad CRC, bad MAC, repeated (stale) frames, out-of-range values, and the
-restart. A frame a node receives after its instant ended (a flushed command's answer)
-is in its next instant. Each line of ``NODE.jsonl`` is one instant of one node:
-``{"inputs": {"t_ns": ..., "frames": [{"id": ..., "data": "HEX"}]}, "outputs":
-{"frames": [...]}}``.
+stale), bad CRC, bad MAC, repeated (stale) frames, out-of-range values, a frame with a
+wheel's own sensor ID from someone else, and the restart. The body ECU's frames come
+from a source encoder here; each wheel sends its own sensor frame (its transmit path,
+the line's ``"transmit"``). A frame is never delivered back to its sender; one a node
+receives after its instant ended (a flushed command's answer) is in its next instant.
+Each line of ``NODE.jsonl`` is one instant of one node: ``{"inputs": {"t_ns": ...,
+"frames": [{"id": ..., "data": "HEX"}], "transmit": [[message, {signals}]]},
+"outputs": {"frames": [...]}}`` (``transmit`` only where the node sent its own frame).
+
+The frames carry MACs under the public **development keys**, asked for by name: frozen
+vectors need fixed keys, and these protect nothing.
 
 NaN is not in the inputs: every DBC signal is an integer field, so no frame carries a
 NaN (a sender with a NaN value cannot encode its frame: a lost frame, injected as such).
@@ -27,12 +34,18 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from firmware_py.comm.auth import Auth
-from firmware_py.comm.codec import get_database
+from firmware_py.comm.auth import Auth, sync_message
+from firmware_py.comm.codec import Encoder, get_database
 from firmware_py.comm.e2e import e2e_crc
 from firmware_py.comm.keys import development_keys
 from firmware_py.comm.secoc import Freshness
-from firmware_py.ecu.frames import Frame, FrameEcu, build_frame_ecu, node_calibration
+from firmware_py.ecu.frames import (
+    SYNC_PERIOD_NS,
+    Frame,
+    FrameEcu,
+    build_frame_ecu,
+    node_calibration,
+)
 from firmware_py.ecu.table import controller_nodes
 from firmware_py.signals import WHEELS
 
@@ -87,12 +100,14 @@ def fault_schedule(controller: str) -> Schedule:
                        (1020, "LocalCmd_FR"), (1030, "BodyPreview"), (1040, "WheelSensor_RL")):
             _span(s, k, k, "range", msg)
         _span(s, 1100, 1102, "crc", "WheelSensor_FL")  # 3 bad in a row: invalid
+        _span(s, 1200, 1201, "spoof", "WheelSensor_FR")  # its own ID from someone else
     else:
         _span(s, 200, 202, "drop", "WheelSensor_FL")  # incomplete cycles
         _span(s, 300, 312, "drop", "BodyImu1")  # no commands: the wheels time out
         for k, msg in ((400, "BodyImu1"), (410, "WheelSensor_RR"), (420, "CentralCmd_FR")):
             _span(s, k, k, "crc", msg)
         _span(s, 500, 500, "mac", "CentralCmd_FR")
+        _span(s, 550, 550, "spoof", "WheelSensor_FR")
         for k, msg in ((600, "BodyImu2"), (610, "WheelSensor_FR"), (620, "CentralCmd_FR")):
             _span(s, k, k, "repeat", msg)
         for k, msg in ((700, "WheelSensor_FR"), (710, "BodyImu1"), (720, "CentralCmd_FR")):
@@ -102,7 +117,9 @@ def fault_schedule(controller: str) -> Schedule:
 
 class Injector:
     """Applies a :data:`Schedule` to the frames on the bus at cycle ``k`` (``count``: the
-    sensors' cycle count, the freshness value a genuine sender protects with)."""
+    sensors' cycle count, ``trip``: their trip counter, the freshness value a genuine
+    sender protects with). The first frame it returns is the sender's; another one is
+    someone else's (a spoofed frame: delivered to the sender too)."""
 
     def __init__(self, schedule: Schedule) -> None:
         self.schedule = schedule
@@ -111,6 +128,7 @@ class Injector:
         self.last: dict[int, bytes] = {}  # the previous frame of each id (repeat)
         self.k = 0
         self.count = 0
+        self.trip = 1
 
     def __call__(self, frame: Frame) -> list[Frame]:
         fid, data = frame
@@ -132,6 +150,8 @@ class Injector:
                 return [(fid, prev)]
             if kind == "range":
                 return [(fid, self._out_of_range(fid, data))]
+            if kind == "spoof":  # someone else sends under this ID: a plausible frame
+                return [frame, (fid, self._bad_mac(fid, data))]
         return [frame]
 
     def _bad_mac(self, fid: int, data: bytes) -> bytes:
@@ -160,37 +180,69 @@ class Injector:
             raise ValueError(f"{spec.name}: no signal can hold an out-of-range value")
         raw = msg.encode(values, scaling=True, padding=False, strict=False)
         if fid in self.auth.plans:
-            self.auth.freshness.observe(self.count)
+            fvm = self.auth.freshness
+            fvm.observe(self.count)
+            fvm.trips = {s: self.trip for s in ("BODY", *(f"WHEEL_{w}" for w in WHEELS))}
             return self.auth.protect(fid, raw)
         i = spec.crc_byte_index
         return raw[:i] + bytes((e2e_crc(spec.data_id, raw, i),)) + raw[i + 1:]
 
 
-def sensor_cycles(controller: str, scenario: str, n_cycles: int) -> list[list[Frame]]:
-    """The sensor frames of each control cycle of an offline run of ``n_cycles``."""
+SensorTx = tuple[str, str, dict[str, Any]]  # (DBC sender, message, signals)
+
+
+def sensor_cycles(controller: str, scenario: str, n_cycles: int) -> list[list[SensorTx]]:
+    """What the sensor ECUs send at each control cycle of an offline run of
+    ``n_cycles`` (sender, message, signals; ``CycleCount`` from 0)."""
+    from hil.rig.sensors import sensor_frames
     from hil.sim.offline import SimConfig, run_offline
 
     cal = node_calibration("center" if controller == "4wics" else "centralized", controller)
     period_ns = cal.control_period_ns
-    db = get_database()
-    sensor_ids = {db.spec(m).frame_id for m in SENSOR_MESSAGES}
-    cycles: list[list[Frame]] = [[] for _ in range(n_cycles)]
+    cycles: list[list[SensorTx]] = [[] for _ in range(n_cycles)]
 
-    def hook(t_ns: int, sender: str, fid: int, data: bytes) -> None:
-        k = t_ns // period_ns
-        if fid in sensor_ids and k < n_cycles:
-            cycles[k].append((fid, data))
+    def hook(k: int, meas: Any, forces: Any) -> None:
+        if k < n_cycles:
+            cycles[k] = sensor_frames(meas, k)
 
     run_offline(SimConfig(scenario=scenario, controller=controller,
-                          duration_s=n_cycles * period_ns / 1e9), on_frame=hook)
+                          duration_s=n_cycles * period_ns / 1e9, development_keys=True),
+                on_cycle=hook)
     if not all(cycles):
         raise ValueError(f"the {scenario} run gave fewer than {n_cycles} cycles")
     return cycles
 
 
+class BodySource:
+    """The body ECU's frames (a freshness source: its trip, TripSync at start-up and
+    every 500 ms) under the development keys; :meth:`restart` is a power-on."""
+
+    def __init__(self) -> None:
+        self.fvm = Freshness()
+        self.encoder = Encoder("BODY", keys=development_keys().for_nodes(("BODY",)),
+                               freshness=self.fvm)
+        self.restart()
+
+    def restart(self) -> None:
+        self.encoder.reset()
+        self.fvm.start_trip("BODY")
+        self._next_sync_ns: int | None = None
+
+    def frames(self, t_ns: int, signals: list[tuple[str, dict[str, Any]]]) -> list[Frame]:
+        out: list[Frame] = []
+        if self._next_sync_ns is None or t_ns >= self._next_sync_ns:
+            self._next_sync_ns = (t_ns if self._next_sync_ns is None
+                                  else self._next_sync_ns) + SYNC_PERIOD_NS
+            out.append(self.encoder.encode(sync_message("BODY"),
+                                           {"TripCounter": self.fvm.trips["BODY"]}))
+        out += [self.encoder.encode(name, sig, strict=False) for name, sig in signals]
+        return out
+
+
 class FrameBus:
     """Frame-level ECUs on a zero-delay bus, one instant at a time (breadth first, as
-    the offline runner); records each node's :data:`Line` per instant."""
+    the offline runner); records each node's :data:`Line` per instant. A frame is never
+    delivered back to its sender (a CAN controller does not receive its own frames)."""
 
     def __init__(self, ecus: dict[str, FrameEcu], inject: Callable[[Frame], list[Frame]]
                  ) -> None:
@@ -198,27 +250,38 @@ class FrameBus:
         self.inject = inject
         self.order = [n for n in END_ORDER if n in ecus]
         self._carry: dict[str, list[Frame]] = {n: [] for n in ecus}
+        self.body = BodySource()
 
-    def instant(self, t_ns: int, sensors: list[Frame]) -> dict[str, Line]:
-        """Every ECU's inputs and outputs at ``t_ns``, the sensor frames sent first."""
+    def instant(self, t_ns: int, sensors: list[SensorTx]) -> dict[str, Line]:
+        """Every ECU's inputs and outputs at ``t_ns``: the sensor ECUs send first (the
+        body ECU, then each wheel its own frame)."""
         ins: dict[str, list[Frame]] = {n: [] for n in self.ecus}
         outs: dict[str, list[Frame]] = {n: [] for n in self.ecus}
+        tx: dict[str, list[tuple[str, dict[str, Any]]]] = {n: [] for n in self.ecus}
         ended: set[str] = set()
-        queue: deque[Frame] = deque()
+        queue: deque[tuple[str | None, Frame]] = deque()
         for n, carried in self._carry.items():  # late frames of the last instant first
             for f in carried:
                 ins[n].append(f)
                 self.ecus[n].receive(f[0], f[1], t_ns, outs[n])
-            self._send(outs[n], queue)
+            self._send(n, outs[n], queue)
             self._carry[n] = []
-        for f in sensors:
-            queue.extend(self.inject(f))
+        body = [(name, sig) for sender, name, sig in sensors if sender == "BODY"]
+        self._send("BODY", self.body.frames(t_ns, body), queue)
+        for sender, name, sig in sensors:
+            node = sender.lower()
+            if node in self.ecus:
+                tx[node].append((name, sig))
+                out: list[Frame] = []
+                self.ecus[node].transmit(name, sig, t_ns, out)
+                outs[node] += out
+                self._send(node, out, queue)
 
         def deliver() -> None:
             while queue:
-                f = queue.popleft()
+                sender, f = queue.popleft()
                 for n, ecu in self.ecus.items():
-                    if f[0] not in ecu.rx_ids:
+                    if f[0] not in ecu.rx_ids or n == sender:
                         continue
                     if n in ended:
                         self._carry[n].append(f)
@@ -227,31 +290,43 @@ class FrameBus:
                     out: list[Frame] = []
                     ecu.receive(f[0], f[1], t_ns, out)
                     outs[n] += out
-                    self._send(out, queue)
+                    self._send(n, out, queue)
 
         deliver()
         for n in self.order:
-            out: list[Frame] = []
+            out = []
             self.ecus[n].end_step(t_ns, out)
             ended.add(n)
             outs[n] += out
-            self._send(out, queue)
+            self._send(n, out, queue)
             deliver()
-        return {n: line(t_ns, ins[n], outs[n]) for n in self.ecus}
+        return {n: line(t_ns, ins[n], outs[n], tx[n]) for n in self.ecus}
 
-    def _send(self, out: list[Frame], queue: deque[Frame]) -> None:
+    def _send(self, sender: str, out: list[Frame], queue: deque[tuple[str | None, Frame]]
+              ) -> None:
         for f in out:
-            queue.extend(self.inject(f))
+            got = self.inject(f)
+            queue.extend((sender if i == 0 else None, g) for i, g in enumerate(got))
+
+    def restart_sensors(self) -> None:
+        """Every sensor ECU powers on again: the body ECU and the wheels (new trips)."""
+        self.body.restart()
+        for n, ecu in self.ecus.items():
+            if n.startswith("wheel_"):
+                ecu.reset()
 
 
 def _frames(frames: list[Frame]) -> list[dict[str, Any]]:
     return [{"id": fid, "data": data.hex().upper()} for fid, data in frames]
 
 
-def line(t_ns: int, inputs: list[Frame], outputs: list[Frame]) -> Line:
+def line(t_ns: int, inputs: list[Frame], outputs: list[Frame],
+         transmit: list[tuple[str, dict[str, Any]]] | None = None) -> Line:
     """One golden line (JSON-ready)."""
-    return {"inputs": {"t_ns": t_ns, "frames": _frames(inputs)},
-            "outputs": {"frames": _frames(outputs)}}
+    ins: dict[str, Any] = {"t_ns": t_ns, "frames": _frames(inputs)}
+    if transmit:
+        ins["transmit"] = [[name, sig] for name, sig in transmit]
+    return {"inputs": ins, "outputs": {"frames": _frames(outputs)}}
 
 
 def generate(controller: str, n_steps: int = DEFAULT_STEPS) -> dict[str, list[Line]]:
@@ -262,26 +337,23 @@ def generate(controller: str, n_steps: int = DEFAULT_STEPS) -> dict[str, list[Li
     segments = [sensor_cycles(controller, "c-road", n_a),
                 sensor_cycles(controller, "bump", n_steps - n_a)]
     names = [*controller_nodes(controller), *(f"wheel_{w.lower()}" for w in WHEELS)]
-    ecus = {n: build_frame_ecu(n, controller=controller) for n in names}
+    keys = development_keys()  # frozen vectors: the public set, asked for by name
+    ecus = {n: build_frame_ecu(n, keys, controller=controller) for n in names}
     period_ns = node_calibration(names[0], controller).control_period_ns
     inject = Injector(fault_schedule(controller))
     bus = FrameBus(ecus, inject)
     lines: dict[str, list[Line]] = {n: [] for n in names}
     k = 0
-    for seg in segments:
+    for seg_index, seg in enumerate(segments):
+        if seg_index:
+            bus.restart_sensors()
+        inject.trip = seg_index + 1
         for count, sensors in enumerate(seg):
             inject.k, inject.count = k, count
             for n, ln in bus.instant(k * period_ns, sensors).items():
                 lines[n].append(ln)
             k += 1
     return lines
-
-
-def golden_lines(node: str, n_steps: int = DEFAULT_STEPS) -> list[Line]:
-    """The golden lines of ``node``."""
-    if node not in GOLDEN_NODES:
-        raise ValueError(f"no golden file for node {node!r}; nodes: {', '.join(GOLDEN_NODES)}")
-    return generate(configuration(node), n_steps)[node]
 
 
 def write_golden(path: Path, lines: list[Line]) -> None:
@@ -292,22 +364,24 @@ def write_golden(path: Path, lines: list[Line]) -> None:
             f.write(json.dumps(ln, separators=(",", ":")) + "\n")
 
 
-def read_golden(path: Path) -> Iterator[tuple[int, list[Frame], list[Frame]]]:
-    """``(t_ns, input frames, output frames)`` per line of a golden file."""
+def read_golden(path: Path) -> Iterator[tuple[int, list[Frame], list[Frame],
+                                              list[tuple[str, dict[str, Any]]]]]:
+    """``(t_ns, input frames, output frames, own frames sent)`` per line of a golden file."""
     with path.open() as f:
         for text in f:
             ln = json.loads(text)
             yield (ln["inputs"]["t_ns"],
                    [(x["id"], bytes.fromhex(x["data"])) for x in ln["inputs"]["frames"]],
-                   [(x["id"], bytes.fromhex(x["data"])) for x in ln["outputs"]["frames"]])
+                   [(x["id"], bytes.fromhex(x["data"])) for x in ln["outputs"]["frames"]],
+                   [(m, s) for m, s in ln["inputs"].get("transmit", [])])
 
 
 def replay(ecu: FrameEcu, path: Path) -> tuple[int, list[int]]:
     """Replay golden file ``path`` through ``ecu``; (steps, the lines whose outputs differ)."""
     n = 0
     bad = []
-    for i, (t_ns, inputs, outputs) in enumerate(read_golden(path)):
+    for i, (t_ns, inputs, outputs, transmit) in enumerate(read_golden(path)):
         n += 1
-        if ecu.step(inputs, t_ns) != outputs:
+        if ecu.step(inputs, t_ns, transmit) != outputs:
             bad.append(i)
     return n, bad

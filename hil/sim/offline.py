@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder, decode, get_database
-from firmware_py.comm.keys import development_keys, load_keys
+from firmware_py.comm.auth import trip_sources
+from firmware_py.comm.keys import development_keys, load_keys, random_keys
 from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu
 from firmware_py.ecu.table import CONTROLLERS as TABLE_CONTROLLERS
@@ -79,7 +80,10 @@ class SimConfig:
     payload_kg: float = 0.0
     # (receiver DBC node, cycle, message): frames that miss their instant there
     misses: tuple[tuple[str, int, str], ...] = ()
-    keys_path: Path | None = None  # SecOC key file (None: the development set)
+    keys_path: Path | None = None  # SecOC key file (None: a random set in memory)
+    development_keys: bool = False  # the public development set (asked for by name)
+    # the freshness sources' trip counters (a HIL run's twin: the run's; default 1 each)
+    trips: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
         check_scenario(self.scenario)
@@ -131,19 +135,24 @@ class CodecBus:
 
     def __init__(self, ecus: list[Ecu], hook: FrameHook | None = None, period_ns: int = 0,
                  drops: frozenset[tuple[str, int, str]] = frozenset(),
-                 keys: KeyRing | None = None) -> None:
+                 keys: KeyRing | None = None,
+                 trips: Mapping[str, int] | None = None) -> None:
         if drops and period_ns <= 0:
             raise ValueError("dropping frames by cycle needs the control period")
         self.ecus = ecus
         self.hook = hook
         self.period_ns = period_ns
         self.drops = drops
-        self.keys = keys if keys is not None else development_keys()
+        self.keys = keys if keys is not None else random_keys()
         self.freshness = Freshness()
+        # every freshness source's trip (a fresh run's: 1; a HIL run's twin: the run's)
+        for source in trip_sources(get_database()):
+            self.freshness.trips[source] = 1
+        self.freshness.trips.update(trips or {})
         self.decoder = Decoder(freshness=self.freshness)
         self._encoders: dict[str, Encoder] = {}
         self._routes: dict[str, list[Ecu]] = {}
-        self._queue: deque[Decoded] = deque()
+        self._queue: deque[tuple[str, Decoded]] = deque()
 
     def _receivers(self, message: str) -> list[Ecu]:
         r = self._routes.get(message)
@@ -161,7 +170,7 @@ class CodecBus:
         fid, data = enc.encode(message, signals, strict=False)
         if self.hook is not None:
             self.hook(now_ns, sender, fid, data)
-        self._queue.append(self.decoder.decode(fid, data))
+        self._queue.append((sender, self.decoder.decode(fid, data)))
 
     def deliver(self, now_ns: int) -> None:
         """Deliver every queued frame, and what the ECUs send in answer (sent at
@@ -169,11 +178,14 @@ class CodecBus:
         t_k = now_ns - now_ns % self.period_ns if self.period_ns else now_ns
         k = t_k // self.period_ns if self.period_ns else 0
         while self._queue:
-            d = self._queue.popleft()
+            sender, d = self._queue.popleft()
             for ecu in self._receivers(d.name):
                 if self.drops and (ecu.dbc_node, k, d.name) in self.drops:
                     continue
-                for name, signals in ecu.step([d], t_k):
+                # a wheel's own sensor frame goes through its transmit path
+                tx = (ecu.own_sensor(d, t_k)  # type: ignore[attr-defined]
+                      if ecu.dbc_node == sender else ecu.step([d], t_k))
+                for name, signals in tx:
                     self.send(ecu.dbc_node, name, signals, now_ns)
 
     def give_up(self, before_ns: int) -> None:
@@ -290,6 +302,21 @@ def apply_delay_ticks(cfg: SimConfig, cal: Calibration | None, steps_per_cycle: 
     return ticks
 
 
+def sim_keys(cfg: SimConfig) -> KeyRing:
+    """The keys an offline run's frames carry: the key file's, the development set when
+    asked for, else a fresh random set in memory (the MACs never change a ride metric)."""
+    if cfg.development_keys:
+        return development_keys()
+    return load_keys(cfg.keys_path) if cfg.keys_path is not None else random_keys()
+
+
+def keys_label(cfg: SimConfig) -> str:
+    """What an offline run's MACs were made with (its JSON's ``keys``)."""
+    if cfg.development_keys:
+        return "development (public)"
+    return f"key file {cfg.keys_path}" if cfg.keys_path is not None else "random (in memory)"
+
+
 def run_offline(cfg: SimConfig, *, road: Road | None = None,
                 progress: Callable[[float], None] | None = None,
                 clock_ns: Callable[[], int] | None = None,
@@ -320,7 +347,7 @@ def run_offline(cfg: SimConfig, *, road: Road | None = None,
     wheels = WheelBank(cfg.controller, cal.limits if cal else None, period_ns)
     ecus = controller_ecus(cfg.controller, cal, road.speed_m_s)
     bus = CodecBus([*ecus, *wheels.wheels], on_frame, period_ns, frozenset(cfg.misses),
-                   load_keys(cfg.keys_path))
+                   sim_keys(cfg), dict(cfg.trips))
     side = InProcessEcus(bus, wheels, period_ns, clock_ns, on_cycle)
 
     def report(k: int) -> None:
@@ -369,6 +396,7 @@ def open_frame_log(path: Path, cfg: SimConfig, params_path: str | None = None) -
     cal = None if cfg.calibration_path is None else str(cfg.calibration_path)
     run = RunConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     keys_path=None if cfg.keys_path is None else str(cfg.keys_path),
+                    development_keys=cfg.development_keys,
                     duration_s=cfg.resolved_duration_s, seed=cfg.seed, clock="lockstep",
                     bus="offline", params_path=params_path,
                     calibration_4wics=cal if cfg.controller == "4wics" else None,
@@ -391,8 +419,8 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     return m
 
 
-def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] = ()
-                      ) -> OfflineTwin:
+def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] = (),
+                      trips: Mapping[str, int] | None = None) -> OfflineTwin:
     """The offline twin of HIL run ``cfg`` (same scenario, seed, calibration and D_apply;
     ``misses``: the run's LET misses, re-simulated): its 50 Hz body samples (the
     BodyImu1/2 values of each t_k as sent, through the codec, named as
@@ -403,7 +431,9 @@ def offline_reference(cfg: RunConfig, misses: tuple[tuple[str, int, str], ...] =
     sim = SimConfig(scenario=cfg.scenario, controller=cfg.controller, speed_kmh=cfg.speed_kmh,
                     duration_s=cfg.duration_s, seed=cfg.seed, params=load_params(cfg.params_path),
                     calibration_path=Path(cal) if cal else None, misses=misses,
-                    keys_path=Path(cfg.keys_path) if cfg.keys_path else None)
+                    keys_path=Path(cfg.keys_path) if cfg.keys_path else None,
+                    development_keys=cfg.development_keys,
+                    trips=tuple(sorted((trips or {}).items())))
     samples: dict[str, list[float]] = {k: [] for k in BODY_SIGNAL_SOURCES}
     db = get_database()
     compared = {db.spec(m).frame_id: m for m in COMPARED_MESSAGES}

@@ -29,7 +29,6 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import Decoder, get_database
-from firmware_py.comm.keys import load_keys
 from firmware_py.ecu.table import calibration_kind
 from firmware_py.ecu.table import node as node_spec
 from hil.mcap_log import iter_frames, read_metadata
@@ -171,7 +170,8 @@ def replay(path: str | Path, node: str, calibration: str | Path | None = None
     # the run's keys (MACs are part of the bytes compared); the replayed node learns the
     # cycle count from the frames it is fed, as it did live
     bus = _Recorder()
-    io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages, load_keys(cfg.keys_path, (dbc_node,)))
+    # (volatile SecOC state: it learns the trips from the logged TripSync frames)
+    io = FrameIO(node, bus, (dbc_node,), ecu.rx_messages, cfg.key_ring((dbc_node,)))
     runner = make_runner(ecu, cfg, setup, replay=True,
                          drops=None if record is None else record[0])
     runner.io = io

@@ -46,9 +46,13 @@ def register(subparsers: Any) -> None:
                    help="calibration JSON to freeze in (default: the shipped one)")
     b.add_argument("--params", metavar="FILE",
                    help="vehicle parameters the calibration must be for (default: the paper set)")
-    b.add_argument("--keys", type=Path, metavar="FILE",
-                   help="SecOC key file whose keys of this node's pairs are provisioned "
-                        "(default: the public development set; `fourwics keys` makes one)")
+    keys = b.add_mutually_exclusive_group()
+    keys.add_argument("--keys", type=Path, metavar="FILE",
+                      help="SecOC key file whose keys of this node's pairs are provisioned "
+                           "(required: `fourwics keys --out FILE` makes one)")
+    keys.add_argument("--development-keys", action="store_true",
+                      help="provision the public development keys instead (for tests; the "
+                           "manifest and the bundle's start-up say so)")
     b.add_argument("--micropython", action="store_true",
                    help="local nodes: write DIR/NODE_mpy/ (.mpy by mpy-cross, main.py: "
                         "inputs.jsonl -> outputs.jsonl, frames in and out)")
@@ -81,28 +85,29 @@ def run_build(args: argparse.Namespace) -> int:
     if args.calibration is not None and not args.calibration.is_file():
         raise UserError(f"no such calibration: {args.calibration}")
     vehicle = vehicle_of(args.params)  # the calibration must be for this vehicle
-    if args.keys is not None:
-        from firmware_py.comm.keys import load_keys
+    from firmware_py.comm.keys import development_keys, load_keys
 
-        load_keys(args.keys)  # KeyFileError (ValueError): one line, exit 2
+    if args.keys is None and not args.development_keys:
+        raise UserError("a bundle needs its keys: --keys FILE (`fourwics keys --out FILE` "
+                        "makes one), or --development-keys for the public test set")
+    ring = development_keys() if args.development_keys else load_keys(args.keys)
     if args.micropython:
-        from firmware_py.comm.keys import load_keys
         from hil.deploy.mpy_frames import build_frame_micropython
 
         if not args.node.startswith("local_"):
             raise UserError(f"--micropython builds local nodes only (local_fr, local_fl, "
                             f"local_rr, local_rl), not {args.node!r}")
-        ring = load_keys(args.keys, (f"LOCAL_{args.node[-2:].upper()}",))
         mpy = build_frame_micropython(args.node, args.out, ring, args.calibration, vehicle[0])
         print(f"wrote {mpy.package_dir} ({mpy.files} files, sources compiled by mpy-cross)")
         return 0
     from hil.deploy.build import build_bundle
 
-    res = build_bundle(args.node, args.out, args.calibration, vehicle, keys=args.keys)
+    res = build_bundle(args.node, args.out, args.calibration, vehicle, keys=ring)
     m = res.manifest
     print(f"wrote {res.path} ({res.size_bytes / 1024:.1f} KiB): calibration "
           f"{m['calibration']['id']}, DBC sha256 {m['dbc']['sha256'][:12]}, "
-          f"keys {m['keys']['name']!r} ({len(m['keys']['pairs'])} pairs), "
+          f"keys {m['keys']['name']!r} ({len(m['keys']['pairs'])} pairs"
+          f"{', PUBLIC development keys' if m['keys']['development'] else ''}), "
           f"commit {m['git_commit'][:12]}")
     return 0
 

@@ -36,7 +36,7 @@ from hil.harness.orchestrator import (
     run_hil,
 )
 from hil.harness.run_folder import MCAP_NAME, PROCESSES_NAME
-from hil.runtime.config import CLOCKS, CONTROLLERS, NODE_NAMES, RunConfig
+from hil.runtime.config import CLOCKS, CONTROLLERS, DEVELOPMENT_WARNING, NODE_NAMES, RunConfig
 from plant_sim.loop import default_duration_s
 
 
@@ -67,8 +67,14 @@ def register(subparsers: Any) -> None:
                    help="a controller node run outside this command (repeatable)")
     p.add_argument("--params", metavar="FILE", help="vehicle parameter overrides (JSON)")
     p.add_argument("--calibration", metavar="FILE", help="controller calibration JSON")
-    p.add_argument("--keys", metavar="FILE",
-                   help="SecOC key file of every node (default: the public development set)")
+    keys = p.add_mutually_exclusive_group()
+    keys.add_argument("--keys", metavar="FILE",
+                      help="SecOC key file of every node (the ECUs' freshness state is kept "
+                           "beside it, FILE.state/); default: a fresh random key set for "
+                           "this run, DIR/secoc/keys.json (mode 0600)")
+    keys.add_argument("--development-keys", action="store_true",
+                      help="the public development key set (anyone can forge frames; every "
+                           "status line and the report say so)")
     p.add_argument("--startup-timeout", type=float, default=RunConfig.startup_timeout_s,
                    metavar="S", help="seconds the plant waits for every controller's (and "
                    "--external node's) first status frame (default %(default)g)")
@@ -147,6 +153,7 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         cpu_affinity=args.cpu_affinity,
         topology=args.topology,
         keys_path=None if args.keys is None else str(Path(args.keys).resolve()),
+        development_keys=bool(getattr(args, "development_keys", False)),
     )
 
 
@@ -156,8 +163,9 @@ class _Progress:
     Off a TTY (a log file, CI) there is no bar: only the few event lines.
     """
 
-    def __init__(self, quiet: bool, duration_s: float) -> None:
+    def __init__(self, quiet: bool, duration_s: float, tag: str = "") -> None:
         self.quiet = quiet
+        self.tag = tag  # said on every line (the public development keys)
         self.bar = progress_bar(duration_s, "simulated", "s", quiet=quiet,
                                 bar_format="{desc} {n:.1f}/{total:g} s |{bar}| "
                                            "wall {elapsed} {postfix}")
@@ -171,7 +179,7 @@ class _Progress:
 
     def event(self, text: str) -> None:
         if not self.quiet:
-            line = f"fourwics hil: {text}"
+            line = f"fourwics hil: {self.tag}{text}"
             if self.bar.disable:
                 print(line, file=sys.stderr, flush=True)
             else:
@@ -200,7 +208,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = prepare_run(cfg)
     except OrchestratorError as exc:
         raise UserError(str(exc)) from exc
-    progress = _Progress(args.quiet, cfg.duration_s)
+    progress = _Progress(args.quiet, cfg.duration_s,
+                         f"[{DEVELOPMENT_WARNING}] " if cfg.development_keys else "")
+    if cfg.development_keys:
+        print(f"fourwics hil: {DEVELOPMENT_WARNING}", file=sys.stderr, flush=True)
     options = faults_run.fault_options(specs, cfg, OrchestratorOptions(
         progress_interval_s=0.5, logger_ready_timeout_s=args.logger_timeout))
     try:

@@ -68,8 +68,13 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE",
                    help="paper (Table 1, default), paper-loaded (Table 1 + four 75 kg "
                         "occupants) or a JSON file of overrides")
-    p.add_argument("--keys", type=Path, metavar="FILE",
-                   help="SecOC key file the senders' MACs use (default: the development set)")
+    keys = p.add_mutually_exclusive_group()
+    keys.add_argument("--keys", type=Path, metavar="FILE",
+                      help="SecOC key file the senders' MACs use (default: a fresh random "
+                           "set in memory; with --mcap written beside the log, mode 0600, "
+                           "for fourwics replay)")
+    keys.add_argument("--development-keys", action="store_true",
+                      help="the public development set (reproducible MAC bytes)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -104,6 +109,7 @@ def config_from_args(args: argparse.Namespace, controller: str,
         load_keys(keys)  # KeyFileError (ValueError): one line, exit 2
     return SimConfig(scenario=args.scenario, controller=controller, speed_kmh=speed,
                      keys_path=keys,
+                     development_keys=bool(getattr(args, "development_keys", False)),
                      duration_s=duration, seed=args.seed, params=params,
                      calibration_path=calibration,
                      apply_delay_s=None if delay is None else delay * 1e-3,
@@ -205,6 +211,14 @@ def run(args: argparse.Namespace) -> int:
         from hil.sim.offline import open_frame_log
 
         check_output(args.mcap, "--mcap")
+        if cfg.keys_path is None and not cfg.development_keys:
+            # the log is replayable: its random keys go beside it (mode 0600)
+            from dataclasses import replace
+
+            from firmware_py.comm.keys import provision_keys
+
+            cfg = replace(cfg, keys_path=provision_keys(
+                args.mcap.with_name(args.mcap.stem + ".keys.json"), f"sim {args.mcap.name}"))
         try:
             log = open_frame_log(args.mcap, cfg, params_path=args.params)
         except OSError as exc:
@@ -221,5 +235,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(f"wrote {args.json}")
     if args.mcap:
-        print(f"wrote {args.mcap}")
+        print(f"wrote {args.mcap}" + (f" (keys {cfg.keys_path})" if cfg.keys_path else ""))
     return 0
