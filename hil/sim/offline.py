@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
 from firmware_py.comm.codec import Decoded, Decoder, Encoder, decode, get_database
-from firmware_py.comm.auth import trip_sources
+from firmware_py.comm.auth import sync_message, trip_sources
 from firmware_py.comm.keys import development_keys, load_keys, random_keys
 from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu
@@ -259,6 +259,8 @@ class InProcessEcus:
         self.on_cycle = on_cycle
         self.compute_ns: list[int] = []
         self.misses: list[tuple[str, int, str]] = []  # (DBC node, cycle, message) given up
+        self.sync_cycles = max(get_database().spec("TripSync_BODY").cycle_time_ns
+                               // period_ns, 1)
         self._meas: VehicleMeasurements | None = None
         self._t0 = 0
 
@@ -267,6 +269,9 @@ class InProcessEcus:
         self._meas = meas = measurements(sample)
         self.wheels.sense(sample.bump_stop, sample.lift_off)
         self._t0 = self.clock_ns() if self.clock_ns is not None else 0
+        if k % self.sync_cycles == 0:  # the sources' trips: at the start, every 500 ms
+            for source, trip in sorted(self.bus.freshness.trips.items()):
+                self.bus.send(source, sync_message(source), {"TripCounter": trip}, now)
         for sender, name, signals in sensor_frames(meas, k):
             self.bus.send(sender, name, signals, now)
 

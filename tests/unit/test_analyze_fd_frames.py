@@ -1,5 +1,5 @@
-"""Our network's CAN FD frames (the 12-byte LocalCmd with a Mac, WheelSensor with a
-CycleCount) read as any DBC: CRCs over every byte, counters, chains and FD bus load."""
+"""Our network's CAN FD frames (the 12-byte LocalCmd with a Mac, the 20-byte WheelSensor
+with a CycleCount and MACs) read as any DBC: CRCs over every byte, counters, chains and FD bus load."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def test_fd_frames_of_our_network() -> None:
         sig = {**codec.example_signals("WheelSensor_FR", 0.4), "CycleCount": k,
                "AliveCounter": k % 16}
         fid, data = codec.encode("WheelSensor_FR", sig, db=db)
-        frames.append(RawFrame(t, t, fid, False, 12, data, "chassis", is_fd=True,
+        frames.append(RawFrame(t, t, fid, False, 20, data, "chassis", is_fd=True,
                                bitrate_switch=True))
         lat = 3 * MS + int(rng.integers(0, 500_000))
         cmd = {**codec.example_signals("LocalCmd_FR", 0.4), "AliveCounter": k % 16,
@@ -51,6 +51,7 @@ def test_fd_frames_of_our_network() -> None:
     assert chain["p99_us"] == pytest.approx(np.percentile(latencies, 99))
     load = rep["bus_load"]["channels"]["chassis"]
     assert load["fd_frames"] == 600 and load["data_bitrate_bps"] == 2_000_000
-    # 12-byte FD frame with BRS: 34 nominal bits at 500 kbit/s, 153 data bits at 2 Mbit/s
-    busy_s = 600 * (34 / 500e3 + 153 / 2e6)
+    # FD frames with BRS, 34 nominal bits at 500 kbit/s each; data bits at 2 Mbit/s: 153
+    # for the 12-byte command, 238 for the 20-byte sensor frame
+    busy_s = 300 * (34 / 500e3 + 153 / 2e6) + 300 * (34 / 500e3 + 238 / 2e6)
     assert load["mean_percent"] == pytest.approx(100 * busy_s / rep["duration_s"])

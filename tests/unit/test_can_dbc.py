@@ -51,7 +51,10 @@ for w in WHEELS:
     EXPECTED[f"LocalCmd_{w}"]["Mac"] = None
     EXPECTED[f"CentralCmd_{w}"] = {"ForceCmd": (-5000, 5000), "SensorCounter": None, "Mode": None,
                                    "Mac": None}
-    EXPECTED[f"WheelSensor_{w}"]["CycleCount"] = None
+    EXPECTED[f"WheelSensor_{w}"].update({"CycleCount": None, "Mac_LOCAL": None,
+                                         "Mac_CENTRAL": None})
+    EXPECTED[f"TripSync_WHEEL_{w}"] = {"TripCounter": None, "Mac_LOCAL": None,
+                                      "Mac_CENTRAL": None}
     EXPECTED[f"WheelStatus_{w}"] = {
         "AppliedForce": (-5000, 5000),
         "CmdCounter": None,
@@ -59,6 +62,7 @@ for w in WHEELS:
         "MacRejects": None,
         "CmdRejects": None,
         "LimitedCmds": None,
+        "SpoofedSensor": None,
     }
     EXPECTED[f"LocalReport_{w}"] = {
         "ActualAccZ": None,
@@ -68,10 +72,14 @@ for w in WHEELS:
     }
 for name in ("CenterTargetsZ", "CenterTargetsY"):
     EXPECTED[name].update({f"Mac_{w}": None for w in WHEELS})
-EXPECTED["BodyPreview"]["CycleCount"] = None
+EXPECTED["BodyPreview"].update({"CycleCount": None, "Mac_CENTER": None, "Mac_CENTRAL": None})
+EXPECTED["TripSync_BODY"] = {"TripCounter": None, "Mac_CENTER": None, "Mac_CENTRAL": None,
+                             **{f"Mac_{w}": None for w in WHEELS}}
 # CAN FD frames (more than 8 bytes): the contract's lengths
-FD_LENGTH = {**{f"{p}_{w}": 12 for p in ("LocalCmd", "CentralCmd", "WheelSensor") for w in WHEELS},
-             "CenterTargetsZ": 20, "CenterTargetsY": 20, "BodyPreview": 12}
+FD_LENGTH = {**{f"{p}_{w}": 12 for p in ("LocalCmd", "CentralCmd") for w in WHEELS},
+             **{f"WheelSensor_{w}": 20 for w in WHEELS},
+             **{f"TripSync_WHEEL_{w}": 16 for w in WHEELS}, "TripSync_BODY": 32,
+             "CenterTargetsZ": 20, "CenterTargetsY": 20, "BodyPreview": 20}
 SENDERS = [
     "CENTER",
     *(f"LOCAL_{w}" for w in WHEELS),
@@ -88,6 +96,8 @@ for node in SENDERS:
         "DeadlineMisses": None,
         "Faults": None,
     }
+    if node.startswith("WHEEL_"):
+        EXPECTED[f"Status_{node}"]["SpoofedSensors"] = None
 
 
 def _raw_span(sig: cantools.database.can.Signal) -> tuple[float, float]:
@@ -153,6 +163,18 @@ def test_macs_per_receiving_node_and_freshness_counts() -> None:
     for name in ("BodyPreview", *(f"WheelSensor_{w}" for w in WHEELS)):
         cc = by[name].get_signal_by_name("CycleCount")
         assert (cc.start, cc.length, cc.is_signed) == (64, 32, False)
+        # the freshness sources' frames are authenticated to every receiver (no oracle)
+        macs = {s.dbc.attributes["SecOCReceiver"].value for s in by[name].signals
+                if "SecOCReceiver" in s.dbc.attributes}
+        assert macs == set(by[name].receivers) - {"LOGGER"}, name
+    for source in ("BODY", *(f"WHEEL_{w}" for w in WHEELS)):
+        sync = by[f"TripSync_{source}"]
+        assert sync.senders == [source] and sync.cycle_time == 500
+        trip = sync.get_signal_by_name("TripCounter")
+        assert (trip.length, trip.is_signed) == (32, False)
+        macs = {s.dbc.attributes["SecOCReceiver"].value for s in sync.signals
+                if "SecOCReceiver" in s.dbc.attributes}
+        assert macs == set(sync.receivers) - {"LOGGER"}
 
 def test_cycle_times_and_priorities() -> None:
     by = {m.name: m for m in DB.messages}
@@ -160,7 +182,7 @@ def test_cycle_times_and_priorities() -> None:
     control_ids = [m.frame_id for m in DB.messages if not m.name.startswith("Status_")]
     assert max(control_ids) < min(status_ids)
     for m in DB.messages:
-        assert m.cycle_time == (500 if m.name.startswith("Status_") else 20)
+        assert m.cycle_time == (500 if m.name.startswith(("Status_", "TripSync_")) else 20)
     # Actuator commands win arbitration over the rest of the control traffic.
     cmd = [m.frame_id for m in DB.messages if "Cmd_" in m.name]
     assert max(cmd) < min(
@@ -220,21 +242,24 @@ def test_frame_bits_formula() -> None:
 
 def test_bus_load_per_configuration() -> None:
     # Independent count: 20 ms frames (classic 8-byte, FD 12- and 20-byte) and 500 ms
-    # status frames; classic 135 bits at 500 kbit/s, FD 33 bits there plus the data
-    # phase at 2 Mbit/s (154 bits for 12 bytes, 239 for 20)
-    classic, fd12, fd20 = 135 / 500e3, 33 / 500e3 + 154 / 2e6, 33 / 500e3 + 239 / 2e6
+    # status (classic) and TripSync frames (FD 16-byte of a wheel, 32-byte of the body);
+    # classic 135 bits at 500 kbit/s, FD 33 bits there plus the data phase at 2 Mbit/s
+    # (154 bits for 12 bytes, 194 for 16, 239 for 20, 359 for 32)
+    classic = 135 / 500e3
+    fd = {n: 33 / 500e3 + b / 2e6 for n, b in ((12, 154), (16, 194), (20, 239), (32, 359))}
 
-    def expected(n8: int, n12: int, n20: int, n500: int) -> float:
-        return 50 * (n8 * classic + n12 * fd12 + n20 * fd20) + 2 * n500 * classic
+    def expected(n8: int, n12: int, n20: int, n500: int, syncs: int) -> float:
+        return (50 * (n8 * classic + n12 * fd[12] + n20 * fd[20]) + 2 * n500 * classic
+                + 2 * (4 * fd[16] + fd[32]) * syncs)
 
     four = bus_load("4wics")
     central = bus_load("centralized")
     every = bus_load("all")
-    # 4WICS: LocalCmd, WheelSensor x4 and BodyPreview FD12; CenterTargetsZ/Y FD20;
-    # WheelStatus, LocalReport x4 and BodyImu1/2 classic
-    assert four.load == pytest.approx(expected(10, 9, 2, 10))
-    assert central.load == pytest.approx(expected(6, 9, 0, 6))
-    assert every.load == pytest.approx(expected(10, 13, 2, 11))
+    # 4WICS: LocalCmd x4 FD12; WheelSensor x4, BodyPreview, CenterTargetsZ/Y FD20;
+    # WheelStatus, LocalReport x4 and BodyImu1/2 classic; the five TripSync frames
+    assert four.load == pytest.approx(expected(10, 4, 7, 10, 1))
+    assert central.load == pytest.approx(expected(6, 4, 5, 6, 1))
+    assert every.load == pytest.approx(expected(10, 8, 7, 11, 1))
     assert four.load < 0.30 and central.load < 0.30
     assert not any(n.startswith("CentralCmd") for n in four.messages)
     assert not any(

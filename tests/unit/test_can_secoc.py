@@ -62,8 +62,8 @@ def test_key_check_value_and_key_length() -> None:
 
 def test_authenticated_data_layout() -> None:
     frame = bytes(range(10, 22))
-    got = secoc.authenticated_data(0x4080, 0x01020304, frame, (0, 8, 9, 10, 11))
-    assert got == bytes([0x40, 0x80, 1, 2, 3, 4]) + frame[1:8]
+    got = secoc.authenticated_data(0x4080, (0x0A0B0C0D, 0x01020304), frame, (0, 8, 9, 10, 11))
+    assert got == bytes([0x40, 0x80, 10, 11, 12, 13, 1, 2, 3, 4]) + frame[1:8]
 
 
 @given(latest=st.integers(8, 10**6), delta=st.integers(-8, 7))
@@ -72,28 +72,73 @@ def test_reconstruct_finds_the_nearest_count_with_those_low_bits(latest: int, de
     assert reconstruct(latest, (latest + delta) % 16) == latest + delta
 
 
-def test_freshness_windows() -> None:
+def _entry(kind: int, source: str = "WHEEL_FR") -> list:
+    return ["X", 1, 0, 12, [], (0,), 60, 4, source, kind]
+
+
+def test_freshness_windows_trips_and_the_highest_accepted() -> None:
     f = Freshness()
-    assert f.sender_fv(3) is None and f.receiver_fv(3, (0, 0)) is None
+    answer, count, sync = _entry(secoc.ANSWER), _entry(secoc.COUNT), _entry(secoc.SYNC)
+    with pytest.raises(secoc.FreshnessError, match="no trip counter of WHEEL_FR"):
+        f.sender_fv(answer, 3)
+    assert f.receiver_fv(1, answer, 3, (0, 0)) is None  # no trip known: nothing is fresh
+    assert f.start_trip("WHEEL_FR") == 1 and f.persist_due
+    with pytest.raises(secoc.FreshnessError, match="no cycle count"):
+        f.sender_fv(answer, 3)
     f.observe(35)  # CycleIndex 3
-    assert f.sender_fv(3) == 35 and f.sender_fv(4) == 36 and f.sender_fv(2) == 34
-    assert f.receiver_fv(3, (0, 0)) == 35 and f.receiver_fv(2, (0, 0)) is None
-    assert f.receiver_fv(2, (1, 1)) == 34 and f.receiver_fv(4, (1, 1)) == 36
-    assert f.receiver_fv(5, (1, 1)) is None and f.receiver_fv(1, (1, 1)) is None
-    f.observe(1)
-    assert f.receiver_fv(0, (1, 1)) == 0
-    assert f.receiver_fv(15, (5, 0)) is None  # cycle -1: never a negative cycle count
-    f.observe(100)
-    assert f.latest == 100  # the last one counts (a forged large count is forgotten)
-    f.reset()
-    assert f.latest is None
+    assert f.sender_fv(answer, 3) == (1, 35) and f.sender_fv(answer, 4) == (1, 36)
+    assert f.receiver_fv(1, answer, 3, (0, 0)) == (1, 35)
+    assert f.receiver_fv(1, answer, 2, (0, 0)) is None
+    assert f.receiver_fv(1, answer, 2, (1, 1)) == (1, 34)
+    assert f.receiver_fv(1, answer, 5, (1, 1)) is None
+    assert f.receiver_fv(1, count, 9, (0, 0)) == (1, 9)  # a count is the frame's own
+    f.accept(1, answer, (1, 35))
+    assert f.highest[1] == (1, 35) and f.bound[1] == (1, 35 + secoc.RESERVE_CYCLES)
+    assert f.receiver_fv(1, answer, 3, (0, 0)) is None  # at the highest: a replay
+    f.persisted()
+    f.accept(1, answer, (1, 36))
+    assert not f.persist_due  # within the stored bound: nothing to write
+    # a restart: the stored bound is the highest (nothing below it passes)
+    g = Freshness()
+    g.load(f.state())
+    assert g.trips == {"WHEEL_FR": 1} and g.highest[1] == (1, 35 + secoc.RESERVE_CYCLES)
+    g.observe(36)
+    assert g.receiver_fv(1, answer, 36 % 16, (0, 0)) is None
+    # a sync: an older trip is refused, the same is a repetition, a higher one is adopted
+    assert g.receiver_fv(2, sync, 0, (0, 0)) is None and g.receiver_fv(2, sync, 1, (0, 0))
+    g.accept(2, sync, (5, 0))
+    assert g.trips["WHEEL_FR"] == 5 and g.persist_due
+    assert g.receiver_fv(1, answer, 36 % 16, (0, 0)) == (5, 36)  # a new trip is higher
+    g.accept(2, sync, (3, 0))
+    assert g.trips["WHEEL_FR"] == 5  # never back
+    g.reset()
+    assert g.latest is None and g.trips["WHEEL_FR"] == 5  # volatile vs non-volatile
+
+
+def test_counter_ends_are_defined() -> None:
+    f = Freshness()
+    answer, count = _entry(secoc.ANSWER), _entry(secoc.COUNT)
+    f.trips["WHEEL_FR"] = secoc.TRIP_MAX
+    with pytest.raises(secoc.FreshnessError, match="exhausted"):
+        f.start_trip("WHEEL_FR")  # the trip counter saturates: provision new keys
+    assert f.trips["WHEEL_FR"] == secoc.TRIP_MAX
+    f.observe(secoc.CYCLE_MAX)
+    assert f.sender_fv(count, secoc.CYCLE_MAX) == (secoc.TRIP_MAX, secoc.CYCLE_MAX)
+    with pytest.raises(secoc.FreshnessError, match="outside the trip"):
+        f.sender_fv(answer, 0)  # the next cycle does not exist in this trip
+    assert f.receiver_fv(1, answer, 0, (1, 1)) is None
+    f.observe(0)
+    with pytest.raises(secoc.FreshnessError, match="outside the trip"):
+        f.sender_fv(answer, 15)  # cycle -1
+    assert f.receiver_fv(1, answer, 15, (1, 1)) is None
 
 
 def _pair(fv: int) -> tuple[Encoder, Decoder]:
     enc = Encoder("LOCAL_FR", keys=KEYS.for_nodes(("LOCAL_FR",)))
     dec = Decoder(keys=KEYS.for_nodes(("WHEEL_FR",)), nodes=("WHEEL_FR",))
-    enc.auth.freshness.observe(fv)
-    dec.auth.freshness.observe(fv)
+    for f in (enc.auth.freshness, dec.auth.freshness):
+        f.trips["WHEEL_FR"] = 1
+        f.observe(fv)
     return enc, dec
 
 
@@ -103,7 +148,8 @@ def test_encoder_fills_the_mac_and_the_crc_covers_it() -> None:
     spec = get_database().spec(fid)
     assert len(data) == 12 and data[0] == e2e_crc(spec.data_id, data, 0)
     key = MacKey(development_key("LOCAL_FR", "WHEEL_FR"))
-    want = key.mac(secoc.authenticated_data(spec.data_id, 37, data, (0, 8, 9, 10, 11)), 4)
+    want = key.mac(secoc.authenticated_data(spec.data_id, (1, 37), data, (0, 8, 9, 10, 11)),
+                   4)
     assert data[8:12] == want
     d = dec.decode(fid, data)
     assert d.status is DecodeStatus.OK and d.signals["Mac"] == int.from_bytes(want, "little")
@@ -120,17 +166,20 @@ def test_a_frame_without_the_key_or_for_another_cycle_is_bad_mac() -> None:
     assert dec.auth.mac_failures == 1 and dec.counters.last(spoof[0]) is None  # untouched
     wrong = KeyRing({("LOCAL_FR", "WHEEL_FR"): bytes(16)})
     forged = Encoder("LOCAL_FR", keys=wrong)
+    forged.auth.freshness.trips["WHEEL_FR"] = 1
     forged.auth.freshness.observe(37)
     assert dec.decode(*forged.encode("LocalCmd_FR", {**CMD, "CycleIndex": 5})).status \
         is DecodeStatus.BAD_MAC
     assert dec.decode(*good).ok
+    assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # the same FV again: a replay
+    dec.auth.freshness.highest.clear()
     dec.auth.freshness.observe(38)  # the wheel's next sensor frame went out
     assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # a replay, 1 cycle old
     dec.auth.freshness.observe(37 + 16)  # same CycleIndex, 16 cycles later
     assert dec.decode(*good).status is DecodeStatus.BAD_MAC
     dec.reset()
     assert dec.decode(*good).status is DecodeStatus.BAD_MAC  # no cycle count: no verdict
-    assert dec.auth.mac_failures == 5
+    assert dec.auth.mac_failures == 6
     dec.auth.freshness.observe(37)
     short = (good[0], good[1][:11])
     assert dec.decode(*short).status is DecodeStatus.BAD_DLC  # the codec's verdict stands
@@ -138,15 +187,17 @@ def test_a_frame_without_the_key_or_for_another_cycle_is_bad_mac() -> None:
     crc_ok = bytes([e2e_crc(data_id, short[1], 0)]) + short[1][1:]  # short, valid CRC
     assert dec.decode(good[0], crc_ok).status is DecodeStatus.BAD_DLC
     crc = (good[0], bytes([good[1][0] ^ 1]) + good[1][1:])
-    assert dec.decode(*crc).status is DecodeStatus.BAD_CRC and dec.auth.mac_failures == 5
+    assert dec.decode(*crc).status is DecodeStatus.BAD_CRC and dec.auth.mac_failures == 6
     # a receiver asked to check a MAC it holds no key for: not authentic
     keyless = Decoder(keys=KeyRing({}), nodes=("WHEEL_FR",))
+    keyless.auth.freshness.trips["WHEEL_FR"] = 1
     keyless.auth.freshness.observe(37)
     assert keyless.decode(*good).status is DecodeStatus.BAD_MAC
 
 
 def test_targets_carry_one_mac_per_local_checked_by_that_local_only() -> None:
     center = Encoder("CENTER", keys=KEYS.for_nodes(("CENTER",)))
+    center.auth.freshness.trips["BODY"] = 1
     center.auth.freshness.observe(100)
     sig = {"AccZ_FR": 1.0, "AccZ_FL": 0.5, "AccZ_RR": 0.0, "AccZ_RL": -1.0, "CycleIndex": 4}
     fid, data = center.encode("CenterTargetsZ", sig)
@@ -154,6 +205,7 @@ def test_targets_carry_one_mac_per_local_checked_by_that_local_only() -> None:
     for w in ("FR", "FL", "RR", "RL"):
         node = f"LOCAL_{w}"
         dec = Decoder(keys=KEYS.for_nodes((node,)), nodes=(node,))
+        dec.auth.freshness.trips["BODY"] = 1
         dec.auth.freshness.observe(99)  # the target may come before its sensor frame
         assert dec.decode(fid, data).ok, w
     # a local that holds a wrong FL key rejects, the others do not care
@@ -162,6 +214,7 @@ def test_targets_carry_one_mac_per_local_checked_by_that_local_only() -> None:
     fl = Decoder(keys=ring.for_nodes(("LOCAL_FL",)), nodes=("LOCAL_FL",))
     fr = Decoder(keys=ring.for_nodes(("LOCAL_FR",)), nodes=("LOCAL_FR",))
     for d in (fl, fr):
+        d.auth.freshness.trips["BODY"] = 1
         d.auth.freshness.observe(100)
     assert fl.decode(fid, data).status is DecodeStatus.BAD_MAC and fr.decode(fid, data).ok
 
@@ -184,14 +237,17 @@ def test_cycle_count_frames_teach_the_freshness_manager() -> None:
 
 
 def test_key_files_round_trip_and_refuse_bad_keys(tmp_path: Path) -> None:
-    assert len(required_pairs()) == 12
-    assert node_pairs(("LOCAL_FR",)) == (("CENTER", "LOCAL_FR"), ("LOCAL_FR", "WHEEL_FR"))
+    assert len(required_pairs()) == 26
+    assert node_pairs(("LOCAL_FR",)) == (("BODY", "LOCAL_FR"), ("CENTER", "LOCAL_FR"),
+                                         ("LOCAL_FR", "WHEEL_FR"), ("WHEEL_FR", "LOCAL_FR"))
     data = random_key_data("car 1")
     path = tmp_path / "k.json"
     path.write_text(json.dumps(data))
     ring = load_keys(path, ("WHEEL_FR",))
-    assert ring.pairs() == [("CENTRAL", "WHEEL_FR"), ("LOCAL_FR", "WHEEL_FR")]
-    assert load_keys(None).pairs() == KEYS.pairs()  # no file: the development set
+    assert ring.pairs() == [("CENTRAL", "WHEEL_FR"), ("LOCAL_FR", "WHEEL_FR"),
+                            ("WHEEL_FR", "CENTRAL"), ("WHEEL_FR", "LOCAL_FR")]
+    with pytest.raises(KeyFileError, match="no key file given"):
+        load_keys(None)  # type: ignore[arg-type]  # no default: never the public set
     dev = key_file_data({p: k.key for p, k in KEYS.keys.items()}, "development")
     assert dev["keys"][0]["kcv"] == secoc.key_check_value(bytes.fromhex(dev["keys"][0]["key"]))
 
@@ -206,7 +262,9 @@ def test_key_files_round_trip_and_refuse_bad_keys(tmp_path: Path) -> None:
     refused(lambda d: d["keys"][0].update(kcv="000000"), "wrong key")
     refused(lambda d: d["keys"][0].update(key="zz"), "not hex")
     refused(lambda d: d["keys"][0].update(key="00" * 15), "15 bytes")
-    refused(lambda d: d["keys"].pop(0), "no key for CENTER->LOCAL_FL", ("LOCAL_FL",))
+    refused(lambda d: d["keys"].remove(next(e for e in d["keys"] if e["sender"] == "CENTER"
+                                            and e["receiver"] == "LOCAL_FL")),
+            "no key for CENTER->LOCAL_FL", ("LOCAL_FL",))
     refused(lambda d: d["keys"].append(d["keys"][0]), "given twice")
     refused(lambda d: d["keys"][0].update(receiver="WHEEL_FR"), "no such pair")
     refused(lambda d: d.update(format="x"), "not a fourwics-keys file")
@@ -222,25 +280,32 @@ def test_mac_layouts_come_from_the_dbc() -> None:
     from firmware_py.comm import auth
 
     auth._PLANS.clear()  # built here, not at import time
-    plans, counting = auth.database_auth(get_database())
+    plans = auth.database_auth(get_database())
     db = get_database()
-    assert {db.by_id[i].name for i in counting} == {
+    assert {db.by_id[i].name for i, p in plans.items() if p.kind == secoc.COUNT} == {
         "BodyPreview", *(f"WheelSensor_{w}" for w in ("FR", "FL", "RR", "RL"))}
+    assert auth.trip_sources(db) == ("BODY", "WHEEL_FL", "WHEEL_FR", "WHEEL_RL", "WHEEL_RR")
     cmd = plans[db.spec("LocalCmd_FR").frame_id]
-    assert (cmd.name, cmd.sender, cmd.dlc, cmd.data_id, cmd.crc_index) == (
-        "LocalCmd_FR", "LOCAL_FR", 12, 0x4080, 0)
+    assert (cmd.name, cmd.sender, cmd.dlc, cmd.data_id, cmd.crc_index, cmd.source) == (
+        "LocalCmd_FR", "LOCAL_FR", 12, 0x4080, 0, "WHEEL_FR")
     assert [(s.signal, s.receiver, s.offset, s.n_bytes) for s in cmd.slots] == [
         ("Mac", "WHEEL_FR", 8, 4)]
-    assert cmd.skip == (0, 8, 9, 10, 11) and cmd.window(cmd.slots[0]) == (0, 0)
+    assert cmd.skip == (0, 8, 9, 10, 11) and cmd.entry[4][0][3:] == [0, 0]
     tz = plans[db.spec("CenterTargetsZ").frame_id]
     assert [(s.receiver, s.offset, s.n_bytes) for s in tz.slots] == [
         ("LOCAL_FR", 8, 3), ("LOCAL_FL", 11, 3), ("LOCAL_RR", 14, 3), ("LOCAL_RL", 17, 3)]
-    assert tz.skip == (0, *range(8, 20)) and tz.window(tz.slots[2]) == (1, 1)
+    assert tz.skip == (0, *range(8, 20)) and tz.entry[4][2][3:] == [1, 1]
+    assert tz.source == "BODY" and tz.kind == secoc.ANSWER
     frame = bytes(7) + bytes([0x50]) + bytes(12)  # CycleIndex: bits 60..63
-    assert tz.cycle_index(frame) == 5
+    assert secoc.field_value(tz.entry, frame) == 5
+    sensor = plans[db.spec("WheelSensor_FR").frame_id]
+    assert [(s.receiver, s.offset) for s in sensor.slots] == [("LOCAL_FR", 12), ("CENTRAL", 16)]
+    sync = plans[db.spec("TripSync_BODY").frame_id]
+    assert sync.kind == secoc.SYNC and sync.field == (16, 32) and len(sync.slots) == 6
     assert set(plans) == {db.spec(n).frame_id for n in (
-        "CenterTargetsZ", "CenterTargetsY",
-        *(f"{p}_{w}" for p in ("LocalCmd", "CentralCmd") for w in ("FR", "FL", "RR", "RL")))}
+        "CenterTargetsZ", "CenterTargetsY", "BodyPreview", "TripSync_BODY",
+        *(f"{p}_{w}" for p in ("LocalCmd", "CentralCmd", "WheelSensor", "TripSync_WHEEL")
+          for w in ("FR", "FL", "RR", "RL")))}
 
 
 BAD_DBC = """VERSION ""
@@ -272,9 +337,9 @@ MAC_OK = {"start": 64, "length": 32, "order": 1, "sign": "+", "scale": 1, "offse
     ({"sign": "-"}, "byte-aligned"), ({"scale": 2}, "byte-aligned"),
     ({"offset": 1}, "byte-aligned"),
     ({"receiver": "C"}, "^DBC M.Mac: MAC receiver C does not receive the message$"),
-    ({"ci_name": "Other"}, "^DBC M: an authenticated message needs a little-endian "
-                           r"CycleIndex \(the freshness value's low bits\)$"),
-    ({"ci_order": 0, "ci_start": 15}, "needs a little-endian CycleIndex"),
+    ({"ci_name": "Other"}, "^DBC M: an authenticated message needs a TripCounter, "
+                           r"CycleCount or CycleIndex \(its freshness value\)$"),
+    ({"ci_order": 0, "ci_start": 15}, "must be unsigned little-endian"),
     ({}, None)])
 def test_mac_layout_rules(tmp_path: Path, change: dict, match: str | None) -> None:
     from firmware_py.comm import auth
@@ -285,7 +350,7 @@ def test_mac_layout_rules(tmp_path: Path, change: dict, match: str | None) -> No
     if match is None:
         slot = auth.message_auth(db.spec("M")).slots[0]  # type: ignore[union-attr]
         assert (slot.signal, slot.receiver, slot.offset, slot.n_bytes) == ("Mac", "B", 8, 4)
-        assert auth.message_auth(get_database().spec("BodyPreview")) is None
+        assert auth.message_auth(get_database().spec("BodyImu1")) is None
         return
     with pytest.raises(ValueError, match=match):
         auth.message_auth(db.spec("M"))

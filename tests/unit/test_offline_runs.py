@@ -100,7 +100,7 @@ def test_a_miss_list_changes_exactly_the_frames_after_it() -> None:
     def frames(misses: tuple[tuple[str, int, str], ...]) -> dict[int, list[bytes]]:
         out: dict[int, list[bytes]] = {}
         run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=1.0,
-                              misses=misses),
+                              misses=misses, development_keys=True),
                     on_frame=lambda t, s, fid, data: out.setdefault(fid, []).append(data))
         return out
 

@@ -119,12 +119,12 @@ def test_bus_load_windows_per_channel() -> None:
     assert chassis["mean_percent_unstuffed"] == pytest.approx(
         100 * 1501 * unstuffed / (500_000 * 2.5)
     )
-    # a 12-byte CAN FD frame (FD by its length): 34 bits at 500 kbit/s and 153 at 2 Mbit/s,
+    # a 20-byte CAN FD frame (FD by its length): 34 bits at 500 kbit/s and 238 at 2 Mbit/s,
     # worst case
     fd = analyze([frame("WheelSensor_FR", i, T0 + i * MS) for i in range(1000)]
                  + [frame("WheelSensor_FR", 0, T0 + 1000 * MS)])["bus_load"]
     assert fd["channels"]["chassis"]["series_percent"][0] == pytest.approx(
-        100 * 1000 * (34 + 153 / 4) / 500_000, abs=1e-3)
+        100 * 1000 * (34 + 238 / 4) / 500_000, abs=1e-3)
 
 
 def test_node_status_summary() -> None:
