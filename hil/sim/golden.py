@@ -15,7 +15,8 @@ the line's ``"transmit"``). A frame is never delivered back to its sender; one a
 receives after its instant ended (a flushed command's answer) is in its next instant.
 Each line of ``NODE.jsonl`` is one instant of one node: ``{"inputs": {"t_ns": ...,
 "frames": [{"id": ..., "data": "HEX"}], "transmit": [[message, {signals}]]},
-"outputs": {"frames": [...]}}`` (``transmit`` only where the node sent its own frame).
+"outputs": {"frames": [...]}}`` (``transmit`` only where the node sent its own frame;
+``"reset": true`` where it was powered on again before the instant).
 
 The frames carry MACs under the public **development keys**, asked for by name: frozen
 vectors need fixed keys, and these protect nothing.
@@ -93,8 +94,10 @@ def fault_schedule(controller: str) -> Schedule:
         _span(s, 600, 602, "drop", "WheelSensor_FR")  # lost: SKIPPED after
         _span(s, 700, 712, "drop", "WheelSensor_FR")  # stale: PASSIVE, wheel timeout
         _span(s, 800, 801, "drop", "LocalCmd_FR")  # lost commands
+        # repeated authenticated frames are stale (BAD_MAC); the others REPEATED
         for k, msg in ((900, "WheelSensor_FR"), (910, "CenterTargetsZ"), (920, "LocalCmd_FR"),
-                       (930, "BodyPreview")):
+                       (930, "BodyPreview"), (940, "LocalReport_FR"),
+                       *((941 + i, f"WheelStatus_{w}") for i, w in enumerate(WHEELS))):
             _span(s, k, k, "repeat", msg)
         for k, msg in ((1000, "WheelSensor_FR"), (1010, "CenterTargetsZ"),
                        (1020, "LocalCmd_FR"), (1030, "BodyPreview"), (1040, "WheelSensor_RL")):
@@ -351,6 +354,8 @@ def generate(controller: str, n_steps: int = DEFAULT_STEPS) -> dict[str, list[Li
         for count, sensors in enumerate(seg):
             inject.k, inject.count = k, count
             for n, ln in bus.instant(k * period_ns, sensors).items():
+                if seg_index and count == 0 and n.startswith("wheel_"):
+                    ln["inputs"]["reset"] = True  # powered on again before this instant
                 lines[n].append(ln)
             k += 1
     return lines
@@ -366,22 +371,32 @@ def write_golden(path: Path, lines: list[Line]) -> None:
 
 def read_golden(path: Path) -> Iterator[tuple[int, list[Frame], list[Frame],
                                               list[tuple[str, dict[str, Any]]]]]:
-    """``(t_ns, input frames, output frames, own frames sent)`` per line of a golden file."""
+    """``(t_ns, input frames, output frames, own frames sent)`` per line of a golden file
+    (:func:`golden_steps` also gives each line's power-on flag)."""
+    for t_ns, ins, outs, tx, _reset in golden_steps(path):
+        yield t_ns, ins, outs, tx
+
+
+def golden_steps(path: Path) -> Iterator[tuple[int, list[Frame], list[Frame],
+                                               list[tuple[str, dict[str, Any]]], bool]]:
+    """As :func:`read_golden`, with ``reset``: the node powered on before the instant."""
     with path.open() as f:
         for text in f:
             ln = json.loads(text)
-            yield (ln["inputs"]["t_ns"],
-                   [(x["id"], bytes.fromhex(x["data"])) for x in ln["inputs"]["frames"]],
+            ins = ln["inputs"]
+            yield (ins["t_ns"], [(x["id"], bytes.fromhex(x["data"])) for x in ins["frames"]],
                    [(x["id"], bytes.fromhex(x["data"])) for x in ln["outputs"]["frames"]],
-                   [(m, s) for m, s in ln["inputs"].get("transmit", [])])
+                   [(m, s) for m, s in ins.get("transmit", [])], bool(ins.get("reset")))
 
 
 def replay(ecu: FrameEcu, path: Path) -> tuple[int, list[int]]:
     """Replay golden file ``path`` through ``ecu``; (steps, the lines whose outputs differ)."""
     n = 0
     bad = []
-    for i, (t_ns, inputs, outputs, transmit) in enumerate(read_golden(path)):
+    for i, (t_ns, inputs, outputs, transmit, reset) in enumerate(golden_steps(path)):
         n += 1
+        if reset:
+            ecu.reset()
         if ecu.step(inputs, t_ns, transmit) != outputs:
             bad.append(i)
     return n, bad

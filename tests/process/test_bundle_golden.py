@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from firmware_py.comm.keys import development_keys
 from hil.deploy.build import build_bundle
 from hil.sim.golden import GOLDEN_DIR
 
@@ -20,7 +21,7 @@ pytestmark = [pytest.mark.process]
 @pytest.mark.parametrize("node", ("center", "local_fr", "local_rl", "centralized"))
 def test_bundle_replays_the_golden_file(tmp_path: Path, node: str) -> None:
     golden = GOLDEN_DIR / f"{node}.jsonl"
-    bundle = build_bundle(node, tmp_path).path
+    bundle = build_bundle(node, tmp_path, keys=development_keys()).path
     out = tmp_path / "outputs.jsonl"
     res = subprocess.run([sys.executable, str(bundle), "--replay-inputs", str(golden),
                           "--outputs", str(out)], capture_output=True, text=True, timeout=600)
@@ -33,7 +34,7 @@ def test_bundle_replays_the_golden_file(tmp_path: Path, node: str) -> None:
 
 
 def test_bad_replay_input_is_one_line(tmp_path: Path) -> None:
-    bundle = build_bundle("local_fr", tmp_path).path
+    bundle = build_bundle("local_fr", tmp_path, keys=development_keys()).path
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"t_ns": 0, "frames": [{"id": 144}]}\n')
     res = subprocess.run([sys.executable, str(bundle), "--replay-inputs", str(bad)],

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
+from firmware_py.comm.keys import development_keys
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.deploy.build import build_bundle
 from hil.harness.orchestrator import pick_udp_port
@@ -49,7 +50,8 @@ def lean_python(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle")).path
+    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle"),
+                        keys=development_keys()).path
 
 
 def _cmd_frames(mcap: Path, message: str) -> list[bytes]:

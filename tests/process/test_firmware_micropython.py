@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from firmware_py.comm.keys import development_keys
 from hil.deploy import mpy_frames
 from hil.deploy.micropython import ensure_micropython
 from hil.deploy.mpy_frames import cpython_twin, run_frame_micropython
@@ -30,7 +31,7 @@ GOLDEN = GOLDEN_DIR / "local_fr.jsonl"
 def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("mpy")
     res = subprocess.run([sys.executable, "-m", "hil.cli", "firmware", "build", "--node",
-                          "local_fr", "--micropython", "--out", str(out)],
+                          "local_fr", "--micropython", "--development-keys", "--out", str(out)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     return out / "local_fr_mpy"
@@ -44,9 +45,9 @@ def test_sources_are_compiled(built: Path) -> None:
 
 
 def test_portable_twin_on_cpython_reproduces_the_golden_file() -> None:
-    node = cpython_twin("local_fr")
+    node = cpython_twin("local_fr", development_keys())
     steps = list(read_golden(GOLDEN))
-    bad = [i for i, (t_ns, ins, outs) in enumerate(steps) if node.step(ins, t_ns) != outs]
+    bad = [i for i, (t_ns, ins, outs, _tx) in enumerate(steps) if node.step(ins, t_ns) != outs]
     assert len(steps) >= 2000 and bad == [], bad[:5]
 
 
@@ -54,7 +55,7 @@ def test_missing_mpy_cross_is_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path
     monkeypatch.setattr(mpy_frames.sys, "executable", str(tmp_path / "python"))
     monkeypatch.setattr(mpy_frames.shutil, "which", lambda name: None)
     with pytest.raises(ValueError, match="mpy-cross not found"):
-        mpy_frames.build_frame_micropython("local_fr", tmp_path)
+        mpy_frames.build_frame_micropython("local_fr", tmp_path, development_keys())
 
 
 def test_micropython_reproduces_the_golden_file(built: Path, tmp_path: Path,

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
+from firmware_py.comm.keys import development_keys, load_keys
 from hil.deploy.build import build_bundle
 from hil.deploy.manifest import CALIBRATION_NAME, DBC_NAME, MANIFEST_NAME
 
@@ -21,7 +22,8 @@ pytestmark = [pytest.mark.process]
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle")).path
+    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle"),
+                        keys=development_keys()).path
 
 
 def _rewrite(src: Path, dst: Path, name: str, data: bytes) -> Path:
@@ -154,7 +156,7 @@ def test_build_provisions_the_key_file_and_refuses_a_bad_one(tmp_path: Path) -> 
 
     data = random_key_data("car 7")
     (tmp_path / "k.json").write_text(json.dumps(data))
-    built = build_bundle("local_fr", tmp_path / "ok", keys=tmp_path / "k.json")
+    built = build_bundle("local_fr", tmp_path / "ok", keys=load_keys(tmp_path / "k.json"))
     with zipfile.ZipFile(built.path) as z:
         provisioned = json.loads(z.read(KEYS_NAME))
     assert provisioned["name"] == "car 7" and built.manifest["keys"]["name"] == "car 7"

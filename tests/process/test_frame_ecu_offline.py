@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
+from firmware_py.comm.keys import load_keys
 from firmware_py.ecu.frames import build_frame_ecu
 from hil.mcap_log.reader import iter_frames
 
@@ -40,7 +41,9 @@ def test_frame_ecu_sends_the_offline_runs_bytes(tmp_path: Path, controller: str,
         by_instant[f.log_time_ns // PERIOD_NS * PERIOD_NS].append((f.arbitration_id, f.data))
     db = get_database()
     for name in nodes:
-        fe = build_frame_ecu(name, controller=controller)
+        # the run's own random keys, written beside the log for exactly this
+        fe = build_frame_ecu(name, load_keys(log.with_name(log.stem + ".keys.json")),
+                             controller=controller)
         own = {db.spec(m).frame_id for m in db.tx_allowlist(fe.ecu.dbc_node)
                if not m.startswith("Status_")}
         sent, expected = [], []

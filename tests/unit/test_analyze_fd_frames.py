@@ -1,5 +1,6 @@
 """Our network's CAN FD frames (the 12-byte LocalCmd with a Mac, the 20-byte WheelSensor
-with a CycleCount and MACs) read as any DBC: CRCs over every byte, counters, chains and FD bus load."""
+with a CycleCount and MACs) read as any DBC: CRCs over every byte, counters, chains and
+FD bus load."""
 
 from __future__ import annotations
 

@@ -23,7 +23,8 @@ def test_dbc_json(capsys: pytest.CaptureFixture[str]) -> None:
     names = {m["name"]: m for m in data["messages"]}
     assert names["LocalCmd_FR"]["sender"] == "LOCAL_FR"
     assert names["Status_CENTER"]["cycle_ms"] == 500
-    assert all(m["dlc"] in (8, 12, 16, 20, 32) and m["id"].startswith("0x") for m in data["messages"])
+    assert all(m["dlc"] in (8, 12, 16, 20, 32) and m["id"].startswith("0x")
+               for m in data["messages"])
     assert all(m["fd"] == (m["dlc"] > 8) for m in data["messages"])
     assert data["bus_load"]["4wics"]["load_percent"] < 30
     assert data["bus_load"]["centralized"]["load_percent"] < 30

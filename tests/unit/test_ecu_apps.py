@@ -256,7 +256,7 @@ def test_wheel_applies_commands_answering_its_sensor_frames_and_drops_to_zero_wh
     f = Frames()
     ecu = _wheel()
     for k in range(5):
-        ecu.step([f.sensor(k, wheel="RR")], k * CYCLE)  # its own frame, AliveCounter k
+        ecu.own_sensor(f.sensor(k, wheel="RR"), k * CYCLE)  # its own frame, AliveCounter k
         tx = ecu.step([_cmd(f, k, 800.0)], k * CYCLE + MS)
         assert tx[0][0] == "WheelStatus_RR" and tx[0][1]["CycleIndex"] == k
         assert tx[0][1]["AppliedForce"] == pytest.approx(800.0)
@@ -267,10 +267,10 @@ def test_wheel_applies_commands_answering_its_sensor_frames_and_drops_to_zero_wh
     ecu.step([], last + 65 * MS + 1)
     assert ecu.force_N == 0.0 and ecu.faults(last + 66 * MS) & WheelFault.COMMAND_TIMEOUT
     assert ecu.timeouts == 1
-    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its sixth frame: AliveCounter 5
+    ecu.own_sensor(f.sensor(9, wheel="RR"), 9 * CYCLE)  # its sixth frame: AliveCounter 5
     ecu.step([_cmd(f, 9, 300.0, sensor_counter=5)], 9 * CYCLE)
     assert ecu.force_N == 300.0
-    ecu.step([f.sensor(10, wheel="RR")], 10 * CYCLE)
+    ecu.own_sensor(f.sensor(10, wheel="RR"), 10 * CYCLE)
     ecu.step([_cmd(f, 10, 300.0, Mode.PASSIVE, sensor_counter=6)], 10 * CYCLE)
     assert ecu.force_N == 0.0 and ecu.applied == 7
     passive = WheelEcu("RR", "passive")
@@ -291,7 +291,7 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     ecu = _wheel()
     assert ecu.dbc_node == "WHEEL_RR" and ecu.state is NodeState.RUNNING
     assert ecu.faults(0) == 0 and ecu.counters()["applied"] == 0
-    ecu.step([f.sensor(0, wheel="RR")], 0)
+    ecu.own_sensor(f.sensor(0, wheel="RR"), 0)
     assert ecu.step([_cmd(f, 0, 900.0, sensor_counter=3)], MS) == []  # not its frame
     assert ecu.step([_cmd(f, 1, 900.0)], MS) == []  # a later cycle than it measured
     assert ecu.force_N == 0.0 and ecu.cmd_rejects == 2
@@ -304,7 +304,7 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert st["CmdCounter"] == 2  # the AliveCounter of the applied command (its third)
     assert st["AppliedForce"] == 3000.0 and st["CmdRejects"] == 2 and st["LimitedCmds"] == 1
     assert st["Faults"] & WheelFault.COMMAND_REJECTED and st["Faults"] & WheelFault.FORCE_SATURATED
-    ecu.step([f.sensor(1, wheel="RR")], CYCLE)
+    ecu.own_sensor(f.sensor(1, wheel="RR"), CYCLE)
     st = ecu.step([_cmd(f, 1, 3000.0)], CYCLE + MS)[0][1]
     assert not st["Faults"] & (WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED)
     # the Status frame keeps an event bit for one Status period (500 ms)
@@ -318,13 +318,14 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert ecu.mac_rejects == 2 and ecu.force_N == 3000.0  # a rejected frame changes nothing
     assert ecu.faults(CYCLE + 3 * MS) & WheelFault.MAC_ERROR
     assert ecu.counters() == {"applied": 2, "bad": 2, "timeouts": 0, "mac_rejected": 2,
-                              "rejected": 2, "limited": 1}
+                              "rejected": 2, "limited": 1, "spoofed_sensors": 0}
     # several frames in one step, an ignored message among them; a second bad frame
     other = f.make("LOCAL_RR", "LocalReport_RR", {"TargetCounter": 0, "ActualAccZ": 0.0,
                                                     "ActualAccY": 0.0, "TrackingError": 0.0,
                                                     "CycleIndex": 2})
     crc = Decoded("LocalCmd_RR", 0x82, DecodeStatus.BAD_CRC)
-    tx = ecu.step([other, crc, f.sensor(2, wheel="RR"), _cmd(f, 2, 2500.0)], 2 * CYCLE)
+    ecu.own_sensor(f.sensor(2, wheel="RR"), 2 * CYCLE)
+    tx = ecu.step([other, crc, _cmd(f, 2, 2500.0)], 2 * CYCLE)
     assert [n for n, _ in tx] == ["WheelStatus_RR"] and ecu.force_N == 2500.0
     st = tx[0][1]
     assert ecu.bad_commands == 3 and st["MacRejects"] == 2
@@ -334,7 +335,7 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     # command does not stop the frames after it in the same step
     for _ in range(2):
         f.enc["LOCAL_RR"].counters.advance("LocalCmd_RR")  # two commands lost
-    ecu.step([f.sensor(3, wheel="RR")], 3 * CYCLE)
+    ecu.own_sensor(f.sensor(3, wheel="RR"), 3 * CYCLE)
     tx = ecu.step([_cmd(f, 2, 0.0), _cmd(f, 3, -3000.0)], 3 * CYCLE)
     assert ecu.cmd_rejects == 3 and ecu.force_N == -1500.0 and ecu.limited == 2
     assert tx[0][1]["Faults"] == int(WheelFault.COMMAND_REJECTED | WheelFault.FORCE_SATURATED
@@ -342,7 +343,7 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert ecu.faults(3 * CYCLE) & WheelFault.COUNTER_ERROR
     assert ecu.faults(3 * CYCLE) & WheelFault.MAC_ERROR  # both within the Status period
     ecu.step([], 3 * CYCLE + 66 * MS)  # stale: zero force, once
-    ecu.step([f.sensor(9, wheel="RR")], 9 * CYCLE)  # its fifth sensor frame: AliveCounter 4
+    ecu.own_sensor(f.sensor(9, wheel="RR"), 9 * CYCLE)  # its fifth sensor frame: AliveCounter 4
     ecu.step([_cmd(f, 9, 100.0, sensor_counter=4)], 9 * CYCLE)
     ecu.step([], 9 * CYCLE + 66 * MS)
     assert ecu.timeouts == 2 and ecu.faults(9 * CYCLE + 66 * MS) & WheelFault.COMMAND_TIMEOUT
@@ -351,8 +352,29 @@ def test_wheel_rejects_and_clamps_independently_of_the_sender_and_reports_it() -
     assert ecu.faults(2 * CYCLE) == 0
     # the first command after a reset, AliveCounter 0, is answered with CmdCounter 0
     g = Frames()
-    ecu.step([g.sensor(0, wheel="RR")], 0)
+    ecu.own_sensor(g.sensor(0, wheel="RR"), 0)
     assert ecu.step([_cmd(g, 0, 10.0)], MS)[0][1]["CmdCounter"] == 0
+
+
+def test_a_bus_frame_with_the_wheels_own_sensor_id_is_counted_and_never_used() -> None:
+    f = Frames()
+    ecu = _wheel()
+    ecu.own_sensor(f.sensor(0, wheel="RR"), 0)
+    assert ecu.step([_cmd(f, 0, 500.0)], MS)[0][1]["SpoofedSensor"] == 0
+    forged = f.sensor(1, wheel="RR")  # someone else sends under WHEEL_RR's sensor ID
+    assert ecu.step([forged], CYCLE) == []
+    assert ecu.spoofed_sensors == 1 and ecu.status(CYCLE)["SpoofedSensors"] == 1
+    # it did not become the wheel's sensor state: a command answering it is rejected
+    assert ecu.step([_cmd(f, 1, 900.0, sensor_counter=1)], CYCLE + MS) == []
+    assert ecu.force_N == 500.0 and ecu.cmd_rejects == 1
+    with pytest.raises(ValueError, match="not its own sensor frame"):
+        ecu.own_sensor(_cmd(f, 1, 1.0), CYCLE)
+    ecu.own_sensor(f.sensor(2, wheel="RR"), 2 * CYCLE)  # its own: AliveCounter 2
+    st = ecu.step([_cmd(f, 2, 500.0, sensor_counter=2)], 2 * CYCLE + MS)[0][1]
+    assert st["SpoofedSensor"] == 1  # reported in the next WheelStatus, then cleared
+    ecu.own_sensor(f.sensor(3, wheel="RR"), 3 * CYCLE)
+    assert ecu.step([_cmd(f, 3, 500.0, sensor_counter=3)], 3 * CYCLE + MS)[0][1][
+        "SpoofedSensor"] == 0
 
 
 def test_wheel_refuses_a_configuration_with_two_commands(monkeypatch: pytest.MonkeyPatch

@@ -32,6 +32,8 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("firmware_py/calibration.py", "call read_text"):
         "load_calibration reads the calibration JSON once at start-up (like parameters in "
         "flash); the controllers receive frozen calibration objects and never call it",
+    ("firmware_py/comm/nvstate.py", "call read_text"):
+        "the node's non-volatile SecOC state file (its runner asks for it)",
     ("firmware_py/comm/keys.py", "call read_text"):
         "load_keys reads the SecOC key file once at start-up (keys provisioned in flash); "
         "the codec gets a frozen KeyRing and never calls it",

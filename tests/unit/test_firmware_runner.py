@@ -12,6 +12,7 @@ import pytest
 
 from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import Decoder, Encoder, get_database
+from firmware_py.comm.keys import development_keys
 from firmware_py.ecu import LocalEcu
 from hil.deploy.build import build_bundle
 from hil.deploy.manifest import BundleError, verify
@@ -84,8 +85,11 @@ def test_startup_listen_refuses_a_twin_and_passes_a_quiet_bus() -> None:
 
 
 def test_manifest_lists_every_part_and_verify_catches_an_extra_file(tmp_path: Path) -> None:
-    res = build_bundle("center", tmp_path)
+    with pytest.raises(ValueError, match="a bundle needs its keys"):
+        build_bundle("center", tmp_path)  # no default key set
+    res = build_bundle("center", tmp_path, keys=development_keys())
     m = verify(res.path)
+    assert m["keys"]["development"] is True  # the manifest says so
     assert m["node"] == "center" and m["calibration"]["id"].startswith("4wics-")
     with zipfile.ZipFile(res.path) as z:
         names = set(z.namelist())

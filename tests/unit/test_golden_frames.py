@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import Decoded, Decoder, DecodeStatus, get_database
+from firmware_py.comm.keys import development_keys
 from firmware_py.ecu.frames import build_frame_ecu
 from hil.sim.golden import GOLDEN_DIR, GOLDEN_NODES, configuration, read_golden, replay
 
@@ -23,7 +24,8 @@ def _path(node: str) -> Path:
 
 @pytest.mark.parametrize("node", GOLDEN_NODES)
 def test_cpython_reproduces_the_golden_file(node: str) -> None:
-    ecu = build_frame_ecu(node, controller=configuration(node))
+    # frozen vectors: the public development keys, asked for by name
+    ecu = build_frame_ecu(node, development_keys(), controller=configuration(node))
     statuses: Counter[DecodeStatus] = Counter()
     decode = ecu.decoder.decode
 
@@ -40,13 +42,16 @@ def test_cpython_reproduces_the_golden_file(node: str) -> None:
             DecodeStatus.REPEATED, DecodeStatus.OUT_OF_RANGE}
     if node in MAC_CHECKERS:
         want.add(DecodeStatus.BAD_MAC)
+    if node == "wheel_fr":  # its own sensor frames go out: repeated ones never come in
+        want.discard(DecodeStatus.REPEATED)
+        assert ecu.ecu.spoofed_sensors > 0  # its own ID from someone else: counted
     assert want <= set(statuses), f"{node}: {statuses}"
 
 
 def test_a_changed_output_byte_is_seen() -> None:
     steps = list(read_golden(_path("local_fr")))
-    ecu = build_frame_ecu("local_fr")
-    t_ns, inputs, outputs = steps[0]
+    ecu = build_frame_ecu("local_fr", development_keys())
+    t_ns, inputs, outputs, _tx = steps[0]
     fid, data = outputs[0]
     assert ecu.step(inputs, t_ns) != [(fid, bytes((data[0] ^ 1,)) + data[1:]), *outputs[1:]]
 
@@ -59,7 +64,7 @@ def test_every_mode_and_counter_wraps(node: str) -> None:
     modes: Counter[int] = Counter()
     counters: list[int] = []
     times = []
-    for t_ns, inputs, outputs in read_golden(_path(node)):
+    for t_ns, inputs, outputs, _tx in read_golden(_path(node)):
         times.append(t_ns)
         frames = outputs if node == "local_fr" else inputs
         for fid, data in frames:
@@ -77,6 +82,12 @@ def test_sensor_restart_is_in_the_inputs() -> None:
     sensor = get_database().spec("WheelSensor_FR").frame_id
     dec = Decoder()
     counts = [int(dec.decode(fid, data).signals["CycleCount"])
-              for _t, inputs, _o in read_golden(_path("local_fr"))
+              for _t, inputs, _o, _tx in read_golden(_path("local_fr"))
               for fid, data in inputs if fid == sensor and dec.decode(fid, data).signals]
     assert any(b < a for a, b in zip(counts, counts[1:], strict=False))  # back to 0
+    # the restart is a new trip of every sensor ECU: its TripSync announces trip 2
+    sync = get_database().spec("TripSync_WHEEL_FR").frame_id
+    trips = {int(dec.decode(fid, data).signals["TripCounter"])
+             for _t, inputs, _o, _tx in read_golden(_path("local_fr"))
+             for fid, data in inputs if fid == sync}
+    assert trips == {1, 2}

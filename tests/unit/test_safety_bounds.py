@@ -10,6 +10,7 @@ from firmware_py.comm.codec import Decoded, Decoder, DecodeStatus, Encoder, Mode
 from firmware_py.comm.freshness import FreshnessConfig, MessageHealth
 from firmware_py.comm.keys import development_keys
 from firmware_py.comm.safety import LocalGateConfig, LocalSafetyGate, WheelGuard
+from firmware_py.comm.secoc import field_value
 
 MS = 1_000_000
 
@@ -85,10 +86,10 @@ def test_wheel_guard_bands_and_rate_time() -> None:
 
 def test_auth_layer_edges() -> None:
     db = get_database()
-    plans, _ = database_auth(db)
+    plans = database_auth(db)
     tz = plans[db.spec("CenterTargetsZ").frame_id]
-    assert tz.cycle_index(bytes([0xFF] * 20)) == 15  # only its 4 bits
-    assert tz.cycle_index(bytes(7) + bytes([0x3F]) + bytes(12)) == 3
+    assert field_value(tz.entry, bytes([0xFF] * 20)) == 15  # only its 4 bits
+    assert field_value(tz.entry, bytes(7) + bytes([0x3F]) + bytes(12)) == 3
     spoof = Encoder().encode("LocalCmd_FR", {"ForceCmd": 1.0, "TargetCounter": 0,
                                              "SensorCounter": 0, "Mode": 0, "CycleIndex": 0,
                                              "Mac": 0})
@@ -96,6 +97,7 @@ def test_auth_layer_edges() -> None:
     assert Decoder(nodes=("WHEEL_FR",)).decode(*spoof).ok
     # with keys and no nodes named: the receivers the key ring holds keys for
     wheel = Decoder(keys=development_keys().for_nodes(("WHEEL_FR",)))
+    wheel.auth.freshness.trips["WHEEL_FR"] = 1
     wheel.auth.freshness.observe(0)
     assert wheel.decode(*spoof).status is DecodeStatus.BAD_MAC
     # an encoder without keys that knows the cycle: zero MAC bytes, not an error

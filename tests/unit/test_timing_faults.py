@@ -45,7 +45,7 @@ class _Recorder:
         self.sent: list[tuple[str, int, int]] = []
 
     def send_status(self, node: str, state: NodeState, compute_ns: int, misses: int,
-                    faults: int) -> None:
+                    faults: int, extra: object = None) -> None:
         self.sent.append((node, int(state), faults))
 
 
