@@ -44,7 +44,13 @@ def test_cpython_reproduces_the_golden_file(node: str) -> None:
         want.add(DecodeStatus.BAD_MAC)
     if node == "wheel_fr":  # its own sensor frames go out: repeated ones never come in
         want.discard(DecodeStatus.REPEATED)
-        assert ecu.ecu.spoofed_sensors > 0  # its own ID from someone else: counted
+        # its own ID from someone else: counted and reported in WheelStatus and Status
+        dec = Decoder()
+        seen = {(dec.decode(fid, data).name, sig)
+                for _t, _i, outs, _tx in read_golden(_path(node)) for fid, data in outs
+                for sig in ("SpoofedSensor", "SpoofedSensors")
+                if dec.decode(fid, data).signals.get(sig)}
+        assert seen == {("WheelStatus_FR", "SpoofedSensor"), ("Status_WHEEL_FR", "SpoofedSensors")}
     assert want <= set(statuses), f"{node}: {statuses}"
 
 
