@@ -14,7 +14,9 @@ from hil.sim.offline import SimConfig, result_metrics, run_offline
 
 def _run(scenario: str, controller: str) -> tuple[list[tuple[int, str, int, bytes]], Any]:
     frames: list[tuple[int, str, int, bytes]] = []
-    res = run_offline(SimConfig(scenario=scenario, controller=controller, duration_s=1.0),
+    # the same keys in both runs (the bytes are compared): the public set, by name
+    res = run_offline(SimConfig(scenario=scenario, controller=controller, duration_s=1.0,
+                                development_keys=True),
                       on_frame=lambda t, sender, fid, data: frames.append((t, sender, fid, data)))
     return frames, result_metrics(res)
 

@@ -23,7 +23,7 @@ from hil.faults.fuzz import (
 DB = get_database()
 DBC_IDS = [s.frame_id for s in DB.messages]
 frame_ids = st.one_of(st.integers(0, 0x7FF), st.sampled_from(DBC_IDS))
-payloads = st.binary(min_size=0, max_size=8)
+payloads = st.binary(min_size=0, max_size=32)
 
 
 def _authentic(fid: int, data: bytes) -> bytes:
@@ -64,6 +64,18 @@ def test_ecu_input_paths_keep_actuator_commands_finite_and_limited(frames: list)
                 assert math.isfinite(value) and abs(value) <= limit
 
 
+def test_authentic_frames_have_the_real_length_and_a_valid_mac() -> None:
+    wheel = wheel_target("FR")
+    wheel.feed(0x700, bytes(8), 0)  # its own sensor frame of cycle 0 went out
+    src = FrameSource(5, wheel.rx_ids, wheel.authentic)
+    statuses = [wheel.decoder.decode(*src.frame()).status.value for _ in range(400)]
+    assert "ok" in statuses and "bad_mac" in statuses and "bad_crc" in statuses
+    frames = [src.frame() for _ in range(600)]
+    real = sum(1 for f, d in frames if f in DB.by_id and len(d) == DB.by_id[f].dlc)
+    assert real > 0.6 * len(frames)  # most at the real length (12-32 bytes for FD ones)
+    assert any(len(d) > 8 for _f, d in frames)
+
+
 def test_generator_mix_reaches_every_decoder_outcome() -> None:
     hist = decode_status_histogram(5000, seed=1)
     assert all(hist[k] > 0 for k in ("ok", "unknown_id", "bad_dlc", "bad_crc",
@@ -88,9 +100,12 @@ def test_harness_counts_escapes_and_violations() -> None:
     assert (r.escapes, r.violations, r.outputs) == (50, 100, 100) and "boom" in r.first_problem
 
 
-def test_short_campaign_over_all_targets_is_clean() -> None:
+def test_short_campaign_over_all_targets_is_clean_and_reaches_the_valid_path() -> None:
     results = fuzz_all(3000, seed=7)
     assert {r.target for r in results} >= {"codec", "wheel_fr", "local_rl", "center"}
     assert all(r.escapes == 0 and r.violations == 0 for r in results)
     assert all(r.outputs > 0 for r in results)  # the paths were actually exercised
+    # authentic frames of the real length (MAC and CRC valid) got through: some frames
+    # were applied by every target (a wheel's command, a local's command, the targets)
+    assert all(r.applied > 0 for r in results), {r.target: r.applied for r in results}
     assert FrameSource(3).frame() == FrameSource(3).frame()  # reproducible

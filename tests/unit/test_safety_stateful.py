@@ -182,8 +182,10 @@ class LocalGateMachine(RuleBasedStateMachine):
 
 
 class WheelGateMachine(RuleBasedStateMachine):
-    """The wheel ECU of FR: its own sensor frames, commands (answering its latest frame
-    or not, good, corrupted, repeated, unauthentic), gaps and staleness checks."""
+    """The wheel ECU of FR: its own sensor frames (its transmit path), commands
+    (answering its latest frame or not, good, corrupted, repeated, unauthentic), frames
+    with its own sensor ID from the bus, gaps and staleness checks; safety (limits, rate,
+    staleness) and liveness (a fresh, valid command is applied)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -203,6 +205,8 @@ class WheelGateMachine(RuleBasedStateMachine):
         tx = self.ecu.step([] if d is None else [d], self.now)
         after = self.ecu.force_N
         assert abs(after) <= F_MAX + EPS_N
+        if expect_accept:  # liveness: a fresh, valid command is applied
+            assert tx, "a fresh, valid command was not applied"
         if tx:  # a WheelStatus: the command was applied
             assert expect_accept is not False
             assert after == tx[0][1]["AppliedForce"]
@@ -233,10 +237,10 @@ class WheelGateMachine(RuleBasedStateMachine):
         fid, data = encode("WheelSensor_FR", {
             "SprungAcc": 0.0, "UnsprungAcc": 0.0, "SuspDefl": 0.0, "SuspDeflRate": 0.0,
             "SprungAccY": 0.0, "CycleIndex": self.k % 16, "CycleCount": self.k,
-            "AliveCounter": self.sensor_counter})
+            "AliveCounter": self.sensor_counter, "Mac_LOCAL": 0, "Mac_CENTRAL": 0})
         self.answered = False
         before = self.ecu.force_N
-        assert self.ecu.step([decode(fid, data)], self.now) == []
+        assert self.ecu.own_sensor(decode(fid, data), self.now) == []  # its transmit path
         assert self.ecu.force_N in (before, 0.0)
 
     @precondition(lambda self: self.k >= 0)
@@ -254,14 +258,29 @@ class WheelGateMachine(RuleBasedStateMachine):
             "Mode": int(mode), "CycleIndex": cycle % 16}, strict=False)
         d = self.f.dec.decode(*self.last_cmd)
         fresh = answer == "latest" and not self.answered
+        # a fresh, authentic command answering a sensor frame later than the applied one's
+        # must be applied (clamped at most): the guard may not simply reject everything
+        later = (self.applied_cycle is None
+                 or self.sensor_ns[self.k] > self.sensor_ns[self.applied_cycle])
         before = self.ecu.force_N
-        self._check_step(d, None if fresh else False)
-        if fresh and d.ok:
+        self._check_step(d, (True if d.ok and later else None) if fresh else False)
+        if fresh and d.ok and later:
             after = self.ecu.force_N
             if mode == Mode.PASSIVE:
                 assert after == 0.0
             if mode == Mode.DECAY:  # monotone: never grows, never changes sign
                 assert abs(after) <= abs(before) + EPS_N and after * before >= 0.0
+
+    @rule()
+    def spoofed_sensor(self) -> None:
+        """A frame with the wheel's own sensor ID from the bus: counted, never used."""
+        n = self.ecu.spoofed_sensors
+        fid, data = encode("WheelSensor_FR", {
+            "SprungAcc": 0.0, "UnsprungAcc": 0.0, "SuspDefl": 0.0, "SuspDeflRate": 0.0,
+            "SprungAccY": 0.0, "CycleIndex": (self.k + 1) % 16, "CycleCount": self.k + 1,
+            "AliveCounter": (self.sensor_counter + 1) % 16, "Mac_LOCAL": 0, "Mac_CENTRAL": 0})
+        self._check_step(decode(fid, data), False)
+        assert self.ecu.spoofed_sensors == n + 1
 
     @precondition(lambda self: self.k >= 0)
     @rule(how=st.sampled_from(["crc", "dlc", "mac", "repeat"]))
