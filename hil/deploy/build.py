@@ -21,8 +21,8 @@ from typing import Any
 
 import firmware_py
 from firmware_py.calibration import default_calibration_path, load_calibration
-from firmware_py.comm.secoc import KeyRing
 from firmware_py.comm.codec import DBC_PATH
+from firmware_py.comm.secoc import KeyRing
 from firmware_py.ecu.table import NODES, calibration_kind, node
 from hil.deploy.manifest import (
     CALIBRATION_NAME,

@@ -18,9 +18,11 @@ Per fault (a row of ``faults.json``):
 * ``limit_violations``: commands the wheel ECUs' own gate rejected (not answering the
   wheel's latest sensor frame) or clamped (force, rate, Mode), same source
   (``wheel_gate`` splits them);
-* ``time_to_safe_ms``: fault start to the affected wheel's safe state: its wheel ECU at
-  zero force (plant timeout) or a ``LocalCmd`` with Mode HOLD/DECAY/PASSIVE or zero
-  applied force; None when the fault does not call for a safe state;
+* ``time_to_safe_ms``: fault start to the affected wheel's safe state as the log or the
+  plant observed it: its wheel ECU at zero force (the plant's record: a stale command,
+  or three bad frames in a row), a ``LocalCmd`` with Mode HOLD/DECAY/PASSIVE or zero
+  applied force in a ``WheelStatus``; None when the fault does not call for a safe state
+  or nothing showed it (never inferred: such a case fails, ``safe_observed``);
 * ``time_to_recover_ms``: fault end to the first ACTIVE command applied with force;
 * ``max_travel_m``: largest |suspension deflection| of any wheel during the run;
 * ``frames_lost``: frames missing from the log (alive counter gaps of messages the
@@ -254,25 +256,6 @@ def fault_onset(view: LogView, case: FaultCase, start: float, end: float) -> flo
     return start
 
 
-def _stale_instant(view: LogView, case: FaultCase, onset: float, end: float) -> float | None:
-    """When the wheel ECU's command goes stale by the freshness rule (last intact frame
-    before the onset + the DBC timeout; lockstep: the next cycle boundary), if no intact
-    frame arrived before then. Used when neither the log nor the plant shows the zero
-    force (a wheel ECU that answers a bad frame with silence)."""
-    loop = _loop_messages(case)
-    good = [t for t, n, st in zip(view.t, view.name, view.status, strict=True)
-            if n in loop and st in (DecodeStatus.OK, DecodeStatus.SKIPPED)]
-    before = [t for t in good if t < onset - 1e-9]
-    if not before:
-        return None
-    stale = before[-1] + FreshnessConfig().timeout_ns(int(CYCLE_S * 1e9)) / 1e9
-    if case.clock == "lockstep":
-        stale = math.ceil(round(stale / CYCLE_S, 6)) * CYCLE_S
-    if any(before[-1] < t <= stale for t in good) or stale >= end:
-        return None
-    return stale
-
-
 def _loop_messages(case: FaultCase) -> set[str]:
     """The messages whose loss starts the affected wheel's safe reaction."""
     if case.name == "kill_center":
@@ -389,10 +372,9 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
     ):
         if cand is not None and (safe_t is None or cand < safe_t):
             safe_t = cand
+    # only what was observed counts: a safe state the log or the plant does not show is
+    # not inferred from the freshness rule (the case then fails)
     evidence = "log or plant" if safe_t is not None else None
-    if safe_t is None and case.needs_safe:
-        safe_t = _stale_instant(view, case, onset, win_end)
-        evidence = "freshness rule" if safe_t is not None else None
     time_to_safe = None if safe_t is None else round((safe_t - onset) * 1e3, 1)
     recover_t = None
     if safe_t is not None and math.isfinite(end):
@@ -401,6 +383,7 @@ def judge(pf: PlannedFault, view: LogView, plant: dict[str, Any], injectors: dic
             recover_t = _first(tf, force, active_t, lambda f: f != 0.0)
     time_to_recover = None if recover_t is None else round((recover_t - end) * 1e3, 1)
     if case.needs_safe:
+        checks["safe_observed"] = evidence is not None
         checks["safe_within_60ms"] = time_to_safe is not None and time_to_safe <= SAFE_LIMIT_MS
         if case.restarts:
             checks["recovered"] = (time_to_recover is not None

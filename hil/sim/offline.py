@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.calibration import DEFAULT_APPLY_DELAY_S, Calibration
-from firmware_py.comm.codec import Decoded, Decoder, Encoder, decode, get_database
 from firmware_py.comm.auth import sync_message, trip_sources
+from firmware_py.comm.codec import Decoded, Decoder, Encoder, decode, get_database
 from firmware_py.comm.keys import development_keys, load_keys, random_keys
 from firmware_py.comm.secoc import Freshness, KeyRing
 from firmware_py.ecu import Ecu

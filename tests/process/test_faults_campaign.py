@@ -79,6 +79,8 @@ def check_rows(rows: dict[str, dict]) -> None:
         assert r["pass"] == all(r["checks"].values())
         failed = [k for k, v in r["checks"].items() if not v]
         assert r["pass"] is EXPECTED_PASS[name], f"{name}: failed checks {failed}: {r}"
+        if r["time_to_safe_ms"] is not None:  # observed by the log or the plant, never inferred
+            assert r["safe_evidence"] == "log or plant" and r["checks"]["safe_observed"], r
     for name in ("bitflip", "wrong_dlc"):
         if name in rows:
             r = rows[name]
