@@ -61,6 +61,8 @@ ENGINES = ("plan", "cantools")  # who packs the bits: the compiled plan, or cant
 SignalValue = float | int
 
 
+# mutation testing (pyproject [tool.mutmut]) covers the decode verdicts only
+# pragma: no mutate start
 class Mode(enum.IntEnum):
     """``Mode`` signal of LocalCmd_x / CentralCmd_x (DBC value table)."""
 
@@ -414,6 +416,9 @@ def get_database(path: str | Path | None = None, *, engine: str = "plan") -> Can
     return _load(Path(path).resolve() if path is not None else DBC_PATH, engine)
 
 
+# pragma: no mutate end
+
+
 def counter_status(delta: int | None) -> str:
     """The E2E counter vocabulary (:class:`DecodeStatus` values) for a counter increment:
     None (first frame) ``"first"``, 0 ``"repeated"``, 1 ``"ok"``, more ``"skipped"``."""
@@ -424,6 +429,7 @@ def counter_status(delta: int | None) -> str:
     return DecodeStatus.OK.value if delta == 1 else DecodeStatus.SKIPPED.value
 
 
+# pragma: no mutate start
 class TxCounters:
     """Alive counter state of one sender: the next counter value per message name."""
 
@@ -447,6 +453,9 @@ class TxCounters:
         self._next[name] = (self._next.get(name, 0) + 1) % COUNTER_MODULO  # next_counter
 
 
+# pragma: no mutate end
+
+
 class RxCounters:
     """Alive counter state of one receiver: the last authentic counter per frame id."""
 
@@ -468,6 +477,7 @@ class RxCounters:
         return None if last is None else (counter - last) % COUNTER_MODULO
 
 
+# pragma: no mutate start
 def encode(
     message: str | int,
     signals: Mapping[str, SignalValue],
@@ -558,6 +568,9 @@ def _encode_reference(spec: MessageSpec, database: CanDatabase,
     index = spec.crc_byte_index
     crc = e2e_crc(spec.data_id, raw, index)
     return raw[:index] + bytes((crc,)) + raw[index + 1 :]
+
+
+# pragma: no mutate end
 
 
 def _decode_signals(msg: Message, data: bytes) -> dict[str, SignalValue]:
@@ -659,6 +672,7 @@ def decode_strict(
     return result
 
 
+# pragma: no mutate start
 class Encoder:
     """Sender-side codec state of one node: its alive counters and TX allowlist.
 
@@ -709,6 +723,9 @@ class Encoder:
         return frame_id, protected
 
 
+# pragma: no mutate end
+
+
 class Decoder:
     """Receiver-side codec state of one node: the per-message alive counters.
 
@@ -744,6 +761,7 @@ class Decoder:
         return d
 
 
+# pragma: no mutate start
 def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:
     """All DBC message names sorted by frame id."""
     return tuple(s.name for s in (db or get_database()).messages)
@@ -771,3 +789,4 @@ def example_signals(message: str | int, fraction: float = 0.5) -> dict[str, Any]
             value = s.minimum + fraction * (s.maximum - s.minimum)
             out[s.name] = round(value) if s.scale == 1 else value
     return out
+# pragma: no mutate end

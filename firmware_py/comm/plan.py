@@ -28,6 +28,8 @@ try:  # noqa: SIM105 - type comments only; MicroPython has no typing (nor contex
 except ImportError:  # pragma: no cover
     pass
 
+# mutation testing (pyproject [tool.mutmut]) covers the CRC only
+# pragma: no mutate start
 # message plan fields
 M_NAME = 0  # message name
 M_ID = 1  # frame id
@@ -76,6 +78,9 @@ CRC8_INIT = 0xFF
 CRC8_XOR_OUT = 0xFF
 
 
+# pragma: no mutate end
+
+
 def crc8_table(poly):
     # type: (int) -> tuple
     table = []
@@ -114,6 +119,7 @@ def crc_ok(msg, data):
     return index < 0 or e2e_crc(msg, data) == data[index]
 
 
+# pragma: no mutate start
 def unpack_raw(sig, data):
     # type: (tuple, Any) -> int
     """The raw integer of signal ``sig`` (two's complement applied for signed ints)."""
@@ -370,3 +376,4 @@ def by_name(plan):
     # type: (tuple) -> dict
     """Message name -> message plan."""
     return {msg[M_NAME]: msg for msg in plan}
+# pragma: no mutate end
