@@ -24,6 +24,7 @@ from typing import Any
 import can
 
 from firmware_py.comm.codec import NodeState, get_database
+from firmware_py.comm.keys import node_pairs
 from firmware_py.comm.secoc import KeyRing
 from hil.analysis.stats import p50_p99_max
 from hil.can.topology import open_process_bus
@@ -170,7 +171,9 @@ class NodeBase:
 
     def open(self, spec: str | None = None) -> None:
         # the node's SecOC keys (a missing or wrong key refuses the start, one line)
-        keys = self.cfg.key_ring(DBC_NODES[self.name])
+        nodes = DBC_NODES[self.name]
+        # a node that holds no pair (the logger) decodes without keys
+        keys = self.cfg.key_ring(nodes) if node_pairs(nodes) else None
         self.io = NodeIO.open(self.name, spec or self.cfg.bus, self.rx_messages(),
                               filtered=self.filtered, topology=self.cfg.topology, keys=keys,
                               state_path=self.cfg.state_path(self.name))

@@ -62,7 +62,7 @@ def _cmd_frames(mcap: Path, message: str) -> list[bytes]:
 def _hil(out: Path, bus: str, *extra: str) -> None:
     res = subprocess.run([*FOURWICS, "hil", "--clock", "lockstep", "--duration", "2",
                           "--scenario", "bump", "--bus", bus, "--out", str(out), "--no-plots",
-                          "--no-offline", "--quiet", *extra],
+                          "--no-offline", "--quiet", "--development-keys", *extra],
                          capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
 

@@ -40,9 +40,11 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
                "--quiet")
     assert res.returncode == 0, res.stderr
     sim = tmp_path / "sim.mcap"
+    keys = out / "secoc" / "keys.json"  # the run's own random key set (mode 0600)
+    assert keys.stat().st_mode & 0o777 == 0o600
     res = _cli("sim", "--scenario", "c-road", "--controller", "4wics", "--duration",
                str(DURATION_S), "--seed", "0", "--json", str(tmp_path / "sim.json"),
-               "--mcap", str(sim), "--quiet")
+               "--mcap", str(sim), "--keys", str(keys), "--quiet")
     assert res.returncode == 0, res.stderr
     run_frames = frames_by_cycle(read_frame_arrays(out / "run.mcap"), period_ns=T_NS)
     sim_frames = frames_by_cycle(read_frame_arrays(sim), period_ns=T_NS)
@@ -67,7 +69,7 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
             frames.setdefault(fid, {}).setdefault(t_ns // T_NS, data)
 
         run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=DURATION_S,
-                              misses=miss_keys(misses)), on_frame=on_frame)
+                              misses=miss_keys(misses), keys_path=keys), on_frame=on_frame)
         db = get_database()
         again = {n: frames.get(db.spec(n).frame_id, {}) for n in run_frames}
         assert compare_frames(run_frames, again)["identical"]

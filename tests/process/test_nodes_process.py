@@ -15,7 +15,7 @@ import can
 import pytest
 
 from firmware_py.comm.codec import Decoder, Encoder, Mode, example_signals, frame_id_of
-from firmware_py.comm.keys import development_keys
+from firmware_py.comm.keys import development_keys, provision_keys
 from firmware_py.comm.secoc import Freshness
 from hil.analysis.timing import analyze_file
 from hil.can.bus import open_bus, udp_spec
@@ -37,7 +37,10 @@ def _spec() -> str:
 
 
 def _write_config(out: Path, **kw: Any) -> Path:
-    cfg = RunConfig(out_dir=str(out), startup_timeout_s=40.0, **kw)
+    # a key set of this run (as `fourwics hil` provisions one), the nodes' state beside it
+    keys = provision_keys(out / "secoc" / "keys.json")
+    cfg = RunConfig(out_dir=str(out), startup_timeout_s=40.0, keys_path=str(keys),
+                    state_dir=str(out / "secoc" / "state"), **kw)
     path = out / "run_config.json"
     path.write_text(cfg.to_json())
     return path
@@ -213,7 +216,9 @@ def test_lockstep_4wics_matches_offline(tmp_path: Path) -> None:
         if fid in cmd_ids:
             off[cmd_ids[fid]].append(data)
 
-    run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=5.0),
+    run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=5.0,
+                          keys_path=tmp_path / "secoc" / "keys.json",
+                          trips=tuple(sorted(res["secoc"]["trips"].items()))),
                 on_frame=on_frame)
     for w in hil:
         assert len(hil[w]) == len(off[w]) == 250

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm import codec
+from firmware_py.comm.keys import provision_keys
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.harness.orchestrator import pick_udp_port
 from hil.mcap_log import iter_frames, read_frame_arrays
@@ -112,14 +113,16 @@ def test_external_node_started_separately(tmp_path: Path) -> None:
     bus = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)
     ext_log = tmp_path / "ext"
     ext_log.mkdir()
+    # the vehicle's keys, given to the external node and to the run alike
+    keys = str(provision_keys(tmp_path / "car.json"))
     ext = subprocess.Popen([sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", bus,
-                            "--clock", "lockstep"], cwd=ext_log,
+                            "--clock", "lockstep", "--keys", keys], cwd=ext_log,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                            start_new_session=True)
     try:
         out = tmp_path / "hil"
         res = _hil("--clock", "lockstep", "--duration", "2", "--bus", bus,
-                   "--external", "local_fr", "--out", str(out), "--no-plots")
+                   "--external", "local_fr", "--out", str(out), "--no-plots", "--keys", keys)
         assert res.returncode == 0, res.stderr
         assert ext.poll() is None  # the orchestrator did not stop what it did not start
     finally:
@@ -135,3 +138,5 @@ def test_external_node_started_separately(tmp_path: Path) -> None:
     assert report["plant"]["commands"]["applied"][0] == 100
     assert report["targets"]["ride_vs_offline_percent"]["pass"] is True
     assert os.path.isfile(out / "run.mcap")
+    # with --keys FILE the ECUs' SecOC state is kept beside the key file
+    assert (tmp_path / "car.state" / "plant.json").is_file()

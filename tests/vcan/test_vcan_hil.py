@@ -257,8 +257,12 @@ def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
     def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
         frames.setdefault(fid, {}).setdefault(t_ns // period_ns, data)
 
+    plant = json.loads((nodes / "plant_result.json").read_text())
+    # the run's own random keys and its sensor ECUs' trips: the same MAC bytes
     run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=duration,
-                          misses=miss_keys(misses)), on_frame=on_frame)
+                          misses=miss_keys(misses), keys_path=tmp_path / "secoc" / "keys.json",
+                          trips=tuple(sorted(plant["secoc"]["trips"].items()))),
+                on_frame=on_frame)
     ref = {n: frames.get(db.spec(n).frame_id, {}) for n in run}
     cmp = compare_frames(run, ref)
     assert cmp["identical"] and cmp["compared"] >= 6 * int(duration / 0.02 - 1), cmp

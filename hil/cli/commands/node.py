@@ -19,10 +19,11 @@ import threading
 from dataclasses import replace
 from typing import Any
 
+from firmware_py.comm.keys import node_pairs
 from hil.cli import UserError
 from hil.cli.progress import StatusLine, on_tty
 from hil.nodes.build import build_node
-from hil.runtime.config import CLOCKS, NODE_NAMES, RunConfig
+from hil.runtime.config import CLOCKS, DBC_NODES, DEVELOPMENT_WARNING, NODE_NAMES, RunConfig
 
 
 def register(subparsers: Any) -> None:
@@ -46,6 +47,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--startup-timeout", type=float, metavar="S",
                    help="plant: seconds to wait for every controller's first status frame "
                         f"(default: the config's, {RunConfig.startup_timeout_s:g})")
+    keys = p.add_mutually_exclusive_group()
+    keys.add_argument("--keys", metavar="FILE",
+                      help="SecOC key file (default: the config's; an --external node of a "
+                           "run takes the run's, DIR/secoc/keys.json)")
+    keys.add_argument("--development-keys", action="store_true",
+                      help="the public development keys (the status line says so)")
     p.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
 
 
@@ -60,6 +67,11 @@ def load_config(args: argparse.Namespace) -> RunConfig:
             over["clock"] = args.clock
         if args.out:
             over["out_dir"] = args.out
+        if getattr(args, "keys", None):
+            over["keys_path"] = args.keys
+            over["development_keys"] = False
+        if getattr(args, "development_keys", False):
+            over["development_keys"] = True
         if args.startup_timeout is not None:
             if not args.startup_timeout > 0:
                 raise ValueError(f"--startup-timeout must be > 0 s, got {args.startup_timeout:g}")
@@ -85,6 +97,8 @@ def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
     from hil.can.bus import BusUnavailableError
 
     try:
+        if node_pairs(DBC_NODES[args.name]):  # no key set: one line before anything runs
+            cfg.key_ring(DBC_NODES[args.name])
         node = build_node(args.name, cfg)
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.name}: {exc}") from exc
@@ -112,7 +126,8 @@ def _run(args: argparse.Namespace, cfg: RunConfig) -> int:
 
 def _status_line(name: str, node: Any, done: threading.Event) -> None:
     """A node run by hand on a terminal: state and frame counts, twice a second."""
-    line = StatusLine(f"fourwics node {name}")
+    dev = getattr(getattr(node, "cfg", None), "development_keys", False)
+    line = StatusLine(f"fourwics node {name}" + (f" [{DEVELOPMENT_WARNING}]" if dev else ""))
     while not done.wait(0.5):
         io = getattr(node, "io", None)
         if io is None:
