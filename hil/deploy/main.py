@@ -161,9 +161,6 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
         return _fail(node, f"keys: {exc}")
     from firmware_py.comm.keys import is_development
 
-    if is_development(keys):  # said at every start: these keys protect nothing
-        sys.stderr.write(f"{node}: WARNING: DEVELOPMENT KEYS (public: anyone can forge "
-                         "this node's frames)\n")
     state_path = args.state if args.state is not None else Path(archive + ".secoc.json")
     if args.replay_inputs is not None:
         from firmware_py.ecu.frames import FrameEcu
@@ -183,6 +180,9 @@ def main(archive: str, argv: Sequence[str] | None = None) -> int:
     try:
         listen = args.listen_s if args.listen_s is not None else listen_time_s(ecu.dbc_node)
         bus_owner_check(bus, ecu.dbc_node, listen)
+        if is_development(keys):  # said at every start on a bus: these protect nothing
+            sys.stderr.write(f"{node}: WARNING: DEVELOPMENT KEYS (public: anyone can forge "
+                             "this node's frames)\n")
         bus.set_filters(receive_filters(ecu.dbc_node, ecu.rx_messages, with_own=False))
         try:
             io = FrameIO(node, bus, (ecu.dbc_node,), ecu.rx_messages, keys, state_path)

@@ -18,7 +18,8 @@ pytestmark = pytest.mark.process
 
 def test_node_without_out_leaves_the_current_directory_empty(tmp_path: Path) -> None:
     bus = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", bus],
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", bus,
+                             "--development-keys"],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     time.sleep(4.0)  # imports, bus open, a few status frames

@@ -45,7 +45,8 @@ def test_startup_timeout_bounds_the_wait_for_an_absent_external_node(tmp_path: P
 def test_node_plant_takes_a_startup_timeout(tmp_path: Path) -> None:
     bus = udp_spec(pick_udp_port(), DEFAULT_UDP_IPV4_GROUP)
     t0 = time.monotonic()
-    res = _run("node", "plant", "--bus", bus, "--clock", "lockstep", "--startup-timeout", "1")
+    res = _run("node", "plant", "--bus", bus, "--clock", "lockstep", "--startup-timeout", "1",
+               "--development-keys")
     assert res.returncode == 1
     assert "within 1 s" in res.stderr and time.monotonic() - t0 < 20
     bad = _run("node", "plant", "--bus", bus, "--startup-timeout", "0")

@@ -88,7 +88,8 @@ def test_a_calibration_for_another_vehicle_is_refused(bundle: Path, tmp_path: Pa
 def test_build_refuses_a_calibration_for_another_vehicle(tmp_path: Path) -> None:
     # the shipped calibration is for the paper car, not the paper car with four occupants
     res = subprocess.run([sys.executable, "-m", "hil.cli", "firmware", "build", "--node",
-                          "local_fr", "--params", "paper-loaded", "--out", str(tmp_path / "b")],
+                          "local_fr", "--params", "paper-loaded", "--development-keys", "--out",
+                          str(tmp_path / "b")],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "designed for vehicle" in res.stderr
@@ -138,11 +139,13 @@ def test_a_missing_or_wrong_key_is_refused(bundle: Path, tmp_path: Path) -> None
     with zipfile.ZipFile(bundle) as z:
         keys = json.loads(z.read(KEYS_NAME))
         manifest = json.loads(z.read(MANIFEST_NAME))
-    assert manifest["keys"]["name"] == "development"  # built without --keys
-    assert manifest["keys"]["pairs"] == ["CENTER->LOCAL_FR", "LOCAL_FR->WHEEL_FR"]
+    assert manifest["keys"]["name"] == "development"  # built with the development keys
+    assert manifest["keys"]["development"] is True
+    assert manifest["keys"]["pairs"] == ["BODY->LOCAL_FR", "CENTER->LOCAL_FR",
+                                         "LOCAL_FR->WHEEL_FR", "WHEEL_FR->LOCAL_FR"]
     assert {e["sender"] + "->" + e["receiver"] for e in keys["keys"]} == set(
         manifest["keys"]["pairs"])  # only this node's pairs are provisioned
-    missing = {**keys, "keys": [e for e in keys["keys"] if e["sender"] == "CENTER"]}
+    missing = {**keys, "keys": [e for e in keys["keys"] if e["receiver"] == "LOCAL_FR"]}
     _refused(_run(_with_keys(bundle, tmp_path / "a.pyz", missing)), "keys",
              "no key for LOCAL_FR->WHEEL_FR")
     wrong = json.loads(json.dumps(keys))
@@ -168,4 +171,9 @@ def test_build_provisions_the_key_file_and_refuses_a_bad_one(tmp_path: Path) -> 
                           "local_fr", "--keys", str(tmp_path / "bad.json"), "--out",
                           str(tmp_path / "b")], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "wrong key" in res.stderr, res.stderr
+    res = subprocess.run([sys.executable, "-m", "hil.cli", "firmware", "build", "--node",
+                          "local_fr", "--out", str(tmp_path / "c")], capture_output=True,
+                         text=True, timeout=60)  # no keys at all: refused, one line
+    assert res.returncode == 2 and "a bundle needs its keys" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "c").exists()
     assert len(res.stderr.strip().splitlines()) == 1

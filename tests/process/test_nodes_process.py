@@ -121,7 +121,8 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         # lockstep: ECU time from the frames' cycles, so this test's own timing on a loaded
         # machine cannot make a frame late (real-time LET is the determinism test's)
         [sys.executable, "-m", "hil.cli", "node", "local_fr", "--bus", spec, "--clock",
-         "lockstep", "--out", str(tmp_path)], stderr=(tmp_path / "err.log").open("wb"))
+         "lockstep", "--out", str(tmp_path), "--development-keys"],
+        stderr=(tmp_path / "err.log").open("wb"))
     bus = open_bus(spec)
     try:
         deadline = time.monotonic() + 40
@@ -131,8 +132,9 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
             time.sleep(0.05)
         dec = Decoder()
         assert _recv_named(bus, dec, {"Status_LOCAL_FR"}, 5.0), "no status from local_fr"
-        # the fake center and wheel hold the development keys the node uses by default
+        # the fake center, wheel and body hold the development keys the node was given
         keys, fresh = development_keys(), Freshness()
+        fresh.trips.update({"WHEEL_FR": 1, "BODY": 1})
         wheel = Encoder("WHEEL_FR", keys=keys, freshness=fresh)
         center = Encoder("CENTER", keys=keys, freshness=fresh)
         # garbage first: bad CRC, bad DLC, unknown and extended ids, out-of-range value
@@ -146,6 +148,12 @@ def test_local_node_answers_sensor_and_target_frames_and_survives_garbage(
         while bus.recv(0.05) is not None:  # (before the first cycle: nothing to answer)
             pass
         wheel.reset()
+        # the sources' trips first (as the plant sends them at start-up)
+        body = Encoder("BODY", keys=keys, freshness=fresh)
+        for enc, name in ((wheel, "TripSync_WHEEL_FR"), (body, "TripSync_BODY")):
+            yid, ydata = enc.encode(name, {"TripCounter": 1})
+            bus.send(can.Message(arbitration_id=yid, data=ydata, is_extended_id=False,
+                                 is_fd=True))
         # one sensor frame first: the local learns the cycle count the targets' MACs use
         # (a target before any sensor frame cannot be verified: BAD_MAC)
         sid, sdata = wheel.encode("WheelSensor_FR", {
