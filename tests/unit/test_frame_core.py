@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from firmware_py import frame_core
 from firmware_py.comm import plan as rt
 from firmware_py.comm.codec import Encoder, get_database
@@ -24,12 +26,26 @@ def _codec(state: dict | None = None) -> frame_core.FrameCodec:
     return frame_core.FrameCodec(ns["MESSAGES"], frames)
 
 
-def test_portable_twin_reproduces_the_golden_file() -> None:
-    node = cpython_twin("local_fr", KEYS)
-    steps = list(read_golden(GOLDEN_DIR / "local_fr.jsonl"))
+@pytest.mark.parametrize("name", ("local_fr", "local_fl", "local_rr", "local_rl"))
+def test_portable_twin_reproduces_the_golden_file(name: str) -> None:
+    node = cpython_twin(name, KEYS)
+    steps = list(read_golden(GOLDEN_DIR / f"{name}.jsonl"))
     bad = [i for i, (t_ns, ins, outs, _tx) in enumerate(steps) if node.step(ins, t_ns) != outs]
     assert len(steps) >= 2000 and bad == [], bad[:5]
     assert node.encode_errors == 0
+
+
+def test_status_fault_bits_and_encode_errors_are_counted() -> None:
+    node = cpython_twin("local_fr", KEYS)
+    core = node.core
+    assert frame_core.local_faults(node, 0) == 0b111  # nothing received yet: all stale
+    core.limited = True
+    node.bad_ns = 0
+    assert frame_core.local_faults(node, 10) == 0b11111
+    assert frame_core.local_faults(node, node.status_period_ns + 1) == 0b1111  # bit 4 gone
+    out: list = []
+    node._send([("LocalCmd_FR", {"ForceCmd": math.nan, "CycleIndex": 0})] * 2, out)
+    assert out == [] and node.encode_errors == 2
 
 
 def _wheel_frames() -> tuple[Encoder, dict]:
@@ -51,13 +67,18 @@ def test_decode_verdicts_and_freshness() -> None:
     assert d["signals"]["SprungAcc"] == 0.5 and codec.freshness.latest == 0
     assert codec.decode(*f0)["status"] == frame_core.BAD_MAC  # the same FV again: replay
     fid, data = enc.encode("WheelSensor_FR", {**sig, "CycleIndex": 1, "CycleCount": 1})
-    assert codec.decode(fid, data[:-1])["status"] == frame_core.BAD_DLC
+
+    def bad(status: str) -> dict:
+        return {"name": "WheelSensor_FR", "ok": False, "counter": None, "signals": {},
+                "status": status}
+
+    assert codec.decode(fid, data[:-1]) == bad(frame_core.BAD_DLC)
     flipped = bytes([data[0] ^ 1]) + data[1:]
-    assert codec.decode(fid, flipped)["status"] == frame_core.BAD_CRC
+    assert codec.decode(fid, flipped) == bad(frame_core.BAD_CRC)
     mac = bytearray(data)
     mac[12] ^= 1  # a MAC bit, the CRC made valid again
     mac[0] = rt.e2e_crc(get_database().spec(fid).plan, mac)
-    assert codec.decode(fid, bytes(mac))["status"] == frame_core.BAD_MAC
+    assert codec.decode(fid, bytes(mac)) == bad(frame_core.BAD_MAC)
     assert codec.decode(fid, data)["status"] == frame_core.OK  # the bad ones changed nothing
     for _ in range(3):
         enc.counters.advance("WheelSensor_FR")
@@ -99,3 +120,42 @@ def test_encode_refuses_nan_no_freshness_and_the_end_of_the_trip() -> None:
     assert again.decode(*f)["status"] == frame_core.BAD_MAC
     far = enc.encode("WheelSensor_FR", {**sig, "CycleIndex": 0, "CycleCount": 40})
     assert again.decode(*far)["ok"]
+
+
+def test_local_core_edges() -> None:
+    from firmware_py.local_core import ACTIVE, DECAY, HOLD, PASSIVE, GateCore, Health, LawCore
+
+    law = LawCore(((0.0,) * 6,), (0.0,) * 6, 1, 1e6, 0.5, 100.0)
+    with pytest.raises(ValueError, match="^local layer input is not finite$"):
+        law.update(0.0, math.inf, 0.0, 0.0, 0.0)
+    law.update(1.0, 0.0, 0.0, 0.0, 0.0)  # the first round: no error yet
+    assert law.update(0.0, 0.0, 0.0, 0.0, 0.0) == (100.0, 1.0)  # compensation at +limit
+    law.update(0.0, 5.0, 0.0, 0.0, 0.0)  # (target, sprung acc, ...): acc above the target
+    assert law.compensation_N == -100.0  # and at -limit
+    g = GateCore(100, 200, False, 50.0, 1e12, 20)
+    assert g.mode == ACTIVE and g.force_N == 0.0 and g.last_ns is None
+    assert [g.envelope(t) for t in (0, 100, 101, 150, 200, 300, 301)] == [
+        1.0, 1.0, 1.0 - 1 / 200, 0.75, 0.5, 0.0, 0.0]
+    assert GateCore(0, 200, True, 50.0, 1.0, 20).envelope(40) == pytest.approx(math.exp(-1))
+    assert g.update(True, True, 80.0, 1000) == (ACTIVE, 50.0, True)
+    assert g.update(True, True, 10.0, 1000) == (ACTIVE, 50.0, True)  # same instant: dt 0
+    with pytest.raises(ValueError, match="time went backwards"):
+        g.update(True, True, 0.0, 999)
+    assert g.update(False, True, 40.0, 1100) == (HOLD, 40.0, False)  # target lost at 1100
+    assert g.update(False, True, 40.0, 1250) == (DECAY, 30.0, False)  # envelope 0.75
+    assert g.update(False, True, -40.0, 1260) == (DECAY, 0.0, False)  # never past zero
+    assert g.update(False, True, 40.0, 1400) == (PASSIVE, 0.0, False)
+    assert (g.mode, g.force_N) == (PASSIVE, 0.0)
+    assert g.update(True, False, 40.0, 1500) == (PASSIVE, 0.0, False)  # sensor invalid
+    h = Health(100, 2)
+    assert (h.last_good, h.last_good_ns, h.consecutive_bad, h.value("x")) == (None, None, 0, 0.0)
+    h.update({"ok": True, "signals": {"x": 2}}, 0)
+    assert h.valid(100) and not h.valid(101) and h.value("x") == 2.0
+    h.update({"ok": False}, 10)
+    assert h.valid(20) and h.consecutive_bad == 1
+    h.update({"ok": False}, 20)
+    assert not h.valid(30) and h.consecutive_bad == 2
+    h.update({"ok": True, "signals": {"x": 3}}, 30)
+    assert h.consecutive_bad == 0 and h.valid(30)
+    h.reset()
+    assert (h.last_good, h.last_good_ns, h.consecutive_bad) == (None, None, 0)
