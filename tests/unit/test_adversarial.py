@@ -425,7 +425,7 @@ def test_the_counter_edges_repeat_no_freshness_value() -> None:
     c.local.freshness.observe(start)
     for _ in range(41):  # up to the last cycle of the trip: every genuine command applied
         c.cycle()
-    assert c.genuine_applied >= 39 and c.k == CYCLE_MAX + 1
+    assert c.genuine_applied == 41 and c.k == CYCLE_MAX + 1  # the last cycle's included
     recorded = [(fid, data) for _k, fid, data in c.log if fid == CMD_ID]
     # beyond the end: the wheel sends no sensor frame (no FV), nothing is applied, the
     # stuck frames replayed do not pass, the force goes to zero

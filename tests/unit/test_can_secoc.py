@@ -92,20 +92,28 @@ def test_freshness_windows_trips_and_the_highest_accepted() -> None:
     assert f.receiver_fv(1, answer, 2, (1, 1)) == (1, 34)
     assert f.receiver_fv(1, answer, 5, (1, 1)) is None
     assert f.receiver_fv(1, count, 9, (0, 0)) == (1, 9)  # a count is the frame's own
+    f.persisted()
     f.accept(1, answer, (1, 35))
     assert f.highest[1] == (1, 35) and f.bound[1] == (1, 35 + secoc.RESERVE_CYCLES)
+    assert f.persist_due  # a new bound: written before the next frame goes out
     assert f.receiver_fv(1, answer, 3, (0, 0)) is None  # at the highest: a replay
     f.persisted()
     f.accept(1, answer, (1, 36))
     assert not f.persist_due  # within the stored bound: nothing to write
     # a restart: the stored bound is the highest (nothing below it passes)
     g = Freshness()
+    assert not g.persist_due
+    g.load({})  # an empty state: a first start
+    assert (g.trips, g.highest, g.persist_due) == ({}, {}, False)
     g.load(f.state())
+    assert not g.persist_due
     assert g.trips == {"WHEEL_FR": 1} and g.highest[1] == (1, 35 + secoc.RESERVE_CYCLES)
     g.observe(36)
     assert g.receiver_fv(1, answer, 36 % 16, (0, 0)) is None
     # a sync: an older trip is refused, the same is a repetition, a higher one is adopted
     assert g.receiver_fv(2, sync, 0, (0, 0)) is None and g.receiver_fv(2, sync, 1, (0, 0))
+    g.accept(2, sync, (1, 0))  # the same trip again: nothing to write
+    assert not g.persist_due
     g.accept(2, sync, (5, 0))
     assert g.trips["WHEEL_FR"] == 5 and g.persist_due
     assert g.receiver_fv(1, answer, 36 % 16, (0, 0)) == (5, 36)  # a new trip is higher

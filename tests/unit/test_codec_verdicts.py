@@ -128,3 +128,24 @@ def test_decoder_with_keys_checks_the_mac_first_and_accepts_after_the_codec() ->
     tool = Decoder()
     tool.decode(*f1)
     assert tool.auth.freshness.latest == 10
+
+
+def test_the_plans_crc_register_and_crc_equal_a_bitwise_reference() -> None:
+    from firmware_py.comm import plan as rt
+
+    def bitwise(data: bytes) -> int:  # CRC-8 SAE J1850 register, one bit at a time
+        crc = 0xFF
+        for byte in data:
+            crc ^= byte
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        return crc
+
+    for data_id in (0x0000, 0x00FF, 0x4080, 0x47FF, 0xFF00, 0x1234, 0xFFFF):
+        assert rt.crc_init(data_id) == bitwise(bytes([data_id & 0xFF, data_id >> 8]))
+    db = get_database()
+    for spec in db.messages:
+        payload = bytes(range(1, spec.dlc + 1))
+        assert rt.e2e_crc(spec.plan, payload) == bitwise(
+            bytes([spec.data_id & 0xFF, spec.data_id >> 8]) + payload[1:]) ^ 0xFF, spec.name
+    assert rt.crc8_table(0x1D)[1] == 0x1D and rt.crc8_table(0x07)[1] == 0x07

@@ -263,7 +263,8 @@ class WheelGateMachine(RuleBasedStateMachine):
         later = (self.applied_cycle is None
                  or self.sensor_ns[self.k] > self.sensor_ns[self.applied_cycle])
         before = self.ecu.force_N
-        self._check_step(d, (True if d.ok and later else None) if fresh else False)
+        # ... and one whose sensor frame is not later (the same instant) is rejected
+        self._check_step(d, (later if d.ok else None) if fresh else False)
         if fresh and d.ok and later:
             after = self.ecu.force_N
             if mode == Mode.PASSIVE:
