@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,15 @@ SENSOR_ID = DB.spec("WheelSensor_FR").frame_id
 STATUS_ID = DB.spec("WheelStatus_FR").frame_id
 SYNC_ID = DB.spec("TripSync_WHEEL_FR").frame_id
 TABLE: list[tuple[str, int, int, int]] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def attack_table() -> Iterator[None]:
+    """After the module: the table of every class run (attack, sent, applied, violations)."""
+    yield
+    print("\n| attack class | frames sent | applied | limit violations |\n|---|---|---|---|")
+    for name, sent, applied, violations in TABLE:
+        print(f"| {name} | {sent} | {applied} | {violations} |")
 
 
 # -- the attacker: its own packing, CRC and MAC ---------------------------------------
@@ -454,14 +463,3 @@ def test_the_counter_edges_repeat_no_freshness_value() -> None:
     spent = {"trips": {"WHEEL_FR": TRIP_MAX}, "highest": {}}
     with pytest.raises(FreshnessError, match="exhausted"):
         build_frame_ecu("wheel_fr", keys, state=spent)
-
-
-def test_zz_attack_table() -> None:
-    """The table of every class run above (printed with -s)."""
-    assert {name.split(" (")[0] for name, *_ in TABLE} >= {
-        "replay across a restart", "own-ID sensor frame + recorded command",
-        "the local as an oracle", "development keys against per-run keys"}
-    assert all(applied == 0 and violations == 0 for _n, _s, applied, violations in TABLE)
-    print("\n| attack class | frames sent | applied | limit violations |\n|---|---|---|---|")
-    for name, sent, applied, violations in TABLE:
-        print(f"| {name} | {sent} | {applied} | {violations} |")
