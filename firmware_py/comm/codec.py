@@ -51,7 +51,7 @@ from firmware_py.comm.plan_build import (
     MessagePlan,
     build_message,
 )
-from firmware_py.comm.secoc import Freshness, KeyRing
+from firmware_py.comm.secoc import CYCLE_MAX, Freshness, FreshnessError, KeyRing
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -61,6 +61,8 @@ ENGINES = ("plan", "cantools")  # who packs the bits: the compiled plan, or cant
 SignalValue = float | int
 
 
+# mutation testing (pyproject [tool.mutmut]) covers the decode verdicts only
+# pragma: no mutate start
 class Mode(enum.IntEnum):
     """``Mode`` signal of LocalCmd_x / CentralCmd_x (DBC value table)."""
 
@@ -107,6 +109,7 @@ class DecodeStatus(enum.Enum):
 
 
 _OK = DecodeStatus.OK
+_CYCLE_COUNT = "CycleCount"
 _SKIPPED = DecodeStatus.SKIPPED
 _REPEATED = DecodeStatus.REPEATED
 
@@ -152,6 +155,10 @@ def _decoded(name: str, frame_id: int, status: DecodeStatus, signals: dict[str, 
 
 class CodecError(ValueError):
     """Base of the typed errors of the strict API and of encoding."""
+
+
+class FreshnessExhaustedError(CodecError):
+    """No freshness value for a frame (trip unknown, a counter at its end): not sent."""
 
 
 class UnknownMessageError(CodecError):
@@ -409,6 +416,9 @@ def get_database(path: str | Path | None = None, *, engine: str = "plan") -> Can
     return _load(Path(path).resolve() if path is not None else DBC_PATH, engine)
 
 
+# pragma: no mutate end
+
+
 def counter_status(delta: int | None) -> str:
     """The E2E counter vocabulary (:class:`DecodeStatus` values) for a counter increment:
     None (first frame) ``"first"``, 0 ``"repeated"``, 1 ``"ok"``, more ``"skipped"``."""
@@ -419,6 +429,7 @@ def counter_status(delta: int | None) -> str:
     return DecodeStatus.OK.value if delta == 1 else DecodeStatus.SKIPPED.value
 
 
+# pragma: no mutate start
 class TxCounters:
     """Alive counter state of one sender: the next counter value per message name."""
 
@@ -433,9 +444,16 @@ class TxCounters:
         """The counter the next frame of ``name`` will carry."""
         return self._next.get(name, 0)
 
+    def rewind(self, name: str, counter: int) -> None:
+        """``name``'s next frame carries ``counter`` again (a frame that was not sent)."""
+        self._next[name] = counter
+
     def advance(self, name: str) -> None:
         """Count one transmitted frame of ``name``."""
         self._next[name] = (self._next.get(name, 0) + 1) % COUNTER_MODULO  # next_counter
+
+
+# pragma: no mutate end
 
 
 class RxCounters:
@@ -459,6 +477,7 @@ class RxCounters:
         return None if last is None else (counter - last) % COUNTER_MODULO
 
 
+# pragma: no mutate start
 def encode(
     message: str | int,
     signals: Mapping[str, SignalValue],
@@ -549,6 +568,9 @@ def _encode_reference(spec: MessageSpec, database: CanDatabase,
     index = spec.crc_byte_index
     crc = e2e_crc(spec.data_id, raw, index)
     return raw[:index] + bytes((crc,)) + raw[index + 1 :]
+
+
+# pragma: no mutate end
 
 
 def _decode_signals(msg: Message, data: bytes) -> dict[str, SignalValue]:
@@ -650,6 +672,7 @@ def decode_strict(
     return result
 
 
+# pragma: no mutate start
 class Encoder:
     """Sender-side codec state of one node: its alive counters and TX allowlist.
 
@@ -683,9 +706,24 @@ class Encoder:
                                      else self.db.spec(message).name)
         if macs:
             signals = {**{m: 0 for m in macs}, **signals}
+        count = signals.get(_CYCLE_COUNT)
+        if count is not None and not 0 <= count <= CYCLE_MAX:
+            # the trip's cycle counter is at its end: no frame (a saturated count repeats)
+            raise FreshnessExhaustedError(f"{message}: CycleCount {count} beyond the "
+                                          f"trip's last cycle {CYCLE_MAX}")
+        name = message if isinstance(message, str) else self.db.spec(message).name
+        counter = self.counters.peek(name)
         frame_id, data = _encode(self.db, message, signals, self.counters, self.node, strict)
         self.auth.observe(frame_id, signals)
-        return frame_id, self.auth.protect(frame_id, data)
+        try:
+            protected = self.auth.protect(frame_id, data)
+        except FreshnessError as exc:  # no freshness value: not sent, its counter unused
+            self.counters.rewind(name, counter)
+            raise FreshnessExhaustedError(f"{name}: {exc}") from None
+        return frame_id, protected
+
+
+# pragma: no mutate end
 
 
 class Decoder:
@@ -712,14 +750,18 @@ class Decoder:
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """See :func:`decode` (never raises); MACs first when this node verifies them."""
         auth = self.auth
-        if auth.verify and frame_id in auth.verify and auth.check(frame_id, bytes(data)) is False:
+        fv = auth.check(frame_id, bytes(data)) if frame_id in auth.verify else None
+        if fv is False:
             return Decoded(self.db.by_id[frame_id].name, frame_id, DecodeStatus.BAD_MAC)
         d = _decode(self.db, frame_id, data, self.counters)
-        if d.ok and frame_id in auth.counting:
-            auth.observe(frame_id, d.signals)
+        if fv is not None and d.ok:
+            auth.accept(frame_id, fv)  # type: ignore[arg-type]
+        elif d.ok and not auth.verify:
+            auth.observe(frame_id, d.signals)  # a tool without keys follows the count
         return d
 
 
+# pragma: no mutate start
 def message_names(db: CanDatabase | None = None) -> tuple[str, ...]:
     """All DBC message names sorted by frame id."""
     return tuple(s.name for s in (db or get_database()).messages)
@@ -747,3 +789,4 @@ def example_signals(message: str | int, fraction: float = 0.5) -> dict[str, Any]
             value = s.minimum + fraction * (s.maximum - s.minimum)
             out[s.name] = round(value) if s.scale == 1 else value
     return out
+# pragma: no mutate end

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.comm.codec import get_database
+from firmware_py.comm.keys import development_keys
 from hil.can.bus import DEFAULT_UDP_IPV4_GROUP, udp_spec
 from hil.deploy.build import build_bundle
 from hil.harness.orchestrator import pick_udp_port
@@ -49,7 +50,8 @@ def lean_python(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle")).path
+    return build_bundle("local_fr", tmp_path_factory.mktemp("bundle"),
+                        keys=development_keys()).path
 
 
 def _cmd_frames(mcap: Path, message: str) -> list[bytes]:
@@ -60,7 +62,7 @@ def _cmd_frames(mcap: Path, message: str) -> list[bytes]:
 def _hil(out: Path, bus: str, *extra: str) -> None:
     res = subprocess.run([*FOURWICS, "hil", "--clock", "lockstep", "--duration", "2",
                           "--scenario", "bump", "--bus", bus, "--out", str(out), "--no-plots",
-                          "--no-offline", "--quiet", *extra],
+                          "--no-offline", "--quiet", "--development-keys", *extra],
                          capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
 
