@@ -56,8 +56,9 @@ def test_measurements_add_each_channel_to_its_signal() -> None:
 def test_offline_runs_are_seeded_and_noise_off_is_ideal() -> None:
     def sensor_bytes(noise: bool, seed: int = 0) -> list[bytes]:
         out: list[bytes] = []
+        # the public development keys: the frames' MACs the same in every run
         run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=0.4, seed=seed,
-                              sensor_noise=noise),
+                              sensor_noise=noise, development_keys=True),
                     on_frame=lambda t, s, fid, data: out.append(data) if fid == 0x090 else None)
         return out
 
