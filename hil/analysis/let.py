@@ -123,14 +123,21 @@ def _frames_and_cycles(fa: FrameArrays, name: str, period_ns: int | None, t0_ns:
 
 
 def compare_frames(run: Mapping[str, Mapping[int, bytes]],
-                   ref: Mapping[str, Mapping[int, bytes]]) -> dict[str, Any]:
+                   ref: Mapping[str, Mapping[int, bytes]],
+                   cycles: int | None = None) -> dict[str, Any]:
     """Cycle-by-cycle byte comparison over the cycles both have: per message the frames
     compared, equal, and the first differing cycle; in all, the cycles with any
-    difference (``differing_cycles``) and the first one."""
+    difference (``differing_cycles``) and the first one.
+
+    With ``cycles`` (the run's cycle count) every message must be on both sides in each
+    of the complete cycles (all but the last, which the run's end may cut): a frame on
+    one side only there counts in ``one_sided`` and the result is not ``identical``, nor
+    is it with fewer than ``messages x (cycles - 1)`` frames compared."""
     per: dict[str, Any] = {}
     differing: set[int] = set()
-    compared = equal = 0
-    for name in sorted(set(run) | set(ref)):
+    compared = equal = one_sided = 0
+    names = sorted(set(run) | set(ref))
+    for name in names:
         a, b = run.get(name, {}), ref.get(name, {})
         common = sorted(set(a) & set(b))
         diff = [k for k in common if a[k] != b[k]]
@@ -140,13 +147,23 @@ def compare_frames(run: Mapping[str, Mapping[int, bytes]],
         per[name] = {"compared": len(common), "equal": len(common) - len(diff),
                      "first_difference": diff[0] if diff else None,
                      "only_in_run": only_run, "only_in_offline": only_ref}
+        if cycles is not None:
+            complete = set(range(max(cycles - 1, 0)))
+            sided = len(complete - set(a)) + len(complete - set(b))
+            per[name]["one_sided_complete_cycles"] = sided
+            one_sided += sided
         compared += len(common)
         equal += len(common) - len(diff)
-    return {"compared": compared, "equal": equal,
-            "identical": compared > 0 and compared == equal,
-            "differing_cycles": len(differing),
-            "first_differing_cycle": min(differing) if differing else None,
-            "messages": per}
+    out = {"compared": compared, "equal": equal,
+           "identical": compared > 0 and compared == equal,
+           "differing_cycles": len(differing),
+           "first_differing_cycle": min(differing) if differing else None,
+           "messages": per}
+    if cycles is not None:
+        out["one_sided"] = one_sided
+        out["identical"] = (out["identical"] and one_sided == 0
+                            and compared >= len(names) * max(cycles - 1, 0))
+    return out
 
 
 def collect_misses(node_stats: Mapping[str, Mapping[str, Any] | None],
@@ -168,6 +185,22 @@ def collect_misses(node_stats: Mapping[str, Mapping[str, Any] | None],
 def miss_keys(misses: Iterable[Mapping[str, Any]]) -> tuple[tuple[str, int, str], ...]:
     """The ``(receiver DBC node, cycle, message)`` of each miss (``SimConfig.misses``)."""
     return tuple(sorted({(str(m["node"]), int(m["cycle"]), str(m["frame"])) for m in misses}))
+
+
+def arrivals_by_cycle(fa: FrameArrays, messages: Iterable[str], period_ns: int,
+                      t0_ns: int) -> dict[str, dict[int, int]]:
+    """``{message: {cycle: ns}}`` (real time): the log time of each cycle's first frame
+    of ``messages`` after that cycle's instant (cycles as in :func:`arrival_offsets_ns`)."""
+    out: dict[str, dict[int, int]] = {}
+    for name in messages:
+        got = _frames_and_cycles(fa, name, period_ns, t0_ns)
+        by: dict[int, int] = {}
+        if got is not None:
+            rows, cycles = got
+            for k, t in zip(cycles.tolist(), fa.log_time_ns[rows].tolist(), strict=True):
+                by.setdefault(k, t - (t0_ns + k * period_ns))
+        out[name] = by
+    return out
 
 
 def arrival_offsets_ns(fa: FrameArrays, messages: Iterable[str], period_ns: int,

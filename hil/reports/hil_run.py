@@ -31,9 +31,17 @@ from firmware_py.comm import codec
 from firmware_py.comm.let import LetTable, let_table
 from firmware_py.ecu.table import calibration_kind
 from hil.analysis.counters import counter_steps
+from hil.analysis.coverage import (
+    MIN_CYCLE_FRACTION,
+    OBSERVER_TOLERANCE_NS,
+    coverage,
+    expected_messages,
+    observe_misses,
+)
 from hil.analysis.let import (
     OfflineTwin,
     arrival_offsets_ns,
+    arrivals_by_cycle,
     collect_misses,
     compare_frames,
     frames_by_cycle,
@@ -75,6 +83,9 @@ from plant_sim.params import load_params
 CONTROL_PERIOD_S = codec.get_database().spec("BodyImu1").cycle_time_ns / 1e9
 BODY_FS_HZ = 1.0 / CONTROL_PERIOD_S
 RIDE_GATED_SIGNALS = TABLE2_SIGNALS  # driver, heave, pitch, roll: the paper's Table 2
+# a run with misses in more of its cycles than this is mostly fallback: its equality with
+# offline re-simulated with those misses is inconclusive, not a pass
+MAX_MISSED_CYCLE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -269,7 +280,15 @@ def _plant_weighted_rms(plant_result: Mapping[str, Any] | None) -> float | None:
 # -- targets -------------------------------------------------------------------------
 
 
-def _target(passed: bool | None, value: Any, limit: str, note: str = "") -> dict[str, Any]:
+def _target(passed: bool | None, value: Any, limit: str, note: str = "",
+            applies: bool = True) -> dict[str, Any]:
+    """One target: ``pass`` None only when the configuration says it does not apply
+    (``applies`` False, ``note`` says why); a target that applies with nothing measured
+    fails, its note saying what is missing."""
+    if not applies:
+        passed = None
+    elif passed is None:
+        passed, note = False, f"no data: {note or 'nothing measured'}"
     out: dict[str, Any] = {"pass": passed, "value": value, "limit": limit}
     if note:
         out["note"] = note
@@ -306,11 +325,13 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     else:
         jit_limit = lim.center_jitter_p99_ms
         jit_text = f"<= {jit_limit} ms ({top}; no floors measured)"
+    missing = f"{top} absent from the log" if top else ""
     out["center_target_jitter_p99_ms"] = _target(
-        None if na or p99 is None else p99 <= jit_limit, p99, jit_text, note)
+        None if na or p99 is None else p99 <= jit_limit, p99, jit_text, note or missing,
+        applies=not na)
     out["center_target_jitter_max_ms"] = _target(
         None if na or mx is None else mx <= lim.center_jitter_max_ms, mx,
-        f"<= {lim.center_jitter_max_ms} ms ({top})", note)
+        f"<= {lim.center_jitter_max_ms} ms ({top})", note or missing, applies=not na)
     log_misses = {n: m["deadline_misses"] for n, m in msgs.items() if m.get("deadline_misses")}
     nodes = report.get("nodes", {})
     controller_dbc = {d for n in cfg.controller_nodes for d in DBC_NODES[n]}
@@ -325,7 +346,7 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
                                       "controller_reported": node_misses,
                                       "plant_ticks_late": plant_late},
                                      "== 0 (gaps > 1.5 periods in the log, controller "
-                                     "Status DeadlineMisses)", rt_note)
+                                     "Status DeadlineMisses)", rt_note, applies=realtime)
     chains = report.get("chains", {})
     s2c_name = "sensor_to_central_command" if cfg.controller.startswith("centralized") else (
         "sensor_to_command")
@@ -338,11 +359,15 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     else:
         s2c_limit = lim.sensor_to_command_p99_ms
         s2c_text = f"<= {s2c_limit} ms ({s2c_name}, worst wheel; no floor measured)"
+    commanded = bool(cfg.controller_nodes)
+    no_chain = rt_note or ("" if commanded else "no controller (passive)")
     out["sensor_to_command_p99_ms"] = _target(
-        None if s2c is None or not realtime else s2c <= s2c_limit, s2c, s2c_text, rt_note)
+        None if s2c is None or not realtime else s2c <= s2c_limit, s2c, s2c_text,
+        no_chain or f"no {s2c_name} chain in the log", applies=realtime and commanded)
     out["command_to_applied_p99_ms"] = _target(
         None if c2a is None or not realtime else c2a <= lim.command_to_applied_p99_ms, c2a,
-        f"<= {lim.command_to_applied_p99_ms} ms (worst wheel)", rt_note)
+        f"<= {lim.command_to_applied_p99_ms} ms (worst wheel)",
+        no_chain or "no command_to_applied chain in the log", applies=realtime and commanded)
     lost = {n: m["lost_frames"] for n, m in msgs.items() if m.get("lost_frames")}
     crc = {n: m["crc_errors"] for n, m in msgs.items() if m.get("crc_errors")}
     out["lost_frames"] = _target(not lost and not crc,
@@ -352,32 +377,76 @@ def evaluate_targets(report: Mapping[str, Any], cfg: RunConfig,
     cpu = {n: p.get("cpu_percent_run") for n, p in procs.items()
            if n in cfg.controller_nodes and not p.get("external")}
     known = [v for v in cpu.values() if v is not None]
+    started = [n for n in cfg.controller_nodes if n not in cfg.external]
+    unmeasured = [n for n in started if cpu.get(n) is None]
     out["controller_cpu_percent"] = _target(
-        None if not realtime or not known else max(known) < lim.controller_cpu_percent,
+        None if not realtime or not known else
+        max(known) < lim.controller_cpu_percent and not unmeasured,
         cpu, f"< {lim.controller_cpu_percent} % of one core each (road start to plant exit)",
-        rt_note or ("" if known else "no process CPU data"))
+        rt_note or (f"no CPU figure for {', '.join(unmeasured)}" if unmeasured else "")
+        or ("" if started else "no controller started by the harness"),
+        applies=realtime and bool(started))
     sched = report.get("schedule", {})
     out["slot_misses"] = _target(
         None if not realtime or "total_misses" not in sched else sched["total_misses"] == 0,
-        sched.get("total_misses"), "== 0 (frames logged outside their LET window)", rt_note)
+        sched.get("total_misses"), "== 0 (frames logged outside their LET window)",
+        rt_note or sched.get("note", "no schedule check"), applies=realtime)
     let = report.get("let", {})
     out["let_misses"] = _target(
         None if not realtime else let.get("miss_count", 0) == 0, let.get("miss_count"),
-        "== 0 (frames the nodes received after their give-up instant, or never)", rt_note)
+        "== 0 (frames the nodes received after their give-up instant, or never)", rt_note,
+        applies=realtime)
+    cov = report.get("coverage") or {}
+    out["log_coverage"] = _target(
+        cov.get("passed"), {"total": len(cov.get("missing", [])),
+                            "missing": cov.get("missing", [])},
+        f">= {100 * MIN_CYCLE_FRACTION:g} % of the complete cycles for every control-rate "
+        "message the run's nodes send, and for each wheel's sensor -> command chain",
+        "; ".join(cov.get("missing", [])[:4]) or ("" if cov else "no coverage section"))
+    records = cov.get("let_records") or {}
+    out["let_records"] = _target(
+        None if not commanded or not records else not records.get("missing"),
+        {"total": len(records.get("missing") or []), "missing": records.get("missing"),
+         "present": records.get("present")},
+        "every controller node and wheel ECU leaves its LET record",
+        "; ".join(records.get("missing") or []) or ("" if commanded else
+                                                   "no controller (passive)"),
+        applies=commanded)
+    obs = cov.get("observer") or {}
+    out["let_observer"] = _target(
+        obs.get("passed") if realtime and commanded else None,
+        {"total": obs.get("disagreements"), "checked": obs.get("checked"),
+         "by_kind": obs.get("by_kind"), "listed": obs.get("listed")},
+        f"the logger's receive times agree with every recorded miss (tolerance "
+        f"{obs.get('tolerance_ms', OBSERVER_TOLERANCE_NS / 1e6):g} ms at each give-up "
+        "instant)", rt_note or ("" if commanded else "no controller (passive)")
+        or obs.get("note", "") or ("" if obs.get("checked") else "no frames checked"),
+        applies=realtime and commanded)
     explained = let.get("explained")
     vs = let.get("vs_offline") or {}
-    out["offline_bytes"] = _target(
-        explained, f"{vs.get('equal', 0)}/{vs.get('compared', 0)}",
-        "commands and targets equal to offline cycle by cycle (with misses: equal to "
-        "offline re-simulated with them)", "" if explained is not None else
-        "no offline comparison")
     off = report.get("offline", {})
+    compared_offline = not off.get("skipped")
+    share = let.get("missed_cycle_fraction")
+    inconclusive = share is not None and share > MAX_MISSED_CYCLE_FRACTION
+    out["offline_bytes"] = _target(
+        False if inconclusive else explained, f"{vs.get('equal', 0)}/{vs.get('compared', 0)}",
+        "commands and targets equal to offline in every complete cycle (with misses: equal "
+        "to offline re-simulated with them, at most "
+        f"{100 * MAX_MISSED_CYCLE_FRACTION:g} % of the cycles missed)",
+        (f"inconclusive: {100 * share:.1f} % of the cycles had a miss" if inconclusive
+         else "") or ("" if compared_offline else "no offline comparison (--no-offline)")
+        or ("" if commanded else "no controller (passive): no commands to compare")
+        or ("" if explained is not None else "no offline comparison"),
+        applies=compared_offline and commanded)
+    if inconclusive:
+        out["offline_bytes"]["verdict"] = "inconclusive"
     worst = off.get("max_abs_rms_difference_percent")
     out["ride_vs_offline_percent"] = _target(
         None if worst is None else worst <= lim.ride_difference_percent, worst,
         f"<= {lim.ride_difference_percent} % (rms of {', '.join(RIDE_GATED_SIGNALS)} and "
         "Wk-weighted driver rms when available)",
-        "" if worst is not None else "no offline comparison")
+        "" if compared_offline else "no offline comparison (--no-offline)",
+        applies=compared_offline)
     verdicts = [t["pass"] for t in out.values() if t["pass"] is not None]
     out["all_pass"] = all(verdicts) if verdicts else None
     return out
@@ -512,6 +581,8 @@ def build_report(out_dir: str | Path, *, reference: OfflineReference | None = No
         "plant": {k: v for k, v in (plant_result or {}).items()
                   if not isinstance(v, list | dict) or k in ("events", "commands", "counts")},
     }
+    report["coverage"] = coverage_section(cfg, fa, t["chains"], report["processes"],
+                                          plant_result)
     report["realtime"] = realtime_section(report["processes"], cfg)
     report["targets"] = evaluate_targets(report, cfg, limits)
     may_pass, why = run_verdict(report["run"])
@@ -643,6 +714,72 @@ def run_slots(cfg: RunConfig) -> dict[str, Slot]:
     return schedule_table(apply_delay_ns=table.apply_delay_ns, schedule=cfg.schedule)
 
 
+def run_cycles(cfg: RunConfig, plant_result: Mapping[str, Any] | None, period_ns: int) -> int:
+    """The run's control cycles: the plant's count, else the requested duration's."""
+    cycles = (plant_result or {}).get("cycles")
+    if isinstance(cycles, int) and cycles >= 0:
+        return cycles
+    return round(cfg.duration_s * 1e9 / period_ns)
+
+
+def let_records(cfg: RunConfig, processes: Mapping[str, Any],
+                plant_result: Mapping[str, Any] | None) -> tuple[dict[str, Any], list[str]]:
+    """The LET records of the run's receivers by DBC node (the controller nodes' stats,
+    the plant's wheel ECUs) and one line per record that is missing: every controller
+    node the harness started must leave one (an ``--external`` node's are its own), and
+    so must each wheel ECU when a controller commands it."""
+    records: dict[str, Any] = {}
+    missing: list[str] = []
+    for name in cfg.controller_nodes:
+        let = ((processes.get(name) or {}).get("node_stats") or {}).get("let")
+        if let:
+            records[str(let.get("node"))] = let
+        elif name not in cfg.external:
+            missing.append(f"{name}: no LET record (nodes/{name}.stats.json 'let')")
+    wheels = ((plant_result or {}).get("let") or {}).get("wheels") or {}
+    for dbc in DBC_NODES["plant"]:
+        if not dbc.startswith("WHEEL_"):
+            continue
+        if dbc in wheels:
+            records[dbc] = wheels[dbc]
+        elif cfg.controller_nodes:
+            missing.append(f"{dbc}: no LET record (plant_result.json 'let')")
+    return records, missing
+
+
+def coverage_section(cfg: RunConfig, fa: FrameArrays, chains: Mapping[str, Any],
+                     processes: Mapping[str, Any],
+                     plant_result: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``report.coverage``: the control-rate messages the run's nodes send, cycle by
+    cycle in the log, each wheel's sensor -> command chain, the LET records, and (real
+    time) the independent observer of the records' misses (:mod:`hil.analysis.coverage`)."""
+    table = run_let(cfg)
+    realtime = cfg.clock == "realtime"
+    n = run_cycles(cfg, plant_result, table.period_ns)
+    senders = [d for node in ("plant", *cfg.controller_nodes) for d in DBC_NODES[node]]
+    expected = expected_messages(table, senders)
+    frames = frames_by_cycle(fa, expected, period_ns=table.period_ns if realtime else None)
+    chain = ("sensor_to_central_command" if cfg.controller.startswith("centralized")
+             else "sensor_to_command")
+    counts: dict[str, dict[str, int]] = {}
+    if cfg.controller_nodes:
+        counts[chain] = {w: int(v.get("count") or 0) for w, v in chains.get(chain, {}).items()}
+    out = coverage({m: f.keys() for m, f in frames.items()}, expected, n, counts)
+    if cfg.controller_nodes and not counts[chain]:
+        out["missing"].append(f"chain {chain}: absent from the log")
+        out["passed"] = False
+    records, missing_records = let_records(cfg, processes, plant_result)
+    out["let_records"] = {"present": sorted(records), "missing": missing_records}
+    t0 = (plant_result or {}).get("t0_epoch_ns")
+    if realtime and t0 is not None:
+        arrivals = arrivals_by_cycle(fa, expected, table.period_ns, int(t0))
+        out["observer"] = observe_misses(table, arrivals, records, expected, n)
+    elif realtime:
+        out["observer"] = {"passed": False, "note": "no cycle-0 instant (plant_result.json "
+                           "t0_epoch_ns): the misses cannot be checked"}
+    return out
+
+
 def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
                 plant_result: Mapping[str, Any] | None, twin: OfflineTwin | None,
                 reference: OfflineReference | None) -> dict[str, Any]:
@@ -675,13 +812,17 @@ def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
         return out
     run_frames = frames_by_cycle(fa, period_ns=table.period_ns
                                  if cfg.clock == "realtime" else None)
-    vs = out["vs_offline"] = compare_frames(run_frames, twin.frames)
+    n_cycles = run_cycles(cfg, plant_result, table.period_ns)
+    vs = out["vs_offline"] = compare_frames(run_frames, twin.frames, n_cycles)
+    missed = len({m["cycle"] for m in misses})
+    out["missed_cycle_fraction"] = missed / n_cycles if n_cycles else None
     if not misses:
         out["explained"] = vs["identical"]
         return out
     if reference is not None:
         again = reference(cfg, miss_keys(misses))
-        with_m = out["vs_offline_with_misses"] = compare_frames(run_frames, again.frames)
+        with_m = out["vs_offline_with_misses"] = compare_frames(run_frames, again.frames,
+                                                                n_cycles)
         first = vs["first_differing_cycle"]
         out["explained"] = with_m["identical"] and (first is None or first >= first_miss)
         hil = body_series(fa, realtime=cfg.clock == "realtime")
@@ -768,7 +909,7 @@ def _target_value(t: Mapping[str, Any]) -> str:
     if isinstance(v, dict):
         if "total" in v:
             return str(v["total"])
-        vals = {k: x for k, x in v.items() if x is not None}
+        vals = {k: x for k, x in v.items() if isinstance(x, int | float)}
         return ", ".join(f"{k} {x:.1f}" for k, x in vals.items()) if vals else "-"
     return _f(v)
 

@@ -53,7 +53,7 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
     nodes = out / "nodes"
     stats = {n: json.loads((nodes / f"{n}.stats.json").read_text()) for n in CONTROLLERS}
     misses = collect_misses(stats, json.loads((nodes / "plant_result.json").read_text()))
-    cmp = compare_frames(run_frames, sim_frames)
+    cmp = compare_frames(run_frames, sim_frames, CYCLES)
     report = json.loads((out / "report.json").read_text())
     assert report["let"]["miss_count"] == len(misses)
     assert report["let"]["explained"] is True
@@ -72,7 +72,10 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
                               misses=miss_keys(misses), keys_path=keys), on_frame=on_frame)
         db = get_database()
         again = {n: frames.get(db.spec(n).frame_id, {}) for n in run_frames}
-        assert compare_frames(run_frames, again)["identical"]
+        # every complete cycle on both sides, with misses as well as without
+        with_misses = compare_frames(run_frames, again, CYCLES)
+        assert with_misses["identical"] and with_misses["compared"] >= 6 * (CYCLES - 1), (
+            with_misses)
     for node in CONTROLLERS:
         rep = replay(out / "run.mcap", node)
         assert rep.misses_from is not None

@@ -58,6 +58,13 @@ def test_lockstep_run_end_to_end_matches_offline(tmp_path: Path) -> None:
     assert report["targets"]["ride_vs_offline_percent"]["pass"] is True
     assert report["offline"]["max_abs_rms_difference_percent"] < 1.0
     assert report["targets"]["lost_frames"]["pass"] is True
+    # every message the nodes send in every complete cycle, every node's LET record: a
+    # lockstep run passes what applies to it, on data
+    assert report["coverage"]["passed"] is True, report["coverage"]["missing"]
+    assert report["coverage"]["messages"]["LocalCmd_RL"]["cycles"] == 149
+    assert len(report["coverage"]["let_records"]["present"]) == 9
+    assert report["targets"]["offline_bytes"]["pass"] is True
+    assert report["targets"]["all_pass"] is True
     for name in ("logger", "plant", "center", "local_fr", "local_fl", "local_rr", "local_rl"):
         p = report["processes"][name]
         assert p["exit_code"] == 0 and not p["killed"], name

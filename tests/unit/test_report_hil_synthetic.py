@@ -111,8 +111,15 @@ def test_targets_pass_and_fail_on_measured_values() -> None:
         "chains": {"sensor_to_command": {"FR": {"p99_us": 800.0}, "FL": {"p99_us": 900.0}},
                    "command_to_applied": {"FR": {"p99_us": 300.0}}},
         "processes": {"center": {"cpu_percent_run": 4.0}, "local_fr": {"cpu_percent_run": 3.0},
-                      "plant": {"cpu_percent_run": 40.0}},
+                      "local_fl": {"cpu_percent_run": 3.0}, "local_rr": {"cpu_percent_run": 3.0},
+                      "local_rl": {"cpu_percent_run": 3.0}, "plant": {"cpu_percent_run": 40.0}},
         "offline": {"max_abs_rms_difference_percent": 1.0},
+        "schedule": {"total_misses": 0},
+        "let": {"miss_count": 0, "explained": True, "vs_offline": {"equal": 6, "compared": 6},
+                "missed_cycle_fraction": 0.0},
+        "coverage": {"passed": True, "missing": [],
+                     "let_records": {"present": ["CENTER"], "missing": []},
+                     "observer": {"passed": True, "checked": 10, "disagreements": 0}},
     }
     t = evaluate_targets(good, _cfg())
     assert t["all_pass"] is True
@@ -189,12 +196,23 @@ def test_interrupted_run_is_never_a_pass_and_says_so_first(tmp_path: Path) -> No
     assert json.loads((out / "report.json").read_text())["run"]["status"] == "interrupted"
 
 
-def test_completed_run_may_pass(tmp_path: Path) -> None:
+def test_completed_run_with_silent_controllers_fails_on_what_is_missing(tmp_path: Path) -> None:
+    # the log holds the body ECU's IMU frames and the center's targets, nothing else: a
+    # completed run whose locals, wheel ECUs and sensors were silent
     out = _run_folder(tmp_path, "completed", 1.8, duration_s=1.8)
     report = write_report(out, plots=False)
     assert report["run"]["status"] == "completed"
-    assert report["targets"]["all_pass"] is not False  # lost_frames passes, the rest n/a
     assert (out / "report.md").read_text().splitlines()[2].startswith("**Run completed**")
+    t = report["targets"]
+    assert t["lost_frames"]["pass"] is True  # no counter gaps in what is there
+    assert t["log_coverage"]["pass"] is False and t["all_pass"] is False
+    missing = t["log_coverage"]["value"]["missing"]
+    assert "LocalCmd_FR: in 0 of 89 complete cycles (absent from the log)" in missing
+    assert not any(m.startswith(("BodyImu1", "CenterTargetsZ")) for m in missing)
+    assert any(m.startswith("chain sensor_to_command") for m in missing)
+    # no node wrote a LET record
+    assert t["let_records"]["pass"] is False
+    assert "center: no LET record" in t["let_records"]["note"]
 
 
 def test_run_verdict_and_a_run_without_a_log(tmp_path: Path) -> None:

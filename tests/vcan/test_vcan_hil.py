@@ -264,7 +264,7 @@ def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
                           trips=tuple(sorted(plant["secoc"]["trips"].items()))),
                 on_frame=on_frame)
     ref = {n: frames.get(db.spec(n).frame_id, {}) for n in run}
-    cmp = compare_frames(run, ref)
+    cmp = compare_frames(run, ref, int(duration / 0.02))
     assert cmp["identical"] and cmp["compared"] >= 6 * int(duration / 0.02 - 1), cmp
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["let"]["miss_count"] == len(misses) and report["let"]["explained"] is True
