@@ -88,12 +88,18 @@ def cycle_zero_ns(fa: FrameArrays, period_ns: int) -> int | None:
 
 
 def frames_by_cycle(fa: FrameArrays, messages: Iterable[str] = COMPARED_MESSAGES,
-                    period_ns: int | None = None) -> dict[str, dict[int, bytes]]:
+                    period_ns: int | None = None, t0_ns: int | None = None
+                    ) -> dict[str, dict[int, bytes]]:
     """``{message: {cycle: data}}`` of the logged frames of ``messages`` (cycles by
-    :func:`frame_cycles`, real time from cycle 0's instant, :func:`cycle_zero_ns`;
+    :func:`frame_cycles`, real time from cycle 0's instant: ``t0_ns``, the plant's own
+    (``plant_result.json`` ``t0_epoch_ns``) where known, else :func:`cycle_zero_ns`, which
+    a first BodyPreview sent more than half a period late puts whole index turns off;
     ``period_ns`` None for a lockstep log). A repeated cycle keeps its first frame."""
     db = codec.get_database()
-    t0_ns = None if period_ns is None else cycle_zero_ns(fa, period_ns)
+    if period_ns is None:
+        t0_ns = None
+    elif t0_ns is None:
+        t0_ns = cycle_zero_ns(fa, period_ns)
     out: dict[str, dict[int, bytes]] = {}
     for name in messages:
         got = _frames_and_cycles(fa, name, period_ns, t0_ns)
@@ -129,13 +135,14 @@ def compare_frames(run: Mapping[str, Mapping[int, bytes]],
     compared, equal, and the first differing cycle; in all, the cycles with any
     difference (``differing_cycles``) and the first one.
 
-    With ``cycles`` (the run's cycle count) every message must be on both sides in each
-    of the complete cycles (all but the last, which the run's end may cut): a frame on
-    one side only there counts in ``one_sided`` and the result is not ``identical``, nor
-    is it with fewer than ``messages x (cycles - 1)`` frames compared."""
+    With ``cycles`` (the run's cycle count) the complete cycles (all but the last, which
+    the run's end may cut) are checked for frames on one side only (``one_sided``: then
+    the result is not ``identical``) and for cycles where neither side has the message
+    (``absent_both``: a sender that sent nothing there, in the run and in the reference);
+    ``compared + absent_both`` is then ``messages x (cycles - 1)``."""
     per: dict[str, Any] = {}
     differing: set[int] = set()
-    compared = equal = one_sided = 0
+    compared = equal = one_sided = absent_both = 0
     names = sorted(set(run) | set(ref))
     for name in names:
         a, b = run.get(name, {}), ref.get(name, {})
@@ -149,9 +156,12 @@ def compare_frames(run: Mapping[str, Mapping[int, bytes]],
                      "only_in_run": only_run, "only_in_offline": only_ref}
         if cycles is not None:
             complete = set(range(max(cycles - 1, 0)))
-            sided = len(complete - set(a)) + len(complete - set(b))
+            sided = len((set(a) ^ set(b)) & complete)
+            neither = len(complete - set(a) - set(b))
             per[name]["one_sided_complete_cycles"] = sided
+            per[name]["absent_both_complete_cycles"] = neither
             one_sided += sided
+            absent_both += neither
         compared += len(common)
         equal += len(common) - len(diff)
     out = {"compared": compared, "equal": equal,
@@ -161,8 +171,8 @@ def compare_frames(run: Mapping[str, Mapping[int, bytes]],
            "messages": per}
     if cycles is not None:
         out["one_sided"] = one_sided
-        out["identical"] = (out["identical"] and one_sided == 0
-                            and compared >= len(names) * max(cycles - 1, 0))
+        out["absent_both"] = absent_both
+        out["identical"] = out["identical"] and one_sided == 0
     return out
 
 

@@ -758,7 +758,9 @@ def coverage_section(cfg: RunConfig, fa: FrameArrays, chains: Mapping[str, Any],
     n = run_cycles(cfg, plant_result, table.period_ns)
     senders = [d for node in ("plant", *cfg.controller_nodes) for d in DBC_NODES[node]]
     expected = expected_messages(table, senders)
-    frames = frames_by_cycle(fa, expected, period_ns=table.period_ns if realtime else None)
+    t0 = (plant_result or {}).get("t0_epoch_ns")
+    frames = frames_by_cycle(fa, expected, period_ns=table.period_ns if realtime else None,
+                             t0_ns=None if t0 is None else int(t0))
     chain = ("sensor_to_central_command" if cfg.controller.startswith("centralized")
              else "sensor_to_command")
     counts: dict[str, dict[str, int]] = {}
@@ -770,7 +772,6 @@ def coverage_section(cfg: RunConfig, fa: FrameArrays, chains: Mapping[str, Any],
         out["passed"] = False
     records, missing_records = let_records(cfg, processes, plant_result)
     out["let_records"] = {"present": sorted(records), "missing": missing_records}
-    t0 = (plant_result or {}).get("t0_epoch_ns")
     if realtime and t0 is not None:
         arrivals = arrivals_by_cycle(fa, expected, table.period_ns, int(t0))
         out["observer"] = observe_misses(table, arrivals, records, expected, n)
@@ -810,8 +811,10 @@ def let_section(cfg: RunConfig, fa: FrameArrays, processes: Mapping[str, Any],
     if twin is None:
         out["explained"] = None
         return out
+    t0 = (plant_result or {}).get("t0_epoch_ns")
     run_frames = frames_by_cycle(fa, period_ns=table.period_ns
-                                 if cfg.clock == "realtime" else None)
+                                 if cfg.clock == "realtime" else None,
+                                 t0_ns=None if t0 is None else int(t0))
     n_cycles = run_cycles(cfg, plant_result, table.period_ns)
     vs = out["vs_offline"] = compare_frames(run_frames, twin.frames, n_cycles)
     missed = len({m["cycle"] for m in misses})

@@ -46,13 +46,15 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
                str(DURATION_S), "--seed", "0", "--json", str(tmp_path / "sim.json"),
                "--mcap", str(sim), "--keys", str(keys), "--quiet")
     assert res.returncode == 0, res.stderr
-    run_frames = frames_by_cycle(read_frame_arrays(out / "run.mcap"), period_ns=T_NS)
+    plant = json.loads((out / "nodes" / "plant_result.json").read_text())
+    run_frames = frames_by_cycle(read_frame_arrays(out / "run.mcap"), period_ns=T_NS,
+                                 t0_ns=plant["t0_epoch_ns"])
     sim_frames = frames_by_cycle(read_frame_arrays(sim), period_ns=T_NS)
     for name in ("CenterTargetsZ", "CenterTargetsY", "LocalCmd_FR", "LocalCmd_RL"):
         assert sorted(sim_frames[name]) == list(range(CYCLES)), name
     nodes = out / "nodes"
     stats = {n: json.loads((nodes / f"{n}.stats.json").read_text()) for n in CONTROLLERS}
-    misses = collect_misses(stats, json.loads((nodes / "plant_result.json").read_text()))
+    misses = collect_misses(stats, plant)
     cmp = compare_frames(run_frames, sim_frames, CYCLES)
     report = json.loads((out / "report.json").read_text())
     assert report["let"]["miss_count"] == len(misses)
@@ -74,8 +76,8 @@ def test_realtime_run_equals_sim_mcap_cycle_by_cycle(tmp_path: Path) -> None:
         again = {n: frames.get(db.spec(n).frame_id, {}) for n in run_frames}
         # every complete cycle on both sides, with misses as well as without
         with_misses = compare_frames(run_frames, again, CYCLES)
-        assert with_misses["identical"] and with_misses["compared"] >= 6 * (CYCLES - 1), (
-            with_misses)
+        assert with_misses["identical"], with_misses
+        assert with_misses["compared"] + with_misses["absent_both"] >= 6 * (CYCLES - 1)
     for node in CONTROLLERS:
         rep = replay(out / "run.mcap", node)
         assert rep.misses_from is not None

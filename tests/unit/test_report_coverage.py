@@ -124,6 +124,10 @@ def test_byte_comparison_needs_every_complete_cycle_on_both_sides() -> None:
     assert got["compared"] == got["equal"] and got["identical"] is False
     assert got["one_sided"] == 1
     assert got["messages"]["LocalCmd_FR"]["one_sided_complete_cycles"] == 1
+    # a cycle neither side has (a sender silent in both) is no difference, but counted
+    both = {m: {k: v for k, v in f.items() if k != 3} for m, f in ref.items()}
+    got = compare_frames(both, both, n)
+    assert got["identical"] is True and got["absent_both"] == 2
     # without the cycle count only the common cycles count (the old check)
     assert compare_frames(holed, ref)["identical"] is True
 

@@ -249,15 +249,16 @@ def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
     nodes = tmp_path / "nodes"
     stats = {p.name.split(".")[0]: json.loads(p.read_text())
              for p in nodes.glob("*.stats.json")}
-    misses = collect_misses(stats, json.loads((nodes / "plant_result.json").read_text()))
-    run = frames_by_cycle(read_frame_arrays(tmp_path / "run.mcap"), period_ns=period_ns)
+    plant = json.loads((nodes / "plant_result.json").read_text())
+    misses = collect_misses(stats, plant)
+    run = frames_by_cycle(read_frame_arrays(tmp_path / "run.mcap"), period_ns=period_ns,
+                          t0_ns=plant["t0_epoch_ns"])
     db = get_database()
     frames: dict[int, dict[int, bytes]] = {}
 
     def on_frame(t_ns: int, sender: str, fid: int, data: bytes) -> None:
         frames.setdefault(fid, {}).setdefault(t_ns // period_ns, data)
 
-    plant = json.loads((nodes / "plant_result.json").read_text())
     # the run's own random keys and its sensor ECUs' trips: the same MAC bytes
     run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=duration,
                           misses=miss_keys(misses), keys_path=tmp_path / "secoc" / "keys.json",
@@ -265,7 +266,9 @@ def test_realtime_on_vcan_equals_offline_byte_for_byte_or_the_misses_explain_it(
                 on_frame=on_frame)
     ref = {n: frames.get(db.spec(n).frame_id, {}) for n in run}
     cmp = compare_frames(run, ref, int(duration / 0.02))
-    assert cmp["identical"] and cmp["compared"] >= 6 * int(duration / 0.02 - 1), cmp
+    # every complete cycle: equal on both sides, or absent on both (a give-up)
+    assert cmp["identical"], cmp
+    assert cmp["compared"] + cmp["absent_both"] >= 6 * int(duration / 0.02 - 1), cmp
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["let"]["miss_count"] == len(misses) and report["let"]["explained"] is True
     if not IN_VM:  # a host with vcan0 up and no emulation: no misses at all
