@@ -40,7 +40,7 @@ Portable subset: no dataclasses, enums, f-strings or typing at runtime.
 import hashlib
 
 try:  # noqa: SIM105 - only for the type comments; MicroPython has no typing (nor contextlib)
-    from typing import Dict, Optional, Tuple  # noqa: F401, UP035
+    from typing import Any, Dict, Optional, Tuple  # noqa: F401, UP035
 except ImportError:  # pragma: no cover
     pass
 
@@ -96,7 +96,12 @@ def hmac_sha256(key, message):
 
 
 class MacKey:
-    """One pair key with its padded HMAC blocks computed once (two SHA-256 per MAC)."""
+    """One pair key with its HMAC keyed states computed once.
+
+    Where ``hashlib`` objects can be copied (CPython), the SHA-256 states after the
+    inner and the outer key block are kept, so a MAC hashes only the message and the
+    inner digest (one block each); elsewhere (MicroPython: no ``copy``) the padded key
+    blocks are kept and each MAC hashes them again (two blocks more)."""
 
     def __init__(self, key):
         # type: (bytes) -> None
@@ -106,12 +111,26 @@ class MacKey:
         self.key = key
         self._inner = _xor(padded, _IPAD)
         self._outer = _xor(padded, _OPAD)
+        self._inner_state = None  # type: Optional[Any]
+        self._outer_state = None  # type: Optional[Any]
+        inner = hashlib.sha256(self._inner)
+        if hasattr(inner, "copy"):
+            self._inner_state = inner
+            self._outer_state = hashlib.sha256(self._outer)
 
     def mac(self, message, n_bytes):
-        # type: (bytes, int) -> bytes
-        """The first ``n_bytes`` of HMAC-SHA256(key, message)."""
-        inner = hashlib.sha256(self._inner + message).digest()
-        return hashlib.sha256(self._outer + inner).digest()[:n_bytes]
+        # type: (Any, int) -> bytes
+        """The first ``n_bytes`` of HMAC-SHA256(key, message) (``message``: bytes-like)."""
+        inner_state = self._inner_state
+        outer_state = self._outer_state
+        if inner_state is None or outer_state is None:
+            inner = hashlib.sha256(self._inner + bytes(message)).digest()
+            return hashlib.sha256(self._outer + inner).digest()[:n_bytes]
+        h = inner_state.copy()
+        h.update(message)
+        o = outer_state.copy()
+        o.update(h.digest())
+        return o.digest()[:n_bytes]
 
 
 def key_check_value(key):
@@ -131,6 +150,51 @@ def authenticated_data(data_id, fv, frame, skip):
     (CRC, MACs)``; ``fv`` is ``(trip, cycle)``."""
     head = bytes([(data_id >> 8) & 0xFF, data_id & 0xFF]) + _be32(fv[0]) + _be32(fv[1])
     return head + bytes([b for i, b in enumerate(frame) if i not in skip])
+
+
+class AuthBuffer:
+    """The authenticated data of one message in a buffer allocated once: what
+    :func:`authenticated_data` builds, filled in place by :meth:`fill` (the data ID
+    written at construction, the FV and the payload's runs of kept bytes per frame)."""
+
+    def __init__(self, data_id, dlc, skip):
+        # type: (int, int, tuple) -> None
+        runs = []  # type: list
+        i = 0
+        at = 10
+        while i < dlc:
+            if i in skip:
+                i += 1
+                continue
+            j = i
+            while j < dlc and j not in skip:
+                j += 1
+            runs.append((i, j, at))
+            at += j - i
+            i = j
+        self.runs = tuple(runs)
+        self.buf = bytearray(at)
+        self.buf[0] = (data_id >> 8) & 0xFF
+        self.buf[1] = data_id & 0xFF
+
+    def fill(self, fv, frame):
+        # type: (tuple, Any) -> bytearray
+        """The authenticated data of ``frame`` under ``fv`` (``(trip, cycle)``), in the
+        buffer (valid until the next call)."""
+        buf = self.buf
+        trip = fv[0]
+        cycle = fv[1]
+        buf[2] = (trip >> 24) & 0xFF
+        buf[3] = (trip >> 16) & 0xFF
+        buf[4] = (trip >> 8) & 0xFF
+        buf[5] = trip & 0xFF
+        buf[6] = (cycle >> 24) & 0xFF
+        buf[7] = (cycle >> 16) & 0xFF
+        buf[8] = (cycle >> 8) & 0xFF
+        buf[9] = cycle & 0xFF
+        for start, end, at in self.runs:
+            buf[at:at + end - start] = frame[start:end]
+        return buf
 
 
 def reconstruct(latest, cycle_index):
@@ -299,6 +363,15 @@ class Authenticator:
                 if mine:
                     self.verify[fid] = mine
         self.mac_failures = 0
+        self._buffers = {}  # type: dict
+
+    def _data(self, fid, e, fv, frame):
+        # type: (int, list, tuple, Any) -> bytearray
+        # the authenticated data of a frame of ``fid`` in its preallocated buffer
+        b = self._buffers.get(fid)
+        if b is None:
+            b = self._buffers[fid] = AuthBuffer(e[A_DATA_ID], e[A_DLC], e[A_SKIP])
+        return b.fill(fv, frame)
 
     def protect(self, fid, frame):
         # type: (int, bytes) -> bytearray
@@ -306,16 +379,18 @@ class Authenticator:
         FreshnessError when a key is held but no FV can be given."""
         e = self.entries[fid]
         out = bytearray(frame)
-        fv = None
+        data = None  # type: Optional[bytearray]
+        keys = self.keys
+        sender = e[A_SENDER]
         for receiver, offset, n, _past, _future in e[A_SLOTS]:
-            key = None if self.keys is None else self.keys.get((e[A_SENDER], receiver))
+            key = None if keys is None else keys.get((sender, receiver))
             if key is None:
-                mac = bytes(n)
-            else:
-                if fv is None:
-                    fv = self.fvm.sender_fv(e, field_value(e, frame))
-                mac = key.mac(authenticated_data(e[A_DATA_ID], fv, frame, e[A_SKIP]), n)
-            out[offset:offset + n] = mac
+                out[offset:offset + n] = bytes(n)
+                continue
+            if data is None:  # one FV and payload for every receiver's MAC
+                fv = self.fvm.sender_fv(e, field_value(e, frame))
+                data = self._data(fid, e, fv, frame)
+            out[offset:offset + n] = key.mac(data, n)
         return out
 
     def check(self, fid, data):
@@ -327,8 +402,8 @@ class Authenticator:
         for receiver, offset, n, past, future in self.verify[fid]:
             fv = self.fvm.receiver_fv(fid, e, value, (past, future))
             key = self.keys.get((e[A_SENDER], receiver)) if self.keys is not None else None
-            if fv is None or key is None or key.mac(authenticated_data(
-                    e[A_DATA_ID], fv, data, e[A_SKIP]), n) != data[offset:offset + n]:
+            if fv is None or key is None or key.mac(self._data(fid, e, fv, data),
+                                                    n) != data[offset:offset + n]:
                 self.mac_failures += 1
                 return None
         return fv

@@ -42,6 +42,33 @@ def test_mac_key_truncates_the_hmac(key: bytes, msg: bytes, n: int) -> None:
     assert MacKey(key).mac(msg, n) == hmac.new(key, msg, hashlib.sha256).digest()[:n]
 
 
+@given(key=st.binary(min_size=16, max_size=16), msg=st.binary(max_size=64),
+       n=st.integers(1, 32))
+def test_mac_key_without_hash_copies_gives_the_same_mac(key: bytes, msg: bytes, n: int
+                                                       ) -> None:
+    # MicroPython's hashlib has no copy(): the key then hashes its padded blocks each time
+    copied = MacKey(key)
+    portable = MacKey(key)
+    portable._inner_state = portable._outer_state = None
+    assert copied._inner_state is not None  # CPython: the keyed states are kept
+    want = hmac.new(key, msg, hashlib.sha256).digest()[:n]
+    assert copied.mac(msg, n) == portable.mac(bytearray(msg), n) == want
+    assert copied.mac(msg, n) == want  # the kept states are copied, never consumed
+
+
+@given(frame=st.binary(min_size=12, max_size=12),
+       skip=st.sets(st.integers(0, 11), max_size=12), trip=st.integers(0, 2**32 - 1),
+       cycle=st.integers(0, 2**32 - 1))
+def test_auth_buffer_equals_authenticated_data(frame: bytes, skip: set[int], trip: int,
+                                               cycle: int) -> None:
+    kept = tuple(sorted(skip))
+    buf = secoc.AuthBuffer(0x4080, len(frame), kept)
+    other = bytes(b ^ 0xFF for b in frame)
+    buf.fill((cycle, trip), other)  # a frame before: everything is rewritten
+    got = bytes(buf.fill((trip, cycle), frame))
+    assert got == secoc.authenticated_data(0x4080, (trip, cycle), frame, kept)
+
+
 @pytest.mark.parametrize("n", [0, 1, 63, 64, 65, 100])
 def test_hmac_key_lengths_around_the_block(n: int) -> None:
     key = bytes(range(n))
