@@ -3,11 +3,24 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from collections.abc import Callable
 
 import pytest
 
-import hil.harness.orchestrator as orch
+# the tests' processes keep their compiled DBCs in a cache of their own, not the user's
+_CACHE = None if "FOURWICS_CACHE_DIR" in os.environ else tempfile.mkdtemp(
+    prefix="fourwics-test-cache-")
+if _CACHE is not None:
+    os.environ["FOURWICS_CACHE_DIR"] = _CACHE
+
+import hil.harness.orchestrator as orch  # noqa: E402 - after the cache is set
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if _CACHE is not None:
+        shutil.rmtree(_CACHE, ignore_errors=True)
 
 # capabilities a run must have (comma-separated, e.g. "micropython,dask,gcc"; .ci/run sets
 # them): a test that needs a listed one fails when it is missing instead of skipping

@@ -39,10 +39,12 @@ from typing import Any
 import cantools
 from cantools.database.can import Database, Message
 
+from firmware_py.comm import dbc_cache
 from firmware_py.comm import plan as rt
 from firmware_py.comm.auth import Auth
 from firmware_py.comm.e2e import COUNTER_MODULO, e2e_crc
 from firmware_py.comm.plan_build import (
+    CODE,
     COUNTER_SIGNAL,
     CRC_SIGNAL,
     DATA_ID_ATTRIBUTE,
@@ -51,7 +53,7 @@ from firmware_py.comm.plan_build import (
     MessagePlan,
     build_message,
 )
-from firmware_py.comm.secoc import CYCLE_MAX, Freshness, FreshnessError, KeyRing
+from firmware_py.comm.secoc import COUNT, CYCLE_MAX, Freshness, FreshnessError, KeyRing
 
 # package data of the ``dbc`` package (a real file in the source tree and in an installed wheel)
 DBC_PATH: Path = Path(str(importlib.resources.files("dbc") / "fourwics.dbc"))
@@ -399,15 +401,29 @@ def _build_spec(m: Message) -> MessageSpec:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: Path, engine: str = "plan") -> CanDatabase:
-    if path == DBC_PATH and not path.is_file():
-        # the package data is inside a zip archive (a firmware bundle): read it from there
-        text = (importlib.resources.files("dbc") / DBC_PATH.name).read_text()
-        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    # the package data may be inside a zip archive (a firmware bundle): read it from there
+    packed = path == DBC_PATH and not path.is_file()
+    raw = ((importlib.resources.files("dbc") / DBC_PATH.name).read_bytes() if packed
+           else path.read_bytes())
+    key = dbc_cache.entry_key(raw, cantools.__version__)
+    hit = dbc_cache.load(key)
+    if hit is not None:  # parsed and compiled by an earlier process (same DBC bytes)
+        db, code = hit
+        CODE.update(code)
+    elif packed:
+        db = cantools.database.load_string(raw.decode(), database_format="dbc", strict=True)
     else:
         db = cantools.database.load_file(str(path), strict=True)
     if not isinstance(db, Database):
         raise ValueError(f"{path} is not a CAN database")
-    return CanDatabase(db, path, engine)
+    database = CanDatabase(db, path, engine)
+    if hit is None and engine == "plan":
+        try:  # every message compiled now, for the entry
+            database.warm(s.frame_id for s in database.messages)
+        except Exception:  # noqa: BLE001 - no entry; the error shows where the message is used
+            return database
+        dbc_cache.store(key, db, dict(CODE))
+    return database
 
 
 def get_database(path: str | Path | None = None, *, engine: str = "plan") -> CanDatabase:
@@ -627,7 +643,12 @@ def _decode(database: CanDatabase, frame_id: int, data: bytes | bytearray,
         counter = int(signals[COUNTER_SIGNAL])
         bad = [sig for sig, lo, hi, tol in database.ranges(spec.name)
                if not lo - tol <= signals[sig] <= hi + tol]
-    delta = rx.check(frame_id, counter) if rx is not None else None
+    if rx is None:
+        delta = None
+    else:  # rx.check(frame_id, counter), inlined: one call less per frame
+        last = rx._last.get(frame_id)
+        rx._last[frame_id] = counter
+        delta = None if last is None else (counter - last) % COUNTER_MODULO
     # counter_status(delta) as a status, without the Enum lookup by value
     lost = 0
     if delta is None or delta == 1:
@@ -691,6 +712,20 @@ class Encoder:
         self.auth = Auth(self.db, keys, (), freshness)
         self._mac_signals = {p.name: tuple(m.signal for m in p.slots)
                              for p in self.auth.plans.values()}
+        # per message (by name and by frame id): its name, its MAC signals at zero (None
+        # without), whether an encoded frame teaches the freshness manager its cycle
+        # count, whether the MACs must be computed (keys held)
+        self._tx: dict[str | int, tuple[str, dict[str, int] | None, bool, bool]] = {}
+
+    def _tx_entry(self, message: str | int) -> tuple[str, dict[str, int] | None, bool, bool]:
+        spec = self.db.spec(message)
+        plan = self.auth.plans.get(spec.frame_id)
+        macs = self._mac_signals.get(spec.name)
+        entry = (spec.name, {m: 0 for m in macs} if macs else None,
+                 plan is not None and plan.kind == COUNT,
+                 plan is not None and self.auth.keys is not None)
+        self._tx[spec.name] = self._tx[spec.frame_id] = entry
+        return entry
 
     def reset(self) -> None:
         """Restart all alive counters at 0 (and forget the cycle count)."""
@@ -702,23 +737,30 @@ class Encoder:
     ) -> tuple[int, bytes]:
         """See :func:`encode`; the AliveCounter comes from this encoder's counters, the
         MACs from its keys (the application gives no MAC signal)."""
-        macs = self._mac_signals.get(message if isinstance(message, str)
-                                     else self.db.spec(message).name)
-        if macs:
-            signals = {**{m: 0 for m in macs}, **signals}
+        tx = self._tx.get(message)
+        if tx is None:
+            tx = self._tx_entry(message)
+        name, zeros, counts, protects = tx
+        if zeros is not None:
+            # the MAC signals are the codec's: zeros, then (with keys) the MACs; so a
+            # frame without keys is final as packed (what protect would give)
+            signals = {**signals, **zeros}
         count = signals.get(_CYCLE_COUNT)
         if count is not None and not 0 <= count <= CYCLE_MAX:
             # the trip's cycle counter is at its end: no frame (a saturated count repeats)
             raise FreshnessExhaustedError(f"{message}: CycleCount {count} beyond the "
                                           f"trip's last cycle {CYCLE_MAX}")
-        name = message if isinstance(message, str) else self.db.spec(message).name
-        counter = self.counters.peek(name)
-        frame_id, data = _encode(self.db, message, signals, self.counters, self.node, strict)
-        self.auth.observe(frame_id, signals)
+        counters = self.counters
+        counter = counters.peek(name) if protects else 0
+        frame_id, data = _encode(self.db, message, signals, counters, self.node, strict)
+        if counts:
+            self.auth.freshness.observe(int(signals[_CYCLE_COUNT]))
+        if not protects:
+            return frame_id, data
         try:
             protected = self.auth.protect(frame_id, data)
         except FreshnessError as exc:  # no freshness value: not sent, its counter unused
-            self.counters.rewind(name, counter)
+            counters.rewind(name, counter)
             raise FreshnessExhaustedError(f"{name}: {exc}") from None
         return frame_id, protected
 
@@ -741,6 +783,9 @@ class Decoder:
         self.db = db if db is not None else get_database()
         self.counters = RxCounters()
         self.auth = Auth(self.db, keys, nodes, freshness)
+        # a decoder that judges no MAC follows the cycle count of these frames
+        self._observed = frozenset() if self.auth.verify else frozenset(
+            f for f, p in self.auth.plans.items() if p.kind == COUNT)
 
     def reset(self) -> None:
         """Forget all counters and the cycle count."""
@@ -750,14 +795,17 @@ class Decoder:
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """See :func:`decode` (never raises); MACs first when this node verifies them."""
         auth = self.auth
-        fv = auth.check(frame_id, bytes(data)) if frame_id in auth.verify else None
+        if frame_id not in auth.verify:
+            d = _decode(self.db, frame_id, data, self.counters)
+            if frame_id in self._observed and d.ok:  # a tool without keys follows the count
+                auth.freshness.observe(int(d.signals[_CYCLE_COUNT]))
+            return d
+        fv = auth.check(frame_id, bytes(data))
         if fv is False:
             return Decoded(self.db.by_id[frame_id].name, frame_id, DecodeStatus.BAD_MAC)
         d = _decode(self.db, frame_id, data, self.counters)
         if fv is not None and d.ok:
             auth.accept(frame_id, fv)  # type: ignore[arg-type]
-        elif d.ok and not auth.verify:
-            auth.observe(frame_id, d.signals)  # a tool without keys follows the count
         return d
 
 

@@ -16,6 +16,7 @@ import hashlib
 import math
 import struct
 from collections.abc import Callable, Iterable
+from types import CodeType
 from typing import Any
 
 from cantools.database.can import Database, Message, Signal
@@ -27,6 +28,7 @@ from cantools.database.conversion import (
 )
 
 from firmware_py.comm import plan as rt
+from firmware_py.comm.dbc_cache import source_key
 
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
@@ -359,11 +361,20 @@ def _overflow(name: str, raw: int) -> None:
     raise OverflowError(f"signal {name}: integer value {raw} out of range")
 
 
+# the code objects of the generated sources, by their SHA-256 (dbc_cache.source_key):
+# compiled once per process, or read from the DBC cache
+CODE: dict[str, CodeType] = {}
+
+
 def _compile(msg: MessagePlan, source: str, **names: Any) -> dict[str, Any]:
     ns: dict[str, Any] = {"_T": rt.CRC8_TABLE, "_overflow": _overflow,
                           "_physical": rt.physical, "_raw_of": rt.raw_of, "_bits": rt.bits_of,
                           "_Sm": msg[rt.M_SIGNALS], **names}
-    exec(compile(source, f"<plan of {msg[rt.M_NAME]}>", "exec"), ns)
+    key = source_key(source)
+    code = CODE.get(key)
+    if code is None:
+        code = CODE[key] = compile(source, f"<plan of {msg[rt.M_NAME]}>", "exec")
+    exec(code, ns)
     return ns
 
 

@@ -26,9 +26,12 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("firmware_py/comm/codec.py", "call load_file"):
         "cantools reads the DBC schema once per path (cached) when the codec is built: "
         "start-up configuration, not I/O in a step function",
-    ("firmware_py/comm/codec.py", "call read_text"):
-        "the same DBC read from package data inside a zip archive (a firmware bundle), "
-        "where there is no file for load_file",
+    ("firmware_py/comm/codec.py", "call read_bytes"):
+        "the same DBC's bytes, once per path, for the compiled-DBC cache's key (its "
+        "SHA-256), from package data inside a zip archive (a firmware bundle) too",
+    ("firmware_py/comm/dbc_cache.py", "call open"):
+        "the compiled-DBC cache, read once per process when the codec is built (host "
+        "only, never from a step function)",
     ("firmware_py/calibration.py", "call read_text"):
         "load_calibration reads the calibration JSON once at start-up (like parameters in "
         "flash); the controllers receive frozen calibration objects and never call it",
