@@ -72,7 +72,6 @@ from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import czt, lfilter
 
 from plant_sim.params import PAPER, VehicleParams
 
@@ -403,6 +402,8 @@ class IsoRoad(_DistanceRoad):
                 rows.append(c * dphase)
         coef = np.stack(rows)
         out = np.empty((coef.shape[0], n_steps))
+        from scipy.signal import czt  # at first use: scipy.signal takes a second to import
+
         w = np.exp(2j * np.pi * dx / self.period_m)  # one time step, one frequency step
         k0 = self._k[0]
         for start in range(0, n_steps, _CZT_BLOCK):
@@ -481,6 +482,8 @@ def ornstein_uhlenbeck(rng: np.random.Generator, n: int, dt_s: float, rate_1_s: 
         return z
     z[0] = sigma_stat * e[0]
     # Recursive AR(1) filter: z[k] = phi z[k-1] + sigma_step e[k]
+    from scipy.signal import lfilter
+
     z[1:] = lfilter([sigma_step], [1.0, -phi], e[1:], zi=[phi * z[0]])[0]
     return z
 

@@ -57,7 +57,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm, solve
 
 from plant_sim.params import GRAVITY_M_S2, VehicleParams
 
@@ -96,6 +95,8 @@ class LinearVerticalModel:
     @property
     def natural_frequencies_hz(self) -> FloatArray:
         """Undamped natural frequencies (Hz), ascending."""
+        from scipy.linalg import solve
+
         w2 = np.linalg.eigvals(solve(self.M, self.K)).real
         return np.sort(np.sqrt(np.abs(w2))) / (2.0 * math.pi)
 
@@ -140,6 +141,8 @@ def static_equilibrium(p: VehicleParams) -> tuple[FloatArray, FloatArray]:
     """
     model = linear_vertical_model(p)
     weights = -GRAVITY_M_S2 * np.array([p.m_c_kg, 0.0, 0.0, *p.m_u_kg, p.m_p_kg])
+    from scipy.linalg import solve
+
     q_s = solve(model.K, weights)
     loads = np.array([-p.k_u_N_m[i] * q_s[IDX_ZU[i]] for i in range(4)])
     return q_s, loads
@@ -151,6 +154,8 @@ def discretize(A: FloatArray, B: FloatArray, dt_s: float) -> tuple[FloatArray, F
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = A
     aug[:n, n:] = B
+    from scipy.linalg import expm
+
     e = expm(aug * dt_s)
     return e[:n, :n], e[:n, n:]
 

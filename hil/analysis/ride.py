@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 from fourwics_contract import WHEELS
 from plant_sim.loop import PlantResult
@@ -113,6 +112,8 @@ def wk_sos(fs: float) -> FloatArray:
     zeros: list[complex] = []
     poles: list[complex] = []
     gain = 1.0
+    from scipy import signal  # at first use: scipy.signal takes about a second to import
+
     for num, den in _wk_analog_sections():
         z, p, k = signal.tf2zpk(num, den)
         zeros.extend(z)
@@ -125,6 +126,8 @@ def wk_sos(fs: float) -> FloatArray:
 def wk_filter(acc: ArrayLike, fs: float) -> FloatArray:
     """Apply the Wk weighting (causal, zero initial state) to an acceleration (m/s^2)."""
     x = _vec(acc, "acceleration")
+    from scipy import signal
+
     return np.asarray(signal.sosfilt(wk_sos(fs), x), dtype=np.float64)
 
 
@@ -164,6 +167,8 @@ def psd(x: ArrayLike, fs: float, resolution_hz: float = DEFAULT_PSD_RESOLUTION_H
     if a.size < 2:
         raise ValueError("PSD needs at least 2 samples")
     nperseg = min(a.size, max(2, round(fs / resolution_hz)))
+    from scipy import signal
+
     f, p = signal.welch(a, fs=fs, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
                         detrend="constant", scaling="density", return_onesided=True)
     return np.asarray(f, dtype=np.float64), np.asarray(p, dtype=np.float64)
