@@ -48,7 +48,10 @@ from firmware_py.controllers.centralized import CentralInputs, CentralizedContro
 from firmware_py.controllers.local_layer import LocalInputs, LocalLayer
 from firmware_py.signals import WHEELS, LocalReport, VehicleMeasurements
 from hil.analysis.stats import median, percentile
+from hil.bench.build import build_info
 from hil.bench.codec import PLAN_TARGET_US, RATIO_TARGET, codec_frame_bench
+from hil.bench.profile import profile_runner, profile_sim_process, sim_process_wall
+from hil.bench.sweep import FULL_GRID, timed_sweep
 from hil.rig.calibration import control_period_ns, controller_calibration
 from hil.sim.offline import SimConfig, run_offline
 from plant_sim.params import PAPER, VehicleParams
@@ -57,6 +60,8 @@ PAPER_4WICS_MS = 1.163 / 200 * 1e3  # paper Sect. 4.3: 200 cycles in 1.163 s (MA
 PAPER_TRADITIONAL_MS = 3.954 / 200 * 1e3  # and 3.954 s for the traditional control
 PAPER_REDUCTION_PERCENT = 70.6
 RUNNER_TARGET_S = 0.6  # 60 s of simulated C-road with 4WICS: 100x real time
+SIM_PROCESS_TARGET_S = 1.5  # the same as a whole ``fourwics sim`` process (start-up too)
+SWEEP_TARGET_S = 60.0  # the 200-case sweep benchmark with 2 workers
 CYCLE_TARGET_PERCENT = 1.0  # one 4WICS cycle as a share of the 20 ms control period
 BARRIER_TIMEOUT_S = 30.0
 
@@ -284,19 +289,25 @@ def runner_wall_times(repeats: int = 3, seed: int = 0,
     return walls
 
 
-def bench_steps(parallel: bool = True, runner_repeats: int = 3, codec_rounds: int = 30
-                ) -> int:
+def bench_steps(parallel: bool = True, runner_repeats: int = 3, codec_rounds: int = 30,
+                sim_repeats: int = 0, sweep_workers: int = 0, profile: bool = False) -> int:
     """How many times :func:`run_bench` calls ``on_step`` (for a progress bar)."""
-    return 2 + int(parallel) + runner_repeats + int(codec_rounds > 0)
+    return (2 + int(parallel) + runner_repeats + int(codec_rounds > 0) + sim_repeats
+            + int(sweep_workers > 0) + 2 * int(profile))
 
 
 def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int = 3,
               seed: int = 0, on_step: Callable[[str], None] | None = None,
-              codec_rounds: int = 30) -> dict[str, Any]:
+              codec_rounds: int = 30, sim_repeats: int = 0, sweep_workers: int = 0,
+              profile: bool = False) -> dict[str, Any]:
     """The whole benchmark as a JSON-ready dict (see the module docstring).
 
     ``on_step(label)`` is called before each of the :func:`bench_steps` phases;
-    ``codec_rounds`` samples per message for the codec figures (0: skip them).
+    ``codec_rounds`` samples per message for the codec figures (0: skip them);
+    ``sim_repeats`` whole ``fourwics sim`` processes (60 s C-road, 4WICS) for their
+    median wall time (0: skip); ``sweep_workers`` > 0 times the 200-case sweep with that
+    many workers (minutes); ``profile`` adds where the time goes
+    (:mod:`hil.bench.profile`).
     """
     step = on_step or (lambda label: None)
     step("recording measurements")
@@ -352,6 +363,21 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
     if codec_rounds > 0:
         step("codec, plan against cantools")
         out["codec"] = codec_frame_bench(codec_rounds)
+    sims = []
+    for i in range(sim_repeats):
+        step(f"fourwics sim process {i + 1}/{sim_repeats}")
+        sims += sim_process_wall(1)
+    out["sim_process_60s_c_road_4wics_wall_s"] = median(sims) if sims else None
+    out["sim_process_wall_s_all"] = sims
+    sweep = None
+    if sweep_workers > 0:
+        step(f"200-case sweep, {sweep_workers} workers")
+        sweep = out["sweep_200"] = timed_sweep(FULL_GRID, sweep_workers)
+    if profile:
+        step("profile of the in-process run")
+        runner_profile = profile_runner(seed=seed)
+        step("profile of the fourwics sim process")
+        out["profile"] = {"runner": runner_profile, "sim_process": profile_sim_process()}
     codec_figures = out.get("codec")
     out["targets"] = {
         "runner_60s_at_100x_real_time": {
@@ -364,6 +390,15 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
             "pass": None if codec_figures is None else bool(
                 codec_figures["plan_us"] <= PLAN_TARGET_US
                 and codec_figures["ratio"] <= RATIO_TARGET)},
+        "sim_process_60s_within_1.5s": {
+            "measured": out["sim_process_60s_c_road_4wics_wall_s"], "threshold": "<= 1.5 s",
+            "pass": None if not sims else out["sim_process_60s_c_road_4wics_wall_s"]
+            <= SIM_PROCESS_TARGET_S},
+        "sweep_200_within_60s": {
+            "measured": None if sweep is None else sweep["wall_s"],
+            "threshold": f"<= {SWEEP_TARGET_S:g} s with 2 workers",
+            "pass": None if sweep is None or sweep_workers != 2 else sweep["wall_s"]
+            <= SWEEP_TARGET_S},
         "cycle_under_1_percent_of_period": {
             "measured": out["cycle_share_of_period_percent"], "threshold": "< 1 %",
             "pass": out["cycle_share_of_period_percent"] < CYCLE_TARGET_PERCENT},
@@ -373,6 +408,7 @@ def run_bench(cycles: int = 2000, *, parallel: bool = True, runner_repeats: int 
                           "cpu_count": os.cpu_count(),
                           "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg")
                           else None}
+    out["build"] = build_info()
     out["definitions"] = DEFINITIONS
     return out
 
@@ -395,4 +431,12 @@ DEFINITIONS = {
                      "message averaged over every DBC message",
     "codec.cantools_us": "the same through cantools' encode/decode (the reference engine), "
                          "same run",
+    "runner_60s_c_road_4wics_wall_s": "60 s of ISO C with 4WICS, offline runner in this "
+                                      "process (DBC loaded), median of the runs",
+    "sim_process_60s_c_road_4wics_wall_s": "the same as a whole `fourwics sim --json` "
+                                           "process (interpreter, imports, DBC, run, "
+                                           "metrics, report), median of the runs",
+    "sweep_200.wall_s": "the 200-case sweep benchmark (fourwics bench-sweep's grid, 20 s "
+                        "cases, results written) with the given workers",
+    "build": "which build of the hot modules ran (pure Python or compiled)",
 }

@@ -85,8 +85,8 @@ def run_benchmark(workers: int = 2, repeats: int = 5, skip_full: bool = False
     result: dict[str, Any] = {"cores": len(os.sched_getaffinity(0))}
     if not skip_full:
         full = timed_sweep(FULL_GRID, workers)
-        full["target_wall_s"] = 120.0
-        full["pass"] = full["wall_s"] < 120.0
+        full["target_wall_s"] = 60.0
+        full["pass"] = full["wall_s"] <= 60.0
         result["full_200"] = full
     timed_sweep(WARM_UP_GRID, 2)  # starts the forkserver (imports) outside the timings
     runs = []

@@ -55,6 +55,11 @@ def version_text() -> str:
             lines.append(f"calibration {kind}: unavailable ({exc})")
     digest = hashlib.sha256(DBC_PATH.read_bytes()).hexdigest()
     lines.append(f"DBC {DBC_PATH.name}: sha256 {digest}")
+    from hil.bench.build import build_info
+
+    b = build_info()
+    lines.append(f"build: {b['build']} ({len(b['compiled'])} of "
+                 f"{len(b['compiled']) + len(b['pure'])} hot modules compiled)")
     return "\n".join(lines)
 
 

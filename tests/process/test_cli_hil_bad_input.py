@@ -96,3 +96,4 @@ def test_version_names_calibrations_and_dbc_hash(capsys: pytest.CaptureFixture[s
     assert out.startswith("fourwics ")
     assert "calibration 4wics: 4wics-paper-" in out and "calibration centralized: " in out
     assert hashlib.sha256(DBC_PATH.read_bytes()).hexdigest() in out
+    assert "build: pure (0 of 9 hot modules compiled)" in out  # no compiled module here

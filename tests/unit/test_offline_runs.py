@@ -10,6 +10,7 @@ import pytest
 from firmware_py.calibration import default_calibration_path, load_calibration
 from firmware_py.comm.codec import message_names
 from firmware_py.signals import BodySensors, RoadPreview, VehicleMeasurements, WheelSensors
+from hil.bench.build import HOT_MODULES
 from hil.bench.compute import HierarchicalController, record_measurements, run_bench
 from hil.reports.offline import compare_report, run_compare
 from hil.sim.offline import SimConfig, SimResult, result_metrics, run_offline
@@ -166,6 +167,11 @@ def test_recorded_measurements_and_bench_numbers() -> None:
     assert r["locals_ideal_parallel_us"] <= r["locals_sequential_us"] * 1.5
     assert r["center_us"] < 50_000  # very loose: a cycle is 20 ms
     assert r["targets"]["runner_60s_at_100x_real_time"]["pass"] is None  # not measured here
+    assert r["targets"]["sim_process_60s_within_1.5s"]["pass"] is None
+    assert r["targets"]["sweep_200_within_60s"]["pass"] is None
+    assert r["sim_process_60s_c_road_4wics_wall_s"] is None and "sweep_200" not in r
+    assert r["build"]["build"] in ("pure", "compiled", "mixed")
+    assert sorted(r["build"]["pure"] + r["build"]["compiled"]) == sorted(HOT_MODULES)
     c = r["codec"]  # the codec figures: every DBC message, both engines
     assert set(c["messages"]) == set(message_names())
     assert c["plan_us"] > 0.0 and c["cantools_us"] > 0.0

@@ -37,6 +37,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--codec-rounds", type=int, default=30, metavar="N",
                    help="timing samples per DBC message for the codec figures (default "
                         "%(default)s, 0 = skip)")
+    p.add_argument("--sim-repeats", type=int, default=3, metavar="N",
+                   help="whole `fourwics sim` processes (60 s C-road, 4WICS) for their median "
+                        "wall time (default %(default)s, 0 = skip)")
+    p.add_argument("--sweep-workers", type=int, default=0, metavar="N",
+                   help="also time the 200-case sweep benchmark with N workers (minutes; "
+                        "the target is for 2; default 0 = skip)")
+    p.add_argument("--profile", action="store_true",
+                   help="also profile the in-process run (cProfile) and the sim process's "
+                        "phases and imports (JSON key profile)")
     p.add_argument("--no-parallel", action="store_true",
                    help="skip the four-process parallel measurement")
     p.add_argument("--seed", type=int, default=0, help="road seed (default 0)")
@@ -67,13 +76,18 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--runner-repeats must be >= 0, got {args.runner_repeats}")
     if args.codec_rounds < 0:
         raise UserError(f"--codec-rounds must be >= 0, got {args.codec_rounds}")
+    if args.sim_repeats < 0:
+        raise UserError(f"--sim-repeats must be >= 0, got {args.sim_repeats}")
+    if args.sweep_workers < 0:
+        raise UserError(f"--sweep-workers must be >= 0, got {args.sweep_workers}")
     if args.json:
         check_output(args.json, "--json")  # before minutes of work, not after
     print(f"recording {args.cycles} cycles of C-road with 4WICS and timing the controllers "
           "...", file=sys.stderr, flush=True)
     parallel = not args.no_parallel
-    with progress_bar(bench_steps(parallel, args.runner_repeats, args.codec_rounds), "bench",
-                      "step") as bar:
+    with progress_bar(bench_steps(parallel, args.runner_repeats, args.codec_rounds,
+                                  args.sim_repeats, args.sweep_workers, args.profile),
+                      "bench", "step") as bar:
         begun: list[str] = []
 
         def step(label: str) -> None:  # a phase begins: the one before it is done
@@ -82,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(label)
 
         r = run_bench(args.cycles, parallel=parallel, runner_repeats=args.runner_repeats,
-                      seed=args.seed, on_step=step, codec_rounds=args.codec_rounds)
+                      seed=args.seed, on_step=step, codec_rounds=args.codec_rounds,
+                      sim_repeats=args.sim_repeats, sweep_workers=args.sweep_workers,
+                      profile=args.profile)
         bar.update(1)
     if args.json:
         write_json(args.json, r)
@@ -113,6 +129,22 @@ def run(args: argparse.Namespace) -> int:
     if w is not None:
         print(f"offline runner, 60 s of C-road with 4WICS in process: {w:.2f} s "
               f"({60.0 / w:.0f}x real time)")
+    w = r["sim_process_60s_c_road_4wics_wall_s"]
+    if w is not None:
+        print(f"the same as a whole `fourwics sim` process: {w:.2f} s (median of "
+              f"{len(r['sim_process_wall_s_all'])})")
+    sw = r.get("sweep_200")
+    if sw is not None:
+        print(f"200-case sweep, {sw['workers']} workers: {sw['wall_s']:.1f} s")
+    prof = r.get("profile")
+    if prof is not None:
+        print("where the in-process run's time goes (cProfile, own time by area):")
+        for row in prof["runner"]["areas"]:
+            print(f"  {row['share'] * 100:5.1f} %  {row['area']}")
+        print("the sim process's phases (s):")
+        for phase, sec in prof["sim_process"]["phases"].items():
+            print(f"  {sec:6.3f}  {phase}")
+    print(f"build: {r['build']['build']}")
     for key, tg in r["targets"].items():
         status = "SKIP" if tg["pass"] is None else ("PASS" if tg["pass"] else "FAIL")
         m = tg["measured"]
