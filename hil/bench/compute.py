@@ -278,7 +278,11 @@ def time_parallel_locals(rec: Recording, local_inputs: list[list[LocalInputs]]
 
 def runner_wall_times(repeats: int = 3, seed: int = 0,
                       on_step: Callable[[str], None] | None = None) -> list[float]:
-    """Wall time (s) of 60 s of simulated C-road with 4WICS, ``repeats`` runs."""
+    """Wall time (s) of 60 s of simulated C-road with 4WICS, ``repeats`` runs (after a
+    0.2 s run that makes the imports a run makes at first use: scipy)."""
+    if repeats > 0:
+        run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=0.2,
+                              seed=seed))
     walls = []
     for i in range(repeats):
         if on_step is not None:

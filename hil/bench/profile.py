@@ -55,8 +55,11 @@ def _project_file(filename: str) -> str | None:
         return filename
     if not os.path.isabs(filename):  # "<string>" (dataclass methods), "<frozen ...>", "~"
         return None
+    path = Path(filename).resolve()
+    if "site-packages" in path.parts:  # a library, even in a venv inside the project
+        return None
     try:
-        return Path(filename).resolve().relative_to(PROJECT_ROOT).as_posix()
+        return path.relative_to(PROJECT_ROOT).as_posix()
     except ValueError:
         return None
 
@@ -111,7 +114,10 @@ def profile_runner(duration_s: float = 60.0, seed: int = 0) -> dict[str, Any]:
     from firmware_py.comm.codec import get_database
     from hil.sim.offline import SimConfig, run_offline
 
-    get_database()  # loaded and compiled outside the profile (the process view has it)
+    # the DBC compiled and the imports a run makes at first use (scipy) done outside the
+    # profile, by a short run before it: the process view has them
+    get_database()
+    run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=0.2, seed=seed))
     cfg = SimConfig(scenario="c-road", controller="4wics", duration_s=duration_s, seed=seed)
     prof = cProfile.Profile()
     t0 = time.perf_counter()
@@ -137,18 +143,21 @@ db.warm(m.name for m in db.messages)
 t2 = time.perf_counter()
 from hil.cli.commands import sim as _sim  # noqa: F401 - the command's other imports
 t3 = time.perf_counter()
+import scipy.signal  # what the road generator and the ride metrics import at first use
+t3s = time.perf_counter()
 from hil.reports.sim import sim_report
 from hil.sim.offline import SimConfig, run_offline
 res = run_offline(SimConfig(scenario="c-road", controller="4wics", duration_s=%r, seed=0))
 t4 = time.perf_counter()
-report = sim_report(res, t4 - t3)
+report = sim_report(res, t4 - t3s)
 t5 = time.perf_counter()
 json.dumps(report, indent=1, allow_nan=False)
 t6 = time.perf_counter()
 print("PHASES " + json.dumps({"import the codec (cantools)": t1 - t0,
                              "DBC load and plan": t2 - t1,
-                             "import the sim command (numpy, scipy, ...)": t3 - t2,
-                             "run": t4 - t3, "metrics": t5 - t4, "report": t6 - t5}))
+                             "import the sim command (numpy, ...)": t3 - t2,
+                             "import scipy.signal (road, metrics)": t3s - t3,
+                             "run": t4 - t3s, "metrics": t5 - t4, "report": t6 - t5}))
 """
 _IMPORT_RE = re.compile(r"^import time:\s+(\d+)\s+\|\s+(\d+)\s+\|( *)(\S+)\s*$")
 
