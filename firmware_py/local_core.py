@@ -160,7 +160,10 @@ class GateCore:
 
 def finite_signals(signals):
     # type: (Mapping) -> bool
-    return all(math.isfinite(v) for v in signals.values())
+    values = signals.values()
+    # a NaN or an infinity among the values makes their sum NaN or infinite, so a finite
+    # sum (one C loop) proves them all finite; otherwise each value is judged
+    return math.isfinite(sum(values)) or all(math.isfinite(v) for v in values)
 
 
 class Health:

@@ -159,3 +159,19 @@ def test_local_core_edges() -> None:
     assert h.consecutive_bad == 0 and h.valid(30)
     h.reset()
     assert (h.last_good, h.last_good_ns, h.consecutive_bad) == (None, None, 0)
+
+
+@pytest.mark.parametrize(("values", "finite"), [
+    ({"a": 1.0, "b": 2, "c": -3.5}, True),
+    ({"a": 1e308, "b": 1e308}, True),  # finite values whose sum overflows
+    ({"a": 1.0, "b": math.nan}, False),
+    ({"a": math.inf, "b": 1.0}, False),
+    ({"a": math.inf, "b": -math.inf}, False),
+    ({"a": 1e308, "b": 1e308, "c": -math.inf}, False),
+    ({}, True),
+])
+def test_finite_signals_judges_every_value(values: dict[str, float], finite: bool) -> None:
+    from firmware_py.local_core import finite_signals
+
+    assert finite_signals(values) is finite
+    assert finite_signals(values) == all(math.isfinite(v) for v in values.values())
