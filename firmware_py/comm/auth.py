@@ -175,9 +175,9 @@ class Auth:
         p = self.plans.get(frame_id)
         if p is None:
             return data
-        frame = bytes(self.auth.protect(frame_id, data))
-        crc = e2e_crc(p.data_id, frame, p.crc_index)
-        return frame[:p.crc_index] + bytes((crc,)) + frame[p.crc_index + 1:]
+        frame = self.auth.protect(frame_id, data)  # a new bytearray: the CRC goes in place
+        frame[p.crc_index] = e2e_crc(p.data_id, frame, p.crc_index)
+        return bytes(frame)
 
     def check(self, frame_id: int, data: bytes) -> tuple[int, int] | bool | None:
         """The FV when every MAC this node verifies passes, False when one fails (or
