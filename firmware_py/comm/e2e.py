@@ -33,7 +33,7 @@ def crc8_sae_j1850(data: bytes, init: int = CRC8_INIT) -> int:
     return crc ^ CRC8_XOR_OUT
 
 
-def e2e_crc(data_id: int, payload: bytes, crc_byte_index: int) -> int:
+def e2e_crc(data_id: int, payload: bytes | bytearray, crc_byte_index: int) -> int:
     """E2E CRC of one frame: over ``data_id`` (low, high byte) and ``payload`` minus its CRC byte.
 
     ``payload`` is the whole frame as sent; the byte at ``crc_byte_index`` is skipped,
