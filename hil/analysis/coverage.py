@@ -38,10 +38,22 @@ DISAGREEMENTS_LISTED = 20
 
 
 def expected_messages(table: LetTable, senders: Iterable[str]) -> tuple[str, ...]:
-    """The control-rate messages (``table``) that any DBC node in ``senders`` sends."""
+    """The control-rate messages (``table``) that any DBC node in ``senders`` sends and,
+    for a message sent in answer to others (its DBC ``SlotTrigger``), one of whose
+    triggers is expected: a wheel's status answers a command, so a passive run has none."""
     db = codec.get_database()
     running = set(senders)
-    return tuple(m for m in table.messages() if running & set(db.spec(m).senders))
+    sent = [m for m in table.messages() if running & set(db.spec(m).senders)]
+    expected: set[str] = set()
+    grew = True
+    while grew:  # a trigger chain is at most a few messages long
+        grew = False
+        for m in sent:
+            trig = table.triggers.get(m, ())
+            if m not in expected and (not trig or any(t in expected for t in trig)):
+                expected.add(m)
+                grew = True
+    return tuple(m for m in sent if m in expected)
 
 
 def complete_cycles(cycles: int) -> int:

@@ -28,8 +28,12 @@ MS = 1_000_000
 
 def test_expected_messages_follow_the_nodes_that_ran() -> None:
     plant = expected_messages(TABLE, DBC_NODES["plant"])
-    assert {"BodyImu1", "BodyPreview", "WheelSensor_FR", "WheelStatus_RL"} <= set(plant)
+    assert {"BodyImu1", "BodyPreview", "WheelSensor_FR"} <= set(plant)
     assert "LocalCmd_FR" not in plant and "CenterTargetsZ" not in plant
+    # a wheel's status answers a command: none without a controller (passive)
+    assert not any(m.startswith("WheelStatus") for m in plant)
+    central = expected_messages(TABLE, [*DBC_NODES["plant"], *DBC_NODES["centralized"]])
+    assert {"CentralCmd_FR", "WheelStatus_FR"} <= set(central)
     full = expected_messages(TABLE, [*DBC_NODES["plant"], *DBC_NODES["center"],
                                      *DBC_NODES["local_fr"]])
     assert {"CenterTargetsZ", "CenterTargetsY", "LocalCmd_FR", "LocalReport_FR"} <= set(full)
