@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -759,21 +759,28 @@ def coverage_section(cfg: RunConfig, fa: FrameArrays, chains: Mapping[str, Any],
     senders = [d for node in ("plant", *cfg.controller_nodes) for d in DBC_NODES[node]]
     expected = expected_messages(table, senders)
     t0 = (plant_result or {}).get("t0_epoch_ns")
-    frames = frames_by_cycle(fa, expected, period_ns=table.period_ns if realtime else None,
-                             t0_ns=None if t0 is None else int(t0))
+    # real time with the plant's cycle-0 instant: one pass over the log gives each
+    # message's cycles (the coverage) and arrivals (the observer)
+    arrivals = (arrivals_by_cycle(fa, expected, table.period_ns, int(t0))
+                if realtime and t0 is not None else None)
+    cycles: dict[str, Iterable[int]]
+    if arrivals is not None:
+        cycles = {m: a.keys() for m, a in arrivals.items() if a}
+    else:
+        frames = frames_by_cycle(fa, expected, period_ns=table.period_ns if realtime else None)
+        cycles = {m: f.keys() for m, f in frames.items()}
     chain = ("sensor_to_central_command" if cfg.controller.startswith("centralized")
              else "sensor_to_command")
     counts: dict[str, dict[str, int]] = {}
     if cfg.controller_nodes:
         counts[chain] = {w: int(v.get("count") or 0) for w, v in chains.get(chain, {}).items()}
-    out = coverage({m: f.keys() for m, f in frames.items()}, expected, n, counts)
+    out = coverage(cycles, expected, n, counts)
     if cfg.controller_nodes and not counts[chain]:
         out["missing"].append(f"chain {chain}: absent from the log")
         out["passed"] = False
     records, missing_records = let_records(cfg, processes, plant_result)
     out["let_records"] = {"present": sorted(records), "missing": missing_records}
-    if realtime and t0 is not None:
-        arrivals = arrivals_by_cycle(fa, expected, table.period_ns, int(t0))
+    if arrivals is not None:
         out["observer"] = observe_misses(table, arrivals, records, expected, n)
     elif realtime:
         out["observer"] = {"passed": False, "note": "no cycle-0 instant (plant_result.json "
